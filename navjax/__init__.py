@@ -1,0 +1,35 @@
+"""navjax: a differentiable GNSS/INS/odometer/barometer error-state Kalman filter in JAX.
+
+Conventions (one set, used everywhere in the package)
+-----------------------------------------------------
+Frames
+    n  navigation frame, local NED (north, east, down) at the vehicle.
+    b  body frame, FRD (x forward, y right, z down), the IMU axes.
+    e  Earth-centred Earth-fixed (ECEF), i inertial.
+Position
+    geodetic ``lla = [lat, lon, h]``: latitude and longitude in radians, h ellipsoidal height in
+    metres, on WGS84.  Degrees appear only in files and reports.
+Attitude
+    ``q_nb`` is a unit quaternion, scalar first ``[w, x, y, z]``, that maps body vectors to the
+    navigation frame: ``v_n = C_nb @ v_b`` with ``C_nb = dcm_from_quat(q_nb)``.  Euler angles are
+    ZYX: ``C_nb = Rz(yaw) @ Ry(pitch) @ Rx(roll)``.  A matrix ``C_ab`` maps frame b to frame a.
+IMU
+    increments over one sample: ``dtheta`` [rad] (integral of the body angular rate w.r.t. the
+    inertial frame) and ``dvel`` [m/s] (integral of the specific force), both in body axes.
+Units and noise
+    SI inside the code.  Datasheet units (deg/sqrt(h), ug/sqrt(Hz), deg/h, ppm, mbar) are converted
+    once, at the edges (:mod:`navjax.units`, the parameter files).  Noise is a root-PSD (noise
+    density); the per-sample standard deviation of an increment over ``dt`` is ``N * sqrt(dt)``.
+Numbers
+    float64 everywhere: importing navjax turns on ``jax_enable_x64``.  Randomness always takes an
+    explicit ``jax.random`` key.
+Names
+    follow the maths: ``C_nb``, ``v_n``, ``P``, ``Phi``, ``Qd``, ``K``, ``S``, ``H``; the error-state
+    indices live in one table, :mod:`navjax.states`.
+"""
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+__version__ = "0.1.0"

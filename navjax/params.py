@@ -1,0 +1,202 @@
+"""Physical sensor parameters: one table, datasheet units in files, SI inside.
+
+A parameter file is TOML with sections ``[imu] [gnss] [odometer] [barometer] [priors]`` and the
+keys of :data:`TABLE` (datasheet units in the key names).  A file may give any subset: the other
+keys take the ``paper`` profile's values.  The same file means exactly the same noise to
+``navjax simulate`` (which draws errors from it) and to ``navjax run`` / ``navjax fit`` (which
+model them): a random constant such as ``[odometer] scale_factor_error`` is a 1-sigma value, drawn
+once per simulated drive and used as the prior standard deviation by the filter.
+
+The ``paper`` profile is the hardware of the seed's Tables 1-3 (ST AIS328DQ, A3G4250D, TESEO II,
+LPS331AP, OBD odometer).  Where the paper gives a range the choice and its reason are in the
+table's ``why`` column.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from navjax import units
+from navjax.earth import G0
+from navjax.errors import NavjaxError
+
+
+class Spec(NamedTuple):
+    section: str
+    key: str
+    default: float  # datasheet units
+    to_si: callable
+    from_si: callable
+    positive: bool
+    why: str
+
+
+def _ident(x):
+    return x
+
+
+def _deg(x):
+    return x * units.DEG
+
+
+def _undeg(x):
+    return x / units.DEG
+
+
+def _mbar_to_pa(x):
+    return x * 100.0
+
+
+def _pa_to_mbar(x):
+    return x / 100.0
+
+
+_g = G0
+_S = Spec
+TABLE = (
+    # --- IMU (seed Table 1) -------------------------------------------------------------------
+    _S("imu", "gyro_arw_deg_per_sqrt_h", 3.0, units.deg_per_sqrt_h, units.to_deg_per_sqrt_h, True,
+       "A3G4250D 0.03-0.15 deg/s/sqrt(Hz) = 1.8-9 deg/sqrt(h); 0.05 deg/s/sqrt(Hz), the typical value"),
+    _S("imu", "accel_vrw_m_per_s_per_sqrt_h", 0.12, units.m_per_s_per_sqrt_h, units.to_m_per_s_per_sqrt_h, True,
+       "AIS328DQ 100-600 ug/sqrt(Hz); about 200 ug/sqrt(Hz), the normal-mode value"),
+    _S("imu", "gyro_bias_deg_per_h", 360.0, units.deg_per_h, units.to_deg_per_h, True,
+       "turn-on gyro bias (1 sigma) left after a factory zero-rate calibration, 0.1 deg/s"),
+    _S("imu", "accel_bias_mg", 10.0, units.mg, units.to_mg, True,
+       "turn-on accelerometer bias (1 sigma) after calibration"),
+    _S("imu", "gyro_bias_instability_deg_per_h", 30.0, units.deg_per_h, units.to_deg_per_h, True,
+       "steady-state sigma of the first-order Gauss-Markov gyro bias drift"),
+    _S("imu", "accel_bias_instability_mg", 0.5, units.mg, units.to_mg, True,
+       "steady-state sigma of the first-order Gauss-Markov accelerometer bias drift"),
+    _S("imu", "gyro_bias_tau_s", 600.0, _ident, _ident, True, "Gauss-Markov correlation time"),
+    _S("imu", "accel_bias_tau_s", 600.0, _ident, _ident, True, "Gauss-Markov correlation time"),
+    _S("imu", "gyro_scale_factor_ppm", 0.0, units.ppm, lambda x: x / 1e-6, False,
+       "simulator only: scale-factor error (1 sigma per axis); 0 in the paper profile, which has no figure"),
+    _S("imu", "accel_scale_factor_ppm", 0.0, units.ppm, lambda x: x / 1e-6, False,
+       "simulator only: scale-factor error (1 sigma per axis)"),
+    _S("imu", "gyro_range_deg_per_s", 250.0, _deg, _undeg, True, "A3G4250D full scale"),
+    _S("imu", "accel_range_g", 2.0, lambda x: x * _g, lambda x: x / _g, True, "AIS328DQ full scale"),
+    _S("imu", "gyro_quantization_mdps", 8.75, lambda x: x * 1e-3 * units.DEG, lambda x: x / (1e-3 * units.DEG), False,
+       "rate LSB, 7.4-10.1 mdps/digit: the nominal 8.75"),
+    _S("imu", "accel_quantization_mg", 1.95, lambda x: x * 1e-3 * _g, lambda x: x / (1e-3 * _g), False,
+       "acceleration LSB, 1.81-2.12 mg/digit: the nominal 1.95"),
+    # --- GNSS (seed Table 2, TESEO II) ----------------------------------------------------------
+    _S("gnss", "pos_sigma_h_m", 1.5, _ident, _ident, True, "open-sky single-frequency SBAS fix, per axis"),
+    _S("gnss", "pos_sigma_v_m", 3.0, _ident, _ident, True, "vertical is about twice the horizontal"),
+    _S("gnss", "vel_sigma_m_per_s", 0.1, _ident, _ident, True, "Doppler velocity, per axis"),
+    _S("gnss", "pos_corr_sigma_m", 0.0, _ident, _ident, False,
+       "simulator only: time-correlated (Gauss-Markov) position error, per axis; off by default"),
+    _S("gnss", "pos_corr_tau_s", 60.0, _ident, _ident, True, "its correlation time"),
+    # --- odometer (seed Table 2, eq. 1-7) -------------------------------------------------------
+    _S("odometer", "speed_sigma_m_per_s", 0.1, _ident, _ident, True, "OBD speed noise"),
+    _S("odometer", "nhc_sigma_m_per_s", 0.1, _ident, _ident, True,
+       "non-holonomic constraint noise (sideways and vertical body speed), filter only"),
+    _S("odometer", "scale_factor_error", 0.01, _ident, _ident, True, "K_xo, 1 sigma (random constant)"),
+    _S("odometer", "yaw_misalignment_deg", 0.5, _deg, _undeg, True, "dpsi, 1 sigma (random constant)"),
+    _S("odometer", "pitch_misalignment_deg", 0.5, _deg, _undeg, True, "dtheta, 1 sigma (random constant)"),
+    _S("odometer", "pulse_factor", 900.0 / 637.0, _ident, _ident, True,
+       "seed Table 2: Sf_N of eq. 1, metres per pulse count of the OBD speed"),
+    _S("odometer", "pulses_per_count", 100.0, _ident, _ident, True,
+       "simulator only: the OBD count resolution, 1/100 of Sf_N (1.4 cm); whole pulses are counted"),
+    # --- barometer (seed Table 3, LPS331AP, eq. 8-9) --------------------------------------------
+    _S("barometer", "height_sigma_m", 0.5, _ident, _ident, True,
+       "0.02-0.45 mbar RMS = 0.17-3.8 m; 0.06 mbar (high-resolution mode) = 0.5 m"),
+    _S("barometer", "scale_factor_error", 0.02, _ident, _ident, True, "K_zb, 1 sigma (random constant)"),
+    _S("barometer", "drift_sigma_m", 0.0, _ident, _ident, False,
+       "simulator only: weather drift of the barometric height (Gauss-Markov sigma); off by default"),
+    _S("barometer", "drift_tau_s", 1800.0, _ident, _ident, True, "its correlation time"),
+    _S("barometer", "temperature_k", 293.15, _ident, _ident, True, "cabin temperature (seed: stable)"),
+    _S("barometer", "sea_level_pressure_mbar", 1013.25, _mbar_to_pa, _pa_to_mbar, True, "ISA"),
+    # --- filter priors: initial standard deviations ---------------------------------------------
+    _S("priors", "pos_sigma_m", 5.0, _ident, _ident, True, "initial position sigma"),
+    _S("priors", "vel_sigma_m_per_s", 0.5, _ident, _ident, True, "initial velocity sigma"),
+    _S("priors", "roll_pitch_sigma_deg", 1.0, _deg, _undeg, True, "after leveling"),
+    _S("priors", "yaw_sigma_deg", 5.0, _deg, _undeg, True, "after GNSS-velocity heading"),
+)
+
+SECTIONS = ("imu", "gnss", "odometer", "barometer", "priors")
+_BY_KEY = {(s.section, s.key): s for s in TABLE}
+FIELDS = tuple(f"{s.section}__{s.key}" for s in TABLE)
+
+
+class Params(NamedTuple):
+    """All parameters in SI, one scalar leaf each (a PyTree: differentiate or vmap over it)."""
+
+    values: dict  # field name "section__key" -> scalar (SI)
+
+    def __getitem__(self, name):
+        return self.values[name]
+
+    def replace(self, **kw):
+        v = dict(self.values)
+        for k, x in kw.items():
+            if k not in v:
+                raise NavjaxError(f"unknown parameter {k}")
+            v[k] = x
+        return Params(v)
+
+
+def paper() -> Params:
+    """The ``paper`` sensor profile, in SI."""
+    return from_datasheet({})
+
+
+def from_datasheet(sections: dict, *, source="parameters") -> Params:
+    """Build SI parameters from ``{section: {key: datasheet value}}``; missing keys take ``paper``."""
+    for sec, kv in sections.items():
+        if sec not in SECTIONS:
+            raise NavjaxError(f"unknown section [{sec}] (expected one of {', '.join(SECTIONS)})", path=source)
+        if not isinstance(kv, dict):
+            raise NavjaxError(f"[{sec}] must be a table", path=source)
+        for key, val in kv.items():
+            spec = _BY_KEY.get((sec, key))
+            if spec is None:
+                raise NavjaxError(f"unknown key {key} in [{sec}]", path=source, field=f"{sec}.{key}")
+            if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
+                raise NavjaxError(f"must be a finite number, got {val!r}", path=source, field=f"{sec}.{key}")
+            if val < 0 or (val == 0 and spec.key.endswith("_tau_s")):
+                bound = "positive" if spec.key.endswith("_tau_s") else "non-negative"
+                raise NavjaxError(f"must be {bound}, got {val!r}", path=source, field=f"{sec}.{key}")
+    values = {}
+    for s in TABLE:
+        v = sections.get(s.section, {}).get(s.key, s.default)
+        values[f"{s.section}__{s.key}"] = jnp.asarray(s.to_si(float(v)), dtype=jnp.float64)
+    return Params(values)
+
+
+def to_datasheet(p: Params) -> dict:
+    """``{section: {key: value}}`` in datasheet units (plain floats), for files and reports."""
+    out = {sec: {} for sec in SECTIONS}
+    for s in TABLE:
+        out[s.section][s.key] = float(s.from_si(float(p.values[f"{s.section}__{s.key}"])))
+    return out
+
+
+def load(path_or_name) -> Params:
+    """``paper`` or a TOML parameter file."""
+    if str(path_or_name) == "paper":
+        return paper()
+    path = Path(path_or_name)
+    if not path.is_file():
+        raise NavjaxError("parameter file not found (give a TOML file or 'paper')", path=path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise NavjaxError(f"not valid TOML: {e}", path=path) from None
+    return from_datasheet(data, source=path)
+
+
+def dump(p: Params, path, header: str = "") -> None:
+    """Write a parameter file atomically (temp file, then rename)."""
+    import tomli_w
+
+    from navjax.io.atomic import atomic_write_text
+
+    text = tomli_w.dumps(to_datasheet(p))
+    if header:
+        text = "".join(f"# {line}\n" for line in header.splitlines()) + text
+    atomic_write_text(path, text)
