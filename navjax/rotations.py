@@ -111,9 +111,14 @@ def dcm_from_euler(rpy):
 
 def euler_from_dcm(C):
     """``[roll, pitch, yaw]`` of ``C_nb``; yaw in (-pi, pi], pitch in [-pi/2, pi/2]."""
-    roll = jnp.arctan2(C[2, 1], C[2, 2])
     pitch = jnp.arctan2(-C[2, 0], jnp.hypot(C[2, 1], C[2, 2]))
     yaw = jnp.arctan2(C[1, 0], C[0, 0])
+    # Roll from the second row of Rz(yaw)^T C = Ry(pitch) Rx(roll), i.e. [0, cos roll, -sin roll].
+    # Away from gimbal lock this equals atan2(C[2, 1], C[2, 2]); near pitch = +-pi/2, where that
+    # pair and the yaw pair both shrink to rounding noise, it picks the roll that goes with the
+    # yaw actually found, so that dcm_from_euler(euler_from_dcm(C)) == C stays exact.
+    cy, sy = jnp.cos(yaw), jnp.sin(yaw)
+    roll = jnp.arctan2(sy * C[0, 2] - cy * C[1, 2], cy * C[1, 1] - sy * C[0, 1])
     return jnp.stack([roll, pitch, yaw])
 
 
@@ -144,4 +149,6 @@ def dcm_from_rotvec(phi):
 
 def wrap_angle(a):
     """Wrap an angle to (-pi, pi]."""
-    return jnp.arctan2(jnp.sin(a), jnp.cos(a))
+    w = jnp.arctan2(jnp.sin(a), jnp.cos(a))
+    # atan2 returns -pi for sin(a) == -0.0 or a tiny negative sin (e.g. a = -pi); map it to +pi.
+    return jnp.where(w <= -jnp.pi, w + 2.0 * jnp.pi, w)

@@ -1,0 +1,191 @@
+"""The 19-state error model: F and G of seed eq. 10, and their discretization to Phi and Qd.
+
+Error states (:mod:`navjax.states`): NED position error [m], velocity error, phi-angle attitude
+error with ``C_nb_ins = (I - [phi x]) C_nb_true``, accelerometer and gyro biases (random constant
+plus random walk), odometer K_xo, dpsi, dtheta and barometer K_zb (random constants with an
+optional random walk).  The INS blocks are the psi/phi-angle perturbation model of Shin (2005)
+eq. 2.43-2.57 in the form used by KF-GINS (NED metres for the position error):
+
+    d(dr)/dt   = F_rr dr + dv
+    d(dv)/dt   = F_vr dr + F_vv dv + [f^n x] phi + C_nb b_a
+    d(phi)/dt  = F_phir dr + F_phiv dv - [omega_in^n x] phi - C_nb b_g
+    d(b)/dt    = w_b   (random walk),   d(x_odo)/dt = w_odo,   d(K_zb)/dt = w_baro
+
+Discretization (Phi, Qd) over an interval T with F held at its interval mean: on a sub-interval
+t = T / 2^s the third-order series
+    Phi = I + F t + (F t)^2 / 2 + (F t)^3 / 6
+    Qd  = Q t + (F Q + Q F^T) t^2/2 + (F^2 Q + 2 F Q F^T + Q F^2T) t^3/6
+then s doublings (scaling and squaring); tested against expm and Van Loan.
+"""
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from navjax import earth
+from navjax import states as S
+from navjax.rotations import skew
+
+
+class Linearization(NamedTuple):
+    """What F depends on, averaged over the propagation interval."""
+
+    lla: jnp.ndarray  # (3,)
+    v_n: jnp.ndarray  # (3,)
+    C_nb: jnp.ndarray  # (3, 3)
+    f_n: jnp.ndarray  # (3,) specific force in n [m/s^2]
+
+
+# Local names follow KF-GINS: R_M is the meridian radius, R_N the prime-vertical radius
+# (earth.radii returns them in that order).
+
+
+def _F_rr(lla, v, R_M, R_N):
+    lat, h = lla[0], lla[2]
+    rmh, rnh = R_M + h, R_N + h
+    t = jnp.tan(lat)
+    return jnp.array(
+        [
+            [-v[2] / rmh, 0.0, v[0] / rmh],
+            [v[1] * t / rnh, -(v[2] + v[0] * t) / rnh, v[1] / rnh],
+            [0.0, 0.0, 0.0],
+        ]
+    )
+
+
+def _F_vr(lla, v, R_M, R_N):
+    lat, h = lla[0], lla[2]
+    rmh, rnh = R_M + h, R_N + h
+    s, c, t = jnp.sin(lat), jnp.cos(lat), jnp.tan(lat)
+    w = earth.OMEGA_IE
+    # normal-gravity gradient of the model itself (KF-GINS uses -2g/(R+h) and drops d/dlat)
+    dg_dlat, dg_dh = jax.grad(earth.gravity, argnums=(0, 1))(lat, h)
+    return jnp.array(
+        [
+            [
+                -2 * v[1] * w * c / rmh - v[1] ** 2 / (rmh * rnh * c**2),
+                0.0,
+                v[0] * v[2] / rmh**2 - v[1] ** 2 * t / rnh**2,
+            ],
+            [
+                2 * w * (v[0] * c - v[2] * s) / rmh + v[0] * v[1] / (rmh * rnh * c**2),
+                0.0,
+                (v[1] * v[2] + v[0] * v[1] * t) / rnh**2,
+            ],
+            [
+                2 * w * v[1] * s / rmh + dg_dlat / rmh,
+                0.0,
+                -(v[1] ** 2) / rnh**2 - v[0] ** 2 / rmh**2 - dg_dh,
+            ],
+        ]
+    )
+
+
+def _F_vv(lla, v, R_M, R_N):
+    lat, h = lla[0], lla[2]
+    rmh, rnh = R_M + h, R_N + h
+    s, c, t = jnp.sin(lat), jnp.cos(lat), jnp.tan(lat)
+    w = earth.OMEGA_IE
+    return jnp.array(
+        [
+            [v[2] / rmh, -2 * (w * s + v[1] * t / rnh), v[0] / rmh],
+            [2 * w * s + v[1] * t / rnh, (v[2] + v[0] * t) / rnh, 2 * w * c + v[1] / rnh],
+            [-2 * v[0] / rmh, -2 * (w * c + v[1] / rnh), 0.0],
+        ]
+    )
+
+
+def _F_phir(lla, v, R_M, R_N):
+    lat, h = lla[0], lla[2]
+    rmh, rnh = R_M + h, R_N + h
+    s, c, t = jnp.sin(lat), jnp.cos(lat), jnp.tan(lat)
+    w = earth.OMEGA_IE
+    return jnp.array(
+        [
+            [-w * s / rmh, 0.0, v[1] / rnh**2],
+            [0.0, 0.0, -v[0] / rmh**2],
+            [-w * c / rmh - v[1] / (rmh * rnh * c**2), 0.0, -v[1] * t / rnh**2],
+        ]
+    )
+
+
+def _F_phiv(lla, R_M, R_N):
+    lat, h = lla[0], lla[2]
+    rmh, rnh = R_M + h, R_N + h
+    return jnp.array(
+        [[0.0, 1.0 / rnh, 0.0], [-1.0 / rmh, 0.0, 0.0], [0.0, -jnp.tan(lat) / rnh, 0.0]]
+    )
+
+
+def system_matrix(lin: Linearization):
+    """Continuous-time F (19 x 19) of the module docstring."""
+    R_M, R_N = earth.radii(lin.lla[0])
+    v = lin.v_n
+    w_in = earth.omega_ie_n(lin.lla[0]) + earth.omega_en_n(lin.lla, v)
+    F = jnp.zeros((S.N, S.N))
+    F = F.at[S.POS, S.POS].set(_F_rr(lin.lla, v, R_M, R_N))
+    F = F.at[S.POS, S.VEL].set(jnp.eye(3))
+    F = F.at[S.VEL, S.POS].set(_F_vr(lin.lla, v, R_M, R_N))
+    F = F.at[S.VEL, S.VEL].set(_F_vv(lin.lla, v, R_M, R_N))
+    F = F.at[S.VEL, S.ATT].set(skew(lin.f_n))
+    F = F.at[S.VEL, S.BA].set(lin.C_nb)
+    F = F.at[S.ATT, S.POS].set(_F_phir(lin.lla, v, R_M, R_N))
+    F = F.at[S.ATT, S.VEL].set(_F_phiv(lin.lla, R_M, R_N))
+    F = F.at[S.ATT, S.ATT].set(-skew(w_in))
+    F = F.at[S.ATT, S.BG].set(-lin.C_nb)
+    return F
+
+
+class ProcessNoise(NamedTuple):
+    """Continuous white-noise PSDs of the error states (SI, per axis)."""
+
+    vrw: jnp.ndarray  # accelerometer white noise density [m/s/sqrt(s)]
+    arw: jnp.ndarray  # gyro white noise density [rad/sqrt(s)]
+    ba_rw: jnp.ndarray  # accel bias random walk [m/s^2/sqrt(s)]
+    bg_rw: jnp.ndarray  # gyro bias random walk [rad/s/sqrt(s)]
+    kxo_rw: jnp.ndarray  # odometer scale random walk [1/sqrt(s)]
+    mis_rw: jnp.ndarray  # odometer misalignment random walk [rad/sqrt(s)]
+    kzb_rw: jnp.ndarray  # barometer scale random walk [1/sqrt(s)]
+
+
+def noise_psd(q: ProcessNoise):
+    """Q = G Qc G^T as a diagonal (19,).  The white IMU noise is isotropic, so C_nb drops out."""
+    o3 = jnp.ones(3)
+    return jnp.concatenate(
+        [
+            jnp.zeros(3),
+            q.vrw**2 * o3,
+            q.arw**2 * o3,
+            q.ba_rw**2 * o3,
+            q.bg_rw**2 * o3,
+            jnp.stack([q.kxo_rw**2, q.mis_rw**2, q.mis_rw**2, q.kzb_rw**2]),
+        ]
+    )
+
+
+def _series(F, Q, T):
+    """Third-order Taylor series of Phi and Qd over a short interval T."""
+    I = jnp.eye(F.shape[0])
+    FT = F * T
+    FT2 = FT @ FT
+    Phi = I + FT + FT2 / 2 + FT2 @ FT / 6
+    FQ = F @ Q
+    F2Q = F @ FQ
+    Qd = Q * T + (FQ + FQ.T) * (T**2 / 2) + (F2Q + F2Q.T + 2.0 * FQ @ F.T) * (T**3 / 6)
+    return Phi, Qd
+
+
+def discretize(F, q_diag, T, squarings: int = 4):
+    """Phi = expm(F T) and Qd = int Phi Q Phi^T over T, with F constant over the interval.
+
+    The series of the module docstring is taken over T / 2^squarings and doubled back up with
+    Phi(2t) = Phi(t)^2, Qd(2t) = Phi(t) Qd(t) Phi(t)^T + Qd(t), so long intervals (1 s at
+    50 Hz) keep the couplings that only appear at high order (gyro bias -> position ~ g T^3/6,
+    attitude noise -> position ~ g^2 T^5/20).
+    """
+    Phi, Qd = _series(F, jnp.diag(q_diag), T / 2**squarings)
+    for _ in range(squarings):
+        Qd = Phi @ Qd @ Phi.T + Qd
+        Phi = Phi @ Phi
+    return Phi, Qd

@@ -1,0 +1,104 @@
+"""Strapdown mechanization on IMU increments in NED (Shin 2005 ch. 2; Savage 1998).
+
+One step maps the navigation state at t[k-1] to t[k] from the increments (dtheta_k, dvel_k) and
+the previous ones (for the two-sample coning and sculling corrections).  Order as in KF-GINS:
+velocity, then position, then attitude; Earth rate, transport rate, Coriolis and normal gravity
+with height are evaluated at the interval midpoint.
+
+    dv_f^b = dvel + 1/2 dtheta x dvel + 1/12 (dtheta_prev x dvel + dvel_prev x dtheta)  (sculling)
+    dv_f^n = (I - 1/2 [zeta x]) C_nb(k-1) dv_f^b,  zeta = omega_in^n dt
+    v_k    = v_{k-1} + dv_f^n + (g^n - (2 omega_ie^n + omega_en^n) x v_mid) dt
+    lla_k  = lla_{k-1} + lla_rate(lla_mid, v_mid) dt
+    phi_b  = dtheta + 1/12 dtheta_prev x dtheta                                       (coning)
+    q_k    = q(-zeta) * q_{k-1} * q(phi_b)
+"""
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from navjax import earth
+from navjax.rotations import dcm_from_quat, quat_from_rotvec, quat_mul, skew
+
+
+class NavState(NamedTuple):
+    """Navigation solution: geodetic position (rad, rad, m), NED velocity, attitude q_nb."""
+
+    lla: jnp.ndarray  # (3,)
+    v_n: jnp.ndarray  # (3,)
+    q_nb: jnp.ndarray  # (4,)
+
+
+class Mech(NamedTuple):
+    """Mechanization carry: the state and the previous increments (coning/sculling memory)."""
+
+    nav: NavState
+    dtheta_prev: jnp.ndarray  # (3,)
+    dvel_prev: jnp.ndarray  # (3,)
+
+
+def init_mech(nav: NavState, dtheta_prev=None, dvel_prev=None) -> Mech:
+    """Start a mechanization; without previous increments the corrections start from zero."""
+    z = jnp.zeros(3)
+    return Mech(
+        nav,
+        z if dtheta_prev is None else jnp.asarray(dtheta_prev),
+        z if dvel_prev is None else jnp.asarray(dvel_prev),
+    )
+
+
+def _velocity_increment(nav, dtheta, dvel, dtheta_prev, dvel_prev, lla_mid, v_mid, dt):
+    """Specific-force and gravity/Coriolis velocity increments over one interval [m/s]."""
+    w_ie = earth.omega_ie_n(lla_mid[0])
+    w_en = earth.omega_en_n(lla_mid, v_mid)
+    zeta = (w_ie + w_en) * dt
+    dv_b = (
+        dvel
+        + 0.5 * jnp.cross(dtheta, dvel)
+        + (jnp.cross(dtheta_prev, dvel) + jnp.cross(dvel_prev, dtheta)) / 12.0
+    )
+    C_nb = dcm_from_quat(nav.q_nb)
+    dv_f = (jnp.eye(3) - 0.5 * skew(zeta)) @ (C_nb @ dv_b)
+    dv_g = (earth.gravity_n(lla_mid) - jnp.cross(2.0 * w_ie + w_en, v_mid)) * dt
+    return dv_f + dv_g
+
+
+def mech_step(m: Mech, dtheta, dvel, dt) -> Mech:
+    """One strapdown step from t[k-1] to t[k] (module docstring for the equations)."""
+    nav = m.nav
+    # predictor: midpoint from the old velocity, then corrector with the predicted new velocity
+    lla_half = nav.lla + 0.5 * earth.lla_rate(nav.lla, nav.v_n) * dt
+    v_pred = nav.v_n + _velocity_increment(
+        nav, dtheta, dvel, m.dtheta_prev, m.dvel_prev, lla_half, nav.v_n, dt
+    )
+    v_mid = 0.5 * (nav.v_n + v_pred)
+    lla_mid = nav.lla + 0.5 * earth.lla_rate(nav.lla, v_mid) * dt
+    v_new = nav.v_n + _velocity_increment(
+        nav, dtheta, dvel, m.dtheta_prev, m.dvel_prev, lla_mid, v_mid, dt
+    )
+    v_mid = 0.5 * (nav.v_n + v_new)
+    lla_mid = nav.lla + 0.5 * earth.lla_rate(nav.lla, v_mid) * dt
+    lla_new = nav.lla + earth.lla_rate(lla_mid, v_mid) * dt
+    # attitude: body rotation with coning, navigation-frame rotation at the midpoint
+    lla_mid = 0.5 * (nav.lla + lla_new)
+    zeta = (earth.omega_ie_n(lla_mid[0]) + earth.omega_en_n(lla_mid, v_mid)) * dt
+    phi_b = dtheta + jnp.cross(m.dtheta_prev, dtheta) / 12.0
+    q = quat_mul(quat_mul(quat_from_rotvec(-zeta), nav.q_nb), quat_from_rotvec(phi_b))
+    q = q / jnp.linalg.norm(q)
+    return Mech(NavState(lla_new, v_new, q), dtheta, dvel)
+
+
+def mechanize(nav0: NavState, dtheta, dvel, dt, dtheta_prev=None, dvel_prev=None):
+    """Mechanize a sequence of increments (N,3) from ``nav0``; ``dt`` is a scalar or (N,).
+
+    Returns the NavState at every sample, stacked (leaves of shape (N, ...)).
+    """
+    dt = jnp.broadcast_to(jnp.asarray(dt, dtype=jnp.float64), dtheta.shape[:1])
+
+    def step(m, inc):
+        m = mech_step(m, *inc)
+        return m, m.nav
+
+    _, navs = jax.lax.scan(step, init_mech(nav0, dtheta_prev, dvel_prev), (dtheta, dvel, dt))
+    return navs

@@ -1,0 +1,400 @@
+"""The drive folder (DESIGN.md section 4): read it onto the IMU time grid, and write it.
+
+Files (whitespace- or comma-separated text, ``#`` comments; see :mod:`navjax.io.textfiles`)::
+
+    imu.txt    t dθx dθy dθz [rad] dvx dvy dvz [m/s]          required, FRD increments ending at t
+    gnss.txt   t lat lon [deg] h [m] σN σE σD [m]             required; 13 columns adds
+               ... vN vE vD [m/s] σvN σvE σvD [m/s]
+    odo.txt    t v [m/s]  (or t pulses, with [odometer] kind = "pulses")
+    baro.txt   t pressure [Pa] temperature [K]
+    truth.nav  week sow lat lon [deg] h [m] vN vE vD [m/s] roll pitch yaw [deg]
+    drive.toml see :mod:`navjax.io.driveconfig`
+
+Alignment: a measurement at time ``tm`` goes to the IMU sample ``i`` with ``t[i-1] < tm <= t[i]``
+(for ``i = 0``: ``t[0] - (t[1] - t[0]) < tm <= t[0]``), with ``dt = t[i] - tm >= 0``.  When several
+fall in one interval the last is kept; those dropped, and those outside the IMU span, are counted.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from navjax.errors import NavjaxError
+from navjax.io.atomic import atomic_dir
+from navjax.io.driveconfig import CONFIG_FILE, config_toml, read_config
+from navjax.io.textfiles import format_table, read_table_lines
+
+G0 = 9.80665
+MAX_SPECIFIC_FORCE = 100.0 * G0  # m/s^2
+MAX_RATE = math.radians(10000.0)  # rad/s
+MAX_ABS_TIME = 1e10  # s
+MAX_ABS_HEIGHT = 1e5  # m
+MAX_ODO_SPEED = 100.0  # m/s
+PRESSURE_RANGE = (1e4, 2e5)  # Pa
+TEMPERATURE_RANGE = (150.0, 400.0)  # K
+DT_RANGE = (0.5, 2.0)  # times the median IMU dt
+
+FILES = {  # file name: (allowed column counts, header line)
+    "imu.txt": ((7,), "t dthx dthy dthz [rad] dvx dvy dvz [m/s]  (FRD increments ending at t, GPS s)"),
+    "gnss.txt": ((7, 13), "t lat lon [deg] h [m] sN sE sD [m] (vN vE vD sVN sVE sVD [m/s])"),
+    "odo.txt": ((2,), "t v [m/s] (or pulse count since the previous row)"),
+    "baro.txt": ((3,), "t pressure [Pa] temperature [K]"),
+    "truth.nav": ((11,), "week sow lat lon [deg] h [m] vN vE vD [m/s] roll pitch yaw [deg]"),
+}
+
+
+class Drive(NamedTuple):
+    """A drive on the IMU time grid, ``N`` samples; every array float64 or bool."""
+
+    t: np.ndarray  # (N,) GPS s, end time of each IMU increment
+    dtheta: np.ndarray  # (N, 3) rad
+    dvel: np.ndarray  # (N, 3) m/s
+    gnss_mask: np.ndarray  # (N,) bool, a position fix in (t[i-1], t[i]]
+    gnss_dt: np.ndarray  # (N,) s, t[i] - t_fix >= 0 (0 where no fix)
+    gnss_lla: np.ndarray  # (N, 3) rad, rad, m (0 where no fix)
+    gnss_pos_sigma: np.ndarray  # (N, 3) σN σE σD [m]
+    gnss_vel_mask: np.ndarray  # (N,) bool, the fix also has NED velocity
+    gnss_vel: np.ndarray  # (N, 3) m/s
+    gnss_vel_sigma: np.ndarray  # (N, 3) m/s
+    odo_mask: np.ndarray  # (N,) bool
+    odo_dt: np.ndarray  # (N,) s
+    odo_speed: np.ndarray  # (N,) m/s forward
+    baro_mask: np.ndarray  # (N,) bool
+    baro_dt: np.ndarray  # (N,) s
+    baro_pressure: np.ndarray  # (N,) Pa
+    baro_temperature: np.ndarray  # (N,) K
+
+
+class Truth(NamedTuple):
+    """Reference trajectory from ``truth.nav``, ``M`` rows."""
+
+    t: np.ndarray  # (M,) GPS s (the file's seconds of week)
+    lla: np.ndarray  # (M, 3) rad, rad, m
+    v_n: np.ndarray  # (M, 3) NED m/s
+    rpy: np.ndarray  # (M, 3) rad, roll pitch yaw
+    week: np.ndarray | None = None  # (M,) GPS week as in the file
+
+
+@dataclass(frozen=True)
+class DriveFolder:
+    """Everything read from a drive folder."""
+
+    path: Path
+    drive: Drive
+    truth: Truth | None
+    config: dict  # drive.toml with defaults filled (see navjax.io.driveconfig)
+    counts: dict  # rows used, rows in file, rows dropped per sensor
+
+
+class _Table(NamedTuple):
+    """A validated table with the 1-based line number of each row, for messages."""
+
+    data: np.ndarray
+    lines: np.ndarray
+    path: Path
+
+
+# ----------------------------------------------------------------------------------------- reading
+
+
+def read_drive(path) -> DriveFolder:
+    """Read and validate a drive folder and align every sensor onto the IMU time grid.
+
+    Args:
+        path: the folder; ``imu.txt`` and ``gnss.txt`` are required.
+
+    Returns:
+        :class:`DriveFolder` with the aligned :class:`Drive`, the optional :class:`Truth`, the
+        config with defaults filled, and the counts of rows used and dropped.
+
+    Raises:
+        NavjaxError: naming the file, line or drive.toml field at fault.
+    """
+    folder = Path(path)
+    if not folder.is_dir():
+        raise NavjaxError("drive folder not found (or not a folder)", path=folder)
+    config = read_config(folder)
+    with np.errstate(all="ignore"):
+        imu, median_dt = _read_imu(folder)
+        config = _with_rate(config, median_dt, folder / CONFIG_FILE)
+        t = imu.data[:, 0]
+        gnss, counts_g = _align_gnss(t, _read_gnss(folder))
+        odo, counts_o = _align_scalar(t, _read_odo(folder, config), "odo", ("odo_speed",))
+        baro, counts_b = _align_scalar(t, _read_baro(folder), "baro", ("baro_pressure", "baro_temperature"))
+        truth = _read_truth(folder)
+    drive = Drive(t=t.copy(), dtheta=imu.data[:, 1:4].copy(), dvel=imu.data[:, 4:7].copy(), **gnss, **odo, **baro)
+    counts = {"imu": len(t), **counts_g, **counts_o, **counts_b, "truth": 0 if truth is None else len(truth.t)}
+    return DriveFolder(path=folder, drive=drive, truth=truth, config=config, counts=counts)
+
+
+def _load(folder: Path, name: str, *, required: bool) -> _Table | None:
+    """Read one sensor file (None if optional and absent)."""
+    path = folder / name
+    if not path.exists() and not required:
+        return None
+    if not path.exists():
+        raise NavjaxError(f"missing required file {name}", path=path)
+    data, lines = read_table_lines(path, FILES[name][0], name=name)
+    return _Table(data, lines, path)
+
+
+def _require(table: _Table, ok: np.ndarray, message) -> None:
+    """Raise at the first row where ``ok`` is False; ``message(k)`` describes row ``k``."""
+    bad = np.flatnonzero(~np.asarray(ok))
+    if bad.size:
+        k = int(bad[0])
+        raise NavjaxError(message(k), path=table.path, line=int(table.lines[k]))
+
+
+def _check_time(table: _Table, col: int = 0) -> np.ndarray:
+    """Times in column ``col``: finite magnitude below 1e10 s and strictly increasing."""
+    t = table.data[:, col]
+    _require(table, np.abs(t) <= MAX_ABS_TIME,
+             lambda k: f"time {float(t[k])!r} s is implausible (|t| > 1e10 s)")
+    ok = np.concatenate([[True], np.diff(t) > 0])
+    _require(table, ok, lambda k: f"time {float(t[k])!r} is not after the previous row's {float(t[k - 1])!r} "
+             + ("(duplicate time)" if t[k] == t[k - 1] else "(time goes backwards)"))
+    return t
+
+
+def _check_range(table: _Table, col: int, lo: float, hi: float, what: str) -> None:
+    """Column ``col`` within ``[lo, hi]``."""
+    x = table.data[:, col]
+    _require(table, (x >= lo) & (x <= hi),
+             lambda k: f"{what} {float(x[k])!r} outside [{lo:g}, {hi:g}] (column {col + 1})")
+
+
+def _check_positive(table: _Table, cols, what: str) -> None:
+    """Columns ``cols`` strictly positive (standard deviations)."""
+    x = table.data[:, cols]
+    ok = (x > 0).all(axis=1)
+    _require(table, ok,
+             lambda k: f"{what} must be > 0, got {x[k].tolist()} (columns {cols[0] + 1}-{cols[-1] + 1})")
+
+
+def _check_geodetic(table: _Table, col: int) -> None:
+    """lat, lon [deg], h [m] starting at column ``col``."""
+    _check_range(table, col, -90.0, 90.0, "latitude [deg]")
+    _check_range(table, col + 1, -360.0, 360.0, "longitude [deg]")
+    _check_range(table, col + 2, -MAX_ABS_HEIGHT, MAX_ABS_HEIGHT, "height [m]")
+
+
+def _read_imu(folder: Path) -> tuple[_Table, float]:
+    """imu.txt and its median dt: times, sample spacing, increments below 100 g and 10000 deg/s."""
+    table = _load(folder, "imu.txt", required=True)
+    if len(table.data) < 2:
+        raise NavjaxError("need at least 2 IMU samples", path=table.path, line=int(table.lines[0]))
+    t = _check_time(table)
+    dt = np.diff(t)
+    med = float(np.median(dt))
+    lo, hi = DT_RANGE[0] * med, DT_RANGE[1] * med
+    ok = np.concatenate([[True], (dt >= lo) & (dt <= hi)])
+    _require(table, ok, lambda k: f"IMU dt {float(dt[k - 1])!r} s outside [0.5, 2] x median dt {med!r} s "
+             + ("(gap before this sample)" if dt[k - 1] > hi else "(samples too close)"))
+    dt_row = np.concatenate([dt[:1], dt])
+    rate = np.linalg.norm(table.data[:, 1:4], axis=1)
+    _require(table, rate <= MAX_RATE * dt_row,
+             lambda k: f"|dtheta| {float(rate[k])!r} rad in {float(dt_row[k])!r} s implies > 10000 deg/s "
+             "(are the units rad?)")
+    force = np.linalg.norm(table.data[:, 4:7], axis=1)
+    _require(table, force <= MAX_SPECIFIC_FORCE * dt_row,
+             lambda k: f"|dvel| {float(force[k])!r} m/s in {float(dt_row[k])!r} s implies > 100 g "
+             "(are the units m/s?)")
+    return table, med
+
+
+def _with_rate(config: dict, median_dt: float, path: Path) -> dict:
+    """The config with ``imu.rate_hz`` from the timestamps if absent; a given one must agree."""
+    rate = config["imu"].get("rate_hz")
+    if rate is not None and not DT_RANGE[0] <= rate * median_dt <= DT_RANGE[1]:
+        raise NavjaxError(f"{rate!r} Hz disagrees with the imu.txt timestamps ({1.0 / median_dt:.6g} Hz)",
+                          path=path, field="imu.rate_hz")
+    return {**config, "imu": {**config["imu"], "rate_hz": rate if rate is not None else 1.0 / median_dt}}
+
+
+def _read_gnss(folder: Path) -> _Table:
+    """gnss.txt: times, geodetic ranges, positive standard deviations."""
+    table = _load(folder, "gnss.txt", required=True)
+    _check_time(table)
+    _check_geodetic(table, 1)
+    _check_positive(table, [4, 5, 6], "position sigma [m]")
+    if table.data.shape[1] == 13:
+        _check_positive(table, [10, 11, 12], "velocity sigma [m/s]")
+    return table
+
+
+def _read_odo(folder: Path, config: dict) -> tuple[np.ndarray, np.ndarray, int] | None:
+    """odo.txt as (t, speed, rows in file); pulses become N * pulse_factor / dt (first row dropped)."""
+    table = _load(folder, "odo.txt", required=False)
+    if table is None:
+        return None
+    t = _check_time(table)
+    rows = len(t)
+    if config["odometer"]["kind"] == "pulses":
+        speed = np.concatenate([[0.0], table.data[1:, 1] * config["odometer"]["pulse_factor"] / np.diff(t)])
+        what = "odometer speed (from pulses) [m/s]"
+    else:
+        speed = table.data[:, 1]
+        what = "odometer speed [m/s]"
+    _require(table, np.abs(speed) <= MAX_ODO_SPEED,
+             lambda k: f"|{what}| {float(speed[k])!r} > {MAX_ODO_SPEED:g}")
+    first = 1 if config["odometer"]["kind"] == "pulses" else 0
+    return t[first:], speed[first:, None], rows
+
+
+def _read_baro(folder: Path) -> tuple[np.ndarray, np.ndarray, int] | None:
+    """baro.txt as (t, [pressure, temperature], rows in file)."""
+    table = _load(folder, "baro.txt", required=False)
+    if table is None:
+        return None
+    t = _check_time(table)
+    _check_range(table, 1, *PRESSURE_RANGE, "pressure [Pa]")
+    _check_range(table, 2, *TEMPERATURE_RANGE, "temperature [K]")
+    return t, table.data[:, 1:3], len(t)
+
+
+def _read_truth(folder: Path) -> Truth | None:
+    """truth.nav: times (seconds of week), geodetic and attitude ranges; angles to radians."""
+    table = _load(folder, "truth.nav", required=False)
+    if table is None:
+        return None
+    t = _check_time(table, 1)
+    _check_geodetic(table, 2)
+    _check_range(table, 8, -180.0, 180.0, "roll [deg]")
+    _check_range(table, 9, -90.0, 90.0, "pitch [deg]")
+    _check_range(table, 10, -360.0, 360.0, "yaw [deg]")
+    d = table.data
+    lla = np.column_stack([np.radians(d[:, 2]), np.radians(d[:, 3]), d[:, 4]])
+    return Truth(t=t.copy(), lla=lla, v_n=d[:, 5:8].copy(), rpy=np.radians(d[:, 8:11]), week=d[:, 0].copy())
+
+
+# --------------------------------------------------------------------------------------- alignment
+
+
+def align(t: np.ndarray, tm: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """Map increasing measurement times ``tm`` onto the IMU grid ``t``.
+
+    Returns:
+        ``(keep, idx, n_outside, n_same)``: indices into ``tm`` of the measurements kept, the IMU
+        sample of each (``t[idx-1] < tm <= t[idx]``), how many fell outside the IMU span, and how
+        many were dropped because a later one fell in the same interval.
+    """
+    dt0 = t[1] - t[0]
+    inside = np.flatnonzero((tm > t[0] - dt0) & (tm <= t[-1]))
+    idx = np.searchsorted(t, tm[inside], side="left")
+    last = np.append(idx[1:] != idx[:-1], True) if idx.size else np.zeros(0, bool)
+    return inside[last], idx[last], len(tm) - inside.size, int(inside.size - np.count_nonzero(last))
+
+
+def _scatter(n: int, idx: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """An ``(n, ...)`` zero array with ``values`` at rows ``idx``."""
+    out = np.zeros((n,) + values.shape[1:], dtype=np.float64)
+    out[idx] = values
+    return out
+
+
+def _mask(n: int, idx: np.ndarray) -> np.ndarray:
+    out = np.zeros(n, dtype=bool)
+    out[idx] = True
+    return out
+
+
+def _align_gnss(t: np.ndarray, table: _Table) -> tuple[dict, dict]:
+    """GNSS fixes on the IMU grid: Drive fields and counts."""
+    d = table.data
+    keep, idx, outside, same = align(t, d[:, 0])
+    n, k = len(t), d[keep]
+    lla = np.column_stack([np.radians(k[:, 1]), np.radians(k[:, 2]), k[:, 3]])
+    has_vel = d.shape[1] == 13
+    fields = {
+        "gnss_mask": _mask(n, idx),
+        "gnss_dt": _scatter(n, idx, t[idx] - k[:, 0]),
+        "gnss_lla": _scatter(n, idx, lla),
+        "gnss_pos_sigma": _scatter(n, idx, k[:, 4:7]),
+        "gnss_vel_mask": _mask(n, idx if has_vel else idx[:0]),
+        "gnss_vel": _scatter(n, idx, k[:, 7:10]) if has_vel else np.zeros((n, 3)),
+        "gnss_vel_sigma": _scatter(n, idx, k[:, 10:13]) if has_vel else np.zeros((n, 3)),
+    }
+    counts = {"gnss": len(idx), "gnss_rows": len(d), "gnss_vel": len(idx) if has_vel else 0,
+              "gnss_dropped_same_sample": same, "gnss_dropped_outside": outside}
+    return fields, counts
+
+
+def _align_scalar(t: np.ndarray, read, prefix: str, names: tuple[str, ...]) -> tuple[dict, dict]:
+    """A scalar-valued sensor ``(tm, values (m, len(names)), rows)`` or None on the IMU grid."""
+    n = len(t)
+    if read is None:
+        fields = {f"{prefix}_mask": np.zeros(n, bool), f"{prefix}_dt": np.zeros(n)}
+        fields.update({name: np.zeros(n) for name in names})
+        return fields, {prefix: 0, f"{prefix}_rows": 0, f"{prefix}_dropped_same_sample": 0,
+                        f"{prefix}_dropped_outside": 0}
+    tm, values, rows = read
+    keep, idx, outside, same = align(t, tm)
+    fields = {f"{prefix}_mask": _mask(n, idx), f"{prefix}_dt": _scatter(n, idx, t[idx] - tm[keep])}
+    fields.update({name: _scatter(n, idx, values[keep, j]) for j, name in enumerate(names)})
+    counts = {prefix: len(idx), f"{prefix}_rows": rows, f"{prefix}_dropped_same_sample": same,
+              f"{prefix}_dropped_outside": outside}
+    if prefix == "odo" and rows != len(tm):
+        counts["odo_dropped_first_pulse"] = rows - len(tm)
+    return fields, counts
+
+
+# ----------------------------------------------------------------------------------------- writing
+
+
+def write_drive(path, *, imu, gnss, odo=None, baro=None, truth=None, config=None) -> None:
+    """Write a drive folder atomically from raw per-sensor arrays in file units.
+
+    Args:
+        path: the folder; replaced whole on success, untouched if the write is interrupted.
+        imu: ``(N, 7)``; gnss: ``(M, 7)`` or ``(M, 13)``; odo: ``(K, 2)``; baro: ``(L, 3)``;
+            truth: ``(T, 11)`` -- the file columns (degrees for lat/lon/angles).  Optional
+            tables that are None or have no rows are not written.
+        config: a dict written as drive.toml (None values dropped), or None for no drive.toml.
+
+    Numbers are written with ``repr`` (shortest exact), so a round trip is lossless.
+    """
+    given = {"imu.txt": imu, "gnss.txt": gnss, "odo.txt": odo, "baro.txt": baro, "truth.nav": truth}
+    texts = {}
+    for name, data in given.items():
+        array = _as_table(data, name, required=name in ("imu.txt", "gnss.txt"))
+        if array is not None:
+            texts[name] = format_table(array, FILES[name][1])
+    if config is not None:
+        texts[CONFIG_FILE] = config_toml(config)
+    with atomic_dir(path) as tmp:
+        for name, text in texts.items():
+            _write_file(tmp / name, text)
+
+
+def _as_table(data, name: str, *, required: bool) -> np.ndarray | None:
+    """Check a table to write: 2-D float, an allowed column count, finite; None if absent/empty."""
+    field = name.split(".")[0]
+    if data is None:
+        if required:
+            raise NavjaxError(f"{name} is required", field=field)
+        return None
+    try:
+        array = np.asarray(data, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise NavjaxError(f"cannot convert the {name} table to numbers", field=field) from None
+    if array.ndim != 2 or array.shape[1] not in FILES[name][0]:
+        raise NavjaxError(f"{name} table must be (n, {' or '.join(map(str, FILES[name][0]))}), "
+                          f"got shape {array.shape}", field=field)
+    if not np.isfinite(array).all():
+        raise NavjaxError(f"{name} table holds NaN or inf", field=field)
+    if len(array) == 0:
+        if required:
+            raise NavjaxError(f"{name} table has no rows", field=field)
+        return None
+    return array
+
+
+def _write_file(path: Path, text: str) -> None:
+    """Write one file of the folder (a separate function so tests can interrupt it)."""
+    path.write_text(text, encoding="utf-8")

@@ -1,0 +1,111 @@
+"""F of the 19-state model against jacfwd of the nonlinear error dynamics; discretization."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import navjax  # noqa: F401
+from navjax import earth, error_model
+from navjax import states as S
+from navjax.rotations import dcm_from_quat, quat_conj, quat_from_euler, quat_from_rotvec, quat_mul, rotvec_from_quat
+
+
+def _ins_rates(lla, v, q, f_b, w_b):
+    """Continuous-time strapdown kinematics (FACTS.md): d/dt of (lla, v_n, q_nb)."""
+    C = dcm_from_quat(q)
+    w_ie = earth.omega_ie_n(lla[0])
+    w_en = earth.omega_en_n(lla, v)
+    v_dot = C @ f_b - jnp.cross(2 * w_ie + w_en, v) + earth.gravity_n(lla)
+    w_nb_b = w_b - C.T @ (w_ie + w_en)
+    q_dot = 0.5 * quat_mul(q, jnp.concatenate([jnp.zeros(1), w_nb_b]))
+    return earth.lla_rate(lla, v), v_dot, q_dot
+
+
+def _error(xh, x):
+    """Error-state map e(x_ins, x_true) of navjax.states (first order is what matters)."""
+    (llah, vh, qh), (lla, v, q) = xh, x
+    dr = earth.dlla_to_ned(llah - lla, llah)
+    phi = rotvec_from_quat(quat_mul(q, quat_conj(qh)))  # C_true C_ins^T = exp([phi x])
+    return jnp.concatenate([dr, vh - v, phi])
+
+
+def _numeric_F(lla, v, q, f_b, w_b):
+    """d(error)/dt linearized in the error state, by jacfwd of the nonlinear dynamics."""
+
+    def err_rate(dx):
+        dr, dv, phi, dba, dbg = dx[0:3], dx[3:6], dx[6:9], dx[9:12], dx[12:15]
+        lla_t = lla - earth.ned_to_dlla(dr, lla)
+        v_t = v - dv
+        q_t = quat_mul(quat_from_rotvec(phi), q)
+        xh, x = (lla, v, q), (lla_t, v_t, q_t)
+        xh_dot = _ins_rates(lla, v, q, f_b, w_b)
+        # the INS sees f_true + remaining bias, so the truth is driven by f_b - b_a
+        x_dot = _ins_rates(lla_t, v_t, q_t, f_b - dba, w_b - dbg)
+        _, e_dot = jax.jvp(_error, (xh, x), (xh_dot, x_dot))
+        return e_dot
+
+    return jax.jacfwd(err_rate)(jnp.zeros(15))
+
+
+@pytest.mark.parametrize(
+    "lat_deg,vel,rpy_deg",
+    [
+        (36.6, [8.0, -5.0, 0.3], [2.0, -4.0, 140.0]),
+        (-62.0, [-14.0, 3.0, -1.0], [-5.0, 8.0, -60.0]),
+        (10.0, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
+    ],
+)
+def test_F_matches_jacfwd_of_nonlinear_error_dynamics(lat_deg, vel, rpy_deg):
+    lla = jnp.array([np.deg2rad(lat_deg), 0.4, 350.0])
+    v = jnp.array(vel)
+    q = quat_from_euler(jnp.deg2rad(jnp.array(rpy_deg)))
+    f_b = jnp.array([0.7, -1.2, -9.7])
+    w_b = jnp.array([0.02, -0.01, 0.3])
+    C = dcm_from_quat(q)
+    lin = error_model.Linearization(lla, v, C, C @ f_b)
+    F = error_model.system_matrix(lin)
+    Fn = _numeric_F(lla, v, q, f_b, w_b)
+    # every entry of the position, velocity and attitude rows (9 x 15)
+    np.testing.assert_allclose(F[:9, :15], Fn, rtol=1e-6, atol=1e-12)
+    # biases, odometer and barometer states are random walks / random constants
+    assert float(jnp.max(jnp.abs(F[9:, :]))) == 0.0
+    assert float(jnp.max(jnp.abs(F[:, 15:]))) == 0.0
+
+
+def test_F_check_can_fail():
+    """Flipping the Coriolis sign in F is caught by the same comparison."""
+    lla = jnp.array([np.deg2rad(45.0), 0.0, 0.0])
+    v = jnp.array([10.0, 5.0, 0.0])
+    q = quat_from_euler(jnp.zeros(3))
+    f_b = jnp.array([0.0, 0.0, -9.8])
+    Fn = _numeric_F(lla, v, q, f_b, jnp.zeros(3))
+    F = error_model.system_matrix(error_model.Linearization(lla, v, jnp.eye(3), f_b))
+    F_bad = F.at[S.VEL, S.VEL].multiply(-1.0)
+    assert not np.allclose(F_bad[:9, :15], Fn, rtol=1e-6, atol=1e-12)
+
+
+def test_discretization_matches_matrix_exponential_and_van_loan():
+    lla = jnp.array([np.deg2rad(36.6), 2.2, 60.0])
+    v = jnp.array([12.0, 4.0, -0.2])
+    q = quat_from_euler(jnp.deg2rad(jnp.array([1.0, 3.0, 20.0])))
+    C = dcm_from_quat(q)
+    F = error_model.system_matrix(error_model.Linearization(lla, v, C, C @ jnp.array([0.5, 0.2, -9.8])))
+    qd = error_model.noise_psd(
+        error_model.ProcessNoise(*(jnp.asarray(x) for x in (2e-3, 1e-3, 1e-5, 5e-6, 1e-4, 1e-4, 1e-4)))
+    )
+    for T in (0.02, 0.2, 1.0):
+        Phi, Qd = error_model.discretize(F, qd, T)
+        Phi_exact = jax.scipy.linalg.expm(F * T)
+        # Van Loan: expm([[-F, Q], [0, F^T]] T)
+        n = F.shape[0]
+        M = jnp.block([[-F, jnp.diag(qd)], [jnp.zeros((n, n)), F.T]]) * T
+        EM = jax.scipy.linalg.expm(M)
+        Qd_exact = EM[n:, n:].T @ EM[:n, n:]
+        assert float(jnp.max(jnp.abs(Phi - Phi_exact))) < 1e-6
+        rel = jnp.abs(Qd - Qd_exact) / (jnp.sqrt(jnp.outer(jnp.diag(Qd_exact), jnp.diag(Qd_exact))) + 1e-30)
+        assert float(jnp.max(rel)) < 1e-3
+    # the plain series over the whole second would not do (the check can fail)
+    Phi1, Qd1 = error_model.discretize(F, qd, 1.0, squarings=0)
+    rel1 = jnp.abs(Qd1 - Qd_exact) / jnp.sqrt(jnp.outer(jnp.diag(Qd_exact), jnp.diag(Qd_exact)))
+    assert float(jnp.max(rel1)) > 1e-2

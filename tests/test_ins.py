@@ -1,0 +1,136 @@
+"""Strapdown mechanization and coarse alignment acceptance tests (issue 2, items 4-5)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import navjax  # noqa: F401  (x64)
+from navjax import alignment, earth, ins
+from navjax.rotations import dcm_from_quat, euler_from_quat, quat_from_euler, quat_from_rotvec, quat_mul, rotvec_from_quat
+
+
+def _static_increments(lla, q_nb, dt, n):
+    """Ideal increments of a vehicle at rest: Earth rate and the reaction to gravity, in body axes."""
+    C_bn = dcm_from_quat(q_nb).T
+    dtheta = C_bn @ earth.omega_ie_n(lla[0]) * dt
+    dvel = -C_bn @ earth.gravity_n(lla) * dt
+    return jnp.tile(dtheta, (n, 1)), jnp.tile(dvel, (n, 1))
+
+
+@pytest.fixture(scope="module")
+def static_hour():
+    lla0 = jnp.array([np.deg2rad(45.0), np.deg2rad(7.0), 250.0])
+    q0 = quat_from_euler(jnp.deg2rad(jnp.array([1.5, -2.0, 123.0])))
+    dt = 0.02
+    n = int(3600 / dt)
+    dth, dv = _static_increments(lla0, q0, dt, n)
+    navs = jax.jit(ins.mechanize, static_argnums=())(ins.NavState(lla0, jnp.zeros(3), q0), dth, dv, dt)
+    return lla0, q0, dt, navs
+
+
+def test_static_45N_position_within_1cm_after_10_min(static_hour):
+    lla0, _, dt, navs = static_hour
+    k = int(600 / dt) - 1
+    err = earth.lla_to_ned(navs.lla[k], lla0)
+    assert float(jnp.linalg.norm(err)) < 0.01
+    assert float(jnp.linalg.norm(navs.v_n[k])) < 1e-4
+
+
+def test_static_quaternion_norm_over_one_hour(static_hour):
+    _, q0, _, navs = static_hour
+    assert float(jnp.max(jnp.abs(jnp.linalg.norm(navs.q_nb, axis=1) - 1.0))) < 1e-12
+    # at rest the attitude must not drift either (Earth rate is cancelled by the frame rotation)
+    dq = quat_mul(jnp.array([q0[0], -q0[1], -q0[2], -q0[3]]), navs.q_nb[-1])
+    assert float(jnp.linalg.norm(rotvec_from_quat(dq))) < 1e-8
+
+
+def test_static_without_earth_rate_is_detected():
+    """Dropping the Earth rate from the gyro increments must show up as drift: the test can fail."""
+    lla0 = jnp.array([np.deg2rad(45.0), 0.0, 0.0])
+    q0 = quat_from_euler(jnp.zeros(3))
+    dt, n = 0.02, int(600 / 0.02)
+    _, dv = _static_increments(lla0, q0, dt, n)
+    navs = ins.mechanize(ins.NavState(lla0, jnp.zeros(3), q0), jnp.zeros((n, 3)), dv, dt)
+    assert float(jnp.linalg.norm(earth.lla_to_ned(navs.lla[-1], lla0))) > 1.0
+
+
+def test_constant_rotation_matches_closed_form():
+    """A body spinning at a constant rate (coning-free): attitude equals the analytic rotation."""
+    lla0 = jnp.array([0.0, 0.0, 0.0])
+    dt, n = 0.01, 1000
+    w_b = jnp.array([0.3, -0.2, 0.5])  # rad/s, far above the Earth rate
+    # increments: body rate plus the Earth rate seen in body axes (changes as the body turns)
+    q0 = quat_from_euler(jnp.zeros(3))
+    t = (jnp.arange(n) + 0.5) * dt
+    # with the vehicle at the equator at rest, the n frame rotates only with omega_ie; in the body
+    # frame that contributes C_bn(t) omega_ie dt, which we compute from the closed-form attitude.
+    def q_at(tt):
+        return quat_mul(q0, quat_from_rotvec(w_b * tt))
+    w_ie = earth.omega_ie_n(0.0)
+    dth = jax.vmap(lambda tt: w_b * dt + dcm_from_quat(q_at(tt)).T @ w_ie * dt)(t)
+    dv = jax.vmap(lambda tt: -dcm_from_quat(q_at(tt)).T @ earth.gravity_n(lla0) * dt)(t)
+    navs = ins.mechanize(ins.NavState(lla0, jnp.zeros(3), q0), dth, dv, dt)
+    q_true = q_at(n * dt)
+    dq = quat_mul(jnp.array([q_true[0], -q_true[1], -q_true[2], -q_true[3]]), navs.q_nb[-1])
+    assert float(jnp.linalg.norm(rotvec_from_quat(dq))) < 1e-6
+
+
+def test_mechanize_accepts_per_sample_dt():
+    lla0 = jnp.array([np.deg2rad(30.0), 0.0, 10.0])
+    q0 = quat_from_euler(jnp.zeros(3))
+    dt = jnp.full(500, 0.02)
+    dth, dv = _static_increments(lla0, q0, 0.02, 500)
+    a = ins.mechanize(ins.NavState(lla0, jnp.zeros(3), q0), dth, dv, dt)
+    b = ins.mechanize(ins.NavState(lla0, jnp.zeros(3), q0), dth, dv, 0.02)
+    np.testing.assert_allclose(a.lla, b.lla, rtol=0, atol=1e-15)
+
+
+# --- coarse alignment -----------------------------------------------------------------------------
+
+
+def test_level_roll_pitch_within_0p05deg_after_60s_with_paper_noise():
+    """60 s at rest with the worst accelerometer noise of the paper (600 ug/sqrt(Hz))."""
+    lla = jnp.array([np.deg2rad(36.6), 0.0, 60.0])
+    rpy = jnp.deg2rad(jnp.array([2.0, -3.0, 40.0]))
+    q = quat_from_euler(rpy)
+    dt, n = 0.02, 3000
+    dth, dv = _static_increments(lla, q, dt, n)
+    n_a = 600e-6 * earth.G0  # m/s^2/sqrt(Hz)
+    errs = []
+    for seed in range(20):
+        noise = jax.random.normal(jax.random.PRNGKey(seed), dv.shape) * n_a * np.sqrt(dt)
+        _, f_mean = alignment.static_mean(dth, dv + noise, n * dt)
+        roll, pitch = alignment.level(f_mean)
+        errs.append([roll - rpy[0], pitch - rpy[1]])
+    assert np.max(np.abs(np.rad2deg(np.array(errs)))) < 0.05
+
+
+def test_gyrocompass_with_ideal_gyros():
+    lla = jnp.array([np.deg2rad(45.0), 0.0, 0.0])
+    for yaw_deg in (-170.0, -45.0, 0.0, 30.0, 135.0):
+        rpy = jnp.deg2rad(jnp.array([1.0, 2.0, yaw_deg]))
+        q = quat_from_euler(rpy)
+        dth, dv = _static_increments(lla, q, 0.02, 10)
+        w_mean, f_mean = alignment.static_mean(dth, dv, 0.2)
+        roll, pitch = alignment.level(f_mean)
+        yaw = alignment.gyrocompass(w_mean, roll, pitch)
+        assert abs(np.rad2deg(float(jnp.angle(jnp.exp(1j * (yaw - rpy[2])))))) < 1e-6
+
+
+def test_heading_from_gnss_velocity_within_1deg_at_5mps():
+    """Paper GNSS velocity noise (0.1 m/s per axis) at 5 m/s, course of the mean of 10 epochs.
+
+    The heading error is then N(0, 0.36 deg): >= 99 % of 2000 draws must be within 1 deg.
+    """
+    key = jax.random.PRNGKey(7)
+    yaws = jax.random.uniform(key, (2000,), minval=-np.pi, maxval=np.pi)
+    v = 5.0 * jnp.stack([jnp.cos(yaws), jnp.sin(yaws), jnp.zeros_like(yaws)], axis=1)
+    noise = 0.1 * jax.random.normal(jax.random.PRNGKey(8), (2000, 10, 3))
+    est = jax.vmap(alignment.heading_from_velocity)(v[:, None, :] + noise)
+    err = np.rad2deg(np.angle(np.exp(1j * (np.asarray(est) - np.asarray(yaws)))))
+    assert np.mean(np.abs(err) < 1.0) >= 0.99
+    # a single epoch is not enough: the same check fails for it (the test can fail)
+    est1 = jax.vmap(alignment.heading_from_velocity)(v + noise[:, 0])
+    err1 = np.rad2deg(np.angle(np.exp(1j * (np.asarray(est1) - np.asarray(yaws)))))
+    assert np.mean(np.abs(err1) < 1.0) < 0.99

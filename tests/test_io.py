@@ -1,0 +1,415 @@
+"""Drive folder reader/writer: round trip, alignment, counts, validation messages, atomic writes."""
+
+import navjax  # noqa: F401  (x64)
+
+import math
+
+import numpy as np
+import pytest
+
+import navjax.io.drive as drive_module
+from navjax.errors import NavjaxError
+from navjax.io import read_drive, read_table, write_drive
+
+DT = 0.01
+T0 = 1000.0
+N = 201
+
+
+def _imu(n=N):
+    """A level, slowly turning vehicle at 100 Hz: small rates and gravity on the z axis (FRD)."""
+    rng = np.random.default_rng(1)
+    t = T0 + DT * np.arange(n)
+    dtheta = rng.normal(0.0, 1e-4, (n, 3))
+    dvel = rng.normal(0.0, 1e-3, (n, 3)) + np.array([0.0, 0.0, -9.81 * DT])
+    return np.column_stack([t, dtheta, dvel])
+
+
+def _gnss():
+    """13-column fixes: one exactly on t[10], one between t[20] and t[21], then every 0.5 s + 3 ms."""
+    t = np.concatenate([[T0 + 10 * DT, T0 + 20 * DT + 0.004], T0 + 0.303 + 0.5 * np.arange(3)])
+    m = len(t)
+    lat, lon = 30.123456789012 + 1e-6 * np.arange(m), 114.987654321098 + 1e-6 * np.arange(m)
+    pos = np.column_stack([lat, lon, 25.0 + np.arange(m), np.full((m, 3), [1.5, 1.6, 3.0])])
+    vel = np.column_stack([np.full((m, 3), [10.0, 1.0, -0.1]), np.full((m, 3), 0.1)])
+    return np.column_stack([t, pos, vel])
+
+
+def _odo():
+    t = T0 + 0.055 + 0.1 * np.arange(19)
+    return np.column_stack([t, 10.0 + 0.01 * np.arange(19)])
+
+
+def _baro():
+    t = T0 + 0.0 + 0.25 * np.arange(8)
+    return np.column_stack([t, 101325.0 - np.arange(8), np.full(8, 288.15)])
+
+
+def _truth():
+    sow = T0 + 0.1 * np.arange(21)
+    m = len(sow)
+    return np.column_stack([np.full(m, 2100.0), sow, np.full(m, 30.1), np.full(m, 114.9), np.full(m, 20.0),
+                            np.full((m, 3), [10.0, 1.0, 0.0]), np.full((m, 3), [1.0, -2.0, 95.0])])
+
+
+CONFIG = {
+    "imu": {"rate_hz": 100.0},
+    "gnss": {"lever_arm_m": [0.5, -0.2, -1.1]},
+    "odometer": {"kind": "speed"},
+    "alignment": {"static_s": 0.5},
+    "drive": {"sensors": "paper"},
+    "source": {"adapter": "test", "dropped": 0},
+    "mounting": {"rpy_deg": [0.0, 1.0, 2.0]},
+}
+
+
+def _write(path, **changes):
+    """A valid folder with all five files and drive.toml; keyword arguments replace tables."""
+    tables = {"imu": _imu(), "gnss": _gnss(), "odo": _odo(), "baro": _baro(), "truth": _truth(), "config": CONFIG}
+    tables.update(changes)
+    write_drive(path, **tables)
+    return path
+
+
+def _edit_line(path, line, text):
+    """Replace 1-based line ``line`` of a text file."""
+    lines = path.read_text().split("\n")
+    lines[line - 1] = text
+    path.write_text("\n".join(lines))
+
+
+# --------------------------------------------------------------------------------------- round trip
+
+
+def test_round_trip_is_lossless(tmp_path):
+    folder = _write(tmp_path / "drive")
+    for name, table, ncols in [("imu.txt", _imu(), 7), ("gnss.txt", _gnss(), (7, 13)), ("odo.txt", _odo(), 2),
+                               ("baro.txt", _baro(), 3), ("truth.nav", _truth(), 11)]:
+        np.testing.assert_array_equal(read_table(folder / name, ncols, name=name), table)
+    got = read_drive(folder)
+    imu = _imu()
+    np.testing.assert_array_equal(got.drive.t, imu[:, 0])
+    np.testing.assert_array_equal(got.drive.dtheta, imu[:, 1:4])
+    np.testing.assert_array_equal(got.drive.dvel, imu[:, 4:7])
+    fixes = got.drive.gnss_lla[got.drive.gnss_mask]
+    np.testing.assert_allclose(np.degrees(fixes[:, :2]), _gnss()[:, 1:3], rtol=1e-14)
+    np.testing.assert_array_equal(fixes[:, 2], _gnss()[:, 3])
+    np.testing.assert_array_equal(got.drive.gnss_vel[got.drive.gnss_vel_mask], _gnss()[:, 7:10])
+    np.testing.assert_array_equal(got.drive.gnss_vel_sigma[got.drive.gnss_mask], _gnss()[:, 10:13])
+    np.testing.assert_array_equal(got.drive.gnss_pos_sigma[got.drive.gnss_mask], _gnss()[:, 4:7])
+    assert got.truth.t.shape == (21,)
+    np.testing.assert_allclose(got.truth.rpy[0], np.radians([1.0, -2.0, 95.0]), rtol=1e-15)
+    np.testing.assert_array_equal(got.truth.week, 2100.0)
+    assert got.config["gnss"]["lever_arm_m"] == [0.5, -0.2, -1.1]
+    assert got.config["alignment"]["static_s"] == 0.5
+    assert got.config["drive"]["sensors"] == "paper"
+    assert got.config["source"] == {"adapter": "test", "dropped": 0}
+    assert got.config["meta"] == {"mounting": {"rpy_deg": [0.0, 1.0, 2.0]}}
+
+
+def test_dtypes_and_no_nan(tmp_path):
+    got = read_drive(_write(tmp_path / "drive")).drive
+    for name, value in got._asdict().items():
+        assert value.shape[0] == N, name
+        assert value.dtype == (bool if name.endswith("_mask") else np.float64), name
+        assert np.isfinite(value).all(), name
+
+
+def test_config_written_back_round_trips(tmp_path):
+    first = read_drive(_write(tmp_path / "a"))
+    second = read_drive(_write(tmp_path / "b", config=first.config))
+    assert second.config == first.config
+
+
+def test_minimal_folder_defaults(tmp_path):
+    folder = tmp_path / "drive"
+    write_drive(folder, imu=_imu(), gnss=_gnss()[:, :7])
+    got = read_drive(folder)
+    assert got.truth is None
+    assert got.config["imu"]["rate_hz"] == pytest.approx(100.0)
+    assert got.config["gnss"]["lever_arm_m"] == [0.0, 0.0, 0.0]
+    assert got.config["odometer"] == {"kind": "speed", "pulse_factor": None}
+    assert got.config["alignment"]["static_s"] is None
+    assert not got.drive.gnss_vel_mask.any() and not got.drive.odo_mask.any() and not got.drive.baro_mask.any()
+    assert got.counts["odo"] == 0 and got.counts["baro"] == 0 and got.counts["gnss_vel"] == 0
+
+
+def test_comma_separated_crlf_and_comments(tmp_path):
+    path = tmp_path / "odo.txt"
+    path.write_bytes(b"\xef\xbb\xbf# t, v\r\n1.0, 2.5\r\n\r\n  # note\r\n2.0,3.5 # trailing comment\r\n")
+    np.testing.assert_array_equal(read_table(path, 2, name="odo.txt"), [[1.0, 2.5], [2.0, 3.5]])
+
+
+# ---------------------------------------------------------------------------------------- alignment
+
+
+def test_alignment_exact_and_between(tmp_path):
+    got = read_drive(_write(tmp_path / "drive"))
+    d = got.drive
+    assert d.gnss_mask[10] and d.gnss_dt[10] == 0.0
+    assert d.gnss_mask[21] and d.gnss_dt[21] == pytest.approx(0.006, abs=1e-9)
+    expected = {10, 21, 31, 81, 131}  # T0+0.303 -> sample 31 (dt 0.007), and every 0.5 s later
+    assert set(np.flatnonzero(d.gnss_mask)) == expected
+    assert d.gnss_dt[31] == pytest.approx(0.007, abs=1e-9)
+    assert (d.gnss_dt >= 0).all() and (d.gnss_dt[~d.gnss_mask] == 0).all()
+    assert (d.gnss_lla[~d.gnss_mask] == 0).all()
+    odo_idx = np.flatnonzero(d.odo_mask)
+    np.testing.assert_array_equal(odo_idx, 6 + 10 * np.arange(19))  # T0+0.055 -> sample 6
+    np.testing.assert_allclose(d.odo_dt[odo_idx], 0.005, atol=1e-9)
+    np.testing.assert_array_equal(d.odo_speed[odo_idx], _odo()[:, 1])
+    baro_idx = np.flatnonzero(d.baro_mask)
+    np.testing.assert_array_equal(baro_idx, 25 * np.arange(8))
+    np.testing.assert_array_equal(d.baro_dt[baro_idx], 0.0)
+    assert got.counts["gnss"] == 5 and got.counts["odo"] == 19 and got.counts["baro"] == 8
+
+
+def test_first_sample_window_and_outside_dropped(tmp_path):
+    t = [T0 - 0.02, T0 - 0.005, T0 + 0.5, T0 + (N - 1) * DT, T0 + (N - 1) * DT + 0.001]
+    gnss = np.column_stack([t, np.full((5, 3), [30.0, 114.0, 10.0]), np.ones((5, 3))])
+    got = read_drive(_write(tmp_path / "drive", gnss=gnss))
+    d = got.drive
+    assert d.gnss_mask[0] and d.gnss_dt[0] == pytest.approx(0.005, abs=1e-9)
+    assert d.gnss_mask[N - 1] and d.gnss_dt[N - 1] == 0.0
+    assert got.counts["gnss"] == 3 and got.counts["gnss_dropped_outside"] == 2 and got.counts["gnss_rows"] == 5
+
+
+def test_same_sample_keeps_last_and_counts(tmp_path):
+    t = [T0 + 0.101, T0 + 0.103, T0 + 0.109, T0 + 0.2]
+    gnss = np.column_stack([t, [30.0, 30.1, 30.2, 30.3], np.full((4, 2), [114.0, 10.0]), np.ones((4, 3))])
+    got = read_drive(_write(tmp_path / "drive", gnss=gnss))
+    d = got.drive
+    assert np.flatnonzero(d.gnss_mask).tolist() == [11, 20]
+    assert np.degrees(d.gnss_lla[11, 0]) == pytest.approx(30.2)
+    assert d.gnss_dt[11] == pytest.approx(0.001, abs=1e-9)
+    assert got.counts["gnss_dropped_same_sample"] == 2 and got.counts["gnss"] == 2
+
+
+def test_odometer_pulses_become_speed(tmp_path):
+    t = T0 + 0.2 * np.arange(6)
+    odo = np.column_stack([t, [0, 100, 120, 80, 0, 50]])
+    config = {"odometer": {"kind": "pulses", "pulse_factor": 0.02}}
+    got = read_drive(_write(tmp_path / "drive", odo=odo, config=config))
+    idx = np.flatnonzero(got.drive.odo_mask)
+    np.testing.assert_array_equal(idx, 20 * np.arange(1, 6))
+    np.testing.assert_allclose(got.drive.odo_speed[idx], np.array([100, 120, 80, 0, 50]) * 0.02 / 0.2)
+    assert got.counts["odo_dropped_first_pulse"] == 1 and got.counts["odo"] == 5
+
+
+# --------------------------------------------------------------------------------------- validation
+
+
+def _expect(folder, file, line, *words):
+    """read_drive raises NavjaxError naming ``file`` and ``line`` (None: no line) and the words."""
+    with pytest.raises(NavjaxError) as info:
+        read_drive(folder)
+    message = str(info.value)
+    assert "\n" not in message
+    assert file in message, message
+    assert info.value.line == line, message
+    if line is not None:
+        assert f"{file}:{line}" in message, message
+    for word in words:
+        assert word.lower() in message.lower(), message
+    return message
+
+
+# (file, 1-based line, replacement text, words the message must contain).  Line 1 is the header,
+# data row k (0-based) is line k + 2.
+LINE_CASES = [
+    ("imu.txt", 5, "1000.03 0 0 0 0 0 abc", ["'abc'", "not a number"]),
+    ("imu.txt", 6, "1000.04 0 0 0 0 0", ["expected 7", "got 6"]),
+    ("imu.txt", 7, "1000.05 0 0 0 0 0 0 0", ["expected 7", "got 8"]),
+    ("imu.txt", 8, "1000.06 0 nan 0 0 0 0", ["non-finite"]),
+    ("imu.txt", 9, "1000.07 0 0 0 0 inf 0", ["non-finite"]),
+    ("imu.txt", 10, "1000.07 0 0 0 0 0 0", ["duplicate"]),
+    ("imu.txt", 10, "1000.05 0 0 0 0 0 0", ["backwards"]),
+    ("imu.txt", 12, "1000.10 0 0 0 0 0 10", ["100 g"]),
+    ("imu.txt", 13, "1000.11 0 0 2 0 0 0", ["10000 deg/s"]),
+    ("imu.txt", 3, "1e11 0 0 0 0 0 0", ["implausible"]),
+    ("gnss.txt", 2, "1000.1 30 114 10 1 1 1 0", ["expected 7 or 13", "got 8"]),
+    ("gnss.txt", 2, "1000.1 30 114 10 1 1 1", ["expected 7 columns (as on line 2)", "got 13"]),
+    ("gnss.txt", 3, "1000.3 91 114 10 1 1 1 0 0 0 1 1 1", ["latitude"]),
+    ("gnss.txt", 3, "1000.3 30 361 10 1 1 1 0 0 0 1 1 1", ["longitude"]),
+    ("gnss.txt", 4, "1000.4 30 114 100001 1 1 1 0 0 0 1 1 1", ["height"]),
+    ("gnss.txt", 4, "1000.4 30 114 10 1 0 1 0 0 0 1 1 1", ["sigma"]),
+    ("gnss.txt", 5, "1000.9 30 114 10 1 1 1 0 0 0 1 -1 1", ["velocity sigma"]),
+    ("odo.txt", 4, "1000.255 101", ["odometer speed"]),
+    ("baro.txt", 3, "1000.25 5000 288", ["pressure"]),
+    ("baro.txt", 4, "1000.5 100000 100", ["temperature"]),
+    ("truth.nav", 6, "2100 1000.4 30 114 20 0 0 0 181 0 0", ["roll"]),
+    ("truth.nav", 7, "2100 1000.5 30 114 20 0 0 0 0 -91 0", ["pitch"]),
+    ("truth.nav", 8, "2100 1000.5 30 114 20 0 0 0 0 0 0", ["duplicate"]),
+]
+
+
+@pytest.mark.parametrize("file,line,text,words", LINE_CASES)
+def test_bad_line_names_file_and_line(tmp_path, file, line, text, words):
+    folder = _write(tmp_path / "drive")
+    _edit_line(folder / file, line, text)
+    expected_line = 3 if "as on line 2" in words[0] else line  # the first row sets the count
+    _expect(folder, file, expected_line, *words)
+
+
+@pytest.mark.parametrize("file", ["imu.txt", "gnss.txt"])
+def test_missing_required_file(tmp_path, file):
+    folder = _write(tmp_path / "drive")
+    (folder / file).unlink()
+    _expect(folder, file, None, "missing")
+
+
+@pytest.mark.parametrize("file", ["imu.txt", "gnss.txt", "odo.txt", "baro.txt", "truth.nav"])
+def test_empty_file(tmp_path, file):
+    folder = _write(tmp_path / "drive")
+    (folder / file).write_text("# only a comment\n\n")
+    _expect(folder, file, None, "no data rows")
+
+
+def test_undecodable_bytes(tmp_path):
+    folder = _write(tmp_path / "drive")
+    raw = (folder / "gnss.txt").read_bytes().split(b"\n")
+    raw[2] = b"\xff\xfe\x80garbage"
+    (folder / "gnss.txt").write_bytes(b"\n".join(raw))
+    _expect(folder, "gnss.txt", 3, "undecodable")
+
+
+def test_binary_garbage(tmp_path):
+    folder = _write(tmp_path / "drive")
+    (folder / "imu.txt").write_bytes(b"1 2 3\n" + bytes(range(256)) * 4)
+    _expect(folder, "imu.txt", 2, "binary")
+
+
+@pytest.mark.parametrize("jump,words", [(0.05, "gap before this sample"), (-0.006, "too close")])
+def test_imu_gap_or_crowding_names_line(tmp_path, jump, words):
+    imu = _imu()
+    imu[100:, 0] += jump
+    folder = _write(tmp_path / "drive", imu=imu)
+    _expect(folder, "imu.txt", 102, words)
+
+
+def test_single_imu_sample(tmp_path):
+    folder = tmp_path / "drive"
+    write_drive(folder, imu=_imu(1), gnss=_gnss()[:1])
+    _expect(folder, "imu.txt", 2, "at least 2")
+
+
+def test_missing_folder(tmp_path):
+    with pytest.raises(NavjaxError, match="not found"):
+        read_drive(tmp_path / "nope")
+
+
+TOML_CASES = [
+    ("[imu\nrate_hz = 100\n", None, "invalid TOML"),
+    ("[imu]\nrate_hz = 'fast'\n", "imu.rate_hz", "finite number"),
+    ("[imu]\nrate_hz = -5.0\n", "imu.rate_hz", "> 0"),
+    ("[imu]\nrate_hz = 10.0\n", "imu.rate_hz", "disagrees"),
+    ("imu = 5\n", "imu", "table"),
+    ("[gnss]\nlever_arm_m = [1.0, 2.0]\n", "gnss.lever_arm_m", "3 numbers"),
+    ("[gnss]\nlever_arm_m = [1.0, 'a', 2.0]\n", "gnss.lever_arm_m", "finite number"),
+    ("[odometer]\nkind = 'wheel'\n", "odometer.kind", "one of"),
+    ("[odometer]\nkind = 'pulses'\n", "odometer.pulse_factor", "required"),
+    ("[alignment]\nstatic_s = -1\n", "alignment.static_s", ">= 0"),
+    ("[drive]\nsensors = 3\n", "drive.sensors", "string"),
+]
+
+
+@pytest.mark.parametrize("text,field,words", TOML_CASES)
+def test_bad_drive_toml_names_field(tmp_path, text, field, words):
+    folder = _write(tmp_path / "drive")
+    (folder / "drive.toml").write_text(text)
+    with pytest.raises(NavjaxError) as info:
+        read_drive(folder)
+    message = str(info.value)
+    assert "drive.toml" in message and words.lower() in message.lower(), message
+    assert info.value.field == field
+    if field is not None:
+        assert field in message
+
+
+def test_toml_syntax_error_has_line(tmp_path):
+    folder = _write(tmp_path / "drive")
+    (folder / "drive.toml").write_text("[imu]\nrate_hz = 100\n[gnss\n")
+    with pytest.raises(NavjaxError) as info:
+        read_drive(folder)
+    assert info.value.line == 3
+
+
+def test_undecodable_drive_toml(tmp_path):
+    folder = _write(tmp_path / "drive")
+    (folder / "drive.toml").write_bytes(b"[imu]\nrate_hz = \xff\n")
+    with pytest.raises(NavjaxError, match="drive.toml"):
+        read_drive(folder)
+
+
+@pytest.mark.parametrize("kwargs,words", [
+    ({"imu": np.zeros((3, 6))}, "imu.txt table must be"),
+    ({"gnss": np.zeros((3, 8))}, "gnss.txt table must be"),
+    ({"imu": [[1, 2, "x", 4, 5, 6, 7]]}, "cannot convert"),
+    ({"odo": np.array([[1.0, np.nan]])}, "NaN"),
+    ({"imu": np.zeros((0, 7))}, "no rows"),
+    ({"config": {"imu": {"rate_hz": object()}}}, "TOML"),
+])
+def test_write_rejects_bad_tables(tmp_path, kwargs, words):
+    with pytest.raises(NavjaxError, match=words):
+        _write(tmp_path / "drive", **kwargs)
+    assert not (tmp_path / "drive").exists()
+
+
+# ------------------------------------------------------------------------------------------ atomic
+
+
+def _interrupt_after(monkeypatch, calls_before_failure):
+    real = drive_module._write_file
+    calls = []
+
+    def flaky(path, text):
+        if len(calls) == calls_before_failure:
+            raise KeyboardInterrupt("simulated interruption")
+        calls.append(path)
+        real(path, text)
+
+    monkeypatch.setattr(drive_module, "_write_file", flaky)
+
+
+def test_interrupted_write_leaves_no_folder(tmp_path, monkeypatch):
+    _interrupt_after(monkeypatch, 2)
+    with pytest.raises(KeyboardInterrupt):
+        _write(tmp_path / "drive")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_interrupted_overwrite_keeps_old_folder(tmp_path, monkeypatch):
+    folder = _write(tmp_path / "drive")
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    _interrupt_after(monkeypatch, 3)
+    with pytest.raises(KeyboardInterrupt):
+        _write(folder, imu=_imu(50))
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == before
+    assert [p.name for p in tmp_path.iterdir()] == ["drive"]
+
+
+def test_overwrite_replaces_whole_folder(tmp_path):
+    folder = _write(tmp_path / "drive")
+    write_drive(folder, imu=_imu(), gnss=_gnss())
+    assert sorted(p.name for p in folder.iterdir()) == ["gnss.txt", "imu.txt"]
+
+
+# ------------------------------------------------------------------------------------------- speed
+
+
+def test_hour_of_50hz_imu_reads_and_writes_fast(tmp_path):
+    import time
+
+    n = 180_000
+    rng = np.random.default_rng(0)
+    t = 4e5 + 0.02 * np.arange(n)
+    imu = np.column_stack([t, rng.normal(0, 1e-4, (n, 3)), rng.normal(0, 1e-3, (n, 3))])
+    gnss = np.column_stack([t[::50], np.full((n // 50, 3), [30.0, 114.0, 10.0]), np.ones((n // 50, 3))])
+    start = time.perf_counter()
+    write_drive(tmp_path / "drive", imu=imu, gnss=gnss)
+    written = time.perf_counter() - start
+    start = time.perf_counter()
+    got = read_table(tmp_path / "drive" / "imu.txt", 7, name="imu.txt")
+    read = time.perf_counter() - start
+    np.testing.assert_array_equal(got, imu)
+    assert written < 5.0 and read < 2.0, (written, read)
+    assert math.isclose(read_drive(tmp_path / "drive").config["imu"]["rate_hz"], 50.0)
