@@ -203,7 +203,7 @@ def _expect(folder, file, line, *words):
     with pytest.raises(NavjaxError) as info:
         read_drive(folder)
     message = str(info.value)
-    assert "\n" not in message
+    assert "\n" not in message and "np." not in message, message
     assert file in message, message
     assert info.value.line == line, message
     if line is not None:

@@ -138,7 +138,8 @@ def _check_finite(data: np.ndarray, lines, path) -> None:
     if bad.size:
         k = int(bad[0])
         col = int(np.flatnonzero(~finite[k])[0])
-        raise NavjaxError(f"non-finite value {data[k, col]!r} in column {col + 1}", path=path, line=lines[k])
+        value = float(data[k, col])
+        raise NavjaxError(f"non-finite value {value!r} in column {col + 1}", path=path, line=lines[k])
 
 
 def format_table(data: np.ndarray, header: str) -> str:

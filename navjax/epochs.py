@@ -1,0 +1,118 @@
+"""From a drive on the IMU grid to filter epochs: blocks of K IMU samples (NumPy, before jit).
+
+The epoch length K is chosen so that every aiding sensor has at most one measurement per epoch
+(default: the GNSS interval, 1 s), and the first epoch starts right after a GNSS fix so that the
+following fixes fall on epoch ends.  The last epoch is padded with zero-length samples (dt = 0),
+which the mechanization skips.  The GNSS sigma of each fix enters as a DOP factor, the reported
+sigma over its median, which scales the fitted sigma of the parameters (the seed's DOP-scaled
+measurement noise).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from navjax.filter import Epochs
+from navjax.sim.barometer import relative_height
+
+
+def sample_dt(t) -> np.ndarray:
+    """Length of each IMU increment [s]; the first sample is taken as long as the second."""
+    return np.diff(t, prepend=t[0] - (t[1] - t[0]))
+
+
+def default_epoch_length(drive, start_index: int = 0) -> int:
+    """Samples per epoch: the median interval of the most frequent aiding sensor, in IMU samples."""
+    dt_imu = float(np.median(np.diff(drive.t)))
+    intervals = []
+    for mask in (drive.gnss_mask, drive.odo_mask, drive.baro_mask):
+        idx = np.flatnonzero(mask[start_index:])
+        if idx.size > 2:
+            intervals.append(np.median(np.diff(idx)))
+    if not intervals:
+        return max(1, int(round(1.0 / dt_imu)))
+    return max(1, int(min(intervals)))
+
+
+def _first_sample(mask, lo):
+    idx = np.flatnonzero(mask[lo:])
+    return lo + int(idx[0]) if idx.size else lo
+
+
+def aligned_start(drive, start_index: int, K: int) -> int:
+    """The first sample after a GNSS fix at or after ``start_index`` (so fixes end epochs)."""
+    i = _first_sample(drive.gnss_mask, start_index)
+    return min(i + 1, len(drive.t) - 1) if drive.gnss_mask[i] else start_index
+
+
+def _per_epoch(mask, nb, K, i0, n):
+    """Index within its epoch of the last measurement of each epoch (-1 none), and its sample."""
+    idx = np.full(nb, -1, dtype=np.int32)
+    sample = np.zeros(nb, dtype=np.int64)
+    hits = np.flatnonzero(mask[i0:n]) + i0
+    b = (hits - i0) // K
+    idx[b] = (hits - i0) % K  # a later hit in the same epoch overwrites: the last one is kept
+    sample[b] = hits
+    return idx, sample
+
+
+def make_epochs(drive, start_index: int, K: int, baro_ref=None) -> Epochs:
+    """Cut the drive from ``start_index`` into epochs of K samples (the filter's input).
+
+    Args:
+      drive: navjax.io.Drive (NumPy arrays on the IMU grid).
+      start_index: first IMU sample the filter integrates (the sample after the start state).
+      K: samples per epoch.
+      baro_ref: (P0 [Pa], T0 [K]) of seed eq. 8, from the start-up; None if no barometer.
+    """
+    n = len(drive.t)
+    i0 = start_index
+    nb = max(1, int(np.ceil((n - i0) / K)))
+    pad = nb * K - (n - i0)
+    dt = sample_dt(drive.t)
+
+    def blocks(a, fill=0.0):
+        a = a[i0:n]
+        a = np.concatenate([a, np.full((pad,) + a.shape[1:], fill, dtype=a.dtype)])
+        return a.reshape((nb, K) + a.shape[1:])
+
+    t_pad = np.concatenate([drive.t[i0:n], np.full(pad, drive.t[-1])])
+    gi, gs = _per_epoch(drive.gnss_mask, nb, K, i0, n)
+    oi, os_ = _per_epoch(drive.odo_mask, nb, K, i0, n)
+    bi, bs = _per_epoch(drive.baro_mask, nb, K, i0, n)
+    has_g = gi >= 0
+
+    sig = drive.gnss_pos_sigma[drive.gnss_mask]
+    med = np.median(sig, axis=0) if sig.size else np.ones(3)
+    vsig = drive.gnss_vel_sigma[drive.gnss_mask & drive.gnss_vel_mask]
+    vmed = np.median(vsig, axis=0) if vsig.size else np.ones(3)
+    gnss_scale = np.where(has_g[:, None], drive.gnss_pos_sigma[gs] / med, 1.0)
+    vel_ok = has_g & drive.gnss_vel_mask[gs]
+    gnss_vel_scale = np.where(vel_ok[:, None], drive.gnss_vel_sigma[gs] / vmed, 1.0)
+
+    if baro_ref is not None and drive.baro_mask.any():
+        P0, T0 = baro_ref
+        dh = np.asarray(relative_height(drive.baro_pressure[bs], P0, T0))
+        baro_dh = np.where(bi >= 0, dh, 0.0)
+    else:
+        bi = np.full(nb, -1, dtype=np.int32)
+        baro_dh = np.zeros(nb)
+
+    return Epochs(
+        dtheta=blocks(drive.dtheta),
+        dvel=blocks(drive.dvel),
+        dt=blocks(dt),
+        t_end=t_pad.reshape(nb, K)[:, -1],
+        gnss_idx=gi,
+        gnss_t=np.where(has_g, drive.t[gs] - drive.gnss_dt[gs], np.inf),
+        gnss_age=np.where(has_g, drive.gnss_dt[gs], 0.0),
+        gnss_lla=np.where(has_g[:, None], drive.gnss_lla[gs], 0.0),
+        gnss_scale=gnss_scale,
+        gnss_vel_ok=vel_ok,
+        gnss_vel=np.where(vel_ok[:, None], drive.gnss_vel[gs], 0.0),
+        gnss_vel_scale=gnss_vel_scale,
+        odo_idx=oi,
+        odo_speed=np.where(oi >= 0, drive.odo_speed[os_], 0.0),
+        baro_idx=bi,
+        baro_dh=baro_dh,
+    )

@@ -1,0 +1,75 @@
+"""The generic Kalman update: one Cholesky of S gives the gain, the whitened innovation and the
+log-likelihood together.
+
+    S = H P H^T + R = L L^T
+    K = P H^T S^-1                       (two triangular solves with L)
+    dx = K z
+    P+ = (I - K H) P (I - K H)^T + K R K^T            (Joseph form)
+    log p(z) = -1/2 (w^T w + 2 sum log diag L + m log 2 pi),   w = L^-1 z
+
+Rows of a stacked measurement may be switched off with a mask: an inactive row gets H = 0,
+z = 0 and R = 1, so it decouples exactly (S block = 1, zero gain, zero residual) and is not
+counted in m.  A factor that is not positive definite or not finite is reported as a fault and
+the update is skipped (the prior is kept), never a crash.
+"""
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+from jax.scipy.linalg import solve_triangular
+
+LOG_2PI = 1.8378770664093453
+
+
+class Update(NamedTuple):
+    dx: jnp.ndarray  # (n,) state correction
+    P: jnp.ndarray  # (n, n) posterior covariance
+    loglik: jnp.ndarray  # () log-likelihood of z
+    fault: jnp.ndarray  # () bool: S not positive definite or non-finite
+
+
+def mask_rows(z, H, R, active):
+    """Switch rows off (module docstring): returns z, H, R with inactive rows decoupled."""
+    a = active.astype(z.dtype)
+    z = z * a
+    H = H * a[:, None]
+    R = R * jnp.outer(a, a) + jnp.diag(1.0 - a)
+    return z, H, R
+
+
+def update(P, z, H, R, active=None):
+    """Kalman update of the error state (prior mean zero) with the masked rows of (z, H, R)."""
+    if active is None:
+        active = jnp.ones(z.shape[0], dtype=bool)
+    z, H, R = mask_rows(z, H, R, active)
+    PHt = P @ H.T
+    S = H @ PHt + R
+    S = 0.5 * (S + S.T)
+    L = jnp.linalg.cholesky(S)
+    fault = ~jnp.all(jnp.isfinite(L)) | ~jnp.all(jnp.isfinite(z))
+    L = jnp.where(fault, jnp.eye(S.shape[0]), L)
+    z = jnp.where(fault, 0.0, z)
+    w = solve_triangular(L, z, lower=True)
+    # K^T = S^-1 H P  (S symmetric): two triangular solves
+    K = solve_triangular(L.T, solve_triangular(L, PHt.T, lower=True), lower=False).T
+    dx = K @ z
+    I_KH = jnp.eye(P.shape[0]) - K @ H
+    P_new = I_KH @ P @ I_KH.T + K @ R @ K.T
+    P_new = 0.5 * (P_new + P_new.T)
+    m = jnp.sum(active)
+    loglik = -0.5 * (w @ w + 2.0 * jnp.sum(jnp.log(jnp.diagonal(L))) + m * LOG_2PI)
+    ok = ~fault
+    return Update(
+        dx=jnp.where(ok, dx, 0.0),
+        P=jnp.where(ok, P_new, P),
+        loglik=jnp.where(ok, loglik, 0.0),
+        fault=fault,
+    )
+
+
+def nis(P, z, H, R):
+    """Normalized innovation squared z^T S^-1 z of one (unmasked) measurement block."""
+    S = H @ P @ H.T + R
+    L = jnp.linalg.cholesky(0.5 * (S + S.T))
+    w = solve_triangular(L, z, lower=True)
+    return w @ w

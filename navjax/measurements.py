@@ -1,0 +1,79 @@
+"""Aiding measurements as ``(z, H, R)`` with ``z = h(x_ins) - y ~ H dx + v``, ``v ~ N(0, R)``.
+
+Error-state conventions are those of :mod:`navjax.states`: navigation errors are INS minus truth
+(``dr``, ``dv``, ``phi`` with ``C_nb_ins = (I - [phi x]) C_nb_true``), sensor-error states are the
+error remaining after the current estimate (truth minus estimate), fed back additively.
+
+GNSS position (antenna lever arm l_b in body axes, fix taken ``dt`` seconds before the INS sample)
+    z = D (lla_ins - lla_gnss) - v_n dt + C_nb l_b,   H_r = I,  H_phi = [(C_nb l_b) x]
+GNSS velocity (antenna velocity from the body rate)
+    z = v_n + C_nb (w_nb_b x l_b) - v_gnss,          H_v = I,  H_phi = [(C_nb (w x l)) x],
+                                                     H_bg = -C_nb [l_b x]
+Odometer with the non-holonomic constraint (seed eq. 2-7 in body axes): the odometer reads
+v_xo along its own axis, and the vehicle velocity is V = (1 + K_xo) v_xo along that axis,
+which is misaligned from the body x axis by dpsi (yaw) and dtheta (pitch) (seed eq. 5):
+    v_odo_b = (1 + K_xo) v_xo [1, dpsi, -dtheta]
+    z = C_bn v_n - v_odo_b,    H_v = C_bn,  H_phi = -C_bn [v_n x],
+                               H_(K_xo, dpsi, dtheta) = v_xo diag(1, 1, -1)
+    R = diag(sigma_speed^2, sigma_nhc^2, sigma_nhc^2)  (speed row, then the two NHC rows)
+Barometer (seed eq. 8-9): the barometric relative height dh_b (eq. 8) with the scale-factor
+error K_zb of eq. 9 gives the height h0 + (1 + K_zb) dh_b:
+    z = h_ins - h0 - (1 + K_zb) dh_b,   H_rD = -1,  H_Kzb = dh_b
+"""
+
+import jax.numpy as jnp
+
+from navjax import earth
+from navjax import states as S
+from navjax.rotations import dcm_from_quat, skew
+
+
+def gnss_position(lla, v_n, q_nb, lla_gnss, dt, lever_b, sigma_ned):
+    """GNSS antenna position in NED metres, compensated for the fix's age ``dt`` [s]."""
+    C_nb = dcm_from_quat(q_nb)
+    lever_n = C_nb @ lever_b
+    z = earth.dlla_to_ned(lla - lla_gnss, lla) - v_n * dt + lever_n
+    H = jnp.zeros((3, S.N))
+    H = H.at[:, S.POS].set(jnp.eye(3))
+    H = H.at[:, S.ATT].set(skew(lever_n))
+    return z, H, jnp.diag(sigma_ned**2)
+
+
+def gnss_velocity(v_n, q_nb, w_nb_b, v_gnss, lever_b, sigma_ned):
+    """GNSS antenna velocity in NED [m/s]; ``w_nb_b`` is the body rate relative to n."""
+    C_nb = dcm_from_quat(q_nb)
+    v_lever_n = C_nb @ jnp.cross(w_nb_b, lever_b)
+    z = v_n + v_lever_n - v_gnss
+    H = jnp.zeros((3, S.N))
+    H = H.at[:, S.VEL].set(jnp.eye(3))
+    H = H.at[:, S.ATT].set(skew(v_lever_n))
+    H = H.at[:, S.BG].set(-C_nb @ skew(lever_b))
+    return z, H, jnp.diag(sigma_ned**2)
+
+
+def odometer_body_velocity(v_xo, odo_est):
+    """Vehicle velocity in body axes from the odometer reading (seed eq. 2, 5), first order."""
+    k_xo, dpsi, dtheta = odo_est[0], odo_est[1], odo_est[2]
+    return (1.0 + k_xo) * v_xo * jnp.stack([1.0 + 0.0 * dpsi, dpsi, -dtheta])
+
+
+def odometer(v_n, q_nb, v_xo, odo_est, sigma_speed, sigma_nhc):
+    """Odometer speed plus the two non-holonomic constraints, in body axes (3 rows)."""
+    C_nb = dcm_from_quat(q_nb)
+    C_bn = C_nb.T
+    z = C_bn @ v_n - odometer_body_velocity(v_xo, odo_est)
+    H = jnp.zeros((3, S.N))
+    H = H.at[:, S.VEL].set(C_bn)
+    H = H.at[:, S.ATT].set(-C_bn @ skew(v_n))
+    H = H.at[:, S.ODO].set(v_xo * jnp.diag(jnp.array([1.0, 1.0, -1.0])))
+    R = jnp.diag(jnp.stack([sigma_speed**2, sigma_nhc**2, sigma_nhc**2]))
+    return z, H, R
+
+
+def barometer(h_ins, h0, dh_baro, k_zb_est, sigma_h):
+    """Barometric height (1 row)."""
+    z = jnp.reshape(h_ins - h0 - (1.0 + k_zb_est) * dh_baro, (1,))
+    H = jnp.zeros((1, S.N))
+    H = H.at[0, S.POS.start + 2].set(-1.0)
+    H = H.at[0, S.K_ZB].set(dh_baro)
+    return z, H, jnp.reshape(sigma_h**2, (1, 1))

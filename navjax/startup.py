@@ -1,0 +1,138 @@
+"""Start-up: the filter initializes itself from the drive (coarse alignment of navjax.alignment).
+
+1. Standstill window at the start: ``[alignment] static_s`` of drive.toml, or detected as the
+   first stretch where the GNSS speed stays below 0.3 m/s (and the odometer reads zero).
+2. Roll and pitch by leveling on the mean specific force of the window; the height is the mean
+   GNSS height over the window (the seed's initial height), lat/lon the mean fix.
+3. Heading: from the course of the GNSS velocity once the vehicle moves (>= 5 m/s, mean of the
+   first 5 such epochs), carried back to the end of the standstill with the gyro-integrated yaw
+   change (a short free mechanization), since MEMS gyros cannot gyrocompass.  Without GNSS
+   velocity the course comes from successive GNSS positions.
+4. The barometer reference P0, T0 of seed eq. 8 are the mean pressure and temperature over the
+   window.
+A drive that starts moving has no standstill: then the filter starts at the first fix, levels on
+the first second of specific force (inaccurate under acceleration, so the prior attitude sigma
+is widened) and takes velocity and heading from GNSS.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from navjax import alignment, ins
+from navjax.epochs import sample_dt
+from navjax.errors import NavjaxError
+from navjax.filter import Start
+from navjax.rotations import euler_from_quat, quat_from_euler
+
+STATIC_SPEED = 0.3  # m/s
+HEADING_SPEED = 5.0  # m/s
+HEADING_EPOCHS = 5
+
+
+class StartInfo(NamedTuple):
+    start: Start
+    start_index: int  # first IMU sample the filter integrates
+    baro_ref: tuple | None  # (P0 [Pa], T0 [K])
+    static_s: float  # standstill used for leveling [s] (0: moving start)
+    rpy0: np.ndarray  # initial roll, pitch, yaw [rad]
+    moving_start: bool
+
+
+def _static_end(drive, config) -> int:
+    """Index of the last IMU sample of the initial standstill (-1 if the drive starts moving)."""
+    t = drive.t
+    static_s = (config.get("alignment") or {}).get("static_s")
+    if static_s is not None:
+        return int(np.searchsorted(t, t[0] + float(static_s), side="right")) - 1
+    g = np.flatnonzero(drive.gnss_mask & drive.gnss_vel_mask)
+    if g.size == 0:
+        return -1
+    speed = np.linalg.norm(drive.gnss_vel[g, :2], axis=1)
+    moving = np.flatnonzero(speed > STATIC_SPEED)
+    last_static = g[moving[0] - 1] if moving.size and moving[0] > 0 else (g[-1] if not moving.size else -1)
+    if last_static < 0 or t[last_static] - t[0] < 2.0:
+        return -1
+    return int(last_static)
+
+
+def _course(drive, i_from):
+    """Course [rad] and the sample index of the first HEADING_EPOCHS epochs at >= 5 m/s."""
+    g = np.flatnonzero(drive.gnss_mask)
+    g = g[g >= i_from]
+    if drive.gnss_vel_mask[g].all() and g.size:
+        v = drive.gnss_vel[g]
+    else:  # course from successive fixes
+        from navjax.earth import dlla_to_ned
+
+        d = np.asarray(dlla_to_ned(np.diff(drive.gnss_lla[g], axis=0), drive.gnss_lla[g[1:]]))
+        v = d / np.diff(drive.t[g] - drive.gnss_dt[g])[:, None]
+        g = g[1:]
+    fast = np.linalg.norm(v[:, :2], axis=1) >= HEADING_SPEED
+    for k in range(len(g) - HEADING_EPOCHS + 1):
+        if fast[k : k + HEADING_EPOCHS].all():
+            w = v[k : k + HEADING_EPOCHS]
+            yaws = np.arctan2(w[:, 1], w[:, 0])
+            if np.ptp(np.unwrap(yaws)) < np.deg2rad(10.0):  # a straight stretch
+                yaw = float(alignment.heading_from_velocity(jnp.asarray(w)))
+                return yaw, int(g[k + HEADING_EPOCHS // 2])
+    raise NavjaxError("no 5 GNSS epochs at >= 5 m/s on a straight stretch to take the heading from", path=None)
+
+
+def initialize(folder) -> StartInfo:
+    """Initial state, start sample and barometer reference from a navjax.io.DriveFolder."""
+    drive, config = folder.drive, folder.config
+    t = drive.t
+    dt = sample_dt(t)
+    i_end = _static_end(drive, config)
+    moving = i_end < 0
+    if moving:
+        g0 = int(np.flatnonzero(drive.gnss_mask)[0]) if drive.gnss_mask.any() else 0
+        win = slice(g0, min(len(t), g0 + max(2, int(round(1.0 / np.median(dt))))))
+        i_end = g0
+    else:
+        win = slice(0, i_end + 1)
+    w_mean, f_mean = alignment.static_mean(drive.dtheta[win], drive.dvel[win], float(np.sum(dt[win])))
+    roll, pitch = (float(a) for a in alignment.level(f_mean))
+
+    gwin = np.flatnonzero(drive.gnss_mask[: i_end + 1]) if not moving else np.array([i_end])
+    if gwin.size == 0:
+        raise NavjaxError("no GNSS fix during the standstill to take the initial position from", path=folder.path)
+    lla0 = drive.gnss_lla[gwin].mean(axis=0) if not moving else drive.gnss_lla[i_end]
+
+    yaw_gnss, i_h = _course(drive, i_end)
+    if moving:
+        yaw0 = yaw_gnss if i_h == i_end else _carry_back(drive, roll, pitch, lla0, i_end, i_h, yaw_gnss)
+        v0 = drive.gnss_vel[i_end] if drive.gnss_vel_mask[i_end] else np.zeros(3)
+    else:
+        yaw0 = _carry_back(drive, roll, pitch, lla0, i_end, i_h, yaw_gnss)
+        v0 = np.zeros(3)
+    q0 = quat_from_euler(jnp.array([roll, pitch, yaw0]))
+    nav = ins.NavState(jnp.asarray(lla0), jnp.asarray(v0), q0)
+    lever = jnp.asarray((config.get("gnss") or {}).get("lever_arm_m", [0.0, 0.0, 0.0]), dtype=jnp.float64)
+
+    baro_ref = None
+    b = np.flatnonzero(drive.baro_mask[win]) + (win.start or 0)
+    if b.size == 0:
+        b = np.flatnonzero(drive.baro_mask)[:1]
+    if b.size:
+        baro_ref = (float(drive.baro_pressure[b].mean()), float(drive.baro_temperature[b].mean()))
+    h0 = float(lla0[2])
+    start = Start(nav=nav, h0=jnp.asarray(h0), lever_b=lever)
+    static_s = 0.0 if moving else float(t[i_end] - t[0] + dt[0])
+    return StartInfo(start, i_end + 1, baro_ref, static_s, np.array([roll, pitch, yaw0]), moving)
+
+
+def _carry_back(drive, roll, pitch, lla0, i_end, i_h, yaw_gnss):
+    """Yaw at sample i_end: the GNSS course at i_h minus the gyro-integrated yaw change."""
+    if i_h <= i_end:
+        return yaw_gnss
+    sl = slice(i_end + 1, i_h + 1)
+    dt = sample_dt(drive.t)[sl]
+    nav0 = ins.NavState(jnp.asarray(lla0), jnp.zeros(3), quat_from_euler(jnp.array([roll, pitch, 0.0])))
+    navs = ins.mechanize(nav0, jnp.asarray(drive.dtheta[sl]), jnp.asarray(drive.dvel[sl]), jnp.asarray(dt))
+    dyaw = float(euler_from_quat(navs.q_nb[-1])[2])
+    return float(np.arctan2(np.sin(yaw_gnss - dyaw), np.cos(yaw_gnss - dyaw)))
