@@ -109,24 +109,26 @@ def _add_simulate(sub):
 # --- run ------------------------------------------------------------------------------------------
 
 
-def _add_run(sub):
-    from navjax.commands import run as run_cmd
-
-    run_cmd.add_parser(sub)
-
-
-def _add_demo(sub):
-    from navjax.commands import demo
-
-    demo.add_parser(sub)
+# The other subcommands live in their own modules, each with add_parser(sub).  `fit` is the
+# tuning layer's (tuning imports navjax; only this command-line shell looks the other way).
+SUBCOMMANDS = ("navjax.commands.run", "tuning.cli", "navjax.commands.montecarlo", "navjax.commands.convert",
+               "navjax.commands.bench", "navjax.commands.demo")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    import importlib
+
     parser = argparse.ArgumentParser(prog="navjax", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     _add_simulate(sub)
-    _add_run(sub)
-    _add_demo(sub)
+    for name in SUBCOMMANDS:
+        try:
+            mod = importlib.import_module(name)
+        except ModuleNotFoundError as e:
+            if e.name != name:
+                raise
+            continue  # not built yet
+        mod.add_parser(sub)
     return parser
 
 

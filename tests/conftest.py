@@ -10,3 +10,35 @@ jax.config.update("jax_numpy_dtype_promotion", "standard")
 # JIT compilation makes the first example of a test slow, so no per-example deadline.
 settings.register_profile("ci", deadline=None)
 settings.load_profile("ci")
+
+
+# --- simulated drive folders, cached per session ---------------------------------------------------
+
+import functools  # noqa: E402
+
+import pytest  # noqa: E402
+
+
+@functools.lru_cache(maxsize=None)
+def _simulated_folder(tmpdir: str, duration_s: float, seed: int, sensors: str = "paper"):
+    from pathlib import Path
+
+    from navjax import params as prm
+    from navjax import sim
+    from navjax.io import read_drive, write_drive
+
+    p = prm.load(sensors)
+    drive = sim.simulate(sim.profiles.get("campus"), p, jax.random.PRNGKey(seed), duration_s=duration_s)
+    arrays = sim.to_folder_arrays(drive)
+    config = arrays.pop("config")
+    path = Path(tmpdir) / f"campus_{duration_s:g}s_seed{seed}"
+    write_drive(path, config=config, **arrays)
+    return read_drive(path)
+
+
+@pytest.fixture(scope="session")
+def simulated_folder(tmp_path_factory):
+    """``simulated_folder(duration_s, seed)``: a campus drive with the paper sensors, read back
+    through the drive-folder reader (cached for the session)."""
+    root = str(tmp_path_factory.mktemp("drives"))
+    return lambda duration_s, seed=0: _simulated_folder(root, float(duration_s), int(seed))

@@ -96,6 +96,31 @@ def write_trajectory(out_dir: Path, out) -> None:
             np.savez_compressed(f, **out._asdict())
 
 
+def run_protocol(prep, p, args, folder, gating):
+    """The KF-GINS schedule: one filter run per shift (same compiled program), pooled metrics."""
+    from navjax import protocols, runner
+
+    start = float(prep.epochs.t_end[0])
+    schedules = protocols.kfgins(start, float(folder.drive.t[-1]), settle=args.settle)
+    rows = []
+    for shift, windows in zip((0, 60, 120), schedules):
+        res = runner.run(prep, p, args.config, windows, gating=gating)
+        rep, _ = summarize(res, prep, folder, windows)
+        for o in rep["outages"]:
+            o["shift_s"] = shift
+        rows += [o for o in rep["outages"] if o.get("valid")]
+    mh = np.array([o["max_horizontal_error_m"] for o in rows])
+    dist = np.array([o["distance_m"] for o in rows])
+    return {
+        "name": args.outage_protocol,
+        "outages": len(rows),
+        "settle_s": args.settle,
+        "rms_max_horizontal_error_m": float(np.sqrt(np.mean(mh**2))) if rows else None,
+        "mean_max_horizontal_error_percent_of_distance": float(np.mean(100 * mh / np.maximum(dist, 1e-9))) if rows else None,
+        "windows": rows,
+    }
+
+
 def cmd_run(args) -> int:
     from navjax import params as prm
     from navjax import runner
@@ -108,16 +133,15 @@ def cmd_run(args) -> int:
     folder = read_drive(args.drive)
     p = prm.load(args.params)
     windows = [parse_outage(o, float(folder.drive.t[0])) for o in (args.outage or [])]
-    if args.outage_protocol:
-        from navjax.montecarlo import protocol_windows
-
-        windows += protocol_windows(args.outage_protocol, folder.drive.t)
+    gating = None if args.no_gating else runner.GATE_PROB
     t = time.perf_counter()
     prep = runner.prepare(folder)
-    res = runner.run(prep, p, args.config, windows, gating=None if args.no_gating else runner.GATE_PROB)
+    res = runner.run(prep, p, args.config, windows, gating=gating)
     res.loglik.block_until_ready()
     wall = time.perf_counter() - t
     report, out = summarize(res, prep, folder, windows)
+    if args.outage_protocol:
+        report["protocol"] = run_protocol(prep, p, args, folder, gating)
     if not np.all(np.isfinite(out.lla)):
         raise NavjaxError("the filter diverged (non-finite state); see the fault flags in trajectory.npz", path=args.drive)
     report = {"drive": str(args.drive), "config": args.config, "gating": not args.no_gating, **report,
@@ -145,7 +169,9 @@ def add_parser(sub):
     p.add_argument("--config", default="full", help="gnss_ins, gnss_ins_odo, gnss_ins_baro or full")
     p.add_argument("--outage", action="append", metavar="START:END",
                    help="GNSS outage window, GPS seconds, or +S:E from the drive start (repeatable)")
-    p.add_argument("--outage-protocol", choices=["kfgins"], help="a standard outage schedule")
+    p.add_argument("--outage-protocol", choices=["kfgins"],
+                   help="kfgins: 60-s outages every 180 s, repeated with shifts 0, 60, 120 s (three runs)")
+    p.add_argument("--settle", type=float, default=180.0, help="seconds without outages at the start (protocol)")
     p.add_argument("--no-gating", action="store_true", help="turn the chi-square innovation gate off")
     p.add_argument("--out", type=Path, help="folder for trajectory.csv and trajectory.npz")
     p.add_argument("--report", type=Path, help="JSON report")

@@ -49,7 +49,7 @@ class Segment(NamedTuple):
     yaw_ramp_s: float = 0.0
     d_pitch: float = 0.0  # pitch change [rad]
     pitch_ramp_s: float = 0.0
-    bump: float = 0.0  # pitch doublet amplitude A [rad]: theta += A sin(2 pi u)(1 - cos(2 pi u))
+    bump: float = 0.0  # pitch doublet amplitude A [rad]: theta += A sin(2 pi u)(1 - cos(2 pi u))^2
     bank: float = 0.0  # peak roll [rad] of a turn, following the yaw-rate shape
 
 
@@ -161,12 +161,14 @@ class Route:
     def bump(self, height_m: float = 0.08, length_m: float = 3.0) -> "Route":
         """A speed bump of ``height_m`` over ``length_m`` at the current (positive) speed.
 
-        The pitch doublet ``A sin(2 pi u)(1 - cos(2 pi u))`` integrates to a height pulse
-        ``A L / pi`` (small angles), so ``A = pi height / length``; zero net height change.
+        The road profile is ``height sin(pi u)^6`` (u = 0..1 along the bump); its slope, the pitch
+        doublet ``A sin(2 pi u)(1 - cos(2 pi u))^2`` with ``A = 3 pi height / (4 length)``
+        (small angles), rises from zero as u^4, so the IMU signals stay smooth at the bump's
+        ends (RK4 stays accurate there); no net height change.
         """
         if self.speed <= 0:
             raise NavjaxError("a bump needs a positive speed")
-        return self._add(Segment("bump", length_m / self.speed, bump=math.pi * height_m / length_m))
+        return self._add(Segment("bump", length_m / self.speed, bump=0.75 * math.pi * height_m / length_m))
 
     def profile(self, name: str, *, loop_from: int = 0, **pose) -> Profile:
         """Segments before index ``loop_from`` run once; the rest is the loop."""
@@ -190,13 +192,13 @@ def _campus_half(r: Route) -> Route:
     r.accelerate(15.0).cruise(distance_m=200.0).decelerate(6.0)
     r.turn(90.0, rate_deg_s=18.0)  # a corner
     r.accelerate(10.0).grade(-6.0).cruise(distance_m=120.0).grade(0.0)
-    r.decelerate(4.0).bump(0.06, 2.5).accelerate(9.0)
+    r.decelerate(4.0).bump(0.06, 3.6).accelerate(9.0)
     r.grade(4.0).cruise(distance_m=100.0).grade(0.0).cruise(distance_m=60.0)
     r.grade(-4.0).cruise(distance_m=100.0).grade(0.0)
     r.turn(-12.0, rate_deg_s=4.0, ramp_s=2.0).cruise(distance_m=30.0).turn(12.0, rate_deg_s=4.0, ramp_s=2.0)
     r.decelerate(0.0).standstill(5.0)  # stop line
     r.accelerate(5.0).turn(90.0, rate_deg_s=15.0)  # corner out of the stop
-    r.accelerate(8.0).cruise(distance_m=80.0).decelerate(4.0).bump(0.07, 3.0)
+    r.accelerate(8.0).cruise(distance_m=80.0).decelerate(4.0).bump(0.07, 4.0)
     r.accelerate(8.0).cruise(distance_m=40.0).decelerate(0.0).standstill(3.0)
     return r
 

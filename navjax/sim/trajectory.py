@@ -118,8 +118,9 @@ def channels(prof: dict, tau, roll0: float = 0.0):
         out.append((g[ch + "0"] + g["d_" + ch] * S, g["d_" + ch] * dS, d2S))
     (s, ds, _), (psi, dpsi, d2_yaw), (th, dth, _) = out
     x = 2.0 * jnp.pi * u / T
-    th = th + g["bump"] * jnp.sin(x) * (1.0 - jnp.cos(x))
-    dth = dth + g["bump"] * (2.0 * jnp.pi / T) * (jnp.cos(x) - jnp.cos(2.0 * x))
+    cx, sx = jnp.cos(x), jnp.sin(x)
+    th = th + g["bump"] * sx * (1.0 - cx) ** 2  # speed bump (profiles.Route.bump)
+    dth = dth + g["bump"] * (2.0 * jnp.pi / T) * (1.0 - cx) * (2.0 + cx - 3.0 * cx**2)
     # roll hump: bank * (normalised yaw rate shape), peak = bank
     _, dS_y, d2S_y = step_shape(u, T, g["r_yaw"])
     scale = g["bank"] * (T - g["r_yaw"])

@@ -1,0 +1,583 @@
+"""An independent plain-NumPy, per-sample reference of the navjax closed-loop 19-state filter.
+
+This file re-implements :func:`navjax.filter.run` from the equations written in the module
+docstrings of navjax (``ins``, ``error_model``, ``measurements``, ``kalman``, ``filter``,
+``earth``), with no JAX inside: Python loops over epochs and IMU samples, NumPy for the small
+vectors and matrices, :mod:`math` for the scalars.  It is the yardstick the jit-compiled
+``lax.scan`` is checked against (``tests/test_numpy_reference.py``) and the baseline of the
+speed benchmark (:func:`time_numpy_reference`).  navjax is imported only for the WGS84
+constants and, in the timing helper, for the input preparation.
+
+Per epoch of K IMU samples:
+
+1. per sample with ``dt > 0`` (padding samples, ``dt == 0``, leave the state untouched): the
+   increments compensated by the current bias estimates ``dth_c = dth - b_g dt``,
+   ``dv_c = dv - b_a dt``, one strapdown step (predictor-corrector midpoint; sculling and coning
+   with the previous compensated increments); the epoch sums ``sum C_nb(k-1) dv_c``,
+   ``sum C_nb(k-1) dt`` and ``sum v_k dt``; the navigation state (and ``w_ib = dth_c / dt``)
+   latched at each sensor's sample;
+2. F at the epoch means (``lla`` the epoch-end position), masked to the configuration's
+   states, with the normal-gravity gradient taken analytically from the Somigliana formula;
+   ``Phi, Qd`` by the third-order series over ``T / 16`` and four doublings;
+   ``P = Phi P Phi^T + Qd``;
+3. the stacked measurement (GNSS position 3, GNSS velocity 3, odometer + NHC 3, barometer 1
+   rows), row masks (sensor present, used by the configuration, GNSS outside the outage
+   windows ``[a, b)``), the chi-square gate per sensor on the prior NIS, and one masked Joseph
+   update through a single Cholesky factor that also gives the log-likelihood;
+4. closed-loop feedback of the correction into the navigation state and the sensor estimates.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import NamedTuple
+
+import numpy as np
+
+from navjax.earth import (  # WGS84 constants only
+    A as _A,
+    E2 as _E2,
+    F as _FLAT,
+    GAMMA_E as _GAMMA_E,
+    K_SOMIGLIANA as _K_SOM,
+    M_GRAV as _M_GRAV,
+    OMEGA_IE as _OMEGA_IE,
+)
+
+LOG_2PI = math.log(2.0 * math.pi)
+N_STATES = 19
+N_ROWS = 10
+# rows of the stacked measurement, per sensor (navjax.filter.ROWS)
+SENSOR_ROWS = ((0, 3), (3, 6), (6, 9), (9, 10))  # gnss_pos, gnss_vel, odo (+NHC), baro
+I3 = np.eye(3)
+I19 = np.eye(N_STATES)
+
+
+# ------------------------------------------------------------------------------------ helpers
+
+
+def _cross(a, b):
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _skew(v):
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _dcm(q):
+    """C_nb of a scalar-first unit quaternion q_nb."""
+    w, x, y, z = q
+    return np.array(
+        [
+            [w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z],
+        ]
+    )
+
+
+def _qmul(p, q):
+    """Hamilton product p * q, scalar first."""
+    pw, px, py, pz = p
+    qw, qx, qy, qz = q
+    return np.array(
+        [
+            pw * qw - px * qx - py * qy - pz * qz,
+            pw * qx + qw * px + py * qz - pz * qy,
+            pw * qy + qw * py + pz * qx - px * qz,
+            pw * qz + qw * pz + px * qy - py * qx,
+        ]
+    )
+
+
+def _q_rotvec(phi):
+    """Quaternion of a rotation vector; the series below theta^2 = 1e-12 as in navjax.rotations."""
+    t2 = float(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
+    if t2 < 1e-12:
+        s, c = 0.5 - t2 / 48.0, 1.0 - t2 / 8.0
+    else:
+        t = math.sqrt(t2)
+        s, c = math.sin(0.5 * t) / t, math.cos(0.5 * t)
+    return np.array([c, s * phi[0], s * phi[1], s * phi[2]])
+
+
+def _radii(lat):
+    """Meridian R_M and prime-vertical R_N radii [m]."""
+    s2 = math.sin(lat) ** 2
+    w = 1.0 - _E2 * s2
+    return _A * (1.0 - _E2) / w**1.5, _A / math.sqrt(w)
+
+
+def _gamma(lat, h):
+    """Somigliana normal gravity with the height series."""
+    s2 = math.sin(lat) ** 2
+    g0 = _GAMMA_E * (1.0 + _K_SOM * s2) / math.sqrt(1.0 - _E2 * s2)
+    return g0 * (1.0 - 2.0 / _A * (1.0 + _FLAT + _M_GRAV - 2.0 * _FLAT * s2) * h + 3.0 * h * h / _A**2)
+
+
+def _gamma_gradient(lat, h):
+    """d gamma / d lat and d gamma / d h of :func:`_gamma`, analytically.
+
+    With s2 = sin^2 lat, w = 1 - e^2 s2, g0 = gamma_e (1 + k s2) / sqrt(w),
+    B = 1 - 2/a (1 + f + m - 2 f s2) h + 3 h^2 / a^2, gamma = g0 B:
+        d g0 / d s2 = gamma_e [k / sqrt(w) + (1 + k s2) e^2 / (2 w^1.5)],  d B / d s2 = 4 f h / a,
+        d gamma / d lat = sin(2 lat) (g0' B + g0 4 f h / a),
+        d gamma / d h   = g0 (-2/a (1 + f + m - 2 f s2) + 6 h / a^2).
+    """
+    s2 = math.sin(lat) ** 2
+    w = 1.0 - _E2 * s2
+    g0 = _GAMMA_E * (1.0 + _K_SOM * s2) / math.sqrt(w)
+    dg0 = _GAMMA_E * (_K_SOM / math.sqrt(w) + (1.0 + _K_SOM * s2) * 0.5 * _E2 / w**1.5)
+    c1 = 1.0 + _FLAT + _M_GRAV - 2.0 * _FLAT * s2
+    B = 1.0 - 2.0 / _A * c1 * h + 3.0 * h * h / _A**2
+    dB = 4.0 * _FLAT * h / _A
+    dlat = math.sin(2.0 * lat) * (dg0 * B + g0 * dB)
+    dh = g0 * (-2.0 / _A * c1 + 6.0 * h / _A**2)
+    return dlat, dh
+
+
+def _w_ie(lat):
+    return np.array([_OMEGA_IE * math.cos(lat), 0.0, -_OMEGA_IE * math.sin(lat)])
+
+
+def _w_en(lla, v):
+    lat, h = lla[0], lla[2]
+    R_M, R_N = _radii(lat)
+    return np.array([v[1] / (R_N + h), -v[0] / (R_M + h), -v[1] * math.tan(lat) / (R_N + h)])
+
+
+def _lla_rate(lla, v):
+    lat, h = lla[0], lla[2]
+    R_M, R_N = _radii(lat)
+    return np.array([v[0] / (R_M + h), v[1] / ((R_N + h) * math.cos(lat)), -v[2]])
+
+
+def _dlla_to_ned(dlla, lla):
+    R_M, R_N = _radii(lla[0])
+    h = lla[2]
+    return np.array([dlla[0] * (R_M + h), dlla[1] * (R_N + h) * math.cos(lla[0]), -dlla[2]])
+
+
+def _ned_to_dlla(dr, lla):
+    R_M, R_N = _radii(lla[0])
+    h = lla[2]
+    return np.array([dr[0] / (R_M + h), dr[1] / ((R_N + h) * math.cos(lla[0])), -dr[2]])
+
+
+def _euler(C):
+    """[roll, pitch, yaw] of C_nb (ZYX), the gimbal-lock-safe roll of navjax.rotations."""
+    pitch = math.atan2(-C[2, 0], math.hypot(C[2, 1], C[2, 2]))
+    yaw = math.atan2(C[1, 0], C[0, 0])
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    roll = math.atan2(sy * C[0, 2] - cy * C[1, 2], cy * C[1, 1] - sy * C[0, 1])
+    return np.array([roll, pitch, yaw])
+
+
+def _forward(L, b):
+    """Solve L x = b (L lower triangular), b a vector or a matrix of columns."""
+    x = np.array(b, dtype=np.float64, copy=True)
+    for i in range(L.shape[0]):
+        x[i] = (x[i] - L[i, :i] @ x[:i]) / L[i, i]
+    return x
+
+
+def _backward(U, b):
+    """Solve U x = b (U upper triangular)."""
+    x = np.array(b, dtype=np.float64, copy=True)
+    n = U.shape[0]
+    for i in range(n - 1, -1, -1):
+        x[i] = (x[i] - U[i, i + 1 :] @ x[i + 1 :]) / U[i, i]
+    return x
+
+
+# ---------------------------------------------------------------------------- mechanization
+
+
+def mech_step(lla, v, q, dth_prev, dv_prev, dth, dv, dt):
+    """One strapdown step t[k-1] -> t[k] (navjax.ins docstring); returns (lla, v, q)."""
+    C = _dcm(q)
+    # sculling-corrected specific-force increment in body axes, then in n at t[k-1]
+    dv_b = dv + 0.5 * _cross(dth, dv) + (_cross(dth_prev, dv) + _cross(dv_prev, dth)) / 12.0
+    Cdv = C @ dv_b
+
+    def increment(lla_mid, v_mid):
+        w_ie = _w_ie(lla_mid[0])
+        w_en = _w_en(lla_mid, v_mid)
+        zeta = (w_ie + w_en) * dt
+        dv_f = Cdv - 0.5 * _cross(zeta, Cdv)  # (I - 1/2 [zeta x]) C dv_b
+        g = np.array([0.0, 0.0, _gamma(lla_mid[0], lla_mid[2])])
+        return dv_f + (g - _cross(2.0 * w_ie + w_en, v_mid)) * dt
+
+    # predictor: midpoint from the old velocity
+    lla_half = lla + 0.5 * _lla_rate(lla, v) * dt
+    v_pred = v + increment(lla_half, v)
+    # corrector: midpoint from the predicted velocity
+    v_mid = 0.5 * (v + v_pred)
+    lla_mid = lla + 0.5 * _lla_rate(lla, v_mid) * dt
+    v_new = v + increment(lla_mid, v_mid)
+    # position with the corrected midpoint velocity
+    v_mid = 0.5 * (v + v_new)
+    lla_mid = lla + 0.5 * _lla_rate(lla, v_mid) * dt
+    lla_new = lla + _lla_rate(lla_mid, v_mid) * dt
+    # attitude: n-frame rotation at the midpoint, body rotation with coning
+    lla_mid = 0.5 * (lla + lla_new)
+    zeta = (_w_ie(lla_mid[0]) + _w_en(lla_mid, v_mid)) * dt
+    phi_b = dth + _cross(dth_prev, dth) / 12.0
+    q_new = _qmul(_qmul(_q_rotvec(-zeta), q), _q_rotvec(phi_b))
+    q_new = q_new / math.sqrt(float(q_new @ q_new))
+    return lla_new, v_new, q_new
+
+
+# ----------------------------------------------------------------------------- error model
+
+
+def system_matrix(lla, v, C_nb, f_n):
+    """Continuous-time F (19 x 19) of navjax.error_model, every block written out."""
+    lat, h = lla[0], lla[2]
+    R_M, R_N = _radii(lat)
+    rmh, rnh = R_M + h, R_N + h
+    s, c, t = math.sin(lat), math.cos(lat), math.tan(lat)
+    w = _OMEGA_IE
+    dg_dlat, dg_dh = _gamma_gradient(lat, h)
+    vN, vE, vD = v
+    F = np.zeros((N_STATES, N_STATES))
+    F[0:3, 0:3] = [
+        [-vD / rmh, 0.0, vN / rmh],
+        [vE * t / rnh, -(vD + vN * t) / rnh, vE / rnh],
+        [0.0, 0.0, 0.0],
+    ]
+    F[0:3, 3:6] = I3
+    F[3:6, 0:3] = [
+        [-2 * vE * w * c / rmh - vE**2 / (rmh * rnh * c**2), 0.0, vN * vD / rmh**2 - vE**2 * t / rnh**2],
+        [2 * w * (vN * c - vD * s) / rmh + vN * vE / (rmh * rnh * c**2), 0.0, (vE * vD + vN * vE * t) / rnh**2],
+        [2 * w * vE * s / rmh + dg_dlat / rmh, 0.0, -(vE**2) / rnh**2 - vN**2 / rmh**2 - dg_dh],
+    ]
+    F[3:6, 3:6] = [
+        [vD / rmh, -2 * (w * s + vE * t / rnh), vN / rmh],
+        [2 * w * s + vE * t / rnh, (vD + vN * t) / rnh, 2 * w * c + vE / rnh],
+        [-2 * vN / rmh, -2 * (w * c + vE / rnh), 0.0],
+    ]
+    F[3:6, 6:9] = _skew(f_n)
+    F[3:6, 9:12] = C_nb
+    F[6:9, 0:3] = [
+        [-w * s / rmh, 0.0, vE / rnh**2],
+        [0.0, 0.0, -vN / rmh**2],
+        [-w * c / rmh - vE / (rmh * rnh * c**2), 0.0, -vE * t / rnh**2],
+    ]
+    F[6:9, 3:6] = [[0.0, 1.0 / rnh, 0.0], [-1.0 / rmh, 0.0, 0.0], [0.0, -t / rnh, 0.0]]
+    w_in = _w_ie(lat) + _w_en(lla, v)
+    F[6:9, 6:9] = -_skew(w_in)
+    F[6:9, 12:15] = -C_nb
+    return F
+
+
+def noise_psd(proc):
+    """Diagonal of Q (19,): zeros for position, then vrw^2, arw^2, bias and sensor random walks."""
+    f = lambda name: float(np.asarray(getattr(proc, name)))  # noqa: E731
+    return np.array(
+        [0.0] * 3 + [f("vrw") ** 2] * 3 + [f("arw") ** 2] * 3 + [f("ba_rw") ** 2] * 3 + [f("bg_rw") ** 2] * 3
+        + [f("kxo_rw") ** 2, f("mis_rw") ** 2, f("mis_rw") ** 2, f("kzb_rw") ** 2]
+    )
+
+
+def discretize(F, q_diag, T, squarings=4):
+    """Phi, Qd: third-order series over T / 2^s, then s doublings (scaling and squaring)."""
+    t = T / 2**squarings
+    Q = np.diag(q_diag)
+    FT = F * t
+    FT2 = FT @ FT
+    Phi = I19 + FT + FT2 / 2 + FT2 @ FT / 6
+    FQ = F @ Q
+    F2Q = F @ FQ
+    Qd = Q * t + (FQ + FQ.T) * (t**2 / 2) + (F2Q + F2Q.T + 2.0 * FQ @ F.T) * (t**3 / 6)
+    for _ in range(squarings):
+        Qd = Phi @ Qd @ Phi.T + Qd
+        Phi = Phi @ Phi
+    return Phi, Qd
+
+
+# ----------------------------------------------------------------------------- measurements
+
+
+def _stack(lat_g, lat_o, lat_b, ep, k, start_h0, lever_b, odo_est, k_zb, noise):
+    """Stacked (z, H, R) of the epoch (10 rows), from the latched states."""
+    z = np.zeros(N_ROWS)
+    H = np.zeros((N_ROWS, N_STATES))
+    Rd = np.zeros(N_ROWS)
+    # GNSS position, compensated for the fix age and the lever arm
+    lla, v, q, w_ib = lat_g
+    C = _dcm(q)
+    lever_n = C @ lever_b
+    z[0:3] = _dlla_to_ned(lla - ep["gnss_lla"][k], lla) - v * ep["gnss_age"][k] + lever_n
+    H[0:3, 0:3] = I3
+    H[0:3, 6:9] = _skew(lever_n)
+    sig = np.array([noise["gnss_pos_h"], noise["gnss_pos_h"], noise["gnss_pos_v"]]) * ep["gnss_scale"][k]
+    Rd[0:3] = sig**2
+    # GNSS velocity: antenna velocity from the body rate relative to the Earth
+    w_eb = w_ib - C.T @ _w_ie(lla[0])
+    v_lever_n = C @ _cross(w_eb, lever_b)
+    z[3:6] = v + v_lever_n - ep["gnss_vel"][k]
+    H[3:6, 3:6] = I3
+    H[3:6, 6:9] = _skew(v_lever_n)
+    H[3:6, 12:15] = -C @ _skew(lever_b)
+    Rd[3:6] = (noise["gnss_vel"] * ep["gnss_vel_scale"][k]) ** 2
+    # odometer speed and the two non-holonomic rows, body axes
+    _, v, q, _ = lat_o
+    C_bn = _dcm(q).T
+    v_xo = ep["odo_speed"][k]
+    k_xo, dpsi, dtheta = odo_est
+    z[6:9] = C_bn @ v - (1.0 + k_xo) * v_xo * np.array([1.0, dpsi, -dtheta])
+    H[6:9, 3:6] = C_bn
+    H[6:9, 6:9] = -C_bn @ _skew(v)
+    H[6, 15], H[7, 16], H[8, 17] = v_xo, v_xo, -v_xo
+    Rd[6:9] = [noise["odo_speed"] ** 2, noise["odo_nhc"] ** 2, noise["odo_nhc"] ** 2]
+    # barometer height with its scale-factor estimate
+    lla = lat_b[0]
+    dh = ep["baro_dh"][k]
+    z[9] = lla[2] - start_h0 - (1.0 + k_zb) * dh
+    H[9, 2] = -1.0
+    H[9, 18] = dh
+    Rd[9] = noise["baro_h"] ** 2
+    return z, H, np.diag(Rd)
+
+
+def _mask(z, H, R, active):
+    """Inactive rows: z = 0, H = 0, R row/column 0 and diagonal 1 (navjax.kalman.mask_rows)."""
+    a = active.astype(np.float64)
+    return z * a, H * a[:, None], R * np.outer(a, a) + np.diag(1.0 - a)
+
+
+def _chol(S):
+    """Cholesky factor or None if S is not positive definite / not finite."""
+    if not np.all(np.isfinite(S)):
+        return None
+    try:
+        L = np.linalg.cholesky(S)
+    except np.linalg.LinAlgError:
+        return None
+    return L if np.all(np.isfinite(L)) else None
+
+
+def _nis(P, z, H, R):
+    S = H @ P @ H.T + R
+    L = _chol(0.5 * (S + S.T))
+    if L is None:
+        return math.nan
+    w = _forward(L, z)
+    return float(w @ w)
+
+
+def kalman_update(P, z, H, R, active):
+    """Masked Joseph update with one Cholesky: (dx, P+, loglik, fault)."""
+    z, H, R = _mask(z, H, R, active)
+    PHt = P @ H.T
+    S = H @ PHt + R
+    S = 0.5 * (S + S.T)
+    L = _chol(S)
+    if L is None or not np.all(np.isfinite(z)):
+        return np.zeros(P.shape[0]), P, 0.0, True
+    w = _forward(L, z)
+    K = _backward(L.T, _forward(L, PHt.T)).T  # K^T = S^-1 H P
+    dx = K @ z
+    IKH = I19 - K @ H
+    P_new = IKH @ P @ IKH.T + K @ R @ K.T
+    P_new = 0.5 * (P_new + P_new.T)
+    m = int(np.sum(active))
+    loglik = -0.5 * (float(w @ w) + 2.0 * float(np.sum(np.log(np.diagonal(L)))) + m * LOG_2PI)
+    return dx, P_new, loglik, False
+
+
+# ---------------------------------------------------------------------------------- the filter
+
+
+class Reference(NamedTuple):
+    """Per-epoch outputs (leading axis nb) and totals, all NumPy."""
+
+    t: np.ndarray  # (nb,)
+    lla_prior: np.ndarray  # (nb, 3) before the update
+    lla: np.ndarray  # (nb, 3) after the feedback
+    v_n: np.ndarray  # (nb, 3)
+    q_nb: np.ndarray  # (nb, 4)
+    rpy: np.ndarray  # (nb, 3)
+    sigma: np.ndarray  # (nb, 19) posterior standard deviations
+    sensor_est: np.ndarray  # (nb, 10) b_a, b_g, K_xo, dpsi, dtheta, K_zb
+    nis: np.ndarray  # (nb, 4) prior NIS per sensor (0 where absent)
+    used: np.ndarray  # (nb, 4) bool
+    gated: np.ndarray  # (nb, 4) bool
+    loglik: np.ndarray  # (nb,)
+    fault: np.ndarray  # (nb,) bool, the update was skipped
+    loglik_total: float
+    n_rows: int
+
+
+_EPOCH_FIELDS = (
+    "dtheta", "dvel", "dt", "t_end", "gnss_idx", "gnss_t", "gnss_age", "gnss_lla", "gnss_scale",
+    "gnss_vel_ok", "gnss_vel", "gnss_vel_scale", "odo_idx", "odo_speed", "baro_idx", "baro_dh",
+)
+_NOISE_FIELDS = ("gnss_pos_h", "gnss_pos_v", "gnss_vel", "odo_speed", "odo_nhc", "baro_h")
+
+
+def run(epochs, start, noise, aiding, outages, gate_chi2) -> Reference:
+    """The filter of navjax.filter.run, sample by sample in NumPy (same inputs).
+
+    Args:
+      epochs: a navjax.filter.Epochs (any array type; converted with np.asarray).
+      start: navjax.filter.Start (``nav.lla, nav.v_n, nav.q_nb, h0, lever_b``).
+      noise: navjax.filter.Noise (``process`` a ProcessNoise, the measurement sigmas, ``P0_diag``).
+      aiding: navjax.filter.Aiding (``gnss_pos, gnss_vel, odo, nhc, baro`` flags, ``states`` 0/1).
+      outages: (n, 2) GNSS outage windows [start, end); +inf rows unused.
+      gate_chi2: (4,) thresholds by degrees of freedom 0..3 (inf: off).
+    """
+    ep = {name: np.asarray(getattr(epochs, name)) for name in _EPOCH_FIELDS}
+    lla = np.asarray(start.nav.lla, dtype=np.float64).copy()
+    v = np.asarray(start.nav.v_n, dtype=np.float64).copy()
+    q = np.asarray(start.nav.q_nb, dtype=np.float64).copy()
+    h0 = float(np.asarray(start.h0))
+    lever_b = np.asarray(start.lever_b, dtype=np.float64)
+    nz = {name: float(np.asarray(getattr(noise, name))) for name in _NOISE_FIELDS}
+    q_psd = noise_psd(noise.process)
+    P0_diag = np.asarray(noise.P0_diag, dtype=np.float64)
+    flags = {name: bool(np.asarray(getattr(aiding, name))) for name in ("gnss_pos", "gnss_vel", "odo", "nhc", "baro")}
+    st = np.asarray(aiding.states, dtype=np.float64)
+    st_outer = np.outer(st, st)
+    outages = np.asarray(outages, dtype=np.float64).reshape(-1, 2)
+    gate = np.asarray(gate_chi2, dtype=np.float64)
+
+    b_a, b_g, odo_est, k_zb = np.zeros(3), np.zeros(3), np.zeros(3), 0.0
+    dth_prev, dv_prev = np.zeros(3), np.zeros(3)
+    P = np.diag(P0_diag * st)
+    q_eff = q_psd * st
+
+    nb, K = ep["dt"].shape
+    out = {name: [] for name in Reference._fields[:-2]}
+    total, n_rows = 0.0, 0
+    for k in range(nb):
+        dth_blk, dv_blk, dt_blk = ep["dtheta"][k], ep["dvel"][k], ep["dt"][k]
+        gi, oi, bi = int(ep["gnss_idx"][k]), int(ep["odo_idx"][k]), int(ep["baro_idx"][k])
+        # 1. mechanize the epoch's samples
+        latch0 = (lla, v, q, np.zeros(3))
+        lat_g = lat_o = lat_b = latch0
+        fdt, Cdt, vdt = np.zeros(3), np.zeros((3, 3)), np.zeros(3)
+        for j in range(K):
+            dt = float(dt_blk[j])
+            dth_c = dth_blk[j] - b_g * dt
+            dv_c = dv_blk[j] - b_a * dt
+            C_prev = _dcm(q)
+            if dt > 0:
+                lla, v, q = mech_step(lla, v, q, dth_prev, dv_prev, dth_c, dv_c, dt)
+                dth_prev, dv_prev = dth_c, dv_c
+            fdt = fdt + C_prev @ dv_c
+            Cdt = Cdt + C_prev * dt
+            vdt = vdt + v * dt
+            if j in (gi, oi, bi):
+                latch = (lla, v, q, dth_c / (dt if dt > 0 else 1.0))
+                if j == gi:
+                    lat_g = latch
+                if j == oi:
+                    lat_o = latch
+                if j == bi:
+                    lat_b = latch
+        # 2. covariance over the epoch, F at its mean
+        T = float(np.sum(dt_blk))
+        Ts = T if T > 0 else 1.0
+        F = system_matrix(lla, vdt / Ts, Cdt / Ts, fdt / Ts) * st_outer
+        Phi, Qd = discretize(F, q_eff, T)
+        P = Phi @ P @ Phi.T + Qd
+        P = 0.5 * (P + P.T)
+        # 3. stacked measurement, availability, gate, update
+        z, H, R = _stack(lat_g, lat_o, lat_b, ep, k, h0, lever_b, odo_est, k_zb, nz)
+        H = H * st[None, :]
+        gnss = gi >= 0 and not bool(np.any((ep["gnss_t"][k] >= outages[:, 0]) & (ep["gnss_t"][k] < outages[:, 1])))
+        pos = gnss and flags["gnss_pos"]
+        vel = gnss and bool(ep["gnss_vel_ok"][k]) and flags["gnss_vel"]
+        odo = oi >= 0 and flags["odo"]
+        nhc = oi >= 0 and flags["nhc"]
+        baro = bi >= 0 and flags["baro"]
+        rows = np.array([pos] * 3 + [vel] * 3 + [odo, nhc, nhc, baro])
+        nis, use, present = np.zeros(4), np.zeros(4, bool), np.zeros(4, bool)
+        for s, (a, b) in enumerate(SENSOR_ROWS):
+            n = int(np.sum(rows[a:b]))
+            if n == 0:
+                use[s] = True  # nothing to gate (0 <= inf)
+                continue
+            present[s] = True
+            zs, Hs, Rs = _mask(z[a:b], H[a:b], R[a:b, a:b], rows[a:b])
+            nis[s] = _nis(P, zs, Hs, Rs)
+            use[s] = nis[s] <= gate[n]  # nan (S not PD) is rejected
+        use_rows = np.repeat(use, [3, 3, 3, 1])
+        rows_used = rows & use_rows
+        lla_prior = lla.copy()
+        dx, P, ll, fault = kalman_update(P, z, H, R, rows_used)
+        dx = dx * st
+        # 4. closed-loop feedback
+        lla = lla - _ned_to_dlla(dx[0:3], lla)
+        v = v - dx[3:6]
+        q = _qmul(_q_rotvec(dx[6:9]), q)
+        q = q / math.sqrt(float(q @ q))
+        b_a, b_g, odo_est, k_zb = b_a + dx[9:12], b_g + dx[12:15], odo_est + dx[15:18], k_zb + dx[18]
+        total += ll
+        n_rows += 0 if fault else int(np.sum(rows_used))
+        out["t"].append(float(ep["t_end"][k]))
+        out["lla_prior"].append(lla_prior)
+        out["lla"].append(lla.copy())
+        out["v_n"].append(v.copy())
+        out["q_nb"].append(q.copy())
+        out["rpy"].append(_euler(_dcm(q)))
+        out["sigma"].append(np.sqrt(np.maximum(np.diagonal(P), 0.0)))
+        out["sensor_est"].append(np.concatenate([b_a, b_g, odo_est, [k_zb]]))
+        out["nis"].append(nis)
+        out["used"].append(use & present)
+        out["gated"].append(present & ~use)
+        out["loglik"].append(ll)
+        out["fault"].append(fault)
+    arrays = {name: np.asarray(vals) for name, vals in out.items()}
+    return Reference(**arrays, loglik_total=float(total), n_rows=int(n_rows))
+
+
+# ------------------------------------------------------------------------------------- timing
+
+
+def time_numpy_reference(prep, params=None, config: str = "full", outages=(), gating=0.9999, repeat: int = 1) -> dict:
+    """Time the reference on a prepared drive (``navjax.runner.prepare``).
+
+    The inputs are built exactly as ``navjax.runner.run`` builds them.  Returns a dict with the
+    best wall time ``seconds`` of ``repeat`` runs, the simulated duration ``simulated_s`` (sum of
+    the IMU intervals), ``s_per_sim_minute`` and ``samples_per_s``, and the ``result`` of the
+    last run.
+    """
+    from navjax import filter as flt
+    from navjax import params as prm
+    from navjax import runner
+
+    p = prm.paper() if params is None else params
+    args = (prep.epochs, prep.start, flt.noise_from_params(p), flt.aiding(config),
+            runner.outage_array(outages), runner.gate_thresholds(gating))
+    args = tuple(_to_numpy(a) for a in args)
+    best, res = math.inf, None
+    for _ in range(max(1, int(repeat))):
+        t0 = time.perf_counter()
+        res = run(*args)
+        best = min(best, time.perf_counter() - t0)
+    dt = np.asarray(prep.epochs.dt)
+    sim_s = float(np.sum(dt))
+    return {
+        "seconds": best,
+        "simulated_s": sim_s,
+        "s_per_sim_minute": best / (sim_s / 60.0) if sim_s > 0 else math.nan,
+        "samples_per_s": int(np.count_nonzero(dt > 0)) / best,
+        "result": res,
+    }
+
+
+def _to_numpy(tree):
+    """NamedTuples of arrays (nested) to the same NamedTuples of NumPy arrays."""
+    if isinstance(tree, tuple) and hasattr(tree, "_fields"):
+        return type(tree)(*(_to_numpy(x) for x in tree))
+    if isinstance(tree, (tuple, list)):
+        return type(tree)(_to_numpy(x) for x in tree)
+    return np.asarray(tree)
+
+
+__all__ = ["Reference", "run", "mech_step", "system_matrix", "discretize", "noise_psd", "kalman_update",
+           "time_numpy_reference"]

@@ -1,0 +1,75 @@
+"""GNSS outage protocols: each gives outage windows ``[start, end)`` (drive time, seconds).
+
+Windows are data (arrays), never a new compiled program: the filter masks the GNSS rows that
+fall inside them (:func:`navjax.runner.outage_array`).
+
+- :func:`single`: one window (start, length).
+- :func:`on_curves`: windows that start where the vehicle turns, as in the seed's experiment
+  (the antenna was unplugged on a curve); chosen by the yaw rate of a reference trajectory.
+- :func:`random_windows`: uniform random starts (explicit PRNG key).
+- :func:`kfgins`: the KF-GINS evaluation (Niu et al. 2025): 60-s outages every 180 s, the whole
+  schedule repeated with its first outage shifted by 0, 60 and 120 s, so that every part of the
+  drive is inside an outage once.
+"""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+
+from navjax.errors import NavjaxError
+
+
+def single(start: float, length: float):
+    return [(float(start), float(start) + float(length))]
+
+
+def kfgins(t_first: float, t_last: float, length: float = 60.0, period: float = 180.0,
+           shifts=(0.0, 60.0, 120.0), settle: float = 0.0):
+    """KF-GINS schedule: a list of schedules (one per shift), each a list of windows.
+
+    ``settle`` seconds at the start of the usable span are left without outages (filter
+    convergence); windows must end before ``t_last``.
+    """
+    out = []
+    for s in shifts:
+        w, a = [], t_first + settle + s
+        while a + length <= t_last:
+            w.append((a, a + length))
+            a += period
+        out.append(w)
+    return out
+
+
+def random_windows(key, n: int, length: float, t_min: float, t_max: float):
+    """``n`` windows with starts uniform in [t_min, t_max - length], rounded to whole seconds."""
+    if t_max - length <= t_min:
+        raise NavjaxError(f"no room for {length:g}-s outages between {t_min:g} and {t_max:g} s", field="outage")
+    u = np.asarray(jax.random.uniform(key, (n,), minval=t_min, maxval=t_max - length))
+    starts = np.floor(u)
+    return [(float(a), float(a) + length) for a in starts]
+
+
+def on_curves(t, yaw_rate, length: float, n: int, t_min: float, min_rate_deg_s: float = 5.0,
+              min_gap: float = 0.0):
+    """Up to ``n`` windows that start at whole seconds where the reference yaw rate exceeds
+    ``min_rate_deg_s`` (the vehicle is in a curve), spaced by at least ``min_gap`` seconds.
+
+    Args:
+      t: (N,) times of the reference; yaw_rate: (N,) [rad/s] (e.g. the true body z rate).
+      t_min: earliest start (leave time for the filter to converge).
+    """
+    t = np.asarray(t)
+    rate = np.abs(np.rad2deg(np.asarray(yaw_rate)))
+    starts = []
+    last = -np.inf
+    for s in np.arange(np.ceil(t_min), t[-1] - length):
+        i = int(np.searchsorted(t, s))
+        if i < len(t) and rate[i] >= min_rate_deg_s and s - last >= max(min_gap, 1.0):
+            starts.append(float(s))
+            last = s
+            if len(starts) == n:
+                break
+    if not starts:
+        raise NavjaxError(f"no curve (yaw rate >= {min_rate_deg_s:g} deg/s) to place an outage on", field="placement")
+    return [(a, a + length) for a in starts]

@@ -1,0 +1,118 @@
+"""The filter as a whole: outputs, no recompiling, gradients, propagation rate, faults."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import navjax  # noqa: F401
+from navjax import filter as flt
+from navjax import metrics, runner
+from navjax import params as prm
+
+
+@pytest.fixture(scope="module")
+def drive3min(simulated_folder):
+    return simulated_folder(180.0, seed=1)
+
+
+@pytest.fixture(scope="module")
+def prep3min(drive3min):
+    return runner.prepare(drive3min)
+
+
+def test_run_outputs_and_accuracy(drive3min, prep3min):
+    res = runner.run(prep3min, prm.paper(), "full")
+    out = jax.tree_util.tree_map(np.asarray, res.epochs)
+    n = len(out.t)
+    assert out.lla.shape == (n, 3) and out.sigma.shape == (n, 19) and out.nis.shape == (n, 4)
+    assert np.all(out.fault == 0) and np.isfinite(float(res.loglik))
+    rms = metrics.position_rms(out.t, out.lla, drive3min.truth)
+    # GNSS sigma 1.5 m per axis: the filtered solution must be better than the raw fixes
+    assert rms["horizontal"] < 1.5 and rms["vertical"] < 2.0
+    # every configuration estimates only its states: gnss_ins keeps the odometer/baro sigma at 0
+    res15 = runner.run(prep3min, prm.paper(), "gnss_ins")
+    sig = np.asarray(res15.epochs.sigma)
+    assert np.all(sig[:, 15:] == 0.0) and np.all(sig[:, :15] > 0.0)
+    assert float(res.n_rows) > float(res15.n_rows)
+
+
+def test_outage_windows_do_not_recompile(prep3min):
+    p = prm.paper()
+    runner.run(prep3min, p, "full", outages=[(prep3min.epochs.t_end[80], prep3min.epochs.t_end[100])])
+    size = runner._run_jit._cache_size()
+    for a in (60, 90, 110):
+        for cfg in ("gnss_ins", "full", "gnss_ins_odo"):
+            t = prep3min.epochs.t_end
+            r = runner.run(prep3min, p, cfg, outages=[(float(t[a]), float(t[a + 20])), (float(t[5]), float(t[8]))])
+    assert runner._run_jit._cache_size() == size
+    # and the outage does change the answer
+    base = runner.run(prep3min, p, "full")
+    assert abs(float(base.loglik) - float(r.loglik)) > 1.0
+
+
+def _loglik_fn(prep, names):
+    """Total log-likelihood as a function of the log of the named SI parameters (no gating)."""
+    base = prm.paper()
+    gate = runner.gate_thresholds(None)
+    outages = runner.outage_array()
+    aid = flt.aiding("full")
+
+    def ll(u):
+        p = base.replace(**{k: jnp.exp(v) for k, v in zip(names, u)})
+        return flt.run(prep.epochs, prep.start, flt.noise_from_params(p), aid, outages, gate).loglik
+
+    u0 = jnp.array([jnp.log(base[k]) for k in names])
+    return ll, u0
+
+
+NOISE_KEYS = [
+    "imu__gyro_arw_deg_per_sqrt_h", "imu__accel_vrw_m_per_s_per_sqrt_h", "imu__gyro_bias_rw_deg_per_h_per_sqrt_h",
+    "imu__accel_bias_rw_mg_per_sqrt_h", "gnss__pos_sigma_h_m", "gnss__pos_sigma_v_m", "gnss__vel_sigma_m_per_s",
+    "odometer__speed_sigma_m_per_s", "odometer__nhc_sigma_m_per_s", "odometer__scale_factor_error",
+    "odometer__yaw_misalignment_deg", "odometer__pitch_misalignment_deg", "imu__gyro_bias_deg_per_h",
+    "imu__accel_bias_mg", "priors__yaw_sigma_deg", "barometer__height_sigma_m", "barometer__scale_factor_error",
+]
+
+
+def test_gradient_matches_finite_differences_and_forward_mode(prep3min):
+    ll, u0 = _loglik_fn(prep3min, NOISE_KEYS)
+    g_rev = jax.jit(jax.grad(ll))(u0)
+    g_fwd = jax.jit(jax.jacfwd(ll))(u0)
+    np.testing.assert_allclose(g_fwd, g_rev, rtol=1e-8, atol=1e-8)
+    f = jax.jit(ll)
+    h = 1e-4
+    for i, name in enumerate(NOISE_KEYS):
+        e = jnp.zeros(len(u0)).at[i].set(h)
+        fd = (float(f(u0 + e)) - float(f(u0 - e))) / (2 * h)
+        g = float(g_rev[i])
+        if "barometer" in name:  # this drive folder has a barometer: its terms must matter too
+            assert abs(g) > 1e-3, name
+        assert abs(fd - g) <= 1e-4 * max(abs(g), abs(fd)) + 1e-6, (name, fd, g)
+
+
+def test_covariance_propagation_rate(drive3min):
+    """Propagating P once per 1-s epoch (F at its mean) against per-sample propagation."""
+    p = prm.paper()
+    slow = runner.run(runner.prepare(drive3min, K=1), p, "full", gating=None)
+    fast = runner.run(runner.prepare(drive3min, K=50), p, "full", gating=None)
+    a = jax.tree_util.tree_map(np.asarray, slow.epochs)
+    b = jax.tree_util.tree_map(np.asarray, fast.epochs)
+    # compare at the 1-s epoch ends: every 50th sample of the per-sample run
+    idx = np.searchsorted(a.t, b.t)
+    assert np.allclose(a.t[idx], b.t)
+    d = metrics.ned_error(a.lla[idx], b.lla)
+    assert np.max(np.abs(d)) < 0.05  # m
+    rel = np.abs(a.sigma[idx, :9] / b.sigma[:, :9] - 1.0)
+    assert np.max(rel[5:]) < 0.05
+    # the total log-likelihood differs by a small fraction
+    assert abs(float(slow.loglik) - float(fast.loglik)) < 0.02 * abs(float(fast.loglik)) + 5.0
+
+
+def test_numerical_faults_are_flags_not_crashes(prep3min):
+    ep = prep3min.epochs
+    bad = ep._replace(dvel=ep.dvel.at[50, 10, 0].set(jnp.nan))
+    res = jax.jit(flt.run)(bad, prep3min.start, flt.noise_from_params(prm.paper()), flt.aiding("full"),
+                          runner.outage_array(), runner.gate_thresholds())
+    fault = np.asarray(res.epochs.fault)
+    assert fault[:50].max() == 0 and fault[50:].max() > 0

@@ -1,0 +1,191 @@
+"""The jit-compiled lax.scan filter against the independent per-sample NumPy reference.
+
+benchmarks/numpy_reference.py re-implements navjax.filter.run from the equations, sample by
+sample in plain NumPy.  On a 3-minute simulated campus drive (60 s standstill, then 2 minutes of
+driving with a 30 s GNSS outage; white IMU noise and constant biases, GNSS position and
+velocity every second with a varying DOP and a fix age, odometer and barometer every second,
+one GNSS and one odometer outlier for the chi-square gate)
+both must give the same trajectory to 1e-6 m and 1e-8 m/s, and the same log-likelihood to 1e-6
+relative, for the ``full`` and the ``gnss_ins`` configuration.  A perturbed noise parameter must
+move the reference far beyond those tolerances (so the comparison can fail).
+"""
+
+import importlib.util
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+import navjax  # noqa: F401  (x64)
+from navjax import earth, params, runner
+from navjax import filter as flt
+from navjax.io import Drive, DriveFolder, Truth
+from navjax.rotations import dcm_from_quat
+from navjax.sim import barometer, profiles, trajectory
+
+_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "numpy_reference.py"
+_spec = importlib.util.spec_from_file_location("numpy_reference", _PATH)
+ref = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(ref)
+
+DURATION_S = 180.5  # not a whole number of epochs: the last one is padded with dt = 0 samples
+RATE_HZ = 50.0
+STRIDE = 50  # GNSS, odometer, barometer at 1 Hz
+LEVER = [0.3, -0.2, -1.0]
+OUTAGE = (125.0, 155.0)
+FIX_AGE = 0.004  # s between the fix and the IMU sample it is aligned to
+GNSS_OUTLIER = 99  # fix index (t = 100 s)
+ODO_OUTLIER = 89  # odometer reading (t = 90 s)
+
+POS_TOL_M = 1e-6
+VEL_TOL = 1e-8
+LL_RTOL = 1e-6
+
+
+def _drive(seed=7):
+    """A campus drive as a navjax.io.DriveFolder, built in memory."""
+    rng = np.random.default_rng(seed)
+    tr = jax.tree_util.tree_map(np.asarray, trajectory.ideal_imu(profiles.get("campus"), duration_s=DURATION_S,
+                                                                  imu_rate_hz=RATE_HZ))
+    n, dt = len(tr.t), 1.0 / RATE_HZ
+    p = params.paper()
+    arw, vrw = float(p["imu__gyro_arw_deg_per_sqrt_h"]), float(p["imu__accel_vrw_m_per_s_per_sqrt_h"])
+    b_g = np.deg2rad([0.05, -0.03, 0.04])  # rad/s
+    b_a = np.array([0.02, -0.015, 0.03])  # m/s^2
+    dtheta = tr.dtheta + b_g * dt + arw * np.sqrt(dt) * rng.standard_normal((n, 3))
+    dvel = tr.dvel + b_a * dt + vrw * np.sqrt(dt) * rng.standard_normal((n, 3))
+
+    idx = np.arange(STRIDE - 1, n, STRIDE)
+    m = len(idx)
+    lla, v_n = tr.lla[idx], tr.v_n[idx]
+    C_nb = np.asarray(jax.vmap(dcm_from_quat)(tr.q_nb[idx]))
+    l_b = np.asarray(LEVER)
+    lever_n = C_nb @ l_b
+    w_en = np.asarray(jax.vmap(earth.omega_en_n)(lla, v_n))
+    w_eb = tr.w_nb_b[idx] + np.einsum("kji,kj->ki", C_nb, w_en)
+    v_ant = v_n + np.einsum("kij,kj->ki", C_nb, np.cross(w_eb, l_b))
+    dop = 1.0 + 0.3 * np.sin(np.arange(m) / 17.0)
+    sig_pos = dop[:, None] * np.array([1.5, 1.5, 3.0])
+    sig_vel = dop[:, None] * np.full(3, 0.1)
+    r_fix = lever_n - v_ant * FIX_AGE + sig_pos * rng.standard_normal((m, 3))  # NED offset from the IMU
+    r_fix[GNSS_OUTLIER] += [40.0, -30.0, 0.0]  # a multipath jump for the chi-square gate
+    gnss_lla = lla + np.asarray(earth.ned_to_dlla(r_fix, lla))
+    gnss_vel = v_ant + sig_vel * rng.standard_normal((m, 3))
+    speed = np.maximum(tr.speed[idx] + 0.1 * rng.standard_normal(m), 0.0)
+    speed = np.where(tr.speed[idx] > 0, speed, 0.0)
+    speed[ODO_OUTLIER] += 3.0  # a wheel slip
+    h0 = float(tr.lla0[2])
+    t_ref = 293.15
+    t_sea = barometer.sea_level_temperature(t_ref, h0)
+    pressure = barometer.pressure_from_height(lla[:, 2] + 0.5 * rng.standard_normal(m), 101325.0, t_sea)
+
+    def put(values, fill=0.0):
+        out = np.full((n,) + np.shape(values)[1:], fill, dtype=np.float64)
+        out[idx] = values
+        return out
+
+    mask = np.zeros(n, bool)
+    mask[idx] = True
+    drive = Drive(
+        t=tr.t, dtheta=dtheta, dvel=dvel,
+        gnss_mask=mask, gnss_dt=put(np.full(m, FIX_AGE)), gnss_lla=put(gnss_lla), gnss_pos_sigma=put(sig_pos),
+        gnss_vel_mask=mask.copy(), gnss_vel=put(gnss_vel), gnss_vel_sigma=put(sig_vel),
+        odo_mask=mask.copy(), odo_dt=np.zeros(n), odo_speed=put(speed),
+        baro_mask=mask.copy(), baro_dt=np.zeros(n), baro_pressure=put(pressure), baro_temperature=put(np.full(m, t_ref)),
+    )
+    truth = Truth(t=tr.t, lla=tr.lla, v_n=tr.v_n, rpy=tr.rpy)
+    config = {"alignment": {"static_s": 60.0}, "gnss": {"lever_arm_m": LEVER}}
+    return DriveFolder(path="mem", drive=drive, truth=truth, config=config, counts={})
+
+
+@pytest.fixture(scope="module")
+def prep():
+    return runner.prepare(_drive())
+
+
+def _reference(prep, p, config, noise=None):
+    noise = flt.noise_from_params(p) if noise is None else noise
+    return ref.run(prep.epochs, prep.start, noise, flt.aiding(config), runner.outage_array([OUTAGE]),
+                   runner.gate_thresholds())
+
+
+def _pos_diff_m(lla_a, lla_b):
+    """Largest horizontal/vertical difference [m] of two geodetic trajectories."""
+    d = np.asarray(earth.dlla_to_ned(np.asarray(lla_a) - np.asarray(lla_b), np.asarray(lla_b)))
+    return float(np.max(np.abs(d)))
+
+
+def _compare(prep, config):
+    p = params.paper()
+    jx = runner.run(prep, p, config, outages=[OUTAGE])
+    t0 = time.perf_counter()
+    rf = _reference(prep, p, config)
+    elapsed = time.perf_counter() - t0
+    e = jax.tree_util.tree_map(np.asarray, jx.epochs)
+    return jx, e, rf, elapsed
+
+
+@pytest.fixture(scope="module")
+def full(prep):
+    return _compare(prep, "full")
+
+
+def test_drive_exercises_every_branch(prep, full):
+    """The scenario has what the comparison is meant to cover: all four sensors, the outage,
+    padding samples, DOP scales, a fix age and gated outliers."""
+    _, e, rf, _ = full
+    ep = jax.tree_util.tree_map(np.asarray, prep.epochs)
+    assert (ep.dt == 0).any() and (ep.baro_idx >= 0).any() and (ep.gnss_age > 0).any()
+    assert np.ptp(ep.gnss_scale[ep.gnss_idx >= 0]) > 0.2
+    in_out = (ep.gnss_t >= OUTAGE[0]) & (ep.gnss_t < OUTAGE[1])
+    assert in_out.sum() == 30 and not e.used[in_out, 0].any() and not e.gated[in_out, 0].any()
+    assert e.used[~in_out & (ep.gnss_idx >= 0), 0].sum() >= 85
+    assert e.used[:, 2].sum() > 100 and e.used[:, 3].sum() > 100
+    t_gated = e.t[e.gated.any(axis=1)]
+    assert 100.0 in t_gated and 90.0 in t_gated  # the outliers were rejected by the gate
+    np.testing.assert_array_equal(rf.used, e.used)
+    np.testing.assert_array_equal(rf.gated, e.gated)
+    assert not e.fault.any() and not rf.fault.any()
+
+
+@pytest.mark.parametrize("config", ["full", "gnss_ins"])
+def test_jax_filter_matches_numpy_reference(prep, full, config):
+    jx, e, rf, elapsed = full if config == "full" else _compare(prep, config)
+    pos = _pos_diff_m(e.lla, rf.lla)
+    pos_prior = _pos_diff_m(e.lla_prior, rf.lla_prior)
+    vel = float(np.max(np.abs(e.v_n - rf.v_n)))
+    ll_rel = abs(float(jx.loglik) - rf.loglik_total) / abs(rf.loglik_total)
+    ll_epoch = float(np.max(np.abs(e.loglik - rf.loglik)))
+    sig_rel = float(np.max(np.abs(e.sigma - rf.sigma) / np.maximum(rf.sigma, 1e-300)))
+    print(f"\n[{config}] max |dpos| {pos:.3e} m (prior {pos_prior:.3e}), max |dv| {vel:.3e} m/s, "
+          f"loglik {float(jx.loglik):.6f} vs {rf.loglik_total:.6f} (rel {ll_rel:.3e}, per-epoch {ll_epoch:.3e}), "
+          f"sigma rel {sig_rel:.3e}, reference {elapsed:.2f} s")
+    assert pos < POS_TOL_M and pos_prior < POS_TOL_M
+    assert vel < VEL_TOL
+    assert ll_rel < LL_RTOL
+    assert int(jx.n_rows) == rf.n_rows
+    assert sig_rel < 1e-6
+    assert np.max(np.abs(e.sensor_est - rf.sensor_est)) < 1e-8
+
+
+def test_perturbed_noise_is_detected(prep, full):
+    """A 10 % larger horizontal GNSS sigma in the reference moves it far beyond the tolerances."""
+    jx, e, _, _ = full
+    noise = flt.noise_from_params(params.paper())
+    bad = _reference(prep, params.paper(), "full", noise._replace(gnss_pos_h=noise.gnss_pos_h * 1.1))
+    assert _pos_diff_m(e.lla, bad.lla) > 1e3 * POS_TOL_M
+    assert float(np.max(np.abs(e.v_n - bad.v_n))) > 1e3 * VEL_TOL
+    assert abs(float(jx.loglik) - bad.loglik_total) / abs(bad.loglik_total) > 1e3 * LL_RTOL
+
+
+def test_gradient_of_gravity_matches_finite_difference():
+    """The analytic Somigliana gradient of the reference against central differences."""
+    for lat, h in ((0.3, 60.0), (-1.1, 2500.0), (0.0, 0.0)):
+        dlat, dh = ref._gamma_gradient(lat, h)
+        e_lat, e_h = 1e-6, 1e-2
+        fd_lat = (ref._gamma(lat + e_lat, h) - ref._gamma(lat - e_lat, h)) / (2 * e_lat)
+        fd_h = (ref._gamma(lat, h + e_h) - ref._gamma(lat, h - e_h)) / (2 * e_h)
+        assert abs(dlat - fd_lat) < 1e-7 * max(1.0, abs(fd_lat))
+        assert abs(dh - fd_h) < 1e-9

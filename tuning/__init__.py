@@ -1,0 +1,14 @@
+"""navjax.tuning: fit the filter's noise parameters and priors by maximizing its innovation
+likelihood (gradient descent with optax), with standard errors and identifiability flags.
+
+Layers (each a pure function over arrays; ``tuning`` imports ``navjax``, never the reverse):
+
+- :mod:`tuning.parameters`: which parameters are fitted, the unconstrained (log) coordinates,
+  the optional log-normal priors centred on datasheet values;
+- :mod:`tuning.loss`: ``loss(u) = -(sum of drive log-likelihoods + log prior) / rows``;
+- :mod:`tuning.fit`: the optimizer loop (Adam with decay and clipping, or L-BFGS), NaN-safe
+  steps, stopping rules, checkpoints;
+- :mod:`tuning.uncertainty`: standard errors of the log-parameters from the Hessian at the
+  optimum, and the parameters the data cannot identify;
+- :mod:`tuning.cli`: ``navjax fit``.
+"""

@@ -1,0 +1,165 @@
+"""``navjax fit DRIVE [DRIVE ...] --init paper|FILE --config NAME --out params.toml --report fit.json``."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from navjax.errors import NavjaxError
+
+
+def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None, options=None, gating=None,
+               resume=None, progress=None, K=None):
+    """Fit the parameters on drive folders; returns (fitted Params, report dict, history).
+
+    This is the library entry point behind ``navjax fit`` (notebooks call it too).
+    """
+    from navjax import params as prm
+    from navjax import runner
+    from tuning import fit as fitmod
+    from tuning import parameters as tp
+    from tuning import uncertainty
+    from tuning.loss import Problem, make_loss
+
+    t0 = time.perf_counter()
+    options = options or fitmod.Options()
+    preps = tuple(runner.prepare(f, K=K) for f in folders)
+    spec = tp.make_spec(config, init, keys=keys or tp.DEFAULT, freeze=freeze, prior_sigma=prior_sigma)
+    prob = Problem(preps, init, spec, config, gating)
+    u0 = tp.to_unconstrained(init, spec)
+    loss = make_loss(prob, u0)
+    try:
+        out = fitmod.minimize(loss.value_and_grad, loss.value, u0, options, resume=resume, progress=progress)
+    except FloatingPointError as e:
+        raise NavjaxError(f"{e}: check the initial parameters and the drive") from None
+    unc = uncertainty.from_hessian(loss.hessian(out.u))
+    fitted = tp.from_unconstrained(out.u, init, spec)
+    ll, rows = loss.loglik(out.u)
+    ds = prm.to_datasheet(fitted)
+    std = {}
+    for i, k in enumerate(spec.keys):
+        sec, key = k.split("__", 1)
+        std.setdefault(sec, {})[key] = float(unc.std[i]) if np.isfinite(unc.std[i]) else None
+    unident = []
+    for i in unc.unidentifiable:
+        sec, key = spec.keys[i].split("__", 1)
+        unident.append(f"{sec}.{key}")
+    reasons = {}
+    for i, why in unc.reasons.items():
+        sec, key = spec.keys[i].split("__", 1)
+        if why.startswith("correlated with "):
+            idx = [int(j) for j in why[len("correlated with "):].split(", ")]
+            why = "correlated with " + ", ".join(spec.keys[j].replace("__", ".") for j in idx)
+        reasons[f"{sec}.{key}"] = why
+    report = {
+        "config": config,
+        "drives": [str(f.path) for f in folders],
+        "optimizer": options.optimizer,
+        "params": ds,
+        "fitted": [k.replace("__", ".") for k in spec.keys],
+        "std_errors": std,
+        "unidentifiable": unident,
+        "unidentifiable_reasons": reasons,
+        "initial_loss": out.initial_loss,
+        "final_loss": out.final_loss,
+        "log_likelihood": float(ll),
+        "measurement_rows": int(rows),
+        "iterations": out.iterations,
+        "converged": out.converged,
+        "stop_reason": out.reason,
+        "rejected_steps": out.history.rejected,
+        "hessian_positive_definite": unc.hessian_pd,
+        "prior_sigma_ln": prior_sigma,
+        "wall_s": time.perf_counter() - t0,
+    }
+    return fitted, report, out.history
+
+
+def cmd_fit(args) -> int:
+    from navjax import params as prm
+    from navjax.cli import write_report
+    from navjax.filter import CONFIGS
+    from navjax.io import read_drive
+    from tuning import fit as fitmod
+
+    if args.config not in CONFIGS:
+        raise NavjaxError(f"unknown configuration {args.config!r} (choose {', '.join(CONFIGS)})", field="--config")
+    if args.resume and not args.checkpoint:
+        raise NavjaxError("--resume needs --checkpoint FILE", field="--resume")
+    folders = [read_drive(d) for d in args.drives]
+    init = prm.load(args.init)
+    resume = None
+    if args.resume:
+        if not Path(args.checkpoint).is_file():
+            raise NavjaxError("no checkpoint to resume from", path=args.checkpoint)
+        try:
+            resume = fitmod.load_checkpoint(args.checkpoint)
+        except Exception as e:  # noqa: BLE001  (a corrupt pickle has many failure types)
+            raise NavjaxError(f"unreadable checkpoint ({type(e).__name__})", path=args.checkpoint) from None
+    options = fitmod.Options(optimizer=args.optimizer, steps=args.steps, learning_rate=args.lr,
+                             checkpoint=str(args.checkpoint) if args.checkpoint else None)
+    freeze = [k for k in (args.freeze or "").split(",") if k.strip()]
+    bar = _progress_bar(args.steps)
+    try:
+        fitted, report, hist = fit_drives(folders, init, args.config, freeze=freeze, prior_sigma=args.prior_sigma,
+                                          options=options, gating=None if args.no_gating else 0.9999,
+                                          resume=resume, progress=bar.update if bar else None)
+    finally:
+        if bar:
+            bar.close()
+    report["history"] = {"loss": hist.loss, "grad_norm": hist.grad_norm}
+    report["param_path"] = {k: [float(np.exp(u[i])) for u in hist.u] for i, k in enumerate(report["fitted"])}
+    header = (f"navjax fit ({args.config}) of {', '.join(str(d) for d in args.drives)}\n"
+              f"converged: {report['converged']} ({report['stop_reason']}), iterations {report['iterations']}\n"
+              f"unidentifiable: {', '.join(report['unidentifiable']) or 'none'}")
+    prm.dump(fitted, args.out, header=header)
+    if args.report:
+        write_report(args.report, report)
+    print(f"fit {args.config}: loss {report['initial_loss']:.4f} -> {report['final_loss']:.4f} in "
+          f"{report['iterations']} steps ({report['stop_reason']}), {report['wall_s']:.1f} s; wrote {args.out}")
+    if report["unidentifiable"]:
+        print("  not identifiable from these drives: " + ", ".join(report["unidentifiable"]))
+    return 0
+
+
+class _Bar:
+    def __init__(self, total):
+        from tqdm import tqdm
+
+        self.t = tqdm(total=total, desc="fit", unit="step", leave=False)
+
+    def update(self, step, loss, gnorm):
+        self.t.n = step
+        self.t.set_postfix(loss=f"{loss:.5f}", grad=f"{gnorm:.2e}")
+        self.t.refresh()
+
+    def close(self):
+        self.t.close()
+
+
+def _progress_bar(total):
+    try:
+        return _Bar(total)
+    except Exception:  # noqa: BLE001
+        return None
+
+
+def add_parser(sub):
+    p = sub.add_parser("fit", help="fit the noise parameters (Q, R, priors) by maximum likelihood")
+    p.add_argument("drives", nargs="+", type=Path, help="drive folders (fitted jointly)")
+    p.add_argument("--init", default="paper", help="'paper' or a parameter TOML file to start from")
+    p.add_argument("--config", default="full", help="gnss_ins, gnss_ins_odo, gnss_ins_baro or full")
+    p.add_argument("--out", type=Path, required=True, help="fitted parameter file (TOML)")
+    p.add_argument("--report", type=Path, help="JSON report")
+    p.add_argument("--steps", type=int, default=200)
+    p.add_argument("--optimizer", choices=["adam", "lbfgs"], default="adam")
+    p.add_argument("--lr", type=float, default=0.05, help="Adam learning rate (log-parameter units)")
+    p.add_argument("--freeze", help="comma-separated keys not to fit, e.g. gnss.pos_sigma_v_m")
+    p.add_argument("--prior-sigma", type=float, default=None,
+                   help="log-normal prior on each fitted value around --init, sigma of ln (MAP); default none (ML)")
+    p.add_argument("--no-gating", action="store_true", help="no chi-square gating during the fit")
+    p.add_argument("--checkpoint", type=Path, help="checkpoint file, written every few steps and on Ctrl-C")
+    p.add_argument("--resume", action="store_true", help="continue from --checkpoint")
+    p.set_defaults(func=cmd_fit)

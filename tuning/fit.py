@@ -1,0 +1,150 @@
+"""The optimizer loop: optax Adam (decaying step, gradient clipping) or L-BFGS, NaN-safe.
+
+Each step proposes ``u + scale * update``.  A proposal whose loss (or gradient) is not finite is
+rejected: ``u`` stays, and ``scale`` is halved, so the parameters never become NaN.  The loop
+stops when the relative loss change stays below ``rtol`` for ``patience`` steps, when the
+gradient norm falls below ``gtol``, or after ``steps`` steps.  A checkpoint (u, optimizer state,
+history) is written atomically every ``checkpoint_every`` steps and on interruption, so a killed
+fit resumes where it was.
+"""
+
+from __future__ import annotations
+
+import pickle
+import time
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from navjax.io.atomic import atomic_path
+
+
+class Options(NamedTuple):
+    optimizer: str = "adam"  # "adam" | "lbfgs"
+    steps: int = 200
+    learning_rate: float = 0.05  # Adam, in log-parameter units
+    decay: float = 0.1  # Adam learning-rate factor at the last step (exponential decay)
+    clip: float = 1.0  # global gradient-norm clip (Adam)
+    rtol: float = 1e-6
+    gtol: float = 1e-5
+    patience: int = 5
+    checkpoint: str | None = None
+    checkpoint_every: int = 5
+
+
+class History(NamedTuple):
+    loss: list
+    grad_norm: list
+    u: list  # parameter path, one array per accepted step
+    rejected: int
+
+
+class FitOutput(NamedTuple):
+    u: np.ndarray
+    initial_loss: float
+    final_loss: float
+    iterations: int
+    converged: bool
+    reason: str
+    history: History
+    wall_s: float
+
+
+def make_optimizer(opt: Options):
+    if opt.optimizer == "adam":
+        sched = optax.exponential_decay(opt.learning_rate, max(opt.steps, 1), opt.decay)
+        return optax.chain(optax.clip_by_global_norm(opt.clip), optax.adam(sched))
+    if opt.optimizer == "lbfgs":
+        return optax.lbfgs()
+    raise ValueError(f"unknown optimizer {opt.optimizer!r} (adam or lbfgs)")
+
+
+def _save(path, state: dict) -> None:
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            pickle.dump(jax.tree_util.tree_map(np.asarray, state), f)
+
+
+def load_checkpoint(path) -> dict:
+    with open(path, "rb") as f:
+        return pickle.load(f)
+
+
+def minimize(value_and_grad: Callable, value: Callable, u0, opt: Options, *, resume: dict | None = None,
+             progress: Callable | None = None) -> FitOutput:
+    """Minimize ``value(u)`` from ``u0`` (module docstring for the rules)."""
+    t0 = time.perf_counter()
+    tx = make_optimizer(opt)
+    u = jnp.asarray(u0, dtype=jnp.float64)
+    state = tx.init(u)
+    hist = History([], [], [], 0)
+    scale, step0 = 1.0, 0
+    if resume is not None:
+        u = jnp.asarray(resume["u"])
+        state = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(state),
+                                             [jnp.asarray(x) for x in resume["opt_leaves"]])
+        hist = History(list(resume["loss"]), list(resume["grad_norm"]), [np.asarray(x) for x in resume["u_path"]],
+                       int(resume["rejected"]))
+        scale, step0 = float(resume["scale"]), int(resume["step"])
+    loss, g = value_and_grad(u)
+    if not (np.isfinite(float(loss)) and np.all(np.isfinite(np.asarray(g)))):
+        raise FloatingPointError("the loss is not finite at the initial parameters")
+    initial = hist.loss[0] if hist.loss else float(loss)
+    if not hist.loss:
+        hist.loss.append(float(loss))
+        hist.grad_norm.append(float(jnp.linalg.norm(g)))
+        hist.u.append(np.asarray(u))
+    small, reason, k = 0, "max_steps", step0
+
+    def checkpoint(step):
+        if opt.checkpoint:
+            _save(opt.checkpoint, {
+                "u": u, "opt_leaves": jax.tree_util.tree_leaves(state), "loss": hist.loss,
+                "grad_norm": hist.grad_norm, "u_path": hist.u, "rejected": hist.rejected,
+                "scale": scale, "step": step,
+            })
+
+    try:
+        for k in range(step0, opt.steps):
+            if float(jnp.linalg.norm(g)) < opt.gtol:
+                reason = "gradient_norm"
+                break
+            if opt.optimizer == "lbfgs":
+                updates, new_state = tx.update(g, state, u, value=loss, grad=g, value_fn=value)
+            else:
+                updates, new_state = tx.update(g, state, u)
+            u_new = u + scale * updates
+            l_new, g_new = value_and_grad(u_new)
+            if not (np.isfinite(float(l_new)) and np.all(np.isfinite(np.asarray(g_new)))):
+                scale *= 0.5
+                hist = hist._replace(rejected=hist.rejected + 1)
+                if scale < 1e-6:
+                    reason = "no_finite_step"
+                    break
+                continue
+            rel = abs(float(l_new) - float(loss)) / max(abs(float(loss)), 1.0)
+            u, state, loss, g = u_new, new_state, l_new, g_new
+            hist.loss.append(float(loss))
+            hist.grad_norm.append(float(jnp.linalg.norm(g)))
+            hist.u.append(np.asarray(u))
+            if progress:
+                progress(k + 1, float(loss), float(jnp.linalg.norm(g)))
+            small = small + 1 if rel < opt.rtol else 0
+            if small >= opt.patience:
+                reason = "relative_loss_change"
+                k += 1
+                break
+            if (k + 1) % opt.checkpoint_every == 0:
+                checkpoint(k + 1)
+        else:
+            k = opt.steps
+    except KeyboardInterrupt:
+        checkpoint(k)
+        raise
+    checkpoint(k)
+    converged = reason in ("gradient_norm", "relative_loss_change")
+    return FitOutput(np.asarray(u), initial, float(loss), len(hist.loss) - 1, converged, reason, hist,
+                     time.perf_counter() - t0)

@@ -1,0 +1,97 @@
+"""Fitted parameters: a subset of navjax.params, in log coordinates, with optional priors.
+
+Every fitted parameter is positive, so its unconstrained coordinate is ``u = ln(value_SI)``.
+A log-normal prior centred on the datasheet value ``c`` with log-standard-deviation ``s`` is a
+Gaussian on ``u``: ``log p(u) = -1/2 ((u - ln c) / s)^2 - ln(s sqrt(2 pi))``.  With priors the fit
+is a MAP estimate, without them maximum likelihood.  Reports give the standard error of ``u``,
+i.e. of the natural log of the parameter (0.1 means about +-10 %).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from navjax.errors import NavjaxError
+from navjax.params import FIELDS, Params
+
+# What `navjax fit` estimates by default: the noise densities and sigmas (Q and R) and the
+# priors of the odometer/barometer random constants.  Keys are "section__key" of navjax.params.
+NOISE = (
+    "imu__gyro_arw_deg_per_sqrt_h",
+    "imu__accel_vrw_m_per_s_per_sqrt_h",
+    "imu__gyro_bias_rw_deg_per_h_per_sqrt_h",
+    "imu__accel_bias_rw_mg_per_sqrt_h",
+    "gnss__pos_sigma_h_m",
+    "gnss__pos_sigma_v_m",
+    "gnss__vel_sigma_m_per_s",
+    "odometer__speed_sigma_m_per_s",
+    "odometer__nhc_sigma_m_per_s",
+    "barometer__height_sigma_m",
+)
+PRIORS = (
+    "odometer__scale_factor_error",
+    "odometer__yaw_misalignment_deg",
+    "odometer__pitch_misalignment_deg",
+    "barometer__scale_factor_error",
+)
+DEFAULT = NOISE + PRIORS
+
+# which keys each filter configuration can see at all
+_USES = {
+    "gnss_ins": ("imu__", "gnss__", "priors__"),
+    "gnss_ins_odo": ("imu__", "gnss__", "priors__", "odometer__"),
+    "gnss_ins_baro": ("imu__", "gnss__", "priors__", "barometer__"),
+    "full": ("imu__", "gnss__", "priors__", "odometer__", "barometer__"),
+}
+
+
+class FitSpec(NamedTuple):
+    """What is fitted: keys, and the log-normal prior (centre in SI, sigma of ln) of each."""
+
+    keys: tuple  # fitted "section__key" names
+    prior_center: jnp.ndarray  # (n,) SI; ignored where prior_sigma is inf
+    prior_sigma: jnp.ndarray  # (n,) sigma of ln(value); inf = no prior
+
+
+def parse_key(text: str) -> str:
+    """``section.key`` or ``section__key`` or the bare key name -> the "section__key" field."""
+    t = text.strip().replace(".", "__")
+    if t in FIELDS:
+        return t
+    hits = [f for f in FIELDS if f.split("__", 1)[1] == t]
+    if len(hits) == 1:
+        return hits[0]
+    raise NavjaxError(f"unknown parameter {text!r} (use section.key, e.g. gnss.pos_sigma_h_m)", field="--freeze")
+
+
+def make_spec(config: str, init: Params, *, keys=DEFAULT, freeze=(), prior_sigma=None, prior_center=None) -> FitSpec:
+    """Fitted keys usable by ``config``, minus ``freeze``; priors centred on ``prior_center``
+    (default: the initial values) with log-sigma ``prior_sigma`` (None: maximum likelihood)."""
+    frozen = {parse_key(k) for k in freeze}
+    uses = _USES[config]
+    ks = tuple(k for k in keys if k not in frozen and k.startswith(uses) and float(init[k]) > 0)
+    if not ks:
+        raise NavjaxError("nothing left to fit (every parameter is frozen or unused by this configuration)", field="--freeze")
+    center = prior_center if prior_center is not None else init
+    c = jnp.array([float(center[k]) for k in ks])
+    s = jnp.full(len(ks), jnp.inf if prior_sigma is None else float(prior_sigma))
+    return FitSpec(ks, c, s)
+
+
+def to_unconstrained(p: Params, spec: FitSpec) -> jnp.ndarray:
+    return jnp.log(jnp.array([p[k] for k in spec.keys]))
+
+
+def from_unconstrained(u, base: Params, spec: FitSpec) -> Params:
+    return base.replace(**{k: jnp.exp(u[i]) for i, k in enumerate(spec.keys)})
+
+
+def log_prior(u, spec: FitSpec):
+    """Sum of the Gaussian log-densities of u (constant terms included); 0 without priors."""
+    has = jnp.isfinite(spec.prior_sigma)
+    s = jnp.where(has, spec.prior_sigma, 1.0)
+    r = (u - jnp.log(spec.prior_center)) / s
+    lp = -0.5 * r**2 - jnp.log(s * jnp.sqrt(2.0 * jnp.pi))
+    return jnp.sum(jnp.where(has, lp, 0.0))
