@@ -311,6 +311,7 @@ def _stack(lat_g, lat_o, lat_b, ep, k, start_h0, lever_b, odo_est, k_zb, noise):
     lever_n = C @ lever_b
     z[0:3] = _dlla_to_ned(lla - ep["gnss_lla"][k], lla) - v * ep["gnss_age"][k] + lever_n
     H[0:3, 0:3] = I3
+    H[0:3, 3:6] = -ep["gnss_age"][k] * I3
     H[0:3, 6:9] = _skew(lever_n)
     sig = np.array([noise["gnss_pos_h"], noise["gnss_pos_h"], noise["gnss_pos_v"]]) * ep["gnss_scale"][k]
     Rd[0:3] = sig**2
@@ -330,7 +331,7 @@ def _stack(lat_g, lat_o, lat_b, ep, k, start_h0, lever_b, odo_est, k_zb, noise):
     z[6:9] = C_bn @ v - (1.0 + k_xo) * v_xo * np.array([1.0, dpsi, -dtheta])
     H[6:9, 3:6] = C_bn
     H[6:9, 6:9] = -C_bn @ _skew(v)
-    H[6, 15], H[7, 16], H[8, 17] = v_xo, v_xo, -v_xo
+    H[6:9, 15:18] = v_xo * np.array([[1.0, 0.0, 0.0], [dpsi, 1.0 + k_xo, 0.0], [-dtheta, 0.0, -(1.0 + k_xo)]])
     Rd[6:9] = [noise["odo_speed"] ** 2, noise["odo_nhc"] ** 2, noise["odo_nhc"] ** 2]
     # barometer height with its scale-factor estimate
     lla = lat_b[0]

@@ -5,7 +5,7 @@ Error-state conventions are those of :mod:`navjax.states`: navigation errors are
 error remaining after the current estimate (truth minus estimate), fed back additively.
 
 GNSS position (antenna lever arm l_b in body axes, fix taken ``dt`` seconds before the INS sample)
-    z = D (lla_ins - lla_gnss) - v_n dt + C_nb l_b,   H_r = I,  H_phi = [(C_nb l_b) x]
+    z = D (lla_ins - lla_gnss) - v_n dt + C_nb l_b,   H_r = I,  H_v = -dt I,  H_phi = [(C_nb l_b) x]
 GNSS velocity (antenna velocity from the body rate)
     z = v_n + C_nb (w_nb_b x l_b) - v_gnss,          H_v = I,  H_phi = [(C_nb (w x l)) x],
                                                      H_bg = -C_nb [l_b x]
@@ -14,7 +14,9 @@ v_xo along its own axis, and the vehicle velocity is V = (1 + K_xo) v_xo along t
 which is misaligned from the body x axis by dpsi (yaw) and dtheta (pitch) (seed eq. 5):
     v_odo_b = (1 + K_xo) v_xo [1, dpsi, -dtheta]
     z = C_bn v_n - v_odo_b,    H_v = C_bn,  H_phi = -C_bn [v_n x],
-                               H_(K_xo, dpsi, dtheta) = v_xo diag(1, 1, -1)
+                               H_(K_xo, dpsi, dtheta) = d v_odo_b / d(K_xo, dpsi, dtheta)
+                                 = v_xo [[1, 0, 0], [dpsi, 1 + K_xo, 0], [-dtheta, 0, -(1 + K_xo)]]
+    at the current estimates (v_xo diag(1, 1, -1) only when they are zero)
     R = diag(sigma_speed^2, sigma_nhc^2, sigma_nhc^2)  (speed row, then the two NHC rows)
 Barometer (seed eq. 8-9): the barometric relative height dh_b (eq. 8) with the scale-factor
 error K_zb of eq. 9 gives the height h0 + (1 + K_zb) dh_b:
@@ -35,6 +37,7 @@ def gnss_position(lla, v_n, q_nb, lla_gnss, dt, lever_b, sigma_ned):
     z = earth.dlla_to_ned(lla - lla_gnss, lla) - v_n * dt + lever_n
     H = jnp.zeros((3, S.N))
     H = H.at[:, S.POS].set(jnp.eye(3))
+    H = H.at[:, S.VEL].set(-dt * jnp.eye(3))  # z contains -v_n dt with the INS velocity
     H = H.at[:, S.ATT].set(skew(lever_n))
     return z, H, jnp.diag(sigma_ned**2)
 
@@ -65,7 +68,10 @@ def odometer(v_n, q_nb, v_xo, odo_est, sigma_speed, sigma_nhc):
     H = jnp.zeros((3, S.N))
     H = H.at[:, S.VEL].set(C_bn)
     H = H.at[:, S.ATT].set(-C_bn @ skew(v_n))
-    H = H.at[:, S.ODO].set(v_xo * jnp.diag(jnp.array([1.0, 1.0, -1.0])))
+    k_xo, dpsi, dtheta = odo_est[0], odo_est[1], odo_est[2]
+    z0, s = 0.0 * k_xo, 1.0 + k_xo
+    H_odo = jnp.stack([jnp.stack([1.0 + z0, z0, z0]), jnp.stack([dpsi, s, z0]), jnp.stack([-dtheta, z0, -s])])
+    H = H.at[:, S.ODO].set(v_xo * H_odo)  # the Jacobian of v_odo_b at the estimates
     R = jnp.diag(jnp.stack([sigma_speed**2, sigma_nhc**2, sigma_nhc**2]))
     return z, H, R
 

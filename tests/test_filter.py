@@ -81,14 +81,25 @@ def test_gradient_matches_finite_differences_and_forward_mode(prep3min):
     g_fwd = jax.jit(jax.jacfwd(ll))(u0)
     np.testing.assert_allclose(g_fwd, g_rev, rtol=1e-8, atol=1e-8)
     f = jax.jit(ll)
-    h = 1e-4
-    for i, name in enumerate(NOISE_KEYS):
+
+    def central(i, h):
         e = jnp.zeros(len(u0)).at[i].set(h)
-        fd = (float(f(u0 + e)) - float(f(u0 - e))) / (2 * h)
+        return (float(f(u0 + e)) - float(f(u0 - e))) / (2 * h)
+
+    # two Richardson levels over central differences (error O(h^6)): the filter's round-off
+    # (~1e-10 of the log-likelihood) rules out the tiny steps a plain difference would need
+    h = 0.04
+    for i, name in enumerate(NOISE_KEYS):
+        d1, d2, d4 = central(i, h), central(i, h / 2), central(i, h / 4)
+        r1, r2 = (4.0 * d2 - d1) / 3.0, (4.0 * d4 - d2) / 3.0
+        fd = (16.0 * r2 - r1) / 15.0
         g = float(g_rev[i])
         if "barometer" in name:  # this drive folder has a barometer: its terms must matter too
             assert abs(g) > 1e-3, name
-        assert abs(fd - g) <= 1e-4 * max(abs(g), abs(fd)) + 1e-6, (name, fd, g)
+        # relative 1e-4, plus the difference quotient's own floor: the log-likelihood is smooth
+        # only to ~1e-7 absolute (float64 round-off over ~10^4 operations per epoch), which over
+        # steps of h/4 = 0.01 is 1e-5 in the derivative
+        assert abs(fd - g) <= 1e-4 * max(abs(g), abs(fd)) + 1e-5, (name, fd, g)
 
 
 def test_covariance_propagation_rate(drive3min):

@@ -280,13 +280,14 @@ def test_H_matches_jacfwd(name, variant, seed):
 @pytest.mark.parametrize("seed", SEEDS)
 def test_gnss_position_physical_metric(seed):
     """A fix converted with the metric at the true position, or exactly through ECEF: H holds to the
-    metric terms the model neglects, O(|a| / R) with a = C l - v dt (about 1e-6)."""
+    metric terms the model neglects, O(|a| / R) with a = C l - v dt (about 1e-6); g(0) is then
+    zero only to the curvature term O(|a|^2 / R) of the exact conversion."""
     c = _case(seed)
     a = float(np.linalg.norm(np.asarray(dcm_from_quat(c["q_nb"]) @ c["lever_b"] - c["v_n"] * c["age"])))
     bound = 4.0 * a / earth.A * (1.0 + abs(np.tan(float(c["lla"][0]))))
     for metric in ("true", "ecef"):
         z0, J, H, _ = _at_zero("gnss_pos", c, metric=metric)
-        np.testing.assert_allclose(z0, 0.0, atol=1e-6)
+        np.testing.assert_allclose(z0, 0.0, atol=2.0 * a**2 / earth.A + 1e-8)  # the ellipsoid's curvature
         _assert_jacobian(J, H, atol=bound)
         rel, _ = _linearization("gnss_pos", c, H, _direction(seed), metric=metric)
         assert rel < LIN_RTOL
@@ -320,7 +321,9 @@ def test_H_matches_finite_perturbation(name, variant, seed):
 
 
 def _flip_att(H):
-    return H.copy() * np.where(np.isin(np.arange(S.N), np.arange(S.N)[S.ATT]), -1.0, 1.0)[None, :]
+    H = H.copy()
+    H[:, S.ATT] *= -1.0
+    return H
 
 
 def _flip_kzb(H):

@@ -11,8 +11,9 @@ side slip).  The IMU body frame b is mounted with the drive's random misalignmen
 Error conventions follow the seed: eq. 2 ``v_true = (1 + K_xo) v_odo``, eq. 9
 ``dh_true = (1 + K_zb) dh_baro``.
 
-Shapes are static (profile, duration and rates are static Python values; one compile per
-combination), the PRNG key is the only random input, and ``simulate`` is ``jax.vmap``-able
+Shapes are static (profile, duration, rates and t0 are static Python values; one compile per
+combination); the sensor parameters, lever arm and DOP are arrays (changing them does not
+recompile).  The PRNG key is the only random input, and ``simulate`` is ``jax.vmap``-able
 over it.  The trajectory does not depend on the key, so a vmap over keys computes it once.
 """
 
@@ -69,7 +70,7 @@ def simulate(profile: Profile, sensor_params, key, *, duration_s: float, imu_rat
         imu_rate_hz, gnss_rate_hz, odo_rate_hz, baro_rate_hz: rates [Hz] (static); each aiding
             rate must divide the IMU rate.
         t0: GPS time of the start [s] (static); IMU samples end at ``t0 + (i+1)/imu_rate_hz``.
-        lever_arm: GNSS antenna position in body FRD [m] (static, three numbers).
+        lever_arm: GNSS antenna position in body FRD [m], (3,) (an array: no recompile).
         dop: optional per-epoch GNSS DOP factor (K,) (default 1); e.g. ``sensors.slow_dop``.
     Returns:
         a :class:`SimDrive`.
@@ -79,19 +80,22 @@ def simulate(profile: Profile, sensor_params, key, *, duration_s: float, imu_rat
                           field="profile")
     if not isinstance(sensor_params, _params.Params):
         raise NavjaxError("sensor_params must be a navjax.params.Params", field="sensor_params")
-    lever = tuple(float(x) for x in np.asarray(lever_arm, dtype=np.float64).reshape(-1))
-    if len(lever) != 3:
-        raise NavjaxError(f"lever_arm must have 3 components, got {len(lever)}", field="lever_arm")
+    lever = jnp.asarray(lever_arm, dtype=jnp.float64)
+    if lever.shape != (3,):
+        raise NavjaxError(f"lever_arm must have shape (3,), got {lever.shape}", field="lever_arm")
     for name, r in (("gnss_rate_hz", gnss_rate_hz), ("odo_rate_hz", odo_rate_hz), ("baro_rate_hz", baro_rate_hz)):
         _stride(imu_rate_hz, r, name)
     trajectory.n_samples(float(duration_s), float(imu_rate_hz))
-    return _simulate(profile, sensor_params, key, duration_s=float(duration_s), imu_rate_hz=float(imu_rate_hz),
+    # float64 arrays, so that a parameter given as a Python float does not change the signature
+    p = _params.Params({k: jnp.asarray(v, dtype=jnp.float64) for k, v in sensor_params.values.items()})
+    dop = None if dop is None else jnp.asarray(dop, dtype=jnp.float64)
+    return _simulate(profile, p, key, duration_s=float(duration_s), imu_rate_hz=float(imu_rate_hz),
                      gnss_rate_hz=float(gnss_rate_hz), odo_rate_hz=float(odo_rate_hz),
                      baro_rate_hz=float(baro_rate_hz), t0=float(t0), lever_arm=lever, dop=dop)
 
 
 @partial(jax.jit, static_argnums=(0,), static_argnames=(
-    "duration_s", "imu_rate_hz", "gnss_rate_hz", "odo_rate_hz", "baro_rate_hz", "t0", "lever_arm"))
+    "duration_s", "imu_rate_hz", "gnss_rate_hz", "odo_rate_hz", "baro_rate_hz", "t0"))
 def _simulate(profile, p, key, *, duration_s, imu_rate_hz, gnss_rate_hz, odo_rate_hz, baro_rate_hz, t0,
               lever_arm, dop):
     dt = 1.0 / imu_rate_hz
@@ -104,7 +108,7 @@ def _simulate(profile, p, key, *, duration_s, imu_rate_hz, gnss_rate_hz, odo_rat
     gnss = sensors.gnss_measurements(k_gnss, truth, p, stride=gs, dt=gs * dt, lever_arm=lever_arm, dop=dop)
     odo = sensors.odometer_measurements(k_odo, truth, p, c, stride=os_, dt=os_ * dt)
     bar = sensors.barometer_measurements(k_baro, truth, p, c, stride=bs, dt=bs * dt)
-    return SimDrive(truth, imu, gnss, odo, bar, c, jnp.asarray(lever_arm, dtype=jnp.float64),
+    return SimDrive(truth, imu, gnss, odo, bar, c, lever_arm,
                     jnp.asarray(profile.static_s(duration_s)))
 
 
@@ -144,7 +148,7 @@ def to_folder_arrays(sim_drive: SimDrive, *, profile: str = "campus", seed=None,
     tr = d.truth
     week, sow = trajectory.week_sow(tr.t)
     truth = np.column_stack([week, sow, deg(tr.lla[:, 0]), deg(tr.lla[:, 1]), tr.lla[:, 2], tr.v_n, deg(tr.rpy)])
-    rate = 1.0 / float(np.median(np.diff(tr.t))) if len(tr.t) > 1 else None
+    rate = (len(tr.t) - 1) / float(tr.t[-1] - tr.t[0]) if len(tr.t) > 1 else None
     source = {"simulator": SIMULATOR, "profile": profile, "true_constants": true_constants_datasheet(d.constants),
               "barometer_p0_pa": float(d.baro.p_ref), "barometer_t0_k": float(d.baro.t_ref),
               "initial_lla_deg_m": [float(deg(tr.lla0[0])), float(deg(tr.lla0[1])), float(tr.lla0[2])],
@@ -152,7 +156,7 @@ def to_folder_arrays(sim_drive: SimDrive, *, profile: str = "campus", seed=None,
     if seed is not None:
         source["seed"] = int(seed)
     config = {
-        "imu": {"rate_hz": None if rate is None else round(rate, 9)},
+        "imu": {"rate_hz": None if rate is None else round(rate, 6)},
         "gnss": {"lever_arm_m": d.lever_arm.tolist()},
         "alignment": {"static_s": float(d.static_s)},
         "drive": {"sensors": sensors_name},

@@ -6,7 +6,7 @@ commanded channels of the vehicle frame smoothly:
 
 * speed ``s`` along the vehicle x axis (never negative),
 * yaw ``psi`` (turns), pitch ``theta`` (road grade), both through their rates,
-* a pitch doublet for a speed bump, and a small roll hump (body roll in a turn).
+* a pitch doublet for a speed bump, and a small roll hump ``bank sin(pi u)^4`` (body roll in a turn).
 
 A change ``d`` over a segment of duration ``T`` follows a trapezoidal *rate* profile with
 raised-cosine ramps of length ``r`` (see :func:`navjax.sim.trajectory.step_shape`): the rate
@@ -50,7 +50,7 @@ class Segment(NamedTuple):
     d_pitch: float = 0.0  # pitch change [rad]
     pitch_ramp_s: float = 0.0
     bump: float = 0.0  # pitch doublet amplitude A [rad]: theta += A sin(2 pi u)(1 - cos(2 pi u))^2
-    bank: float = 0.0  # peak roll [rad] of a turn, following the yaw-rate shape
+    bank: float = 0.0  # peak roll [rad] of a turn: roll = bank sin(pi u)^4, u = 0..1 over the segment
 
 
 class Profile(NamedTuple):

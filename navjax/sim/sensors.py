@@ -79,9 +79,17 @@ class BaroData(NamedTuple):
     K_zb: jnp.ndarray  # (K,) the true scale-factor error at each epoch
 
 
+def _normal(key, shape):
+    """Standard normals of ``shape``, drawn flat (a 1-D draw compiles much faster under vmap)."""
+    size = 1
+    for d in shape:
+        size *= d
+    return jax.random.normal(key, (size,)).reshape(shape)
+
+
 def draw_constants(key, p) -> TrueConstants:
     """Draw the per-drive random constants from their 1-sigma values in ``p``."""
-    w = jax.random.normal(key, (16,))
+    w = _normal(key, (16,))
     return TrueConstants(
         gyro_bias=p["imu__gyro_bias_deg_per_h"] * w[0:3],
         accel_bias=p["imu__accel_bias_mg"] * w[3:6],
@@ -100,7 +108,7 @@ def gauss_markov(key, n: int, dt: float, sigma, tau, dim: int = 1):
     ``x_k = phi x_{k-1} + sigma sqrt(1 - phi^2) w_k`` with ``phi = exp(-dt/tau)``, ``x_{-1} ~ N(0, sigma^2)``
     (FACTS.md: the driving PSD is ``2 sigma^2 / tau``).
     """
-    w = jax.random.normal(key, (n + 1, dim))
+    w = _normal(key, (n + 1, dim))
     return _gauss_markov(w, dt, sigma, tau)
 
 
@@ -118,7 +126,7 @@ def _gauss_markov(w, dt, sigma, tau):
 
 def random_walk(key, n: int, dt: float, density, dim: int = 1):
     """A random walk (n, dim) starting at 0 before the first sample: ``x_k = x_{k-1} + density sqrt(dt) w_k``."""
-    return _random_walk(jax.random.normal(key, (n, dim)), dt, density)
+    return _random_walk(_normal(key, (n, dim)), dt, density)
 
 
 def _random_walk(w, dt, density):
@@ -151,7 +159,7 @@ def imu_measurements(key, t, dtheta, dvel, p, c: TrueConstants, dt: float) -> Im
         dt: the IMU sample interval [s].
     """
     n = dtheta.shape[0]
-    w = jax.random.normal(key, (n, 12))
+    w = _normal(key, (n, 12))
     b_g = c.gyro_bias + _random_walk(w[:, 0:3], dt, p["imu__gyro_bias_rw_deg_per_h_per_sqrt_h"])
     b_a = c.accel_bias + _random_walk(w[:, 3:6], dt, p["imu__accel_bias_rw_mg_per_sqrt_h"])
     sq = jnp.sqrt(dt)
@@ -196,7 +204,7 @@ def gnss_measurements(key, traj, p, *, stride: int, dt: float, lever_arm, dop=No
     w_eb = w_nb + jnp.einsum("kji,kj->ki", C_nb, w_en)
     v_ant = v_n + jnp.einsum("kij,kj->ki", C_nb, jnp.cross(w_eb, l_b))
     dop = jnp.ones(K) if dop is None else jnp.asarray(dop, dtype=jnp.float64)
-    w = jax.random.normal(key, (K + 1, 9))
+    w = _normal(key, (K + 1, 9))
     sig_p = jnp.stack([p["gnss__pos_sigma_h_m"], p["gnss__pos_sigma_h_m"], p["gnss__pos_sigma_v_m"]])
     sigma_pos = dop[:, None] * sig_p
     sigma_vel = dop[:, None] * jnp.broadcast_to(p["gnss__vel_sigma_m_per_s"], (3,))
@@ -218,7 +226,7 @@ def odometer_measurements(key, traj, p, c: TrueConstants, *, stride: int, dt: fl
     """
     idx = epoch_index(traj.t.shape[0], stride)
     K = idx.shape[0]
-    w = jax.random.normal(key, (K, 2))
+    w = _normal(key, (K, 2))
     K_xo = c.K_xo + _random_walk(w[:, 0], dt, p["odometer__scale_factor_rw_per_sqrt_h"])
     pulse = p["odometer__pulse_factor"] / p["odometer__pulses_per_count"]
     dd = jnp.diff(jnp.concatenate([jnp.zeros(1), traj.dist[idx]])) / (1.0 + K_xo)
@@ -240,7 +248,7 @@ def barometer_measurements(key, traj, p, c: TrueConstants, *, stride: int, dt: f
     """
     idx = epoch_index(traj.t.shape[0], stride)
     K = idx.shape[0]
-    w = jax.random.normal(key, (K + 1, 3))
+    w = _normal(key, (K + 1, 3))
     h0 = traj.lla0[2]
     K_zb = c.K_zb + _random_walk(w[:K, 0], dt, p["barometer__scale_factor_rw_per_sqrt_h"])
     t_ref = p["barometer__temperature_k"]

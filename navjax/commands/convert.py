@@ -1,0 +1,233 @@
+"""``navjax convert FORMAT SRC --out DIR``: real formats into a drive folder (DESIGN.md section 4).
+
+Formats::
+
+    navjax convert kingston SRC --out DIR [--msl-offset M] [--vel-sigma N,E,D] [--min-sats 4]
+                                          [--integration rect|trapezoid]
+                                          [--synthetic-baro [--baro-noise-m 0.5] [--baro-drift-m-per-h 1]
+                                           [--baro-rw-m-per-sqrt-h 0] [--seed 0]]
+    navjax convert nmea LOG --imu IMUFILE --out DIR [--date YYYY-MM-DD] [--leap-seconds N]
+                                          [--uere-h 2.5] [--uere-v 2.5] [--vel-sigma 0.3] ...
+    navjax convert csv FILE... --sensor imu|gnss|odo|baro --map FIELD=COL,... (one pair per FILE)
+    navjax convert csv MAP.toml --out DIR
+    navjax convert obgins IMUFILE --gnss GNSSFILE [--truth NAV] --out DIR [--odo-average N]
+
+Each writes the folder atomically (nothing half-written on an interrupt or an error), records the
+source, every conversion and the drop counts in ``drive.toml [source]``, prints a summary and,
+with ``--report FILE``, writes it as JSON.  Bad input: one line ``navjax: error: ...``, exit 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import time
+from pathlib import Path
+
+from navjax.errors import NavjaxError
+
+FORMATS = ("kingston", "nmea", "csv", "obgins")
+
+
+def _vector(text: str, field: str) -> list[float]:
+    from navjax.io.csvmap import parse_vector
+
+    return parse_vector(text, 3, field)
+
+
+def _date(text: str | None):
+    if text is None:
+        return None
+    try:
+        return dt.date.fromisoformat(text)
+    except ValueError:
+        raise NavjaxError(f"must be a date YYYY-MM-DD, got {text!r}", field="--date") from None
+
+
+def _one_source(args) -> Path:
+    if len(args.src) != 1:
+        raise NavjaxError(f"{args.format} takes one source, got {len(args.src)}", field="SRC")
+    return args.src[0]
+
+
+def _kingston(args) -> dict:
+    from navjax.io.kingston import convert_kingston
+
+    baro = None
+    if args.synthetic_baro:
+        baro = {"noise_m": args.baro_noise_m, "drift_m_per_h": args.baro_drift_m_per_h,
+                "rw_m_per_sqrt_h": args.baro_rw_m_per_sqrt_h, "seed": args.seed}
+    return convert_kingston(_one_source(args), args.out, msl_offset=args.msl_offset,
+                            vel_sigma=_vector(args.vel_sigma, "--vel-sigma"), min_sats=args.min_sats,
+                            integration=args.integration, baro=baro)
+
+
+def _nmea(args) -> dict:
+    from navjax.io.nmea import convert_nmea
+
+    return convert_nmea(_one_source(args), args.out, imu_path=args.imu, date=_date(args.date),
+                        leap=args.leap_seconds, lever_arm=_vector(args.lever_arm, "--lever-arm"),
+                        odo_average=args.odo_average, uere_h=args.uere_h, uere_v=args.uere_v,
+                        vdop_ratio=args.vdop_ratio, vel_sigma=args.vel_sigma, vel_sigma_down=args.vel_sigma_down,
+                        min_sats=args.min_sats, geoid_sep=args.geoid_sep, time_base=args.time_base,
+                        velocity=args.velocity)
+
+
+def _csv(args) -> dict:
+    from navjax.io import csvmap
+
+    entries = []
+    files = [p for p in args.src if p.suffix.lower() != ".toml"]
+    for p in args.src:
+        if p.suffix.lower() == ".toml":
+            entries += csvmap.load_map_file(p)
+    sensors, maps = args.sensor or [], args.map or []
+    if len(sensors) != len(files) or len(maps) != len(files):
+        raise NavjaxError(f"give one --sensor and one --map per CSV file ({len(files)} files, {len(sensors)} "
+                          f"--sensor, {len(maps)} --map), or a TOML map file", field="--sensor")
+    options = {"delimiter": args.delimiter, "header": not args.no_header, "time_scale": args.time_scale,
+               "time_offset_s": args.time_offset, "skip_nonfinite": args.skip_nonfinite, "kind": args.imu_kind,
+               "angle_units": args.angle_units, "accel_units": args.accel_units, "axes": args.imu_axes,
+               "latlon_units": args.latlon_units, "pressure_units": args.pressure_units,
+               "temperature_units": args.temperature_units, "temperature": args.temperature,
+               "sigma_m": args.gnss_sigma, "vel_sigma_m_s": args.gnss_vel_sigma}
+    options = {k: v for k, v in options.items() if v is not None}
+    for path, sensor, spec in zip(files, sensors, maps):
+        entries.append((path, sensor, csvmap.parse_map(spec, sensor), options))
+    if not entries:
+        raise NavjaxError("no CSV file given", field="SRC")
+    return csvmap.convert_csv(entries, args.out, lever_arm=_vector(args.lever_arm, "--lever-arm"))
+
+
+def _obgins(args) -> dict:
+    from navjax.io.obgins import convert_obgins
+
+    if args.gnss is None:
+        raise NavjaxError("OB_GINS conversion needs the GNSS file: give --gnss FILE", field="--gnss")
+    return convert_obgins(_one_source(args), args.out, gnss_path=args.gnss, truth_path=args.truth,
+                          odo_average=args.odo_average, lever_arm=_vector(args.lever_arm, "--lever-arm"),
+                          odometer=not args.no_odo)
+
+
+def cmd_convert(args) -> int:
+    """Run one conversion; print a summary; write the JSON report if asked."""
+    start = time.perf_counter()
+    summary = {"kingston": _kingston, "nmea": _nmea, "csv": _csv, "obgins": _obgins}[args.format](args)
+    report = {"command": "convert", **summary, "sources": [str(p) for p in args.src],
+              "wall_s": time.perf_counter() - start}
+    if getattr(args, "report", None):
+        from navjax.cli import write_report
+
+        write_report(args.report, report)
+    print(_summary_line(report))
+    return 0
+
+
+def _summary_line(r: dict) -> str:
+    c = r["drive_counts"]
+    parts = [f"wrote {r['out']} ({r['format']}): {c['imu']} IMU samples, {c['gnss']} GNSS fixes"]
+    if c.get("odo"):
+        parts.append(f"{c['odo']} odometer")
+    if c.get("baro"):
+        parts.append(f"{c['baro']} barometer" + (" (SYNTHESIZED)" if r["format"] == "kingston2008" else ""))
+    if c.get("truth"):
+        parts.append(f"{c['truth']} reference")
+    k = r.get("counts", {})
+    if r["format"] == "kingston2008":
+        parts.append(f"dropped {k['gnss_dropped_few_satellites']} epochs with no_of_GPS < 4, "
+                     f"{k['gnss_dropped_outside_imu']} outside the IMU span; MSL offset "
+                     f"{r['msl_to_ellipsoid_offset_m']:.2f} m; standstill {r['static_s']} s")
+    elif r["format"] == "nmea":
+        parts.append(f"{k['lines']} lines: {k['checksum_failed']} bad checksums, {k['parse_failed']} unparseable, "
+                     f"{k['not_nmea']} not NMEA, {k['bad_field']} bad fields skipped")
+    return ", ".join(parts) + f" in {r['wall_s']:.1f} s"
+
+
+def _common(p) -> None:
+    p.add_argument("src", type=Path, nargs="+", metavar="SRC", help="source file or folder")
+    p.add_argument("--out", type=Path, required=True, help="drive folder to write (replaced whole)")
+    p.add_argument("--report", type=Path, help="JSON report")
+
+
+def add_parser(sub) -> None:
+    """Register ``convert`` (with one sub-parser per format) on an argparse subparsers object."""
+    p = sub.add_parser("convert", help="convert Kingston .mat, NMEA, CSV or OB_GINS files into a drive folder",
+                       description="Convert real formats into a drive folder (written atomically; the source, "
+                                   "conversions and drop counts go into drive.toml [source]).",
+                       epilog="\n\n".join(__doc__.split("\n\n")[1:]),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    fmt = p.add_subparsers(dest="format", required=True, metavar="FORMAT")
+
+    k = fmt.add_parser("kingston", help="the Kingston 2008 downtown drive (.mat files)")
+    _common(k)
+    k.add_argument("--msl-offset", type=float, help="MSL - ellipsoidal height [m] (default: median BGP - INS)")
+    k.add_argument("--vel-sigma", default="0.1,0.1,0.15", help="GPS velocity sigma N,E,D [m/s]")
+    k.add_argument("--min-sats", type=int, default=4, help="drop epochs with fewer GPS satellites")
+    k.add_argument("--integration", choices=["rect", "trapezoid"], default="rect",
+                   help="rates to increments over (t[i-1], t[i]]: x[i] dt or the trapezoid rule")
+    k.add_argument("--synthetic-baro", action="store_true",
+                   help="write a baro.txt SYNTHESIZED from the reference height (this drive has no barometer)")
+    k.add_argument("--baro-noise-m", type=float, default=0.5, help="white height noise of the synthetic baro [m]")
+    k.add_argument("--baro-drift-m-per-h", type=float, default=1.0, help="linear weather drift [m/h]")
+    k.add_argument("--baro-rw-m-per-sqrt-h", type=float, default=0.0, help="random-walk drift [m/sqrt(h)]")
+    k.add_argument("--seed", type=int, default=0, help="seed of the synthetic baro noise")
+
+    n = fmt.add_parser("nmea", help="an NMEA 0183 log (GGA/RMC/VTG/GSA) plus an IMU file")
+    _common(n)
+    n.add_argument("--imu", type=Path, help="IMU file: imu.txt format (7 columns) or OB_GINS (8, with odometer)")
+    n.add_argument("--date", help="UTC date YYYY-MM-DD of the first epoch if the log has no RMC/ZDA date")
+    n.add_argument("--leap-seconds", type=int, help="GPS - UTC [s] (default: the table by date, 18 since 2017)")
+    n.add_argument("--time-base", choices=["sow", "gps"], default="sow",
+                   help="GPS seconds of week (default) or since 1980-01-06; must match the IMU file")
+    n.add_argument("--uere-h", type=float, default=2.5, help="sigmaN = sigmaE = HDOP * this [m]")
+    n.add_argument("--uere-v", type=float, default=2.5, help="sigmaD = VDOP * this [m]")
+    n.add_argument("--vdop-ratio", type=float, default=1.5, help="VDOP = this * HDOP where there is no GSA")
+    n.add_argument("--vel-sigma", type=float, default=0.3, help="horizontal velocity sigma [m/s]")
+    n.add_argument("--vel-sigma-down", type=float, default=1.0, help="sigma of the vD = 0 assumption [m/s]")
+    n.add_argument("--min-sats", type=int, default=4, help="drop fixes with fewer satellites")
+    n.add_argument("--geoid-sep", type=float, default=0.0, help="geoid separation [m] where GGA has none")
+    n.add_argument("--velocity", choices=["auto", "none"], default="auto", help="write velocity columns")
+    n.add_argument("--lever-arm", default="0,0,0", help="GNSS antenna in body FRD x,y,z [m]")
+    n.add_argument("--odo-average", type=int, default=1, help="OB_GINS IMU file: average the speed over N samples")
+
+    c = fmt.add_parser("csv", help="plain CSV files with a column map (or a TOML map file)")
+    _common(c)
+    c.add_argument("--sensor", action="append", choices=["imu", "gnss", "odo", "baro"],
+                   help="the sensor of each CSV file, in order")
+    c.add_argument("--map", action="append", metavar="FIELD=COL,...",
+                   help="column map of each CSV file, in order (imu: t gx gy gz ax ay az; gnss: t lat lon h "
+                        "[sn se sd] [vn ve vd [svn sve svd]]; odo: t v; baro: t p [T])")
+    c.add_argument("--delimiter", help="',' ';' '\\t' or 'whitespace' (default: guessed)")
+    c.add_argument("--no-header", action="store_true", help="no header row: columns are numbered from 1")
+    c.add_argument("--time-scale", type=float, help="seconds per time unit (default 1; 0.001 for ms)")
+    c.add_argument("--time-offset", type=float, help="seconds added to every time (default 0)")
+    c.add_argument("--skip-nonfinite", action="store_true", help="drop rows holding NaN/inf (default: error)")
+    c.add_argument("--imu-kind", choices=["rate", "increment"], help="IMU columns are rates (default) or increments")
+    c.add_argument("--angle-units", choices=["rad", "deg"], help="gyro columns in rad (default) or deg")
+    c.add_argument("--accel-units", choices=["m/s2", "m/s", "g"], help="accelerometer in SI (default) or g")
+    c.add_argument("--imu-axes", help="FRD x,y,z from the source axes, e.g. 'y,x,-z' (default x,y,z)")
+    c.add_argument("--latlon-units", choices=["deg", "rad"], help="lat/lon in deg (default) or rad")
+    c.add_argument("--gnss-sigma", help="constant position sigma N,E,D [m] if no sigma columns")
+    c.add_argument("--gnss-vel-sigma", help="constant velocity sigma N,E,D [m/s] if no sigma columns")
+    c.add_argument("--pressure-units", choices=["Pa", "hPa", "mbar", "kPa"], help="default Pa")
+    c.add_argument("--temperature-units", choices=["K", "C"], help="default K")
+    c.add_argument("--temperature", type=float, help="constant temperature [K] if no T column (default 293.15)")
+    c.add_argument("--lever-arm", default="0,0,0", help="GNSS antenna in body FRD x,y,z [m]")
+
+    o = fmt.add_parser("obgins", help="an OB_GINS IMU file (8th column: odometer speed) and its GNSS file")
+    _common(o)
+    o.add_argument("--gnss", type=Path, help="GNSS file (t lat lon h sN sE sD [vN vE vD sVN sVE sVD])")
+    o.add_argument("--truth", type=Path, help="reference .nav file (11 columns)")
+    o.add_argument("--odo-average", type=int, default=1, help="average the odometer speed over N IMU samples")
+    o.add_argument("--no-odo", action="store_true", help="ignore the 8th column")
+    o.add_argument("--lever-arm", default="0,0,0", help="GNSS antenna in body FRD x,y,z [m]")
+
+    for q in (k, n, c, o):
+        q.set_defaults(func=cmd_convert)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """A stand-alone parser with only ``convert`` (for tests and scripts)."""
+    parser = argparse.ArgumentParser(prog="navjax")
+    add_parser(parser.add_subparsers(dest="command", required=True))
+    return parser
