@@ -1,4 +1,4 @@
-"""An independent plain-NumPy, per-sample reference of the navjax closed-loop 19-state filter.
+"""An independent plain-NumPy, per-sample reference of the navjax closed-loop 19(+1)-state filter.
 
 This file re-implements :func:`navjax.filter.run` from the equations written in the module
 docstrings of navjax (``ins``, ``error_model``, ``measurements``, ``kalman``, ``filter``,
@@ -46,12 +46,12 @@ from navjax.earth import (  # WGS84 constants only
 )
 
 LOG_2PI = math.log(2.0 * math.pi)
-N_STATES = 19
+N_STATES = 20
 N_ROWS = 10
 # rows of the stacked measurement, per sensor (navjax.filter.ROWS)
 SENSOR_ROWS = ((0, 3), (3, 6), (6, 9), (9, 10))  # gnss_pos, gnss_vel, odo (+NHC), baro
 I3 = np.eye(3)
-I19 = np.eye(N_STATES)
+I_N = np.eye(N_STATES)
 
 
 # ------------------------------------------------------------------------------------ helpers
@@ -273,11 +273,11 @@ def system_matrix(lla, v, C_nb, f_n):
 
 
 def noise_psd(proc):
-    """Diagonal of Q (19,): zeros for position, then vrw^2, arw^2, bias and sensor random walks."""
+    """Diagonal of Q (20,): zeros for position, then vrw^2, arw^2, bias and sensor random walks."""
     f = lambda name: float(np.asarray(getattr(proc, name)))  # noqa: E731
     return np.array(
         [0.0] * 3 + [f("vrw") ** 2] * 3 + [f("arw") ** 2] * 3 + [f("ba_rw") ** 2] * 3 + [f("bg_rw") ** 2] * 3
-        + [f("kxo_rw") ** 2, f("mis_rw") ** 2, f("mis_rw") ** 2, f("kzb_rw") ** 2]
+        + [f("kxo_rw") ** 2, f("mis_rw") ** 2, f("mis_rw") ** 2, f("kzb_rw") ** 2, f("bh_rw") ** 2]
     )
 
 
@@ -287,7 +287,7 @@ def discretize(F, q_diag, T, squarings=4):
     Q = np.diag(q_diag)
     FT = F * t
     FT2 = FT @ FT
-    Phi = I19 + FT + FT2 / 2 + FT2 @ FT / 6
+    Phi = I_N + FT + FT2 / 2 + FT2 @ FT / 6
     FQ = F @ Q
     F2Q = F @ FQ
     Qd = Q * t + (FQ + FQ.T) * (t**2 / 2) + (F2Q + F2Q.T + 2.0 * FQ @ F.T) * (t**3 / 6)
@@ -300,7 +300,7 @@ def discretize(F, q_diag, T, squarings=4):
 # ----------------------------------------------------------------------------- measurements
 
 
-def _stack(lat_g, lat_o, lat_b, ep, k, start_h0, lever_b, odo_est, k_zb, noise):
+def _stack(lat_g, lat_o, lat_b, ep, k, start_h0, lever_b, odo_est, k_zb, b_h, noise):
     """Stacked (z, H, R) of the epoch (10 rows), from the latched states."""
     z = np.zeros(N_ROWS)
     H = np.zeros((N_ROWS, N_STATES))
@@ -336,9 +336,10 @@ def _stack(lat_g, lat_o, lat_b, ep, k, start_h0, lever_b, odo_est, k_zb, noise):
     # barometer height with its scale-factor estimate
     lla = lat_b[0]
     dh = ep["baro_dh"][k]
-    z[9] = lla[2] - start_h0 - (1.0 + k_zb) * dh
+    z[9] = lla[2] - start_h0 - b_h - (1.0 + k_zb) * dh
     H[9, 2] = -1.0
     H[9, 18] = dh
+    H[9, 19] = 1.0
     Rd[9] = noise["baro_h"] ** 2
     return z, H, np.diag(Rd)
 
@@ -381,7 +382,7 @@ def kalman_update(P, z, H, R, active):
     w = _forward(L, z)
     K = _backward(L.T, _forward(L, PHt.T)).T  # K^T = S^-1 H P
     dx = K @ z
-    IKH = I19 - K @ H
+    IKH = I_N - K @ H
     P_new = IKH @ P @ IKH.T + K @ R @ K.T
     P_new = 0.5 * (P_new + P_new.T)
     m = int(np.sum(active))
@@ -401,8 +402,8 @@ class Reference(NamedTuple):
     v_n: np.ndarray  # (nb, 3)
     q_nb: np.ndarray  # (nb, 4)
     rpy: np.ndarray  # (nb, 3)
-    sigma: np.ndarray  # (nb, 19) posterior standard deviations
-    sensor_est: np.ndarray  # (nb, 10) b_a, b_g, K_xo, dpsi, dtheta, K_zb
+    sigma: np.ndarray  # (nb, 20) posterior standard deviations
+    sensor_est: np.ndarray  # (nb, 11) b_a, b_g, K_xo, dpsi, dtheta, K_zb, b_h
     nis: np.ndarray  # (nb, 4) prior NIS per sensor (0 where absent)
     used: np.ndarray  # (nb, 4) bool
     gated: np.ndarray  # (nb, 4) bool
@@ -438,14 +439,15 @@ def run(epochs, start, noise, aiding, outages, gate_chi2) -> Reference:
     lever_b = np.asarray(start.lever_b, dtype=np.float64)
     nz = {name: float(np.asarray(getattr(noise, name))) for name in _NOISE_FIELDS}
     q_psd = noise_psd(noise.process)
-    P0_diag = np.asarray(noise.P0_diag, dtype=np.float64)
+    P0_diag = np.asarray(noise.P0_diag, dtype=np.float64).copy()
+    P0_diag[19] += float(np.asarray(start.h0_sigma)) ** 2
     flags = {name: bool(np.asarray(getattr(aiding, name))) for name in ("gnss_pos", "gnss_vel", "odo", "nhc", "baro")}
     st = np.asarray(aiding.states, dtype=np.float64)
     st_outer = np.outer(st, st)
     outages = np.asarray(outages, dtype=np.float64).reshape(-1, 2)
     gate = np.asarray(gate_chi2, dtype=np.float64)
 
-    b_a, b_g, odo_est, k_zb = np.zeros(3), np.zeros(3), np.zeros(3), 0.0
+    b_a, b_g, odo_est, k_zb, b_h = np.zeros(3), np.zeros(3), np.zeros(3), 0.0, 0.0
     dth_prev, dv_prev = np.zeros(3), np.zeros(3)
     P = np.diag(P0_diag * st)
     q_eff = q_psd * st
@@ -487,7 +489,7 @@ def run(epochs, start, noise, aiding, outages, gate_chi2) -> Reference:
         P = Phi @ P @ Phi.T + Qd
         P = 0.5 * (P + P.T)
         # 3. stacked measurement, availability, gate, update
-        z, H, R = _stack(lat_g, lat_o, lat_b, ep, k, h0, lever_b, odo_est, k_zb, nz)
+        z, H, R = _stack(lat_g, lat_o, lat_b, ep, k, h0, lever_b, odo_est, k_zb, b_h, nz)
         H = H * st[None, :]
         gnss = gi >= 0 and not bool(np.any((ep["gnss_t"][k] >= outages[:, 0]) & (ep["gnss_t"][k] < outages[:, 1])))
         pos = gnss and flags["gnss_pos"]
@@ -516,7 +518,8 @@ def run(epochs, start, noise, aiding, outages, gate_chi2) -> Reference:
         v = v - dx[3:6]
         q = _qmul(_q_rotvec(dx[6:9]), q)
         q = q / math.sqrt(float(q @ q))
-        b_a, b_g, odo_est, k_zb = b_a + dx[9:12], b_g + dx[12:15], odo_est + dx[15:18], k_zb + dx[18]
+        b_a, b_g, odo_est = b_a + dx[9:12], b_g + dx[12:15], odo_est + dx[15:18]
+        k_zb, b_h = k_zb + dx[18], b_h + dx[19]
         total += ll
         n_rows += 0 if fault else int(np.sum(rows_used))
         out["t"].append(float(ep["t_end"][k]))
@@ -526,7 +529,7 @@ def run(epochs, start, noise, aiding, outages, gate_chi2) -> Reference:
         out["q_nb"].append(q.copy())
         out["rpy"].append(_euler(_dcm(q)))
         out["sigma"].append(np.sqrt(np.maximum(np.diagonal(P), 0.0)))
-        out["sensor_est"].append(np.concatenate([b_a, b_g, odo_est, [k_zb]]))
+        out["sensor_est"].append(np.concatenate([b_a, b_g, odo_est, [k_zb, b_h]]))
         out["nis"].append(nis)
         out["used"].append(use & present)
         out["gated"].append(present & ~use)

@@ -9,7 +9,7 @@ eq. 2.43-2.57 in the form used by KF-GINS (NED metres for the position error):
     d(dr)/dt   = F_rr dr + dv
     d(dv)/dt   = F_vr dr + F_vv dv + [f^n x] phi + C_nb b_a
     d(phi)/dt  = F_phir dr + F_phiv dv - [omega_in^n x] phi - C_nb b_g
-    d(b)/dt    = w_b   (random walk),   d(x_odo)/dt = w_odo,   d(K_zb)/dt = w_baro
+    d(b)/dt    = w_b   (random walk),   d(x_odo)/dt = w_odo,   d(K_zb, b_h)/dt = w_baro
 
 Discretization (Phi, Qd) over an interval T with F held at its interval mean: on a sub-interval
 t = T / 2^s the third-order series
@@ -119,7 +119,7 @@ def _F_phiv(lla, R_M, R_N):
 
 
 def system_matrix(lin: Linearization):
-    """Continuous-time F (19 x 19) of the module docstring."""
+    """Continuous-time F (20 x 20) of the module docstring."""
     R_M, R_N = earth.radii(lin.lla[0])
     v = lin.v_n
     w_in = earth.omega_ie_n(lin.lla[0]) + earth.omega_en_n(lin.lla, v)
@@ -147,10 +147,11 @@ class ProcessNoise(NamedTuple):
     kxo_rw: jnp.ndarray  # odometer scale random walk [1/sqrt(s)]
     mis_rw: jnp.ndarray  # odometer misalignment random walk [rad/sqrt(s)]
     kzb_rw: jnp.ndarray  # barometer scale random walk [1/sqrt(s)]
+    bh_rw: jnp.ndarray = 0.0  # barometer height-offset random walk (weather drift) [m/sqrt(s)]
 
 
 def noise_psd(q: ProcessNoise):
-    """Q = G Qc G^T as a diagonal (19,).  The white IMU noise is isotropic, so C_nb drops out."""
+    """Q = G Qc G^T as a diagonal (20,).  The white IMU noise is isotropic, so C_nb drops out."""
     o3 = jnp.ones(3)
     return jnp.concatenate(
         [
@@ -159,7 +160,7 @@ def noise_psd(q: ProcessNoise):
             q.arw**2 * o3,
             q.ba_rw**2 * o3,
             q.bg_rw**2 * o3,
-            jnp.stack([q.kxo_rw**2, q.mis_rw**2, q.mis_rw**2, q.kzb_rw**2]),
+            jnp.stack([q.kxo_rw**2, q.mis_rw**2, q.mis_rw**2, q.kzb_rw**2, jnp.asarray(q.bh_rw) ** 2]),
         ]
     )
 

@@ -1,4 +1,4 @@
-"""The closed-loop 19-state error-state Kalman filter as one jit-compiled ``lax.scan``.
+"""The closed-loop 19(+1)-state error-state Kalman filter as one jit-compiled ``lax.scan``.
 
 Data flow per epoch (a block of K IMU samples, see :mod:`navjax.epochs`):
 
@@ -48,18 +48,18 @@ class Aiding(NamedTuple):
     odo: jnp.ndarray  # () bool, odometer speed row
     nhc: jnp.ndarray  # () bool, the two non-holonomic rows
     baro: jnp.ndarray  # () bool
-    states: jnp.ndarray  # (19,) float 0/1, the estimated states
+    states: jnp.ndarray  # (20,) float 0/1, the estimated states
 
 
 def aiding(name: str) -> Aiding:
-    """The named configurations: ``gnss_ins`` (15 states), ``gnss_ins_odo``, ``gnss_ins_baro``,
-    ``full`` (19 states)."""
+    """The named configurations: ``gnss_ins`` (the seed's 15-state baseline), ``gnss_ins_odo``
+    (18), ``gnss_ins_baro`` (15 + K_zb + b_h), ``full`` (the seed's 19 + b_h)."""
     use_odo = name in ("gnss_ins_odo", "full")
     use_baro = name in ("gnss_ins_baro", "full")
     if name not in CONFIGS:
         raise ValueError(f"unknown configuration {name!r}; choose one of {', '.join(CONFIGS)}")
     st = jnp.concatenate(
-        [jnp.ones(S.N_INS), jnp.full(3, float(use_odo)), jnp.full(1, float(use_baro))]
+        [jnp.ones(S.N_INS), jnp.full(3, float(use_odo)), jnp.full(2, float(use_baro))]
     )
     t = jnp.asarray(True)
     return Aiding(t, t, jnp.asarray(use_odo), jnp.asarray(use_odo), jnp.asarray(use_baro), st)
@@ -78,7 +78,7 @@ class Noise(NamedTuple):
     odo_speed: jnp.ndarray  # m/s
     odo_nhc: jnp.ndarray  # m/s
     baro_h: jnp.ndarray  # m
-    P0_diag: jnp.ndarray  # (19,) initial variances
+    P0_diag: jnp.ndarray  # (20,) initial variances (b_h: its floor; start.h0_sigma adds to it)
 
 
 class Epochs(NamedTuple):
@@ -108,6 +108,7 @@ class Start(NamedTuple):
     nav: NavState
     h0: jnp.ndarray  # () reference height of the barometer [m]
     lever_b: jnp.ndarray  # (3,) GNSS antenna lever arm, body axes [m]
+    h0_sigma: jnp.ndarray = 0.0  # () standard error of h0 (the prior of b_h) [m]
 
 
 class Carry(NamedTuple):
@@ -116,9 +117,10 @@ class Carry(NamedTuple):
     b_g: jnp.ndarray  # (3,) gyro bias estimate
     odo: jnp.ndarray  # (3,) K_xo, dpsi, dtheta estimates
     k_zb: jnp.ndarray  # () barometer scale-factor estimate
-    P: jnp.ndarray  # (19, 19)
+    P: jnp.ndarray  # (20, 20)
     loglik: jnp.ndarray  # ()
     n_rows: jnp.ndarray  # () measurement rows used
+    b_h: jnp.ndarray = 0.0  # () barometer height-offset estimate
 
 
 class EpochOut(NamedTuple):
@@ -127,11 +129,13 @@ class EpochOut(NamedTuple):
     t: jnp.ndarray  # ()
     lla_prior: jnp.ndarray  # (3,) before the update (the outage-end drift is read here)
     sigma_pos_prior: jnp.ndarray  # (3,) N, E, D position sigma before the update
+    P_pos_prior: jnp.ndarray  # (3, 3) position covariance before the update
     lla: jnp.ndarray  # (3,)
     v_n: jnp.ndarray  # (3,)
     rpy: jnp.ndarray  # (3,)
-    sigma: jnp.ndarray  # (19,) state standard deviations
-    sensor_est: jnp.ndarray  # (10,) b_a, b_g, K_xo, dpsi, dtheta, K_zb
+    sigma: jnp.ndarray  # (20,) state standard deviations
+    P_nav: jnp.ndarray  # (9, 9) covariance of position, velocity, attitude (after the update)
+    sensor_est: jnp.ndarray  # (11,) b_a, b_g, K_xo, dpsi, dtheta, K_zb, b_h
     innovation: jnp.ndarray  # (10,) stacked z (0 where absent)
     nis: jnp.ndarray  # (4,) prior NIS of each sensor block (0 where absent)
     nis_dof: jnp.ndarray  # (4,) its degrees of freedom (0 where absent)
@@ -159,6 +163,7 @@ def noise_from_params(p) -> Noise:
         kxo_rw=g["odometer__scale_factor_rw_per_sqrt_h"],
         mis_rw=g["odometer__misalignment_rw_deg_per_sqrt_h"],
         kzb_rw=g["barometer__scale_factor_rw_per_sqrt_h"],
+        bh_rw=g["barometer__bias_rw_m_per_sqrt_h"],
     )
     o3 = jnp.ones(3)
     rp, yaw = g["priors__roll_pitch_sigma_deg"], g["priors__yaw_sigma_deg"]
@@ -175,6 +180,7 @@ def noise_from_params(p) -> Noise:
                     g["odometer__yaw_misalignment_deg"] ** 2,
                     g["odometer__pitch_misalignment_deg"] ** 2,
                     g["barometer__scale_factor_error"] ** 2,
+                    g["barometer__bias_sigma_m"] ** 2,
                 ]
             ),
         ]
@@ -252,7 +258,7 @@ def _stack(c: Carry, latches, blk: Epochs, start: Start, noise: Noise):
     w_nb = lg.w_ib - dcm_from_quat(lg.q_nb).T @ earth.omega_ie_n(lg.lla[0])
     zv, Hv, Rv = meas.gnss_velocity(lg.v_n, lg.q_nb, w_nb, blk.gnss_vel, start.lever_b, noise.gnss_vel * blk.gnss_vel_scale)
     zo, Ho, Ro = meas.odometer(lo.v_n, lo.q_nb, blk.odo_speed, c.odo, noise.odo_speed, noise.odo_nhc)
-    zb, Hb, Rb = meas.barometer(lb.lla[2], start.h0, blk.baro_dh, c.k_zb, noise.baro_h)
+    zb, Hb, Rb = meas.barometer(lb.lla[2], start.h0, blk.baro_dh, c.k_zb, noise.baro_h, c.b_h)
     z = jnp.concatenate([zp, zv, zo, zb])
     H = jnp.concatenate([Hp, Hv, Ho, Hb])
     R = jax.scipy.linalg.block_diag(Rp, Rv, Ro, Rb)
@@ -298,7 +304,8 @@ def _feedback(m: Mech, c: Carry, dx):
     q = quat_mul(quat_from_rotvec(dx[S.ATT]), nav.q_nb)  # C_true = exp([phi x]) C_ins
     q = q / jnp.linalg.norm(q)
     mech = Mech(NavState(lla, v_n, q), m.dtheta_prev, m.dvel_prev)
-    return mech, c.b_a + dx[S.BA], c.b_g + dx[S.BG], c.odo + dx[S.ODO], c.k_zb + dx[S.K_ZB]
+    return (mech, c.b_a + dx[S.BA], c.b_g + dx[S.BG], c.odo + dx[S.ODO], c.k_zb + dx[S.K_ZB],
+            c.b_h + dx[S.B_H])
 
 
 def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2):
@@ -313,21 +320,23 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2):
     use = present & ok
     rows_used = rows & jnp.concatenate([jnp.full(3, use[0]), jnp.full(3, use[1]), jnp.full(3, use[2]), use[3:4]])
     up = kalman.update(P, z, H, R, rows_used)
-    mech, b_a, b_g, odo, k_zb = _feedback(m, c, up.dx * aid.states)
+    mech, b_a, b_g, odo, k_zb, b_h = _feedback(m, c, up.dx * aid.states)
     fault = jnp.where(up.fault, FAULT_S_NOT_PD, 0)
     fault = fault | jnp.where(jnp.all(jnp.isfinite(up.P)), 0, FAULT_NONFINITE_P)
     fault = fault | jnp.where(jnp.all(jnp.isfinite(mech.nav.lla)) & jnp.all(jnp.isfinite(mech.nav.v_n)), 0, FAULT_NONFINITE_STATE)
     n_used = jnp.sum(rows_used) * (~up.fault)
-    c_new = Carry(mech, b_a, b_g, odo, k_zb, up.P, c.loglik + up.loglik, c.n_rows + n_used)
+    c_new = Carry(mech, b_a, b_g, odo, k_zb, up.P, c.loglik + up.loglik, c.n_rows + n_used, b_h)
     out = EpochOut(
         t=blk.t_end,
         lla_prior=m.nav.lla,
         sigma_pos_prior=jnp.sqrt(jnp.maximum(jnp.diagonal(P)[S.POS], 0.0)),
+        P_pos_prior=P[S.POS, S.POS],
         lla=mech.nav.lla,
         v_n=mech.nav.v_n,
         rpy=euler_from_quat(mech.nav.q_nb),
         sigma=jnp.sqrt(jnp.maximum(jnp.diagonal(up.P), 0.0)),
-        sensor_est=jnp.concatenate([b_a, b_g, odo, k_zb[None]]),
+        P_nav=up.P[:9, :9],
+        sensor_est=jnp.concatenate([b_a, b_g, odo, k_zb[None], b_h[None]]),
         innovation=z * rows,
         nis=nis,
         nis_dof=dof,
@@ -341,8 +350,10 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2):
 
 def initial_carry(start: Start, noise: Noise, aid: Aiding) -> Carry:
     z3 = jnp.zeros(3)
-    P0 = jnp.diag(noise.P0_diag * aid.states)
-    return Carry(Mech(start.nav, z3, z3), z3, z3, z3, jnp.zeros(()), P0, jnp.zeros(()), jnp.zeros(()))
+    P0_diag = noise.P0_diag.at[S.B_H].add(jnp.asarray(start.h0_sigma) ** 2)
+    P0 = jnp.diag(P0_diag * aid.states)
+    z = jnp.zeros(())
+    return Carry(Mech(start.nav, z3, z3), z3, z3, z3, z, P0, z, z, z)
 
 
 def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_chi2, *, checkpoint=True) -> Result:

@@ -19,8 +19,9 @@ which is misaligned from the body x axis by dpsi (yaw) and dtheta (pitch) (seed 
     at the current estimates (v_xo diag(1, 1, -1) only when they are zero)
     R = diag(sigma_speed^2, sigma_nhc^2, sigma_nhc^2)  (speed row, then the two NHC rows)
 Barometer (seed eq. 8-9): the barometric relative height dh_b (eq. 8) with the scale-factor
-error K_zb of eq. 9 gives the height h0 + (1 + K_zb) dh_b:
-    z = h_ins - h0 - (1 + K_zb) dh_b,   H_rD = -1,  H_Kzb = dh_b
+error K_zb of eq. 9 gives the height h0 + b_h + (1 + K_zb) dh_b (b_h: the offset of the initial
+height h0, navjax.states):
+    z = h_ins - h0 - b_h - (1 + K_zb) dh_b,   H_rD = -1,  H_Kzb = dh_b,  H_bh = 1
 """
 
 import jax.numpy as jnp
@@ -76,10 +77,11 @@ def odometer(v_n, q_nb, v_xo, odo_est, sigma_speed, sigma_nhc):
     return z, H, R
 
 
-def barometer(h_ins, h0, dh_baro, k_zb_est, sigma_h):
+def barometer(h_ins, h0, dh_baro, k_zb_est, sigma_h, b_h_est=0.0):
     """Barometric height (1 row)."""
-    z = jnp.reshape(h_ins - h0 - (1.0 + k_zb_est) * dh_baro, (1,))
+    z = jnp.reshape(h_ins - h0 - b_h_est - (1.0 + k_zb_est) * dh_baro, (1,))
     H = jnp.zeros((1, S.N))
     H = H.at[0, S.POS.start + 2].set(-1.0)
     H = H.at[0, S.K_ZB].set(dh_baro)
+    H = H.at[0, S.B_H].set(1.0)
     return z, H, jnp.reshape(sigma_h**2, (1, 1))

@@ -28,7 +28,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from navjax import earth
 from navjax import filter as flt
 from navjax.ins import NavState
-from navjax.rotations import quat_from_rotvec, quat_mul
+from navjax.rotations import quat_conj, quat_from_euler, quat_from_rotvec, quat_mul, rotvec_from_quat
 from navjax.sim import barometer as baro
 from navjax.sim import sensors
 from navjax.sim.trajectory import mount, odometer_mounting
@@ -71,6 +71,10 @@ class RunMetrics(NamedTuple):
     h_sigma_curve: jnp.ndarray  # (L,)
     v_sigma_curve: jnp.ndarray  # (L,)
     nees_pos: jnp.ndarray  # () NEES of the position error at the outage end (3 dof)
+    nees_aided: jnp.ndarray  # (3,) NEES of position, velocity, attitude (3 dof each) at the last
+    #                          GNSS-aided epoch before the outage (after its update)
+    nis_aided: jnp.ndarray  # (4,) NIS of each sensor at that epoch (0 where absent)
+    nis_dof: jnp.ndarray  # (4,)
     faults: jnp.ndarray  # () epochs with a numerical fault
 
 
@@ -117,7 +121,9 @@ def window_epochs(traj, imu, g, o, b, win: Window, h0_epochs: int):
     full = lambda v: jnp.full(nb, v, dtype=jnp.int32)  # noqa: E731
     dh = baro.relative_height(b.pressure, b.pressure[0], b.temperature[0])
     # seed: the initial height is the mean GNSS height; referred to the barometer's zero
-    h0 = jnp.mean(g.lla[:h0_epochs, 2] - dh[:h0_epochs])
+    d = g.lla[:h0_epochs, 2] - dh[:h0_epochs]
+    h0 = jnp.mean(d)
+    h0_sigma = jnp.std(d, ddof=1)  # per fix: the filter sees the same fixes again (no double count)
     ones = jnp.ones((nb, 3))
     ep = flt.Epochs(
         dtheta=sh(imu.dtheta), dvel=sh(imu.dvel), dt=jnp.full((nb, K), 1.0 / win.imu_rate_hz),
@@ -125,14 +131,14 @@ def window_epochs(traj, imu, g, o, b, win: Window, h0_epochs: int):
         gnss_scale=ones, gnss_vel_ok=jnp.ones(nb, dtype=bool), gnss_vel=g.vel, gnss_vel_scale=ones,
         odo_idx=full(K // 2 - 1), odo_speed=o.speed, baro_idx=full(K - 1), baro_dh=dh,
     )
-    return ep, h0
+    return ep, h0, h0_sigma
 
 
 def _metrics(out: flt.EpochOut, traj, win: Window, t_out, length):
     """Seed Table-4 metrics of one filter run, outage [t_out, t_out + length)."""
     K = win.K
     truth_lla = traj.lla[K - 1 :: K]  # at each epoch end
-    e = earth.dlla_to_ned(out.lla_prior - truth_lla, truth_lla)
+    e = jax.vmap(earth.dlla_to_ned)(out.lla_prior - truth_lla, truth_lla)
     h = jnp.hypot(e[:, 0], e[:, 1])
     sh = jnp.hypot(out.sigma_pos_prior[:, 0], out.sigma_pos_prior[:, 1])
     k_end = win.pre + length - 1  # epoch whose end is the outage end
@@ -141,7 +147,16 @@ def _metrics(out: flt.EpochOut, traj, win: Window, t_out, length):
     inside = jnp.arange(1, L + 1) <= length
     nan = jnp.nan
     dist = traj.dist[(win.pre + length) * K - 1] - traj.dist[win.pre * K - 1]
-    var = out.sigma_pos_prior[k_end] ** 2
+    e_end = e[k_end]
+    k_a = win.pre - 2  # last epoch with a GNSS update (the fix ending epoch pre-1 is in the outage)
+    truth_v = traj.v_n[K - 1 :: K]
+    truth_q = traj.q_nb[K - 1 :: K]
+    q_ins = quat_from_euler(out.rpy[k_a])
+    phi = rotvec_from_quat(quat_mul(truth_q[k_a], quat_conj(q_ins)))  # C_true C_ins^T = exp([phi x])
+    e_post = earth.dlla_to_ned(out.lla[k_a] - truth_lla[k_a], truth_lla[k_a])
+    errs = (e_post, out.v_n[k_a] - truth_v[k_a], phi)
+    Pn = out.P_nav[k_a]
+    nees_aided = jnp.stack([_nees(x, Pn[3 * i : 3 * i + 3, 3 * i : 3 * i + 3]) for i, x in enumerate(errs)])
     return RunMetrics(
         horizontal_error_m=h[k_end],
         vertical_error_m=jnp.abs(e[k_end, 2]),
@@ -153,18 +168,28 @@ def _metrics(out: flt.EpochOut, traj, win: Window, t_out, length):
         v_error_curve=jnp.where(inside, jnp.abs(e[idx, 2]), nan),
         h_sigma_curve=jnp.where(inside, sh[idx], nan),
         v_sigma_curve=jnp.where(inside, out.sigma_pos_prior[idx, 2], nan),
-        nees_pos=jnp.sum(e[k_end] ** 2 / jnp.maximum(var, 1e-30)),
+        nees_pos=_nees(e_end, out.P_pos_prior[k_end]),
+        nees_aided=nees_aided,
+        nis_aided=out.nis[k_a],
+        nis_dof=out.nis_dof[k_a],
         faults=jnp.sum(out.fault != 0),
     )
+
+
+def _nees(x, P):
+    """x^T P^-1 x through a Cholesky factor."""
+    L = jnp.linalg.cholesky(P)
+    w = jax.scipy.linalg.solve_triangular(L, x, lower=True)
+    return w @ w
 
 
 def one_run(vehicle, p, noise, aids, gate, key, i0, length, win: Window, lever_arm):
     """All configurations on one simulated window; metrics stacked over configurations."""
     k_sim, k_start = jax.random.split(key)
     traj, imu, g, o, b = simulate_window(vehicle, p, k_sim, i0, win, lever_arm)
-    ep, h0 = window_epochs(traj, imu, g, o, b, win, h0_epochs=win.pre)
+    ep, h0, h0_sigma = window_epochs(traj, imu, g, o, b, win, h0_epochs=win.pre - 1)
     nav0 = _perturbed_start(k_start, traj.lla0, traj.v0, traj.q0, noise.P0_diag)
-    start = flt.Start(nav0, h0, jnp.asarray(lever_arm, dtype=jnp.float64))
+    start = flt.Start(nav0, h0, jnp.asarray(lever_arm, dtype=jnp.float64), h0_sigma)
     t_out = traj.t[0] - 1.0 / win.imu_rate_hz + win.pre
     outages = jnp.full((4, 2), jnp.inf).at[0].set(jnp.stack([t_out, t_out + length]))
 

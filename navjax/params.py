@@ -113,6 +113,11 @@ TABLE = (
     _S("barometer", "scale_factor_error", 0.02, _ident, _ident, True, "K_zb, 1 sigma (random constant)"),
     _S("barometer", "scale_factor_rw_per_sqrt_h", 0.0, lambda x: x / units.SQRT_H, lambda x: x * units.SQRT_H, False,
        "optional small random walk of K_zb; 0 = random constant as in the seed"),
+    _S("barometer", "bias_rw_m_per_sqrt_h", 0.0, lambda x: x / units.SQRT_H, lambda x: x * units.SQRT_H, False,
+       "filter: random walk of the barometer height offset b_h (weather drift); 0 in the paper profile"),
+    _S("barometer", "bias_sigma_m", 0.0, _ident, _ident, False,
+       "filter: prior sigma of b_h added to the sigma of the initial-height average (time-correlated "
+       "GNSS height errors make that average worse than sigma/sqrt(n)); 0 for white simulated noise"),
     _S("barometer", "drift_sigma_m", 0.0, _ident, _ident, False,
        "simulator only: weather drift of the barometric height (Gauss-Markov sigma); off by default"),
     _S("barometer", "drift_tau_s", 1800.0, _ident, _ident, True, "its correlation time"),

@@ -9,7 +9,10 @@
    change (a short free mechanization), since MEMS gyros cannot gyrocompass.  Without GNSS
    velocity the course comes from successive GNSS positions.
 4. The barometer reference P0, T0 of seed eq. 8 are the mean pressure and temperature over the
-   window.
+   window, and the initial height h0 is the mean over its GNSS fixes of (GNSS height minus the
+   barometric relative height), which is the seed's mean GNSS height at standstill and stays
+   right when the vehicle moves; the spread of one fix is the prior of the barometer offset
+   b_h (the filter then averages the same fixes itself).
 A drive that starts moving has no standstill: then the filter starts at the first fix, levels on
 the first second of specific force (inaccurate under acceleration, so the prior attitude sigma
 is widened) and takes velocity and heading from GNSS.
@@ -114,16 +117,32 @@ def initialize(folder) -> StartInfo:
     nav = ins.NavState(jnp.asarray(lla0), jnp.asarray(v0), q0)
     lever = jnp.asarray((config.get("gnss") or {}).get("lever_arm_m", [0.0, 0.0, 0.0]), dtype=jnp.float64)
 
-    baro_ref = None
+    baro_ref, h0, h0_sigma = _baro_reference(drive, win, gwin, float(lla0[2]))
+    start = Start(nav=nav, h0=jnp.asarray(h0), lever_b=lever, h0_sigma=jnp.asarray(h0_sigma))
+    static_s = 0.0 if moving else float(t[i_end] - t[0] + dt[0])
+    return StartInfo(start, i_end + 1, baro_ref, static_s, np.array([roll, pitch, yaw0]), moving)
+
+
+def _baro_reference(drive, win, gwin, h_gnss0):
+    """(P0, T0) of seed eq. 8, the initial height h0 and its standard error (module docstring)."""
     b = np.flatnonzero(drive.baro_mask[win]) + (win.start or 0)
     if b.size == 0:
         b = np.flatnonzero(drive.baro_mask)[:1]
-    if b.size:
-        baro_ref = (float(drive.baro_pressure[b].mean()), float(drive.baro_temperature[b].mean()))
-    h0 = float(lla0[2])
-    start = Start(nav=nav, h0=jnp.asarray(h0), lever_b=lever)
-    static_s = 0.0 if moving else float(t[i_end] - t[0] + dt[0])
-    return StartInfo(start, i_end + 1, baro_ref, static_s, np.array([roll, pitch, yaw0]), moving)
+    if b.size == 0:
+        return None, h_gnss0, 0.0
+    from navjax.sim.barometer import relative_height
+
+    ref = (float(drive.baro_pressure[b].mean()), float(drive.baro_temperature[b].mean()))
+    # barometric relative height at each GNSS fix of the window (nearest barometer sample)
+    tb = drive.t[drive.baro_mask]
+    pb = drive.baro_pressure[drive.baro_mask]
+    j = np.clip(np.searchsorted(tb, drive.t[gwin]), 0, len(tb) - 1)
+    d = drive.gnss_lla[gwin, 2] - np.asarray(relative_height(pb[j], *ref))
+    n = len(d)
+    # the prior of b_h is the spread of one fix, not the standard error of the mean: the filter
+    # processes the same fixes again, and counting them twice would make it overconfident
+    sigma = float(np.std(d, ddof=1)) if n > 1 else float(drive.gnss_pos_sigma[gwin[0], 2])
+    return ref, float(np.mean(d)), sigma
 
 
 def _carry_back(drive, roll, pitch, lla0, i_end, i_h, yaw_gnss):

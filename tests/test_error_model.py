@@ -92,7 +92,7 @@ def test_discretization_matches_matrix_exponential_and_van_loan():
     C = dcm_from_quat(q)
     F = error_model.system_matrix(error_model.Linearization(lla, v, C, C @ jnp.array([0.5, 0.2, -9.8])))
     qd = error_model.noise_psd(
-        error_model.ProcessNoise(*(jnp.asarray(x) for x in (2e-3, 1e-3, 1e-5, 5e-6, 1e-4, 1e-4, 1e-4)))
+        error_model.ProcessNoise(*(jnp.asarray(x) for x in (2e-3, 1e-3, 1e-5, 5e-6, 1e-4, 1e-4, 1e-4, 1e-3)))
     )
     for T in (0.02, 0.2, 1.0):
         Phi, Qd = error_model.discretize(F, qd, T)

@@ -7,6 +7,7 @@ import pytest
 
 import navjax  # noqa: F401
 from navjax import filter as flt
+from navjax import states as S
 from navjax import metrics, runner
 from navjax import params as prm
 
@@ -25,7 +26,7 @@ def test_run_outputs_and_accuracy(drive3min, prep3min):
     res = runner.run(prep3min, prm.paper(), "full")
     out = jax.tree_util.tree_map(np.asarray, res.epochs)
     n = len(out.t)
-    assert out.lla.shape == (n, 3) and out.sigma.shape == (n, 19) and out.nis.shape == (n, 4)
+    assert out.lla.shape == (n, 3) and out.sigma.shape == (n, S.N) and out.nis.shape == (n, 4)
     assert np.all(out.fault == 0) and np.isfinite(float(res.loglik))
     rms = metrics.position_rms(out.t, out.lla, drive3min.truth)
     # GNSS sigma 1.5 m per axis: the filtered solution must be better than the raw fixes
@@ -33,7 +34,7 @@ def test_run_outputs_and_accuracy(drive3min, prep3min):
     # every configuration estimates only its states: gnss_ins keeps the odometer/baro sigma at 0
     res15 = runner.run(prep3min, prm.paper(), "gnss_ins")
     sig = np.asarray(res15.epochs.sigma)
-    assert np.all(sig[:, 15:] == 0.0) and np.all(sig[:, :15] > 0.0)
+    assert np.all(sig[:, S.N_INS:] == 0.0) and np.all(sig[:, : S.N_INS] > 0.0)
     assert float(res.n_rows) > float(res15.n_rows)
 
 
@@ -82,24 +83,18 @@ def test_gradient_matches_finite_differences_and_forward_mode(prep3min):
     np.testing.assert_allclose(g_fwd, g_rev, rtol=1e-8, atol=1e-8)
     f = jax.jit(ll)
 
-    def central(i, h):
-        e = jnp.zeros(len(u0)).at[i].set(h)
-        return (float(f(u0 + e)) - float(f(u0 - e))) / (2 * h)
-
-    # two Richardson levels over central differences (error O(h^6)): the filter's round-off
-    # (~1e-10 of the log-likelihood) rules out the tiny steps a plain difference would need
-    h = 0.04
+    # The log-likelihood is smooth only to ~1e-7 absolute (float64 round-off through ~10^4
+    # operations per epoch), so tiny steps are useless; the finite-difference derivative is the
+    # slope of a least-squares quartic through 9 points over +-0.04 in ln(parameter).
+    steps = np.linspace(-0.04, 0.04, 9)
     for i, name in enumerate(NOISE_KEYS):
-        d1, d2, d4 = central(i, h), central(i, h / 2), central(i, h / 4)
-        r1, r2 = (4.0 * d2 - d1) / 3.0, (4.0 * d4 - d2) / 3.0
-        fd = (16.0 * r2 - r1) / 15.0
+        vals = [float(f(u0.at[i].add(s))) for s in steps]
+        fd = float(np.polyfit(steps, vals, 4)[-2])
         g = float(g_rev[i])
         if "barometer" in name:  # this drive folder has a barometer: its terms must matter too
             assert abs(g) > 1e-3, name
-        # relative 1e-4, plus the difference quotient's own floor: the log-likelihood is smooth
-        # only to ~1e-7 absolute (float64 round-off over ~10^4 operations per epoch), which over
-        # steps of h/4 = 0.01 is 1e-5 in the derivative
-        assert abs(fd - g) <= 1e-4 * max(abs(g), abs(fd)) + 1e-5, (name, fd, g)
+        # relative 1e-4, plus the floor that the round-off leaves in the fitted slope (~1e-6)
+        assert abs(fd - g) <= 1e-4 * max(abs(g), abs(fd)) + 3e-6, (name, fd, g)
 
 
 def test_covariance_propagation_rate(drive3min):

@@ -396,20 +396,14 @@ def test_overwrite_replaces_whole_folder(tmp_path):
 # ------------------------------------------------------------------------------------------- speed
 
 
-def test_hour_of_50hz_imu_reads_and_writes_fast(tmp_path):
-    import time
-
+def test_hour_of_50hz_imu_round_trips_exactly(tmp_path):
+    """A full-size file (speed is measured in benchmarks/, not here)."""
     n = 180_000
     rng = np.random.default_rng(0)
     t = 4e5 + 0.02 * np.arange(n)
     imu = np.column_stack([t, rng.normal(0, 1e-4, (n, 3)), rng.normal(0, 1e-3, (n, 3))])
     gnss = np.column_stack([t[::50], np.full((n // 50, 3), [30.0, 114.0, 10.0]), np.ones((n // 50, 3))])
-    start = time.perf_counter()
     write_drive(tmp_path / "drive", imu=imu, gnss=gnss)
-    written = time.perf_counter() - start
-    start = time.perf_counter()
     got = read_table(tmp_path / "drive" / "imu.txt", 7, name="imu.txt")
-    read = time.perf_counter() - start
     np.testing.assert_array_equal(got, imu)
-    assert written < 5.0 and read < 2.0, (written, read)
     assert math.isclose(read_drive(tmp_path / "drive").config["imu"]["rate_hz"], 50.0)

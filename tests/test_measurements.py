@@ -56,6 +56,7 @@ SCALE = np.concatenate([
     np.full(3, 1e-4),  # b_a [m/s^2]
     np.full(3, 1e-4),  # b_g [rad/s]
     np.full(4, 1e-4),  # K_xo, dpsi [rad], dtheta [rad], K_zb
+    np.full(1, 0.1),  # b_h [m]
 ])
 assert SCALE.shape == (S.N,)
 
@@ -98,6 +99,7 @@ def _case(seed):
         b_g=1e-3 * rng.standard_normal(3),
         odo=odo,
         k_zb=np.float64(rng.uniform(-0.05, 0.05)),
+        b_h=np.float64(rng.uniform(-2.0, 2.0)),
         h0=np.float64(lla[2] - rng.uniform(-300.0, 300.0)),
         sigma_pos=rng.uniform(0.5, 5.0, 3),
         sigma_vel=rng.uniform(0.02, 0.5, 3),
@@ -122,6 +124,7 @@ def _truth(c, v_key, dx):
     return dict(
         lla=lla, v_n=v_n, q_nb=q, C_nb=dcm_from_quat(q),
         b_a=c["b_a"] + dx[S.BA], b_g=c["b_g"] + dx[S.BG], odo=c["odo"] + dx[S.ODO], k_zb=c["k_zb"] + dx[S.K_ZB],
+        b_h=c["b_h"] + dx[S.B_H],
     )
 
 
@@ -182,11 +185,11 @@ def _g_odometer(dx, c):
 
 
 def _g_barometer(dx, c):
-    """Barometer, seed eq. 9 inverted for the truth: ``h_true = h0 + (1 + K_zb_true) dh_b``, so the
-    ideal relative height is ``dh_b = (h_true - h0) / (1 + K_zb_true)``."""
+    """Barometer, seed eq. 9 inverted for the truth: ``h_true = h0 + b_h + (1 + K_zb_true) dh_b``,
+    so the ideal relative height is ``dh_b = (h_true - h0 - b_h_true) / (1 + K_zb_true)``."""
     t = _truth(c, "v_n", dx)
-    dh_b = (t["lla"][2] - c["h0"]) / (1.0 + t["k_zb"])
-    z, H, R = meas.barometer(c["lla"][2], c["h0"], dh_b, c["k_zb"], c["sigma_h"])
+    dh_b = (t["lla"][2] - c["h0"] - t["b_h"]) / (1.0 + t["k_zb"])
+    z, H, R = meas.barometer(c["lla"][2], c["h0"], dh_b, c["k_zb"], c["sigma_h"], c["b_h"])
     return z, (H, R)
 
 
@@ -252,11 +255,12 @@ def test_truth_is_the_filter_feedback(seed):
     c = _case(seed)
     dx = 50.0 * _direction(seed)
     mech = Mech(NavState(c["lla"], c["v_n"], c["q_nb"]), jnp.zeros(3), jnp.zeros(3))
-    carry = flt.Carry(mech, c["b_a"], c["b_g"], c["odo"], c["k_zb"], jnp.eye(S.N), jnp.zeros(()), jnp.zeros(()))
-    m, b_a, b_g, odo, k_zb = flt._feedback(mech, carry, dx)
+    carry = flt.Carry(mech, c["b_a"], c["b_g"], c["odo"], c["k_zb"], jnp.eye(S.N), jnp.zeros(()), jnp.zeros(()),
+                      c["b_h"])
+    m, b_a, b_g, odo, k_zb, b_h = flt._feedback(mech, carry, dx)
     t = _truth(c, "v_n", dx)
     for got, want in ((m.nav.lla, t["lla"]), (m.nav.v_n, t["v_n"]), (m.nav.q_nb, t["q_nb"]), (b_a, t["b_a"]),
-                      (b_g, t["b_g"]), (odo, t["odo"]), (k_zb, t["k_zb"])):
+                      (b_g, t["b_g"]), (odo, t["odo"]), (k_zb, t["k_zb"]), (b_h, t["b_h"])):
         np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-15, atol=1e-15)
     # and the attitude error is the phi-angle of states.py: C_ins = (I - [phi x]) C_true to first order
     C_ins = dcm_from_quat(c["q_nb"])

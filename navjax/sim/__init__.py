@@ -130,11 +130,17 @@ def true_constants_datasheet(c: TrueConstants) -> dict:
     }
 
 
-def to_folder_arrays(sim_drive: SimDrive, *, profile: str = "campus", seed=None, sensors_name: str = "paper") -> dict:
+def to_folder_arrays(sim_drive: SimDrive, *, profile: str | None = None, seed=None,
+                     sensors_name: str = "paper") -> dict:
     """The keyword arrays of :func:`navjax.io.write_drive` (file units, numpy) and the drive.toml dict.
 
-    Returns ``{"imu": (N,7), "gnss": (K,13), "odo": (K,2), "baro": (K,3), "truth": (N,11),
-    "config": {...}}`` for one (not batched) drive.
+    Args:
+        sim_drive: one (not batched) :class:`SimDrive`.
+        profile, seed: recorded under ``[source]`` when given (a SimDrive holds arrays only).
+        sensors_name: the ``[drive] sensors`` entry (the parameter profile name or file).
+    Returns:
+        ``{"imu": (N,7), "gnss": (K,13), "odo": (K,2), "baro": (K,3), "truth": (N,11), "config": {...}}``;
+        ``navjax.io.write_drive(path, **arrays)`` writes the folder.
     """
     d = jax.tree_util.tree_map(np.asarray, sim_drive)
     if d.imu.t.ndim != 1:

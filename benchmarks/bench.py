@@ -1,0 +1,783 @@
+"""The navjax speed benchmark: filter, gradient, compile, memory, NumPy reference, Monte Carlo, fit, peers.
+
+    python benchmarks/bench.py --report bench.json [--hours 1.0] [--quick] [--profile] [--no-peers]
+    navjax bench --report bench.json                  (the same suite, behind the CLI)
+
+Everything runs on a simulated campus drive (``navjax.sim.profiles.campus``) with the ``paper``
+sensors, IMU at 50 Hz, GNSS/odometer/barometer at 1 Hz, the ``full`` configuration, on the CPU
+of the machine the suite runs on.  The persistent JAX compilation cache is turned off (so
+``compile_s`` is a real compile); the in-process cache is not, so each jitted function is
+compiled once and the steady-state timings are after that.  See benchmarks/README.md for the
+keys, targets and the findings of the last profile.
+
+The suite is a set of functions (``run_suite`` runs them all and returns the report dict); each
+section records ``{"error": ...}`` instead of stopping the suite when it fails.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import importlib.util
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+import traceback
+from pathlib import Path
+from typing import Callable, NamedTuple
+
+HERE = Path(__file__).resolve().parent
+
+# key: (comparison, target); None: recorded without a target
+TARGETS = {
+    "filter_s_per_hour": ("<=", 1.0),
+    "grad_s_per_hour": None,
+    "grad_over_filter": ("<=", 5.0),
+    "compile_s": ("<=", 15.0),
+    "peak_rss_mb": ("<=", 2000.0),
+    "numpy_s_per_hour": None,
+    "speedup_vs_numpy": (">=", 30.0),
+    "montecarlo_runs_per_minute": (">=", 5000.0),
+    "fit_s_10min": ("<=", 60.0),
+}
+KEYS = tuple(TARGETS)
+CONFIG = "full"
+PROFILE = "campus"
+SENSORS = "paper"
+IMU_RATE_HZ = 50.0
+
+
+class Sizes(NamedTuple):
+    """How big each section is (the defaults are the full benchmark)."""
+
+    drive_s: float = 3600.0  # the main drive (filter, gradient, peak RSS, pyins)
+    repeats: int = 3  # best of this many steady-state runs (filter, gradient)
+    numpy_s: float = 300.0  # filtered seconds of the NumPy reference run
+    mc_runs: int = 512  # timed Monte Carlo runs (after one warm-up chunk)
+    mc_chunk: int = 256
+    mc_vehicle_s: float = 1200.0  # profile span the Monte Carlo windows are placed in
+    fit_drive_s: float = 600.0
+    fit_steps: int | None = None  # None: tuning.fit.Options() default
+    seed: int = 0
+
+    @classmethod
+    def for_run(cls, hours: float = 1.0, quick: bool = False) -> "Sizes":
+        if quick:
+            return cls(drive_s=max(120.0, 300.0 * hours), repeats=2, numpy_s=60.0, mc_runs=64, mc_chunk=32,
+                       mc_vehicle_s=400.0, fit_drive_s=180.0, fit_steps=20)
+        return cls(drive_s=3600.0 * hours)
+
+
+# --------------------------------------------------------------------------------- helpers
+
+
+def log(msg: str) -> None:
+    """Progress on stderr, with the time since the suite started."""
+    t = time.perf_counter() - _T0[0]
+    print(f"[bench {t:7.1f} s] {msg}", file=sys.stderr, flush=True)
+
+
+_T0 = [time.perf_counter()]
+
+
+def load_sibling(name: str):
+    """A module of this folder by file (benchmarks/ is not a package, nor on sys.path)."""
+    key = f"navjax_benchmarks_{name}"
+    if key in sys.modules:
+        return sys.modules[key]
+    spec = importlib.util.spec_from_file_location(key, HERE / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[key] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _block(x):
+    import jax
+
+    jax.tree_util.tree_map(lambda a: a.block_until_ready() if hasattr(a, "block_until_ready") else a, x)
+    return x
+
+
+def timed(fn: Callable, repeats: int = 1):
+    """(first call seconds, best of ``repeats`` later calls, last result)."""
+    t = time.perf_counter()
+    out = _block(fn())
+    first = time.perf_counter() - t
+    best = math.inf
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = _block(fn())
+        best = min(best, time.perf_counter() - t)
+    return first, best, out
+
+
+def vm_hwm_mb() -> float:
+    """Peak resident set size of this process [MB]: VmHWM, else ru_maxrss."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return r / 1024.0 if sys.platform != "darwin" else r / 2**20
+
+
+def vm_rss_mb() -> float | None:
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
+def disable_persistent_cache() -> None:
+    """A compile in this process is a real compile (the CLI turns the persistent cache on)."""
+    import jax
+
+    try:
+        jax.config.update("jax_enable_compilation_cache", False)
+    except Exception:  # noqa: BLE001  (an older jax without the flag)
+        pass
+
+
+def machine() -> dict:
+    import jax
+    import jaxlib
+    import numpy as np
+
+    cpu = None
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except AttributeError:
+        usable = os.cpu_count()
+    try:
+        mem = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
+    except (ValueError, OSError, AttributeError):
+        mem = None
+    return {
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "cpu_model": cpu or platform.processor() or None,
+        "cpu_count": os.cpu_count(),
+        "cpus_usable": usable,
+        "memory_gib": round(mem, 1) if mem else None,
+        "jax": jax.__version__,
+        "jaxlib": jaxlib.__version__,
+        "numpy": np.__version__,
+        "device": str(jax.devices()[0]),
+        "devices": [str(d) for d in jax.devices()],
+        "backend": jax.default_backend(),
+        "x64": bool(jax.config.jax_enable_x64),
+        "xla_flags": os.environ.get("XLA_FLAGS"),
+    }
+
+
+def _section(report: dict, name: str, fn: Callable, *args, **kw):
+    """Run a section; on failure record its error under ``errors`` and return None."""
+    t = time.perf_counter()
+    log(f"{name} ...")
+    try:
+        out = fn(*args, **kw)
+    except Exception as e:  # noqa: BLE001  (a benchmark reports, it does not stop)
+        msg = f"{type(e).__name__}: {e}"
+        report.setdefault("errors", {})[name] = msg
+        log(f"{name} FAILED: {msg}")
+        traceback.print_exc(file=sys.stderr)
+        return None
+    log(f"{name} done in {time.perf_counter() - t:.1f} s")
+    return out
+
+
+# --------------------------------------------------------------------------------- the drive
+
+
+class Drive(NamedTuple):
+    folder: object  # navjax.io.DriveFolder
+    prep: object  # navjax.runner.Prepared
+    params: object  # navjax.params.Params
+    description: dict
+
+
+def make_drive(duration_s: float, root: Path, *, seed: int = 0, name: str | None = None) -> Drive:
+    """Simulate a campus drive, write it as a drive folder, read it back and prepare it."""
+    import jax
+    import numpy as np
+
+    from navjax import params as prm
+    from navjax import runner, sim
+    from navjax.io import read_drive, write_drive
+
+    p = prm.load(SENSORS)
+    t = time.perf_counter()
+    d = sim.simulate(sim.profiles.get(PROFILE), p, jax.random.PRNGKey(seed), duration_s=duration_s,
+                     imu_rate_hz=IMU_RATE_HZ)
+    arrays = sim.to_folder_arrays(d, profile=PROFILE, seed=seed, sensors_name=SENSORS)
+    cfg = arrays.pop("config")
+    path = Path(root) / (name or f"{PROFILE}_{duration_s:g}s_seed{seed}")
+    write_drive(path, config=cfg, **arrays)
+    sim_s = time.perf_counter() - t
+    folder = read_drive(path)
+    prep = runner.prepare(folder)
+    ep = prep.epochs
+    filtered = float(np.sum(np.asarray(ep.dt)))
+    desc = {
+        "profile": PROFILE,
+        "sensors": SENSORS,
+        "seed": seed,
+        "duration_s": float(duration_s),
+        "imu_rate_hz": IMU_RATE_HZ,
+        "aiding_rates_hz": {"gnss": 1.0, "odometer": 1.0, "barometer": 1.0},
+        "imu_samples": int(len(folder.drive.t)),
+        "epochs": int(ep.dt.shape[0]),
+        "epoch_samples": int(prep.K),
+        "filtered_s": filtered,
+        "static_s": float(prep.info.static_s),
+        "config": CONFIG,
+        "simulate_and_write_s": sim_s,
+        "path": str(path),
+    }
+    return Drive(folder, prep, p, desc)
+
+
+def truncated(prep, seconds: float):
+    """The first epochs of a prepared drive covering ``seconds`` (a shorter run of the same drive)."""
+    import jax
+    import numpy as np
+
+    dt = np.asarray(prep.epochs.dt)
+    n = int(np.searchsorted(np.cumsum(dt.sum(axis=1)), seconds - 1e-9) + 1)
+    n = max(1, min(n, dt.shape[0]))
+    return prep._replace(epochs=jax.tree_util.tree_map(lambda a: a[:n], prep.epochs))
+
+
+def _hours(prep) -> float:
+    import numpy as np
+
+    return float(np.sum(np.asarray(prep.epochs.dt))) / 3600.0
+
+
+# --------------------------------------------------------------------------------- sections
+
+
+def bench_filter(drive: Drive, repeats: int = 3, config: str = CONFIG) -> dict:
+    """One filter run after compile, best of ``repeats``, scaled to 1 h; compile = first - best."""
+    from navjax import runner
+
+    first, best, res = timed(lambda: runner.run(drive.prep, drive.params, config).loglik, repeats)
+    h = _hours(drive.prep)
+    return {
+        "config": config,
+        "first_call_s": first,
+        "run_s": best,
+        "repeats": repeats,
+        "filtered_hours": h,
+        "s_per_hour": best / h,
+        "compile_s": max(first - best, 0.0),
+        "loglik": float(res),
+    }
+
+
+def grad_problem(prep, params, config: str = CONFIG):
+    """tuning's loss on one drive: Problem, u0 (log of tuning.parameters.DEFAULT, paper values)."""
+    from tuning import parameters as tp
+    from tuning.loss import Problem
+
+    spec = tp.make_spec(config, params)
+    # gating=None as fit_drives' default; the gate costs the same either way (thresholds are data)
+    prob = Problem((prep,), params, spec, config, None)
+    return prob, tp.to_unconstrained(params, spec)
+
+
+def bench_grad(drive: Drive, repeats: int = 3, config: str = CONFIG) -> dict:
+    """value_and_grad of tuning's loss (the normalized negative log-likelihood) w.r.t. the log
+    noise parameters, after compile."""
+    import numpy as np
+
+    from tuning.loss import make_loss
+
+    prob, u0 = grad_problem(drive.prep, drive.params, config)
+    t = time.perf_counter()
+    loss = make_loss(prob, u0)  # compiles and runs the log-likelihood once (for the row count)
+    make_s = time.perf_counter() - t
+    first, best, (v, g) = timed(lambda: loss.value_and_grad(u0), repeats)
+    h = _hours(drive.prep)
+    g = np.asarray(g)
+    return {
+        "config": config,
+        "loss": "tuning.loss.make_loss(...).value_and_grad (jax.value_and_grad of -loglik/rows)",
+        "parameters": list(prob.spec.keys),
+        "make_loss_s": make_s,
+        "first_call_s": first,
+        "compile_s": max(first - best, 0.0),
+        "run_s": best,
+        "repeats": repeats,
+        "filtered_hours": h,
+        "s_per_hour": best / h,
+        "value": float(v),
+        "grad_norm": float(np.linalg.norm(g)),
+        "grad_finite": bool(np.all(np.isfinite(g))),
+    }
+
+
+def bench_numpy(drive: Drive, seconds: float, config: str = CONFIG) -> dict:
+    """benchmarks/numpy_reference.time_numpy_reference on the first ``seconds`` of the drive."""
+    ref = load_sibling("numpy_reference")
+    short = truncated(drive.prep, seconds)
+    r = ref.time_numpy_reference(short, drive.params, config)
+    return {
+        "config": config,
+        "seconds": r["seconds"],
+        "simulated_s": r["simulated_s"],
+        "samples_per_s": r["samples_per_s"],
+        "s_per_hour": r["seconds"] / r["simulated_s"] * 3600.0,
+    }
+
+
+def peak_rss_child(folder_path: str, config: str = CONFIG) -> dict:
+    """In a fresh process: read, prepare and compute the gradient once; VmHWM at the end."""
+    import navjax  # noqa: F401  (x64)
+
+    disable_persistent_cache()
+    from navjax import params as prm
+    from navjax import runner
+    from navjax.io import read_drive
+    from tuning.loss import make_loss
+
+    t = time.perf_counter()
+    base = vm_hwm_mb()
+    folder = read_drive(folder_path)
+    prep = runner.prepare(folder)
+    p = prm.load(SENSORS)
+    prob, u0 = grad_problem(prep, p, config)
+    before = vm_hwm_mb()
+    loss = make_loss(prob, u0)
+    v, g = loss.value_and_grad(u0)
+    _block(g)
+    return {
+        "peak_rss_mb": vm_hwm_mb(),
+        "rss_after_imports_mb": base,
+        "rss_before_gradient_mb": before,
+        "rss_end_mb": vm_rss_mb(),
+        "wall_s": time.perf_counter() - t,
+        "value": float(v),
+    }
+
+
+def bench_peak_rss(drive: Drive, config: str = CONFIG, timeout_s: float = 1800.0) -> dict:
+    """Peak RSS of a separate process that computes the gradient on the drive."""
+    cmd = [sys.executable, str(HERE / "bench.py"), "--rss-child", drive.description["path"], "--config", config]
+    env = dict(os.environ)
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, env=env)
+    if p.returncode != 0:
+        tail = (p.stderr or p.stdout).strip().splitlines()[-5:]
+        raise RuntimeError(f"child exited {p.returncode}: {' | '.join(tail)}")
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    out["method"] = "VmHWM of /proc/self/status in a fresh python process (compile included)"
+    return out
+
+
+def curve_starts(vehicle, win, vehicle_s: float):
+    """Outage starts on curves (navjax.protocols.on_curves) that leave room for the window."""
+    import numpy as np
+
+    from navjax import protocols
+
+    t = np.asarray(vehicle.t)
+    yaw_rate = np.asarray(vehicle.w_nb_b[:, 2])
+    w = protocols.on_curves(t, yaw_rate, length=float(win.length), n=100000, t_min=float(win.pre + 1))
+    last = float(t[-1]) - (win.length + win.post) - 1.0
+    starts = np.array([a for a, _ in w if a <= last])
+    if starts.size == 0:
+        raise RuntimeError(f"no curve to place an outage on in {vehicle_s:g} s of profile")
+    return starts
+
+
+def bench_montecarlo(runs: int, chunk: int, vehicle_s: float, seed: int = 0) -> dict:
+    """run_study throughput: Window(pre=60, length=20) at 50 Hz, the four configurations per run
+    counted as one run; one warm-up chunk (compile), then ``runs`` timed runs."""
+    import jax
+    import numpy as np
+
+    from navjax import montecarlo as mc
+    from navjax import params as prm
+    from navjax import runner, sim
+    from navjax.filter import CONFIGS
+
+    p = prm.load(SENSORS)
+    win = mc.Window(pre=60, length=20, imu_rate_hz=IMU_RATE_HZ)
+    t = time.perf_counter()
+    vehicle = _block(sim.ideal_imu(sim.profiles.get(PROFILE), duration_s=vehicle_s, imu_rate_hz=IMU_RATE_HZ))
+    vehicle_time = time.perf_counter() - t
+    starts = curve_starts(vehicle, win, vehicle_s)
+    gate = runner.gate_thresholds(runner.GATE_PROB)
+
+    def study(n, key):
+        keys = jax.random.split(jax.random.PRNGKey(key), n)
+        st = starts[np.arange(n) % len(starts)]
+        return mc.run_study(vehicle, p, p, keys, st, np.full(n, win.length), CONFIGS, win, gate=gate, chunk=chunk)
+
+    t = time.perf_counter()
+    study(chunk, seed + 1)
+    warm = time.perf_counter() - t
+    t = time.perf_counter()
+    s = study(runs, seed + 2)
+    wall = time.perf_counter() - t
+    summ = mc.summarize(s)
+    rpm = runs / wall * 60.0
+    return {
+        "window": {"pre_s": win.pre, "length_s": win.length, "post_s": win.post, "imu_rate_hz": win.imu_rate_hz},
+        "configs": list(CONFIGS),
+        "runs": runs,
+        "chunk": chunk,
+        "devices": len(jax.devices()),
+        "vehicle_s": vehicle_s,
+        "vehicle_time_s": vehicle_time,
+        "placements": int(len(starts)),
+        "warmup_chunk_s": warm,
+        "wall_s": wall,
+        "runs_per_minute": rpm,
+        "config_runs_per_minute": rpm * len(CONFIGS),
+        "filter_hours_per_s": runs * len(CONFIGS) * win.seconds / 3600.0 / wall,
+        "faults": int(sum(v["faults"] for v in summ.values())),
+        "horizontal_error_rms_m": {k: v["horizontal_error_m"]["rms"] for k, v in summ.items()},
+    }
+
+
+def bench_fit(duration_s: float, root: Path, steps: int | None = None, seed: int = 1) -> dict:
+    """A complete tuning.cli.fit_drives on a simulated drive (compile included), default options."""
+    from navjax import params as prm
+    from tuning import fit as fitmod
+    from tuning.cli import fit_drives
+
+    d = make_drive(duration_s, root, seed=seed, name=f"fit_{duration_s:g}s_seed{seed}")
+    folder = d.folder
+    options = fitmod.Options() if steps is None else fitmod.Options(steps=steps)
+    last = [time.perf_counter()]
+
+    def progress(step, loss, gnorm):
+        if time.perf_counter() - last[0] > 15.0:
+            last[0] = time.perf_counter()
+            log(f"  fit step {step}: loss {loss:.5f}, |grad| {gnorm:.2e}")
+
+    t = time.perf_counter()
+    _, rep, hist = fit_drives([folder], prm.load(SENSORS), CONFIG, options=options, progress=progress)
+    wall = time.perf_counter() - t
+    return {
+        "drive_s": duration_s,
+        "filtered_s": d.description["filtered_s"],
+        "options": dict(options._asdict()),
+        "wall_s": wall,
+        "fit_wall_s": rep["wall_s"],
+        "iterations": rep["iterations"],
+        "stop_reason": rep["stop_reason"],
+        "converged": rep["converged"],
+        "initial_loss": rep["initial_loss"],
+        "final_loss": rep["final_loss"],
+        "s_per_iteration": wall / max(rep["iterations"], 1),
+    }
+
+
+def bench_pyins(drive: Drive, repeats: int = 3) -> dict:
+    """pyins' feedback filter on the same drive next to navjax's gnss_ins."""
+    import jax
+    import numpy as np
+
+    from navjax import runner
+
+    peer = load_sibling("pyins_peer")
+    why = peer.available()
+    if why:
+        return {"error": why}
+    _, best, res = timed(lambda: runner.run(drive.prep, drive.params, "gnss_ins"), repeats)
+    out = jax.tree_util.tree_map(np.asarray, res.epochs)
+    return peer.compare(drive.folder, drive.prep, drive.params, out, best)
+
+
+# --------------------------------------------------------------------------------- profile
+
+
+def bench_profile(drive: Drive, repeats: int = 2) -> dict:
+    """Where the filter's time goes (see benchmarks/README.md).
+
+    Times, on the same drive, with private pieces of navjax.filter (so this may break when
+    filter.py changes; it is recorded as an error then):
+      - ``mechanization_s``: the epoch scan with only the inner strapdown scan (no covariance);
+      - ``epoch_algebra_s``: the epoch scan with only the covariance/measurement/update algebra
+        (the mechanization outputs precomputed and fed as data);
+      - their value_and_grad w.r.t. the log noise parameters (the gradient flows through the
+        algebra only; through the mechanization via the bias feedback it is part of the full one);
+      - the full filter and gradient with ``checkpoint=False``.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from navjax import filter as flt
+    from navjax import runner
+    from tuning import parameters as tp
+
+    prep, p = drive.prep, drive.params
+    ep, start = prep.epochs, prep.start
+    aid = flt.aiding(CONFIG)
+    outages = runner.outage_array(())
+    gate = runner.gate_thresholds(runner.GATE_PROB)
+    spec = tp.make_spec(CONFIG, p)
+    u0 = tp.to_unconstrained(p, spec)
+    h = _hours(prep)
+
+    def noise_of(u):
+        return flt.noise_from_params(tp.from_unconstrained(u, p, spec))
+
+    @jax.jit
+    def mech_only(ep, start):
+        c0 = flt.initial_carry(start, flt.noise_from_params(p), aid)
+
+        def body(c, blk):
+            m, acc, lat = flt._mechanize_epoch(c, blk)
+            return c._replace(mech=m), (acc, lat)
+
+        return jax.lax.scan(body, c0, ep)
+
+    out = {}
+    _, t_mech, (cN, (accs, lats)) = timed(lambda: mech_only(ep, start), repeats)
+    out["mechanization_s"] = t_mech
+
+    def algebra(u, ep, accs, lats, mechs):
+        noise = noise_of(u)
+        c0 = flt.initial_carry(start, noise, aid)
+
+        def body(c, x):
+            blk, acc, lat, m = x
+            T = jnp.sum(blk.dt)
+            P = flt._propagate(c, m, acc, T, noise, aid.states)
+            z, H, R = flt._stack(c, lat, blk, start, noise)
+            H = H * aid.states[None, :]
+            rows = flt._rows_available(blk, aid, outages)
+            nis, dof, ok = flt._gate(P, z, H, R, rows, gate)
+            use = (dof > 0) & ok
+            rows_used = rows & jnp.concatenate([jnp.full(3, use[0]), jnp.full(3, use[1]), jnp.full(3, use[2]),
+                                                use[3:4]])
+            up = flt.kalman.update(P, z, H, R, rows_used)
+            _, b_a, b_g, odo, k_zb = flt._feedback(m, c, up.dx * aid.states)
+            return c._replace(P=up.P, b_a=b_a, b_g=b_g, odo=odo, k_zb=k_zb, loglik=c.loglik + up.loglik), None
+
+        cf, _ = jax.lax.scan(body, c0, (ep, accs, lats, mechs))
+        return cf.loglik
+
+    # the mechanization state at each epoch end, as data for the algebra-only scan
+    @jax.jit
+    def mech_states(ep, start):
+        c0 = flt.initial_carry(start, flt.noise_from_params(p), aid)
+
+        def body(c, blk):
+            m, acc, lat = flt._mechanize_epoch(c, blk)
+            return c._replace(mech=m), m
+
+        return jax.lax.scan(body, c0, ep)[1]
+
+    mechs = _block(mech_states(ep, start))
+    alg = jax.jit(algebra)
+    _, out["epoch_algebra_s"], _ = timed(lambda: alg(u0, ep, accs, lats, mechs), repeats)
+    alg_vg = jax.jit(jax.value_and_grad(algebra))
+    _, out["epoch_algebra_grad_s"], _ = timed(lambda: alg_vg(u0, ep, accs, lats, mechs), repeats)
+
+    def full(u, ep, checkpoint):
+        return flt.run(ep, start, noise_of(u), aid, outages, gate, checkpoint=checkpoint).loglik
+
+    f_nc = jax.jit(lambda u, ep: full(u, ep, False))
+    _, out["filter_s"], _ = timed(lambda: f_nc(u0, ep), repeats)
+    for ck in (True, False):
+        vg = jax.jit(jax.value_and_grad(lambda u, ep, ck=ck: full(u, ep, ck)))
+        _, out[f"grad_checkpoint_{str(ck).lower()}_s"], _ = timed(lambda vg=vg: vg(u0, ep), repeats)
+    out = {k: v for k, v in out.items()}
+    per_h = {f"{k[:-2]}_s_per_hour": v / h for k, v in out.items()}
+    per_h["mechanization_share_of_filter"] = out["mechanization_s"] / out["filter_s"]
+    per_h["epoch_algebra_share_of_filter"] = out["epoch_algebra_s"] / out["filter_s"]
+    per_h["repeats"] = repeats
+    per_h["filtered_hours"] = h
+    return per_h
+
+
+# --------------------------------------------------------------------------------- the suite
+
+
+def _pass(key, value):
+    tgt = TARGETS.get(key)
+    if tgt is None or value is None or not isinstance(value, (int, float)) or not math.isfinite(value):
+        return None
+    op, x = tgt
+    return bool(value <= x) if op == "<=" else bool(value >= x)
+
+
+def run_suite(sizes: Sizes | None = None, *, peers: bool = True, profile: bool = False, workdir=None,
+              quick: bool = False) -> dict:
+    """Run the whole benchmark; returns the report dict (see benchmarks/README.md)."""
+    import navjax  # noqa: F401  (x64)
+
+    disable_persistent_cache()
+    _T0[0] = time.perf_counter()
+    sizes = sizes or Sizes()
+    t_start = time.perf_counter()
+    report = {
+        "benchmark": "navjax bench",
+        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "quick": bool(quick),
+        "machine": machine(),
+        "sizes": dict(sizes._asdict()),
+        "compilation_cache": "persistent cache off; each jitted function compiled once in this process",
+    }
+    for k in KEYS:
+        report[k] = None
+    details = report["details"] = {}
+    report["peers"] = {}
+    tmp = tempfile.TemporaryDirectory(prefix="navjax-bench-") if workdir is None else None
+    root = Path(workdir) if workdir is not None else Path(tmp.name)
+    try:
+        drive = _section(report, "drive", make_drive, sizes.drive_s, root, seed=sizes.seed)
+        if drive is not None:
+            report["drive"] = drive.description
+            f = _section(report, "filter", bench_filter, drive, sizes.repeats)
+            if f:
+                details["filter"] = f
+                report["filter_s_per_hour"] = f["s_per_hour"]
+                report["compile_s"] = f["compile_s"]
+            g = _section(report, "grad", bench_grad, drive, sizes.repeats)
+            if g:
+                details["grad"] = g
+                report["grad_s_per_hour"] = g["s_per_hour"]
+                if f:
+                    report["grad_over_filter"] = g["s_per_hour"] / f["s_per_hour"]
+            n = _section(report, "numpy", bench_numpy, drive, sizes.numpy_s)
+            if n:
+                details["numpy"] = n
+                report["numpy_s_per_hour"] = n["s_per_hour"]
+                if f:
+                    report["speedup_vs_numpy"] = n["s_per_hour"] / f["s_per_hour"]
+            r = _section(report, "peak_rss", bench_peak_rss, drive)
+            if r:
+                details["peak_rss"] = r
+                report["peak_rss_mb"] = r["peak_rss_mb"]
+        m = _section(report, "montecarlo", bench_montecarlo, sizes.mc_runs, sizes.mc_chunk, sizes.mc_vehicle_s,
+                     sizes.seed)
+        if m:
+            details["montecarlo"] = m
+            report["montecarlo_runs_per_minute"] = m["runs_per_minute"]
+            report["montecarlo_config_runs_per_minute"] = m["config_runs_per_minute"]
+            report["montecarlo_chunk"] = m["chunk"]
+        ft = _section(report, "fit", bench_fit, sizes.fit_drive_s, root, sizes.fit_steps)
+        if ft:
+            details["fit"] = ft
+            report["fit_s_10min"] = ft["wall_s"]
+        if peers and drive is not None:
+            pr = _section(report, "pyins", bench_pyins, drive, sizes.repeats)
+            report["peers"]["pyins"] = pr if pr is not None else {"error": report["errors"]["pyins"]}
+        if profile and drive is not None:
+            pf = _section(report, "profile", bench_profile, drive)
+            if pf:
+                details["profile"] = pf
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+    report["targets"] = {
+        k: {"target": None if TARGETS[k] is None else f"{TARGETS[k][0]} {TARGETS[k][1]:g}", "value": report[k],
+            "pass": _pass(k, report[k])}
+        for k in KEYS
+    }
+    checked = [v["pass"] for v in report["targets"].values() if v["target"] is not None]
+    report["all_pass"] = all(x is True for x in checked)
+    report["wall_s"] = time.perf_counter() - t_start
+    # the headline keys first, the rest after
+    order = ["benchmark", "date", "quick", "wall_s", "all_pass", *KEYS, "montecarlo_config_runs_per_minute",
+             "montecarlo_chunk", "targets", "peers", "drive", "machine", "sizes", "compilation_cache", "details",
+             "errors"]
+    return {k: report[k] for k in order if k in report} | {k: v for k, v in report.items() if k not in order}
+
+
+def write_report(path, report: dict) -> None:
+    """Atomically (navjax.io.atomic)."""
+    from navjax.io.atomic import atomic_write_text
+
+    atomic_write_text(path, json.dumps(report, indent=2, default=_json_default) + "\n")
+
+
+def _json_default(x):
+    if hasattr(x, "item"):
+        return x.item()
+    if hasattr(x, "tolist"):
+        return x.tolist()
+    raise TypeError(f"not JSON serializable: {type(x)}")
+
+
+def summary_lines(report: dict) -> list:
+    lines = []
+    for k, v in report["targets"].items():
+        val = v["value"]
+        s = "n/a" if val is None else f"{val:.4g}"
+        flag = "" if v["pass"] is None else ("  ok" if v["pass"] else "  MISS")
+        tgt = f" (target {v['target']})" if v["target"] else ""
+        lines.append(f"{k:28s} {s:>10s}{tgt}{flag}")
+    py = report.get("peers", {}).get("pyins")
+    if py:
+        if "error" in py:
+            lines.append(f"peers.pyins: error: {py['error']}")
+        else:
+            lines.append(f"peers.pyins: {py['wall_s']:.1f} s, horizontal RMS {py['horizontal_rms_m']:.3f} m; navjax "
+                         f"gnss_ins {py['navjax_wall_s']:.3f} s, {py['navjax_horizontal_rms_m']:.3f} m")
+    lines.append(f"whole benchmark: {report['wall_s']:.0f} s")
+    return lines
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--report", type=Path, required=True, help="JSON report (written atomically)")
+    p.add_argument("--hours", type=float, default=1.0, help="length of the main simulated drive [h]")
+    p.add_argument("--quick", action="store_true", help="a small version (minutes, not comparable to the targets)")
+    p.add_argument("--no-peers", action="store_true", help="skip the pyins comparison")
+    p.add_argument("--profile", action="store_true", help="also time the filter's sub-functions")
+    p.add_argument("--workdir", type=Path, help="keep the simulated drive folders here (default: a temp folder)")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="bench.py", description=__doc__.splitlines()[0])
+    ap.add_argument("--rss-child", metavar="FOLDER", help=argparse.SUPPRESS)
+    ap.add_argument("--config", default=CONFIG, help=argparse.SUPPRESS)
+    if "--rss-child" in (argv if argv is not None else sys.argv[1:]):
+        args, _ = ap.parse_known_args(argv)
+        sys.path.insert(0, str(HERE.parent))
+        print(json.dumps(peak_rss_child(args.rss_child, args.config)))
+        return 0
+    add_arguments(ap)
+    args = ap.parse_args(argv)
+    if not args.hours > 0:
+        ap.error("--hours must be positive")
+    report = run_suite(Sizes.for_run(args.hours, args.quick), peers=not args.no_peers, profile=args.profile,
+                       workdir=args.workdir, quick=args.quick)
+    write_report(args.report, report)
+    for line in summary_lines(report):
+        print(line)
+    print(f"wrote {args.report}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

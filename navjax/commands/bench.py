@@ -1,0 +1,56 @@
+"""``navjax bench --report bench.json [--hours 1.0] [--quick] [--profile] [--no-peers]``.
+
+A thin shell over the suite in ``benchmarks/bench.py`` of the source checkout (the benchmarks are
+not part of the installed package).  The pyins peer is optional: without ``python-ins`` installed
+its entry records the error and the rest of the suite runs.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+from navjax.errors import NavjaxError
+
+_SUITE = Path(__file__).resolve().parents[2] / "benchmarks" / "bench.py"
+
+
+def load_suite(path: Path = _SUITE):
+    """The benchmarks/bench.py module (loaded by file: benchmarks/ is not a package)."""
+    if not path.is_file():
+        raise NavjaxError("the benchmark suite is not here; run `navjax bench` from a source checkout "
+                          "(pip install -e .)", path=path)
+    name = "navjax_benchmarks_bench"
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def cmd_bench(args) -> int:
+    if not args.hours > 0:
+        raise NavjaxError(f"--hours must be positive, got {args.hours:g}", field="--hours")
+    suite = load_suite()
+    sizes = suite.Sizes.for_run(args.hours, args.quick)
+    report = suite.run_suite(sizes, peers=not args.no_peers, profile=args.profile, workdir=args.workdir,
+                             quick=args.quick)
+    suite.write_report(args.report, report)
+    for line in suite.summary_lines(report):
+        print(line)
+    print(f"wrote {args.report}")
+    return 0
+
+
+def add_parser(sub):
+    p = sub.add_parser("bench", help="speed benchmark: filter, gradient, compile, memory, Monte Carlo, fit, peers")
+    p.add_argument("--report", type=Path, required=True, help="JSON report (written atomically)")
+    p.add_argument("--hours", type=float, default=1.0, help="length of the main simulated drive [h]")
+    p.add_argument("--quick", action="store_true", help="a small version (minutes; not comparable to the targets)")
+    p.add_argument("--no-peers", action="store_true", help="skip the pyins comparison")
+    p.add_argument("--profile", action="store_true", help="also time the filter's sub-functions")
+    p.add_argument("--workdir", type=Path, help="keep the simulated drive folders here (default: a temp folder)")
+    p.set_defaults(func=cmd_bench)
