@@ -28,6 +28,7 @@ import sys
 import tempfile
 import time
 import traceback
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable, NamedTuple
 
@@ -518,17 +519,33 @@ def bench_pyins(drive: Drive, repeats: int = 3) -> dict:
 # --------------------------------------------------------------------------------- profile
 
 
-def bench_profile(drive: Drive, repeats: int = 2) -> dict:
-    """Where the filter's time goes (see benchmarks/README.md).
+@contextmanager
+def _patched(module, name, value):
+    old = getattr(module, name)
+    setattr(module, name, value)
+    try:
+        yield
+    finally:
+        setattr(module, name, old)
 
-    Times, on the same drive, with private pieces of navjax.filter (so this may break when
-    filter.py changes; it is recorded as an error then):
-      - ``mechanization_s``: the epoch scan with only the inner strapdown scan (no covariance);
-      - ``epoch_algebra_s``: the epoch scan with only the covariance/measurement/update algebra
-        (the mechanization outputs precomputed and fed as data);
-      - their value_and_grad w.r.t. the log noise parameters (the gradient flows through the
-        algebra only; through the mechanization via the bias feedback it is part of the full one);
-      - the full filter and gradient with ``checkpoint=False``.
+
+def bench_profile(drive: Drive, repeats: int = 2) -> dict:
+    """Where the filter's time goes (findings in benchmarks/README.md).
+
+    On the same drive, jitted separately (forward = the log-likelihood; gradient = its
+    value_and_grad w.r.t. the log noise parameters of tuning.parameters.DEFAULT):
+
+    - ``filter`` / ``grad`` / ``grad_no_checkpoint``: the whole filter (navjax.filter.run);
+    - ``mechanization``: an epoch scan of only the inner strapdown scan
+      (``navjax.filter._mechanize_epoch``: K samples per epoch, no covariance), and its gradient
+      w.r.t. the bias estimates it is fed (the reverse pass through the inner scan, checkpointed
+      per epoch as in the filter);
+    - ``epoch_algebra``: the whole filter with the inner scan replaced by ONE mechanization step
+      over the summed increments of the epoch (so what is left is Phi/Qd, P propagation, the
+      stacked measurement, the gate, the Joseph update, the feedback), and its gradient.
+
+    This uses private pieces of navjax.filter, so it may break when filter.py changes; the
+    suite then records an error for this section only.
     """
     import jax
     import jax.numpy as jnp
@@ -546,77 +563,58 @@ def bench_profile(drive: Drive, repeats: int = 2) -> dict:
     u0 = tp.to_unconstrained(p, spec)
     h = _hours(prep)
 
-    def noise_of(u):
-        return flt.noise_from_params(tp.from_unconstrained(u, p, spec))
+    def loglik(u, ep, checkpoint=True):
+        noise = flt.noise_from_params(tp.from_unconstrained(u, p, spec))
+        return flt.run(ep, start, noise, aid, outages, gate, checkpoint=checkpoint).loglik
 
-    @jax.jit
-    def mech_only(ep, start):
-        c0 = flt.initial_carry(start, flt.noise_from_params(p), aid)
+    t = {}
+    fwd = jax.jit(lambda u, ep: loglik(u, ep, False))
+    vg = jax.jit(jax.value_and_grad(lambda u, ep: loglik(u, ep, True)))
+    vg_nc = jax.jit(jax.value_and_grad(lambda u, ep: loglik(u, ep, False)))
+    _, t["filter"], _ = timed(lambda: fwd(u0, ep), repeats)
+    _, t["grad"], _ = timed(lambda: vg(u0, ep), repeats)
+    _, t["grad_no_checkpoint"], _ = timed(lambda: vg_nc(u0, ep), repeats)
 
+    real = flt._mechanize_epoch
+    c0 = flt.initial_carry(start, flt.noise_from_params(p), aid)
+
+    def mech_only(bias, ep):
         def body(c, blk):
-            m, acc, lat = flt._mechanize_epoch(c, blk)
-            return c._replace(mech=m), (acc, lat)
+            m, acc, lat = real(c, blk)
+            s = sum(jnp.sum(x) for x in jax.tree_util.tree_leaves((m.nav, acc, lat)))
+            return c._replace(mech=m), s
 
-        return jax.lax.scan(body, c0, ep)
+        c = c0._replace(b_a=bias[:3], b_g=bias[3:])
+        _, s = jax.lax.scan(jax.checkpoint(body), c, ep)
+        return jnp.sum(s)
 
-    out = {}
-    _, t_mech, (cN, (accs, lats)) = timed(lambda: mech_only(ep, start), repeats)
-    out["mechanization_s"] = t_mech
+    z6 = jnp.zeros(6)
+    m_fwd = jax.jit(mech_only)
+    m_vg = jax.jit(jax.value_and_grad(mech_only))
+    _, t["mechanization"], _ = timed(lambda: m_fwd(z6, ep), repeats)
+    _, t["mechanization_grad"], _ = timed(lambda: m_vg(z6, ep), repeats)
 
-    def algebra(u, ep, accs, lats, mechs):
-        noise = noise_of(u)
-        c0 = flt.initial_carry(start, noise, aid)
+    def one_step(c, blk):
+        T = jnp.sum(blk.dt)
+        b = blk._replace(dtheta=jnp.sum(blk.dtheta, axis=0, keepdims=True),
+                         dvel=jnp.sum(blk.dvel, axis=0, keepdims=True), dt=T[None])
+        return real(c, b)
 
-        def body(c, x):
-            blk, acc, lat, m = x
-            T = jnp.sum(blk.dt)
-            P = flt._propagate(c, m, acc, T, noise, aid.states)
-            z, H, R = flt._stack(c, lat, blk, start, noise)
-            H = H * aid.states[None, :]
-            rows = flt._rows_available(blk, aid, outages)
-            nis, dof, ok = flt._gate(P, z, H, R, rows, gate)
-            use = (dof > 0) & ok
-            rows_used = rows & jnp.concatenate([jnp.full(3, use[0]), jnp.full(3, use[1]), jnp.full(3, use[2]),
-                                                use[3:4]])
-            up = flt.kalman.update(P, z, H, R, rows_used)
-            _, b_a, b_g, odo, k_zb = flt._feedback(m, c, up.dx * aid.states)
-            return c._replace(P=up.P, b_a=b_a, b_g=b_g, odo=odo, k_zb=k_zb, loglik=c.loglik + up.loglik), None
+    a_fwd = jax.jit(lambda u, ep: loglik(u, ep, False))
+    a_vg = jax.jit(jax.value_and_grad(lambda u, ep: loglik(u, ep, True)))
+    with _patched(flt, "_mechanize_epoch", one_step):  # traced (first call) inside
+        _, t["epoch_algebra"], _ = timed(lambda: a_fwd(u0, ep), repeats)
+        _, t["epoch_algebra_grad"], _ = timed(lambda: a_vg(u0, ep), repeats)
 
-        cf, _ = jax.lax.scan(body, c0, (ep, accs, lats, mechs))
-        return cf.loglik
-
-    # the mechanization state at each epoch end, as data for the algebra-only scan
-    @jax.jit
-    def mech_states(ep, start):
-        c0 = flt.initial_carry(start, flt.noise_from_params(p), aid)
-
-        def body(c, blk):
-            m, acc, lat = flt._mechanize_epoch(c, blk)
-            return c._replace(mech=m), m
-
-        return jax.lax.scan(body, c0, ep)[1]
-
-    mechs = _block(mech_states(ep, start))
-    alg = jax.jit(algebra)
-    _, out["epoch_algebra_s"], _ = timed(lambda: alg(u0, ep, accs, lats, mechs), repeats)
-    alg_vg = jax.jit(jax.value_and_grad(algebra))
-    _, out["epoch_algebra_grad_s"], _ = timed(lambda: alg_vg(u0, ep, accs, lats, mechs), repeats)
-
-    def full(u, ep, checkpoint):
-        return flt.run(ep, start, noise_of(u), aid, outages, gate, checkpoint=checkpoint).loglik
-
-    f_nc = jax.jit(lambda u, ep: full(u, ep, False))
-    _, out["filter_s"], _ = timed(lambda: f_nc(u0, ep), repeats)
-    for ck in (True, False):
-        vg = jax.jit(jax.value_and_grad(lambda u, ep, ck=ck: full(u, ep, ck)))
-        _, out[f"grad_checkpoint_{str(ck).lower()}_s"], _ = timed(lambda vg=vg: vg(u0, ep), repeats)
-    out = {k: v for k, v in out.items()}
-    per_h = {f"{k[:-2]}_s_per_hour": v / h for k, v in out.items()}
-    per_h["mechanization_share_of_filter"] = out["mechanization_s"] / out["filter_s"]
-    per_h["epoch_algebra_share_of_filter"] = out["epoch_algebra_s"] / out["filter_s"]
-    per_h["repeats"] = repeats
-    per_h["filtered_hours"] = h
-    return per_h
+    out = {f"{k}_s_per_hour": v / h for k, v in t.items()}
+    out["mechanization_share_of_filter"] = t["mechanization"] / t["filter"]
+    out["epoch_algebra_share_of_filter"] = t["epoch_algebra"] / t["filter"]
+    out["grad_over_filter"] = t["grad"] / t["filter"]
+    out["mechanization_grad_over_forward"] = t["mechanization_grad"] / t["mechanization"]
+    out["epoch_algebra_grad_over_forward"] = t["epoch_algebra_grad"] / t["epoch_algebra"]
+    out["repeats"] = repeats
+    out["filtered_hours"] = h
+    return out
 
 
 # --------------------------------------------------------------------------------- the suite

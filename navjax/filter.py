@@ -137,6 +137,9 @@ class EpochOut(NamedTuple):
     P_nav: jnp.ndarray  # (9, 9) covariance of position, velocity, attitude (after the update)
     sensor_est: jnp.ndarray  # (11,) b_a, b_g, K_xo, dpsi, dtheta, K_zb, b_h
     innovation: jnp.ndarray  # (10,) stacked z (0 where absent)
+    z_used: jnp.ndarray  # (10,) the innovation rows applied (0 elsewhere)
+    S_used: jnp.ndarray  # (10, 10) their covariance H P H^T + R (identity on rows not applied):
+    #                      with z_used, what the Fisher information of the parameters needs
     nis: jnp.ndarray  # (4,) prior NIS of each sensor block (0 where absent)
     nis_dof: jnp.ndarray  # (4,) its degrees of freedom (0 where absent)
     used: jnp.ndarray  # (4,) bool, applied
@@ -338,6 +341,8 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2):
         P_nav=up.P[:9, :9],
         sensor_est=jnp.concatenate([b_a, b_g, odo, k_zb[None], b_h[None]]),
         innovation=z * rows,
+        z_used=up.z,
+        S_used=up.S,
         nis=nis,
         nis_dof=dof,
         used=use & present,

@@ -26,6 +26,8 @@ class Update(NamedTuple):
     P: jnp.ndarray  # (n, n) posterior covariance
     loglik: jnp.ndarray  # () log-likelihood of z
     fault: jnp.ndarray  # () bool: S not positive definite or non-finite
+    z: jnp.ndarray  # (m,) the masked innovation
+    S: jnp.ndarray  # (m, m) its masked covariance
 
 
 def mask_rows(z, H, R, active):
@@ -64,6 +66,8 @@ def update(P, z, H, R, active=None):
         P=jnp.where(ok, P_new, P),
         loglik=jnp.where(ok, loglik, 0.0),
         fault=fault,
+        z=z,
+        S=jnp.where(ok, S, jnp.eye(S.shape[0])),
     )
 
 

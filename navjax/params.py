@@ -94,8 +94,9 @@ TABLE = (
     _S("gnss", "pos_corr_tau_s", 60.0, _ident, _ident, True, "its correlation time"),
     # --- odometer (seed Table 2, eq. 1-7) -------------------------------------------------------
     _S("odometer", "speed_sigma_m_per_s", 0.1, _ident, _ident, True, "OBD speed noise"),
-    _S("odometer", "nhc_sigma_m_per_s", 0.1, _ident, _ident, True,
-       "non-holonomic constraint noise (sideways and vertical body speed), filter only"),
+    _S("odometer", "nhc_sigma_m_per_s", 0.02, _ident, _ident, True,
+       "non-holonomic constraint noise (sideways and vertical body speed), filter only; the "
+       "simulated car has no side slip, and 0.1 made the outage sigma 15 % pessimistic (MC)"),
     _S("odometer", "scale_factor_error", 0.01, _ident, _ident, True, "K_xo, 1 sigma (random constant)"),
     _S("odometer", "yaw_misalignment_deg", 0.5, _deg, _undeg, True, "dpsi, 1 sigma (random constant)"),
     _S("odometer", "pitch_misalignment_deg", 0.5, _deg, _undeg, True, "dtheta, 1 sigma (random constant)"),

@@ -7,6 +7,7 @@ to a fixed number of rows, so a different outage schedule reuses the compiled pr
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -29,17 +30,20 @@ class Prepared(NamedTuple):
     K: int
 
 
+@functools.lru_cache(maxsize=None)
 def chi2_quantile(p: float, dof: int) -> float:
-    """Chi-square quantile by bisection on the regularized lower incomplete gamma function."""
+    """Chi-square quantile by bisection on the regularized lower incomplete gamma function
+    (evaluated eagerly, also when called while tracing)."""
     from jax.scipy.special import gammainc
 
     lo, hi = 0.0, 10.0 * dof + 100.0
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if float(gammainc(dof / 2.0, mid / 2.0)) < p:
-            lo = mid
-        else:
-            hi = mid
+    with jax.ensure_compile_time_eval():
+        for _ in range(100):
+            mid = 0.5 * (lo + hi)
+            if float(gammainc(dof / 2.0, mid / 2.0)) < p:
+                lo = mid
+            else:
+                hi = mid
     return 0.5 * (lo + hi)
 
 

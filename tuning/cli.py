@@ -31,10 +31,13 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
     u0 = tp.to_unconstrained(init, spec)
     loss = make_loss(prob, u0)
     try:
-        out = fitmod.minimize(loss.value_and_grad, loss.value, u0, options, resume=resume, progress=progress)
+        if options.optimizer == "fisher":
+            out = fitmod.minimize_fisher(loss.value, loss.score_and_fisher, u0, options, progress=progress)
+        else:
+            out = fitmod.minimize(loss.value_and_grad, loss.value, u0, options, resume=resume, progress=progress)
     except FloatingPointError as e:
         raise NavjaxError(f"{e}: check the initial parameters and the drive") from None
-    unc = uncertainty.from_hessian(loss.hessian(out.u))
+    unc = uncertainty.from_hessian(loss.fisher(out.u))
     fitted = tp.from_unconstrained(out.u, init, spec)
     ll, rows = loss.loglik(out.u)
     ds = prm.to_datasheet(fitted)
@@ -154,7 +157,9 @@ def add_parser(sub):
     p.add_argument("--out", type=Path, required=True, help="fitted parameter file (TOML)")
     p.add_argument("--report", type=Path, help="JSON report")
     p.add_argument("--steps", type=int, default=200)
-    p.add_argument("--optimizer", choices=["adam", "lbfgs"], default="adam")
+    p.add_argument("--optimizer", choices=["adam", "lbfgs", "fisher"], default="adam",
+                   help="adam (default: decaying step, clipping), lbfgs, or fisher (Fisher scoring: "
+                        "a few forward-mode iterations, much faster on long drives)")
     p.add_argument("--lr", type=float, default=0.05, help="Adam learning rate (log-parameter units)")
     p.add_argument("--freeze", help="comma-separated keys not to fit, e.g. gnss.pos_sigma_v_m")
     p.add_argument("--prior-sigma", type=float, default=None,

@@ -1,4 +1,9 @@
-"""The optimizer loop: optax Adam (decaying step, gradient clipping) or L-BFGS, NaN-safe.
+"""The optimizer loop: optax Adam (decaying step, gradient clipping), L-BFGS, or Fisher scoring.
+
+Fisher scoring (``optimizer="fisher"``) is the classic method for variance parameters: a
+Levenberg-damped Newton step on the log-posterior with the expected Fisher information, both
+from one forward-mode pass (tuning.loss.score_and_fisher), with a backtracking line search.  It
+converges in a handful of iterations where Adam needs a hundred gradient steps.
 
 Each step proposes ``u + scale * update``.  A proposal whose loss (or gradient) is not finite is
 rejected: ``u`` stays, and ``scale`` is halved, so the parameters never become NaN.  The loop
@@ -23,7 +28,7 @@ from navjax.io.atomic import atomic_path
 
 
 class Options(NamedTuple):
-    optimizer: str = "adam"  # "adam" | "lbfgs"
+    optimizer: str = "adam"  # "adam" | "lbfgs" | "fisher"
     steps: int = 200
     learning_rate: float = 0.05  # Adam, in log-parameter units
     decay: float = 0.1  # Adam learning-rate factor at the last step (exponential decay)
@@ -59,7 +64,7 @@ def make_optimizer(opt: Options):
         return optax.chain(optax.clip_by_global_norm(opt.clip), optax.adam(sched))
     if opt.optimizer == "lbfgs":
         return optax.lbfgs()
-    raise ValueError(f"unknown optimizer {opt.optimizer!r} (adam or lbfgs)")
+    raise ValueError(f"unknown optimizer {opt.optimizer!r} (adam, lbfgs or fisher)")
 
 
 def _save(path, state: dict) -> None:
@@ -71,6 +76,52 @@ def _save(path, state: dict) -> None:
 def load_checkpoint(path) -> dict:
     with open(path, "rb") as f:
         return pickle.load(f)
+
+
+def minimize_fisher(value: Callable, score_and_fisher: Callable, u0, opt: Options, *,
+                    progress: Callable | None = None, max_step: float = 1.0) -> FitOutput:
+    """Fisher scoring with Levenberg damping; each coordinate moves at most ``max_step`` in ln."""
+    t0 = time.perf_counter()
+    u = np.asarray(u0, dtype=np.float64)
+    loss = float(value(u))
+    if not np.isfinite(loss):
+        raise FloatingPointError("the loss is not finite at the initial parameters")
+    hist = History([loss], [], [u.copy()], 0)
+    lam, small, reason, k = 1e-3, 0, "max_steps", 0
+    for k in range(opt.steps):
+        s, info = (np.asarray(x) for x in score_and_fisher(u))
+        hist.grad_norm.append(float(np.linalg.norm(s)))
+        if not (np.all(np.isfinite(s)) and np.all(np.isfinite(info))):
+            reason = "no_finite_step"
+            break
+        d = np.diag(info).copy()
+        d = d + 1e-9 * max(float(d.max()), 1e-300)
+        accepted = False
+        for _ in range(12):
+            step = np.linalg.solve(info + lam * np.diag(d), s)
+            step = np.clip(step, -max_step, max_step)
+            l_new = float(value(u + step))
+            if np.isfinite(l_new) and l_new <= loss:
+                accepted = True
+                break
+            hist = hist._replace(rejected=hist.rejected + 1)
+            lam *= 4.0
+        if not accepted:
+            reason = "no_descent"
+            break
+        rel = abs(l_new - loss) / max(abs(loss), 1.0)
+        u, loss = u + step, l_new
+        lam = max(lam / 3.0, 1e-6)
+        hist.loss.append(loss)
+        hist.u.append(u.copy())
+        if progress:
+            progress(k + 1, loss, hist.grad_norm[-1])
+        small = small + 1 if (rel < opt.rtol or np.max(np.abs(step)) < 1e-4) else 0
+        if small >= 2:
+            reason = "relative_loss_change"
+            break
+    converged = reason == "relative_loss_change"
+    return FitOutput(u, hist.loss[0], loss, len(hist.loss) - 1, converged, reason, hist, time.perf_counter() - t0)
 
 
 def minimize(value_and_grad: Callable, value: Callable, u0, opt: Options, *, resume: dict | None = None,

@@ -1,7 +1,9 @@
 """Standard errors at the optimum and the parameters the data cannot identify.
 
-The covariance of the fitted log-parameters is the inverse Hessian of the (unnormalized)
-negative log-posterior at the optimum (the observed Fisher information; Laplace approximation).
+The covariance of the fitted log-parameters is the inverse of the information matrix at the
+optimum: by default the expected Fisher information of the innovations (tuning.loss, one
+forward-mode pass), optionally the Hessian of the negative log-posterior (observed information,
+n reverse passes).
 A parameter is flagged *unidentifiable* when
   - its standard error exceeds ``max_std`` (default 0.5: the data cannot pin it to within a
     factor e^0.5 = 1.65), or

@@ -148,6 +148,12 @@ def cmd_run(args) -> int:
               "wall_s": wall, "params": prm.to_datasheet(p)}
     if args.out:
         write_trajectory(args.out, out)
+    if args.plot:
+        from navjax import plots
+
+        fig = plots.run_overview(out, truth=folder.truth, gnss=plots.gnss_fixes(folder.drive),
+                                 baro_height=plots.baro_height(prep, out), outages=windows)
+        plots.save(fig, args.plot)
     if args.report:
         write_report(args.report, report)
     rms = report["position_rms_m"]
@@ -175,4 +181,5 @@ def add_parser(sub):
     p.add_argument("--no-gating", action="store_true", help="turn the chi-square innovation gate off")
     p.add_argument("--out", type=Path, help="folder for trajectory.csv and trajectory.npz")
     p.add_argument("--report", type=Path, help="JSON report")
+    p.add_argument("--plot", type=Path, help="PNG: map, height profile, error with 3-sigma, NIS")
     p.set_defaults(func=cmd_run)

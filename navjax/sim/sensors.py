@@ -221,8 +221,9 @@ def odometer_measurements(key, traj, p, c: TrueConstants, *, stride: int, dt: fl
     The odometer reads the distance along the vehicle axis ``D / (1 + K_xo)``; it counts
     ``N_k = floor(D_k / pulse) - floor(D_{k-1} / pulse)`` pulses of ``pulse = pulse_factor /
     pulses_per_count`` metres in each interval (the fraction is carried to the next one) and
-    reports ``N_k pulse / dt`` plus white noise; at standstill (no pulse) it reports exactly 0,
-    and never a negative speed.
+    reports ``N_k pulse / dt`` plus white noise, time-stamped at the middle of the interval (the
+    time whose speed a mean speed is, to second order); at standstill (no pulse) it reports
+    exactly 0, and never a negative speed.
     """
     idx = epoch_index(traj.t.shape[0], stride)
     K = idx.shape[0]
@@ -234,7 +235,8 @@ def odometer_measurements(key, traj, p, c: TrueConstants, *, stride: int, dt: fl
     counts = jnp.diff(jnp.floor(d / pulse))
     speed = counts * pulse / dt + p["odometer__speed_sigma_m_per_s"] * w[:, 1]
     speed = jnp.where(counts > 0, jnp.maximum(speed, 0.0), 0.0)
-    return OdoData(traj.t[idx], speed, counts, K_xo)
+    # the mean speed of an interval is the speed at its middle (to second order): stamp it there
+    return OdoData(traj.t[idx] - 0.5 * dt, speed, counts, K_xo)
 
 
 def barometer_measurements(key, traj, p, c: TrueConstants, *, stride: int, dt: float) -> BaroData:
