@@ -74,7 +74,7 @@ def cmd_simulate(args) -> int:
     t = time.perf_counter()
     drive = sim.simulate(profile, p, jax.random.PRNGKey(args.seed), duration_s=args.duration,
                          imu_rate_hz=args.imu_rate)
-    arrays = sim.to_folder_arrays(drive)
+    arrays = sim.to_folder_arrays(drive, profile=args.profile, seed=args.seed, sensors_name=str(args.sensors))
     cfg = arrays.pop("config")
     cfg.setdefault("source", {}).update({"seed": args.seed, "sensors": str(args.sensors)})
     write_drive(args.out, config=cfg, **arrays)

@@ -36,6 +36,7 @@ class Options(NamedTuple):
     rtol: float = 1e-6
     gtol: float = 1e-5
     patience: int = 5
+    decrement_tol: float = 0.05  # Fisher scoring: stop when < 0.05 nats of log-likelihood remain
     checkpoint: str | None = None
     checkpoint_every: int = 5
 
@@ -116,11 +117,13 @@ def minimize_fisher(value: Callable, score_and_fisher: Callable, u0, opt: Option
         hist.u.append(u.copy())
         if progress:
             progress(k + 1, loss, hist.grad_norm[-1])
-        small = small + 1 if (rel < opt.rtol or np.max(np.abs(step)) < 1e-4) else 0
+        # the (damped) Newton decrement s^T step: the log-likelihood the step expected to gain [nats]
+        decrement = float(s @ step)
+        small = small + 1 if (rel < opt.rtol or decrement < opt.decrement_tol) else 0
         if small >= 2:
-            reason = "relative_loss_change"
+            reason = "newton_decrement" if decrement < opt.decrement_tol else "relative_loss_change"
             break
-    converged = reason == "relative_loss_change"
+    converged = reason in ("relative_loss_change", "newton_decrement")
     return FitOutput(u, hist.loss[0], loss, len(hist.loss) - 1, converged, reason, hist, time.perf_counter() - t0)
 
 
