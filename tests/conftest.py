@@ -31,7 +31,8 @@ def _simulated_folder(tmpdir: str, duration_s: float, seed: int, sensors: str = 
     drive = sim.simulate(sim.profiles.get("campus"), p, jax.random.PRNGKey(seed), duration_s=duration_s)
     arrays = sim.to_folder_arrays(drive)
     config = arrays.pop("config")
-    path = Path(tmpdir) / f"campus_{duration_s:g}s_seed{seed}"
+    tag = "" if sensors == "paper" else "_" + Path(sensors).stem
+    path = Path(tmpdir) / f"campus_{duration_s:g}s_seed{seed}{tag}"
     write_drive(path, config=config, **arrays)
     return read_drive(path)
 
@@ -41,4 +42,4 @@ def simulated_folder(tmp_path_factory):
     """``simulated_folder(duration_s, seed)``: a campus drive with the paper sensors, read back
     through the drive-folder reader (cached for the session)."""
     root = str(tmp_path_factory.mktemp("drives"))
-    return lambda duration_s, seed=0: _simulated_folder(root, float(duration_s), int(seed))
+    return lambda duration_s, seed=0, sensors="paper": _simulated_folder(root, float(duration_s), int(seed), str(sensors))

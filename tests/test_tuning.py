@@ -1,0 +1,142 @@
+"""Fitting the noise parameters: transforms, NaN safety, checkpoints, recovery, the CLI."""
+
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import navjax  # noqa: F401
+from navjax import params as prm
+from navjax.cli import main
+from navjax.errors import NavjaxError
+from tuning import fit as fm
+from tuning import parameters as tp
+from tuning.cli import fit_drives
+
+# a fast recovery check: the measurement noises, which a 5-minute drive pins to a few percent
+FAST_FACTORS = {
+    ("gnss", "pos_sigma_h_m"): 1 / 3,
+    ("gnss", "vel_sigma_m_per_s"): 1 / 3,
+    ("odometer", "speed_sigma_m_per_s"): 3.0,
+    ("barometer", "height_sigma_m"): 3.0,
+}
+
+
+def _true_file(tmp_path_factory, factors):
+    ds = prm.to_datasheet(prm.paper())
+    sec = {}
+    for (s, k), f in factors.items():
+        sec.setdefault(s, {})[k] = ds[s][k] * f
+    path = tmp_path_factory.mktemp("sensors") / "true.toml"
+    prm.dump(prm.from_datasheet(sec), path)
+    return path, prm.to_datasheet(prm.load(path))
+
+
+def test_unconstrained_round_trip_and_freeze():
+    p = prm.paper()
+    spec = tp.make_spec("full", p, freeze=["gnss.pos_sigma_v_m", "speed_sigma_m_per_s"])
+    assert "gnss__pos_sigma_v_m" not in spec.keys and "odometer__speed_sigma_m_per_s" not in spec.keys
+    u = tp.to_unconstrained(p, spec)
+    q = tp.from_unconstrained(u, p, spec)
+    for k in prm.FIELDS:
+        assert float(q[k]) == pytest.approx(float(p[k]), rel=1e-14)
+    # configurations only fit what they can see
+    assert not any(k.startswith("barometer") for k in tp.make_spec("gnss_ins_odo", p).keys)
+    with pytest.raises(NavjaxError, match="unknown parameter"):
+        tp.make_spec("full", p, freeze=["gnss.nope"])
+
+
+def test_log_prior_is_a_gaussian_on_the_log():
+    p = prm.paper()
+    spec = tp.make_spec("full", p, prior_sigma=0.5)
+    u = tp.to_unconstrained(p, spec)
+    lp0 = float(tp.log_prior(u, spec))
+    lp1 = float(tp.log_prior(u.at[0].add(0.5), spec))
+    assert lp0 - lp1 == pytest.approx(0.5, rel=1e-12)  # one sigma costs 1/2
+    assert float(tp.log_prior(u, tp.make_spec("full", p))) == 0.0  # no prior: maximum likelihood
+
+
+def test_nan_steps_are_rejected_and_parameters_stay_finite():
+    """A loss that is NaN beyond |u| > 1: every step that lands there is rejected."""
+
+    def value(u):
+        return jnp.where(jnp.max(jnp.abs(u)) > 1.0, jnp.nan, jnp.sum((u - 3.0) ** 2))
+
+    import jax
+
+    vg = jax.value_and_grad(value)
+    out = fm.minimize(vg, value, jnp.zeros(2), fm.Options(learning_rate=0.5, steps=40, decay=1.0, clip=10.0))
+    assert np.all(np.isfinite(out.u)) and np.max(np.abs(out.u)) <= 1.0
+    assert out.history.rejected > 0
+    assert out.final_loss < out.initial_loss
+
+
+def test_checkpoint_and_resume(tmp_path):
+    import jax
+
+    def value(u):
+        return jnp.sum((u - jnp.array([1.0, -2.0])) ** 2)
+
+    vg = jax.value_and_grad(value)
+    ck = tmp_path / "fit.ckpt"
+    first = fm.minimize(vg, value, jnp.zeros(2), fm.Options(steps=5, checkpoint=str(ck), checkpoint_every=1, rtol=0))
+    state = fm.load_checkpoint(ck)
+    assert state["step"] == 5 and len(state["loss"]) == 6
+    more = fm.minimize(vg, value, jnp.zeros(2), fm.Options(steps=10, checkpoint=str(ck), rtol=0), resume=state)
+    assert more.iterations == 10 and more.final_loss < first.final_loss
+    np.testing.assert_allclose(more.history.loss[:6], first.history.loss)
+
+
+@pytest.fixture(scope="module")
+def fast_truth(tmp_path_factory):
+    return _true_file(tmp_path_factory, FAST_FACTORS)
+
+
+def test_fast_recovery_of_measurement_noise(simulated_folder, fast_truth):
+    """5-minute drive, truth 3x away from the datasheet start: within 15 % (the slow version in
+    benchmarks/fit_recovery.py fits every noise term on 30 minutes)."""
+    path, truth = fast_truth
+    folder = simulated_folder(300.0, seed=5, sensors=path)
+    keys = tuple(f"{s}__{k}" for s, k in FAST_FACTORS)
+    fitted, rep, _ = fit_drives([folder], prm.paper(), "full", keys=keys,
+                                options=fm.Options(optimizer="fisher", steps=15))
+    assert rep["converged"], rep["stop_reason"]
+    for s, k in FAST_FACTORS:
+        got, want = rep["params"][s][k], truth[s][k]
+        assert abs(got / want - 1.0) < 0.15, (s, k, got, want)
+        se = rep["std_errors"][s][k]
+        assert se is not None and se < 0.1
+    assert rep["unidentifiable"] == []
+    assert rep["final_loss"] < rep["initial_loss"]
+
+
+def test_fit_cli_writes_a_file_that_run_and_simulate_read(simulated_folder, fast_truth, tmp_path):
+    path, _ = fast_truth
+    folder = simulated_folder(300.0, seed=5, sensors=path)
+    out, rep = tmp_path / "fitted.toml", tmp_path / "fit.json"
+    rc = main(["fit", str(folder.path), "--init", "paper", "--config", "gnss_ins_odo", "--optimizer", "adam",
+               "--steps", "3", "--freeze", "imu.gyro_bias_rw_deg_per_h_per_sqrt_h", "--out", str(out),
+               "--report", str(rep)])
+    assert rc == 0
+    r = json.loads(rep.read_text())
+    for key in ("params", "std_errors", "initial_loss", "final_loss", "log_likelihood", "iterations", "converged",
+                "wall_s", "unidentifiable"):
+        assert key in r
+    assert r["iterations"] == 3
+    fitted = prm.load(out)
+    # the file means the same parameters to every command
+    ds = prm.to_datasheet(fitted)
+    for sec, kv in r["params"].items():
+        for key, v in kv.items():
+            assert ds[sec][key] == pytest.approx(v, rel=1e-12)
+    assert main(["run", str(folder.path), "--params", str(out), "--config", "gnss_ins_odo",
+                 "--report", str(tmp_path / "run.json")]) == 0
+    assert main(["simulate", "--sensors", str(out), "--duration", "5", "--out", str(tmp_path / "sim")]) == 0
+
+
+def test_fit_cli_bad_input_is_one_line(tmp_path, capsys):
+    assert main(["fit", str(tmp_path / "missing"), "--out", str(tmp_path / "p.toml")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("navjax: error:")
+    assert not (tmp_path / "p.toml").exists()
