@@ -47,6 +47,9 @@ TARGETS = {
     "fit_s_10min": ("<=", 60.0),
 }
 KEYS = tuple(TARGETS)
+# the sections of the suite, in the order they run; "profile" only on request
+SECTIONS = ("filter", "grad", "numpy", "peak_rss", "montecarlo", "fit", "pyins", "profile")
+DEFAULT_SECTIONS = SECTIONS[:-1]
 CONFIG = "full"
 PROFILE = "campus"
 SENSORS = "paper"
@@ -60,7 +63,7 @@ class Sizes(NamedTuple):
     repeats: int = 3  # best of this many steady-state runs (filter, gradient)
     numpy_s: float = 300.0  # filtered seconds of the NumPy reference run
     mc_runs: int = 512  # timed Monte Carlo runs (after one warm-up chunk)
-    mc_chunk: int = 256
+    mc_chunk: int = 128  # the fastest of 64/128/256/512 on the 2-core machine (benchmarks/README.md)
     mc_vehicle_s: float = 1200.0  # profile span the Monte Carlo windows are placed in
     fit_drive_s: float = 600.0
     fit_steps: int | None = None  # None: tuning.fit.Options() default
@@ -72,6 +75,12 @@ class Sizes(NamedTuple):
             return cls(drive_s=max(120.0, 300.0 * hours), repeats=2, numpy_s=60.0, mc_runs=64, mc_chunk=32,
                        mc_vehicle_s=400.0, fit_drive_s=180.0, fit_steps=20)
         return cls(drive_s=3600.0 * hours)
+
+    @classmethod
+    def tiny(cls) -> "Sizes":
+        """The smallest run that exercises every section (the smoke test)."""
+        return cls(drive_s=120.0, repeats=1, numpy_s=10.0, mc_runs=2, mc_chunk=2, mc_vehicle_s=240.0,
+                   fit_drive_s=120.0, fit_steps=2)
 
 
 # --------------------------------------------------------------------------------- helpers
@@ -144,13 +153,22 @@ def vm_rss_mb() -> float | None:
     return None
 
 
-def disable_persistent_cache() -> None:
-    """A compile in this process is a real compile (the CLI turns the persistent cache on)."""
+def set_persistent_cache(path=None) -> None:
+    """``None``: off, so a compile in this process is a real compile (the CLI turns the
+    persistent cache on); a folder: use it (the smoke test shares compiles between processes).
+    Takes effect only before this process's first compile."""
     import jax
 
     try:
-        jax.config.update("jax_enable_compilation_cache", False)
-    except Exception:  # noqa: BLE001  (an older jax without the flag)
+        if path is None:
+            jax.config.update("jax_enable_compilation_cache", False)
+        else:
+            os.makedirs(path, exist_ok=True)
+            jax.config.update("jax_enable_compilation_cache", True)
+            jax.config.update("jax_compilation_cache_dir", str(path))
+            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+            jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    except Exception:  # noqa: BLE001  (an older jax without the flags)
         pass
 
 
@@ -355,11 +373,11 @@ def bench_numpy(drive: Drive, seconds: float, config: str = CONFIG) -> dict:
     }
 
 
-def peak_rss_child(folder_path: str, config: str = CONFIG) -> dict:
+def peak_rss_child(folder_path: str, config: str = CONFIG, compile_cache=None) -> dict:
     """In a fresh process: read, prepare and compute the gradient once; VmHWM at the end."""
     import navjax  # noqa: F401  (x64)
 
-    disable_persistent_cache()
+    set_persistent_cache(compile_cache)
     from navjax import params as prm
     from navjax import runner
     from navjax.io import read_drive
@@ -385,9 +403,11 @@ def peak_rss_child(folder_path: str, config: str = CONFIG) -> dict:
     }
 
 
-def bench_peak_rss(drive: Drive, config: str = CONFIG, timeout_s: float = 1800.0) -> dict:
+def bench_peak_rss(drive: Drive, config: str = CONFIG, timeout_s: float = 1800.0, compile_cache=None) -> dict:
     """Peak RSS of a separate process that computes the gradient on the drive."""
     cmd = [sys.executable, str(HERE / "bench.py"), "--rss-child", drive.description["path"], "--config", config]
+    if compile_cache is not None:
+        cmd += ["--compile-cache", str(compile_cache)]
     env = dict(os.environ)
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, env=env)
@@ -629,13 +649,30 @@ def _pass(key, value):
 
 
 def run_suite(sizes: Sizes | None = None, *, peers: bool = True, profile: bool = False, workdir=None,
-              quick: bool = False) -> dict:
-    """Run the whole benchmark; returns the report dict (see benchmarks/README.md)."""
+              quick: bool = False, compile_cache=None, sections=None) -> dict:
+    """Run the whole benchmark; returns the report dict (see benchmarks/README.md).
+
+    ``sections``: the names of :data:`SECTIONS` to run (default: all but ``profile``; ``peers``
+    and ``profile`` remove/add theirs); the keys of the others stay ``null`` and are listed
+    under ``skipped``.
+
+    ``compile_cache``: None (the default) turns JAX's persistent compilation cache off, so
+    ``compile_s`` is a real compile; a folder shares compiled programs with the peak-RSS child
+    (the smoke test uses it to stay short; the compile numbers then mean little).
+    """
     import navjax  # noqa: F401  (x64)
 
-    disable_persistent_cache()
+    set_persistent_cache(compile_cache)
     _T0[0] = time.perf_counter()
     sizes = sizes or Sizes()
+    run = set(DEFAULT_SECTIONS if sections is None else sections)
+    unknown = run - set(SECTIONS)
+    if unknown:
+        raise ValueError(f"unknown sections {sorted(unknown)}; choose from {', '.join(SECTIONS)}")
+    if not peers:
+        run.discard("pyins")
+    if profile:
+        run.add("profile")
     t_start = time.perf_counter()
     report = {
         "benchmark": "navjax bench",
@@ -643,7 +680,8 @@ def run_suite(sizes: Sizes | None = None, *, peers: bool = True, profile: bool =
         "quick": bool(quick),
         "machine": machine(),
         "sizes": dict(sizes._asdict()),
-        "compilation_cache": "persistent cache off; each jitted function compiled once in this process",
+        "compilation_cache": ("persistent cache off; each jitted function compiled once in this process"
+                              if compile_cache is None else f"persistent cache in {compile_cache} (compile_s not meaningful)"),
     }
     for k in KEYS:
         report[k] = None
@@ -652,51 +690,58 @@ def run_suite(sizes: Sizes | None = None, *, peers: bool = True, profile: bool =
     tmp = tempfile.TemporaryDirectory(prefix="navjax-bench-") if workdir is None else None
     root = Path(workdir) if workdir is not None else Path(tmp.name)
     try:
-        drive = _section(report, "drive", make_drive, sizes.drive_s, root, seed=sizes.seed)
+        needs_drive = run & {"filter", "grad", "numpy", "peak_rss", "pyins", "profile"}
+        drive = _section(report, "drive", make_drive, sizes.drive_s, root, seed=sizes.seed) if needs_drive else None
+        f = g = None
         if drive is not None:
             report["drive"] = drive.description
-            f = _section(report, "filter", bench_filter, drive, sizes.repeats)
+            if "filter" in run:
+                f = _section(report, "filter", bench_filter, drive, sizes.repeats)
             if f:
                 details["filter"] = f
                 report["filter_s_per_hour"] = f["s_per_hour"]
                 report["compile_s"] = f["compile_s"]
-            g = _section(report, "grad", bench_grad, drive, sizes.repeats)
+            if "grad" in run:
+                g = _section(report, "grad", bench_grad, drive, sizes.repeats)
             if g:
                 details["grad"] = g
                 report["grad_s_per_hour"] = g["s_per_hour"]
                 if f:
                     report["grad_over_filter"] = g["s_per_hour"] / f["s_per_hour"]
-            n = _section(report, "numpy", bench_numpy, drive, sizes.numpy_s)
+            n = _section(report, "numpy", bench_numpy, drive, sizes.numpy_s) if "numpy" in run else None
             if n:
                 details["numpy"] = n
                 report["numpy_s_per_hour"] = n["s_per_hour"]
                 if f:
                     report["speedup_vs_numpy"] = n["s_per_hour"] / f["s_per_hour"]
-            r = _section(report, "peak_rss", bench_peak_rss, drive)
+            r = (_section(report, "peak_rss", bench_peak_rss, drive, compile_cache=compile_cache)
+                 if "peak_rss" in run else None)
             if r:
                 details["peak_rss"] = r
                 report["peak_rss_mb"] = r["peak_rss_mb"]
-        m = _section(report, "montecarlo", bench_montecarlo, sizes.mc_runs, sizes.mc_chunk, sizes.mc_vehicle_s,
-                     sizes.seed)
+        m = (_section(report, "montecarlo", bench_montecarlo, sizes.mc_runs, sizes.mc_chunk, sizes.mc_vehicle_s,
+                      sizes.seed) if "montecarlo" in run else None)
         if m:
             details["montecarlo"] = m
             report["montecarlo_runs_per_minute"] = m["runs_per_minute"]
             report["montecarlo_config_runs_per_minute"] = m["config_runs_per_minute"]
             report["montecarlo_chunk"] = m["chunk"]
-        ft = _section(report, "fit", bench_fit, sizes.fit_drive_s, root, sizes.fit_steps)
+        ft = _section(report, "fit", bench_fit, sizes.fit_drive_s, root, sizes.fit_steps) if "fit" in run else None
         if ft:
             details["fit"] = ft
             report["fit_s_10min"] = ft["wall_s"]
-        if peers and drive is not None:
+        if "pyins" in run and drive is not None:
             pr = _section(report, "pyins", bench_pyins, drive, sizes.repeats)
             report["peers"]["pyins"] = pr if pr is not None else {"error": report["errors"]["pyins"]}
-        if profile and drive is not None:
+        if "profile" in run and drive is not None:
             pf = _section(report, "profile", bench_profile, drive)
             if pf:
                 details["profile"] = pf
     finally:
         if tmp is not None:
             tmp.cleanup()
+    report["sections"] = [x for x in SECTIONS if x in run]
+    report["skipped"] = [x for x in SECTIONS if x not in run]
     report["targets"] = {
         k: {"target": None if TARGETS[k] is None else f"{TARGETS[k][0]} {TARGETS[k][1]:g}", "value": report[k],
             "pass": _pass(k, report[k])}
@@ -707,8 +752,8 @@ def run_suite(sizes: Sizes | None = None, *, peers: bool = True, profile: bool =
     report["wall_s"] = time.perf_counter() - t_start
     # the headline keys first, the rest after
     order = ["benchmark", "date", "quick", "wall_s", "all_pass", *KEYS, "montecarlo_config_runs_per_minute",
-             "montecarlo_chunk", "targets", "peers", "drive", "machine", "sizes", "compilation_cache", "details",
-             "errors"]
+             "montecarlo_chunk", "targets", "peers", "drive", "machine", "sizes", "sections", "skipped",
+             "compilation_cache", "details", "errors"]
     return {k: report[k] for k in order if k in report} | {k: v for k, v in report.items() if k not in order}
 
 
@@ -753,23 +798,37 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-peers", action="store_true", help="skip the pyins comparison")
     p.add_argument("--profile", action="store_true", help="also time the filter's sub-functions")
     p.add_argument("--workdir", type=Path, help="keep the simulated drive folders here (default: a temp folder)")
+    p.add_argument("--compile-cache", type=Path, metavar="DIR",
+                   help="use JAX's persistent compilation cache in DIR (default: off, so compile_s is real)")
+    p.add_argument("--sections", type=_section_list, metavar="A,B",
+                   help=f"run only these sections ({', '.join(SECTIONS)})")
+
+
+def _section_list(text: str):
+    names = tuple(x.strip() for x in text.split(",") if x.strip())
+    bad = [x for x in names if x not in SECTIONS]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"unknown section(s) {', '.join(bad) or '(none)'}; choose from {', '.join(SECTIONS)}")
+    return names
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="bench.py", description=__doc__.splitlines()[0])
     ap.add_argument("--rss-child", metavar="FOLDER", help=argparse.SUPPRESS)
     ap.add_argument("--config", default=CONFIG, help=argparse.SUPPRESS)
+    ap.add_argument("--tiny", action="store_true", help=argparse.SUPPRESS)  # the smoke test's sizes
     if "--rss-child" in (argv if argv is not None else sys.argv[1:]):
+        ap.add_argument("--compile-cache", type=Path)
         args, _ = ap.parse_known_args(argv)
-        sys.path.insert(0, str(HERE.parent))
-        print(json.dumps(peak_rss_child(args.rss_child, args.config)))
+        print(json.dumps(peak_rss_child(args.rss_child, args.config, args.compile_cache)))
         return 0
     add_arguments(ap)
     args = ap.parse_args(argv)
     if not args.hours > 0:
         ap.error("--hours must be positive")
-    report = run_suite(Sizes.for_run(args.hours, args.quick), peers=not args.no_peers, profile=args.profile,
-                       workdir=args.workdir, quick=args.quick)
+    sizes = Sizes.tiny() if args.tiny else Sizes.for_run(args.hours, args.quick)
+    report = run_suite(sizes, peers=not args.no_peers, profile=args.profile, workdir=args.workdir,
+                       quick=args.quick or args.tiny, compile_cache=args.compile_cache, sections=args.sections)
     write_report(args.report, report)
     for line in summary_lines(report):
         print(line)

@@ -32,7 +32,7 @@ OUTAGE_COLOR = "tab:red"
 SENSOR_LABELS = {"gnss_pos": "GNSS position", "gnss_vel": "GNSS velocity", "odo": "odometer + NHC",
                  "baro": "barometer"}
 CONFIG_LABELS = {"gnss_ins": "GNSS/INS", "gnss_ins_odo": "GNSS/INS/odometer", "gnss_ins_baro": "GNSS/INS/barometer",
-                 "full": "full (19-state)"}
+                 "full": "full (19+1 states)"}
 
 
 # --------------------------------------------------------------------------------------- helpers

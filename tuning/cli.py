@@ -92,6 +92,10 @@ def cmd_fit(args) -> int:
     if args.resume and not args.checkpoint:
         raise NavjaxError("--resume needs --checkpoint FILE", field="--resume")
     folders = [read_drive(d) for d in args.drives]
+    if getattr(args, "span", None):
+        from navjax.io.crop import apply_span
+
+        folders = [apply_span(f, args.span) for f in folders]
     init = prm.load(args.init)
     resume = None
     if args.resume:
@@ -156,6 +160,8 @@ def add_parser(sub):
     p.add_argument("--config", default="full", help="gnss_ins, gnss_ins_odo, gnss_ins_baro or full")
     p.add_argument("--out", type=Path, required=True, help="fitted parameter file (TOML)")
     p.add_argument("--report", type=Path, help="JSON report")
+    p.add_argument("--span", metavar="START:END",
+                   help="fit only this time span of every drive, seconds from its start (e.g. :1500)")
     p.add_argument("--steps", type=int, default=200)
     p.add_argument("--optimizer", choices=["adam", "lbfgs", "fisher"], default="adam",
                    help="adam (default: decaying step, clipping), lbfgs, or fisher (Fisher scoring: "

@@ -35,9 +35,14 @@ def cmd_bench(args) -> int:
     if not args.hours > 0:
         raise NavjaxError(f"--hours must be positive, got {args.hours:g}", field="--hours")
     suite = load_suite()
+    if args.sections is not None:
+        bad = [x for x in args.sections if x not in suite.SECTIONS] or ([] if args.sections else ["(none)"])
+        if bad:
+            raise NavjaxError(f"unknown section(s) {', '.join(bad)}; choose from {', '.join(suite.SECTIONS)}",
+                              field="--sections")
     sizes = suite.Sizes.for_run(args.hours, args.quick)
     report = suite.run_suite(sizes, peers=not args.no_peers, profile=args.profile, workdir=args.workdir,
-                             quick=args.quick)
+                             quick=args.quick, compile_cache=args.compile_cache, sections=args.sections)
     suite.write_report(args.report, report)
     for line in suite.summary_lines(report):
         print(line)
@@ -53,4 +58,12 @@ def add_parser(sub):
     p.add_argument("--no-peers", action="store_true", help="skip the pyins comparison")
     p.add_argument("--profile", action="store_true", help="also time the filter's sub-functions")
     p.add_argument("--workdir", type=Path, help="keep the simulated drive folders here (default: a temp folder)")
+    p.add_argument("--compile-cache", type=Path, metavar="DIR",
+                   help="use JAX's persistent compilation cache in DIR (default: off, so compile_s is a real compile)")
+    p.add_argument("--sections", metavar="A,B", type=_sections,
+                   help="run only these sections (filter, grad, numpy, peak_rss, montecarlo, fit, pyins, profile)")
     p.set_defaults(func=cmd_bench)
+
+
+def _sections(text: str):
+    return tuple(x.strip() for x in text.split(",") if x.strip())

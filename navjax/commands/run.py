@@ -131,6 +131,10 @@ def cmd_run(args) -> int:
     if args.config not in CONFIGS:
         raise NavjaxError(f"unknown configuration {args.config!r} (choose {', '.join(CONFIGS)})", field="--config")
     folder = read_drive(args.drive)
+    if getattr(args, "span", None):
+        from navjax.io.crop import apply_span
+
+        folder = apply_span(folder, args.span)
     p = prm.load(args.params)
     windows = [parse_outage(o, float(folder.drive.t[0])) for o in (args.outage or [])]
     gating = None if args.no_gating else runner.GATE_PROB
@@ -173,6 +177,8 @@ def add_parser(sub):
     p.add_argument("drive", type=Path, help="drive folder")
     p.add_argument("--params", default="paper", help="'paper' or a parameter TOML file")
     p.add_argument("--config", default="full", help="gnss_ins, gnss_ins_odo, gnss_ins_baro or full")
+    p.add_argument("--span", metavar="START:END",
+                   help="use only this time span, seconds from the drive start (either end may be empty: :1500, 1500:)")
     p.add_argument("--outage", action="append", metavar="START:END",
                    help="GNSS outage window, GPS seconds, or +S:E from the drive start (repeatable)")
     p.add_argument("--outage-protocol", choices=["kfgins"],

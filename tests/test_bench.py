@@ -1,0 +1,110 @@
+"""Smoke test of the speed benchmark (benchmarks/bench.py, ``navjax bench``): runs, not speeds.
+
+The suite runs at its tiny size (a 120-s campus drive: 60 s standstill for the start-up, then
+driving) and the report must have every key, with positive numbers where a section ran.  No
+timing target is asserted.  On the 2-core CI machine every section compiles its own large
+program (filter, gradient, Monte Carlo, fit gradient and Hessian: about 3.5 minutes in all), so
+the default test runs the filter, gradient, NumPy and pyins sections (well under a minute) and
+the test of every section is marked slow.
+"""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from navjax.commands import bench as bench_cmd
+
+SUITE = bench_cmd.load_suite()
+FAST = ("filter", "grad", "numpy", "pyins")
+
+
+def _positive(x):
+    return isinstance(x, (int, float)) and math.isfinite(x) and x > 0
+
+
+def _check(report, sections):
+    for k in SUITE.KEYS:
+        assert k in report and k in report["targets"]
+    for k in ("machine", "date", "sizes", "targets", "peers", "wall_s", "all_pass"):
+        assert k in report
+    for k in ("platform", "cpu_model", "cpu_count", "jax", "jaxlib", "numpy", "device"):
+        assert k in report["machine"]
+    assert not report.get("errors"), report.get("errors")
+    assert report["sections"] == [s for s in SUITE.SECTIONS if s in sections]
+    ran = {
+        "filter": ["filter_s_per_hour"],
+        "grad": ["grad_s_per_hour", "grad_over_filter"],
+        "numpy": ["numpy_s_per_hour", "speedup_vs_numpy"],
+        "peak_rss": ["peak_rss_mb"],
+        "montecarlo": ["montecarlo_runs_per_minute", "montecarlo_config_runs_per_minute"],
+        "fit": ["fit_s_10min"],
+    }
+    for s, keys in ran.items():
+        for k in keys:
+            if s in sections:
+                assert _positive(report[k]), (k, report[k])
+            else:
+                assert report[k] is None
+    if "filter" in sections:
+        assert report["compile_s"] >= 0.0
+        assert report["drive"]["profile"] == "campus" and report["drive"]["config"] == "full"
+    for k, t in report["targets"].items():
+        assert set(t) == {"target", "value", "pass"}
+        assert t["pass"] in (None, True, False)
+        if t["value"] is not None and t["target"] is not None:
+            assert isinstance(t["pass"], bool)
+    if "pyins" in sections:
+        py = report["peers"]["pyins"]
+        if "error" not in py:
+            for k in ("wall_s", "horizontal_rms_m", "navjax_wall_s", "navjax_horizontal_rms_m"):
+                assert _positive(py[k]), (k, py[k])
+            # the same 15-state problem on the same drive: both solutions close to the truth
+            assert py["horizontal_rms_m"] < 5.0 and py["navjax_horizontal_rms_m"] < 5.0
+    json.dumps(report, default=SUITE._json_default)  # serializable
+
+
+def test_bench_smoke(tmp_path):
+    report = SUITE.run_suite(SUITE.Sizes.tiny(), workdir=tmp_path, sections=FAST, quick=True)
+    _check(report, FAST)
+    out = tmp_path / "bench.json"
+    SUITE.write_report(out, report)
+    back = json.loads(out.read_text())
+    assert back["filter_s_per_hour"] == report["filter_s_per_hour"]
+
+
+@pytest.mark.slow
+def test_bench_every_section(tmp_path):
+    report = SUITE.run_suite(SUITE.Sizes.tiny(), workdir=tmp_path, quick=True)
+    _check(report, SUITE.DEFAULT_SECTIONS)
+    assert report["montecarlo_chunk"] == SUITE.Sizes.tiny().mc_chunk
+
+
+def test_cli_registered_and_sections_checked(tmp_path, capsys):
+    from navjax import cli
+
+    args = cli.build_parser().parse_args(["bench", "--report", str(tmp_path / "b.json"), "--quick",
+                                          "--sections", "filter,nope"])
+    assert args.func is bench_cmd.cmd_bench
+    assert cli.main(["bench", "--report", str(tmp_path / "b.json"), "--sections", "filter,nope"]) == 2
+    assert "unknown section" in capsys.readouterr().err
+    assert not (tmp_path / "b.json").exists()
+
+
+def test_importable_without_pyins():
+    """The subcommand and the suite load without pyins; the peer then records an error."""
+    code = (
+        "import sys; sys.modules['pyins'] = None\n"
+        "from navjax.commands import bench\n"
+        "s = bench.load_suite()\n"
+        "r = s.bench_pyins(None)\n"
+        "assert set(r) == {'error'} and 'python-ins' in r['error'], r\n"
+        "print('ok')\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                       cwd=Path(__file__).resolve().parents[1])
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip().endswith("ok")
