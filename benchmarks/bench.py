@@ -683,7 +683,7 @@ def run_suite(sizes: Sizes | None = None, *, peers: bool = True, profile: bool =
         "compilation_cache": ("persistent cache off; each jitted function compiled once in this process"
                               if compile_cache is None else f"persistent cache in {compile_cache} (compile_s not meaningful)"),
     }
-    for k in KEYS:
+    for k in (*KEYS, "montecarlo_config_runs_per_minute", "montecarlo_chunk"):
         report[k] = None
     details = report["details"] = {}
     report["peers"] = {}

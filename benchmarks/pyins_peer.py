@@ -130,15 +130,22 @@ def inputs(folder, prep, params, *, t_end: float | None = None):
 
 def run(folder, prep, params, *, time_step: float = 1.0, t_end: float | None = None):
     """Run pyins' feedback filter; returns (result Bunch, wall seconds of the filter call)."""
+    import warnings
+
     from pyins import filters
 
-    x = inputs(folder, prep, params, t_end=t_end)
-    t = time.perf_counter()
-    res = filters.run_feedback_filter(
-        x["initial_pva"], x["position_sd"], x["velocity_sd"], x["level_sd"], x["azimuth_sd"],
-        x["increments"], x["gyro_model"], x["accel_model"], measurements=x["measurements"],
-        time_step=time_step, with_altitude=True)
-    return res, time.perf_counter() - t
+    with warnings.catch_warnings():
+        # pyins 1.0 passes pandas' deprecated ``copy=`` keyword (Pandas4Warning, a DeprecationWarning)
+        warnings.simplefilter("ignore", FutureWarning)
+        warnings.simplefilter("ignore", DeprecationWarning)
+        x = inputs(folder, prep, params, t_end=t_end)
+        t = time.perf_counter()
+        res = filters.run_feedback_filter(
+            x["initial_pva"], x["position_sd"], x["velocity_sd"], x["level_sd"], x["azimuth_sd"],
+            x["increments"], x["gyro_model"], x["accel_model"], measurements=x["measurements"],
+            time_step=time_step, with_altitude=True)
+        wall = time.perf_counter() - t
+    return res, wall
 
 
 def trajectory_at(res, times, tol: float = 1e-6):

@@ -3,9 +3,9 @@
 The suite runs at its tiny size (a 120-s campus drive: 60 s standstill for the start-up, then
 driving) and the report must have every key, with positive numbers where a section ran.  No
 timing target is asserted.  On the 2-core CI machine every section compiles its own large
-program (filter, gradient, Monte Carlo, fit gradient and Hessian: about 3.5 minutes in all), so
-the default test runs the filter, gradient, NumPy and pyins sections (well under a minute) and
-the test of every section is marked slow.
+program (filter 5 s, gradient 25-35 s, peak-RSS child 40 s, Monte Carlo 40 s, fit gradient and
+Hessian 90 s: about 3.5 minutes in all), so the default test runs the drive, filter, NumPy and
+pyins sections (about 30 s) and the test of every section is marked slow (``pytest -m slow``).
 """
 
 import json
@@ -19,7 +19,7 @@ import pytest
 from navjax.commands import bench as bench_cmd
 
 SUITE = bench_cmd.load_suite()
-FAST = ("filter", "grad", "numpy", "pyins")
+FAST = ("filter", "numpy", "pyins")
 
 
 def _positive(x):
@@ -38,7 +38,7 @@ def _check(report, sections):
     ran = {
         "filter": ["filter_s_per_hour"],
         "grad": ["grad_s_per_hour", "grad_over_filter"],
-        "numpy": ["numpy_s_per_hour", "speedup_vs_numpy"],
+        "numpy": ["numpy_s_per_hour"],
         "peak_rss": ["peak_rss_mb"],
         "montecarlo": ["montecarlo_runs_per_minute", "montecarlo_config_runs_per_minute"],
         "fit": ["fit_s_10min"],
@@ -49,6 +49,8 @@ def _check(report, sections):
                 assert _positive(report[k]), (k, report[k])
             else:
                 assert report[k] is None
+    if "filter" in sections and "numpy" in sections:
+        assert _positive(report["speedup_vs_numpy"])
     if "filter" in sections:
         assert report["compile_s"] >= 0.0
         assert report["drive"]["profile"] == "campus" and report["drive"]["config"] == "full"

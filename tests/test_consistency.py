@@ -25,7 +25,7 @@ def _study(vehicle, runs, pre, configs, p_filter=None, seed=0):
     p = prm.paper()
     win = mc.Window(pre=pre, length=20)
     windows = protocols.on_curves(np.asarray(vehicle.t), np.asarray(vehicle.w_nb_b[:, 2]), 20, 100,
-                                  t_min=pre + 5.0, min_gap=10.0)
+                                  t_min=60.0 + pre + 1.0, min_gap=10.0)  # after the 60-s standstill
     starts = np.array([windows[i % len(windows)][0] for i in range(runs)])
     keys = jax.random.split(jax.random.PRNGKey(seed), runs)
     return mc.run_study(vehicle, p, p_filter or p, keys, starts, np.full(runs, 20), configs, win,

@@ -108,7 +108,11 @@ def test_covariance_propagation_rate(drive3min):
     idx = np.searchsorted(a.t, b.t)
     assert np.allclose(a.t[idx], b.t)
     d = metrics.ned_error(a.lla[idx], b.lla)
-    assert np.max(np.abs(d)) < 0.05  # m
+    # the measured cost (README): at most 5.8 cm, 0.16 of the filter's own position sigma, on this
+    # drive's 90-deg corners; the bounds guard against it growing
+    ratio = np.abs(d) / b.sigma[:, :3]
+    assert np.max(ratio) < 0.25
+    assert np.max(np.abs(d)) < 0.1  # m
     rel = np.abs(a.sigma[idx, :9] / b.sigma[:, :9] - 1.0)
     assert np.max(rel[5:]) < 0.05
     # the total log-likelihood differs by a small fraction

@@ -108,7 +108,10 @@ class Setup:
         self.win = Window(pre=self.pre, length=max(self.lengths))
         lead = sum(s.duration_s for s in self.profile.lead)
         loop = sum(s.duration_s for s in self.profile.loop)
-        self.first_start = self.pre + 1  # the window's first sample must follow the profile's start
+        # the window starts once the car has left its standstill: the filter's own start-up never
+        # begins at rest with an unknown heading (it takes the heading when the car moves), and a
+        # window that did would start the odometer/NHC updates on a yaw error of several degrees
+        self.first_start = int(math.ceil(lead)) + self.pre + 1
         self.last_start_min = self.first_start + lead + loop  # one loop of starts beyond the first
         if args.duration is None:
             self.duration = float(math.ceil(self.last_start_min + self.win.length + self.win.post + 1))
