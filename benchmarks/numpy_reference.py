@@ -448,6 +448,7 @@ def run(epochs, start, noise, aiding, outages, gate_chi2) -> Reference:
     gate = np.asarray(gate_chi2, dtype=np.float64)
 
     b_a, b_g, odo_est, k_zb, b_h = np.zeros(3), np.zeros(3), np.zeros(3), 0.0, 0.0
+    streak = np.zeros(4, dtype=int)  # consecutive gated epochs per sensor (5 in a row: accept)
     dth_prev, dv_prev = np.zeros(3), np.zeros(3)
     P = np.diag(P0_diag * st)
     q_eff = q_psd * st
@@ -507,7 +508,8 @@ def run(epochs, start, noise, aiding, outages, gate_chi2) -> Reference:
             present[s] = True
             zs, Hs, Rs = _mask(z[a:b], H[a:b], R[a:b, a:b], rows[a:b])
             nis[s] = _nis(P, zs, Hs, Rs)
-            use[s] = nis[s] <= gate[n]  # nan (S not PD) is rejected
+            use[s] = nis[s] <= gate[n] or streak[s] >= 5  # nan (S not PD) is rejected
+            streak[s] = 0 if use[s] else streak[s] + 1
         use_rows = np.repeat(use, [3, 3, 3, 1])
         rows_used = rows & use_rows
         lla_prior = lla.copy()

@@ -35,6 +35,10 @@ N_ROWS = 10
 ROWS = {"gnss_pos": slice(0, 3), "gnss_vel": slice(3, 6), "odo": slice(6, 9), "baro": slice(9, 10)}
 SENSORS = ("gnss_pos", "gnss_vel", "odo", "baro")
 
+# A sensor rejected by the gate this many epochs in a row is accepted again: a filter that has
+# drifted away (a bad start, a long outage) would otherwise gate every later fix and never recover.
+GATE_MAX_STREAK = 5
+
 FAULT_S_NOT_PD = 1
 FAULT_NONFINITE_P = 2
 FAULT_NONFINITE_STATE = 4
@@ -121,6 +125,7 @@ class Carry(NamedTuple):
     loglik: jnp.ndarray  # ()
     n_rows: jnp.ndarray  # () measurement rows used
     b_h: jnp.ndarray = 0.0  # () barometer height-offset estimate
+    gate_streak: jnp.ndarray = jnp.zeros(4, dtype=jnp.int32)  # (4,) consecutive gated epochs per sensor
 
 
 class EpochOut(NamedTuple):
@@ -285,8 +290,9 @@ def _rows_available(blk: Epochs, aid: Aiding, outages):
     )
 
 
-def _gate(P, z, H, R, rows, gate_chi2):
-    """Prior NIS of each sensor block and the chi-square gate (threshold by dof; inf = off)."""
+def _gate(P, z, H, R, rows, gate_chi2, streak):
+    """Prior NIS of each sensor block and the chi-square gate (threshold by dof; inf = off); a
+    sensor gated GATE_MAX_STREAK epochs in a row passes."""
     nis, dof, ok = [], [], []
     for name in SENSORS:
         s = ROWS[name]
@@ -296,7 +302,8 @@ def _gate(P, z, H, R, rows, gate_chi2):
         nis.append(v)
         dof.append(n)
         ok.append(v <= gate_chi2[n])
-    return jnp.stack(nis), jnp.stack(dof), jnp.stack(ok)
+    ok = jnp.stack(ok) | (streak >= GATE_MAX_STREAK)
+    return jnp.stack(nis), jnp.stack(dof), ok
 
 
 def _feedback(m: Mech, c: Carry, dx):
@@ -318,8 +325,9 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2):
     z, H, R = _stack(c, latches, blk, start, noise)
     H = H * aid.states[None, :]
     rows = _rows_available(blk, aid, outages)
-    nis, dof, ok = _gate(P, z, H, R, rows, gate_chi2)
+    nis, dof, ok = _gate(P, z, H, R, rows, gate_chi2, c.gate_streak)
     present = dof > 0
+    streak = jnp.where(present, jnp.where(ok, 0, c.gate_streak + 1), c.gate_streak)
     use = present & ok
     rows_used = rows & jnp.concatenate([jnp.full(3, use[0]), jnp.full(3, use[1]), jnp.full(3, use[2]), use[3:4]])
     up = kalman.update(P, z, H, R, rows_used)
@@ -328,7 +336,7 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2):
     fault = fault | jnp.where(jnp.all(jnp.isfinite(up.P)), 0, FAULT_NONFINITE_P)
     fault = fault | jnp.where(jnp.all(jnp.isfinite(mech.nav.lla)) & jnp.all(jnp.isfinite(mech.nav.v_n)), 0, FAULT_NONFINITE_STATE)
     n_used = jnp.sum(rows_used) * (~up.fault)
-    c_new = Carry(mech, b_a, b_g, odo, k_zb, up.P, c.loglik + up.loglik, c.n_rows + n_used, b_h)
+    c_new = Carry(mech, b_a, b_g, odo, k_zb, up.P, c.loglik + up.loglik, c.n_rows + n_used, b_h, streak)
     out = EpochOut(
         t=blk.t_end,
         lla_prior=m.nav.lla,
@@ -358,7 +366,7 @@ def initial_carry(start: Start, noise: Noise, aid: Aiding) -> Carry:
     P0_diag = noise.P0_diag.at[S.B_H].add(jnp.asarray(start.h0_sigma) ** 2)
     P0 = jnp.diag(P0_diag * aid.states)
     z = jnp.zeros(())
-    return Carry(Mech(start.nav, z3, z3), z3, z3, z3, z, P0, z, z, z)
+    return Carry(Mech(start.nav, z3, z3), z3, z3, z3, z, P0, z, z, z, jnp.zeros(4, dtype=jnp.int32))
 
 
 def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_chi2, *, checkpoint=True) -> Result:
