@@ -71,10 +71,12 @@ class Sizes(NamedTuple):
 
     @classmethod
     def for_run(cls, hours: float = 1.0, quick: bool = False) -> "Sizes":
+        """``hours`` of main drive (whole seconds, at least 120: the campus start-up needs 60 s of
+        standstill and some driving); ``quick``: a five-minute drive per hour asked for."""
         if quick:
-            return cls(drive_s=max(120.0, 300.0 * hours), repeats=2, numpy_s=60.0, mc_runs=64, mc_chunk=32,
+            return cls(drive_s=float(max(120, round(300.0 * hours))), repeats=2, numpy_s=60.0, mc_runs=64, mc_chunk=32,
                        mc_vehicle_s=400.0, fit_drive_s=180.0, fit_steps=20)
-        return cls(drive_s=3600.0 * hours)
+        return cls(drive_s=float(max(120, round(3600.0 * hours))))
 
     @classmethod
     def tiny(cls) -> "Sizes":
