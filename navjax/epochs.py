@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from navjax.barometer import relative_height
 from navjax.filter import Epochs
 
 
@@ -90,8 +91,6 @@ def make_epochs(drive, start_index: int, K: int, baro_ref=None) -> Epochs:
     gnss_vel_scale = np.where(vel_ok[:, None], drive.gnss_vel_sigma[gs] / vmed, 1.0)
 
     if baro_ref is not None and drive.baro_mask.any():
-        from navjax.sim.barometer import relative_height
-
         P0, T0 = baro_ref
         dh = np.asarray(relative_height(drive.baro_pressure[bs], P0, T0))
         baro_dh = np.where(bi >= 0, dh, 0.0)

@@ -29,7 +29,7 @@ from navjax import earth
 from navjax import filter as flt
 from navjax.ins import NavState
 from navjax.rotations import quat_conj, quat_from_euler, quat_from_rotvec, quat_mul, rotvec_from_quat
-from navjax.sim import barometer as baro
+from navjax import barometer as baro
 from navjax.sim import sensors
 from navjax.sim.trajectory import mount, odometer_mounting
 

@@ -130,7 +130,7 @@ def _baro_reference(drive, win, gwin, h_gnss0):
         b = np.flatnonzero(drive.baro_mask)[:1]
     if b.size == 0:
         return None, h_gnss0, 0.0
-    from navjax.sim.barometer import relative_height
+    from navjax.barometer import relative_height
 
     ref = (float(drive.baro_pressure[b].mean()), float(drive.baro_temperature[b].mean()))
     # barometric relative height at each GNSS fix of the window (nearest barometer sample)

@@ -121,7 +121,7 @@ def test_kingston_truth_odo_baro_and_standstill(kingston_drive):
     assert scale == pytest.approx(0.99, abs=0.01)
     assert np.median(np.abs(v_odo[moving] - v_ref[moving])) < 0.3
     # synthetic barometer: eq. 8 relative height follows the reference height within noise + drift
-    from navjax.sim.barometer import relative_height
+    from navjax.barometer import relative_height
 
     p, temp = d.baro_pressure[d.baro_mask], d.baro_temperature[d.baro_mask]
     t_b = d.t[d.baro_mask] - d.baro_dt[d.baro_mask]

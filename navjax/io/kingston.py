@@ -222,7 +222,7 @@ def synthetic_baro(t: np.ndarray, h: np.ndarray, *, noise_m: float, drift_m_per_
     (so the temperature at the first height is 293.15 K, the constant written as the temperature
     column); ``drift = drift_m_per_h (t - t0) / 3600 + random walk of rw_m_per_sqrt_h``.
     """
-    from navjax.sim.barometer import L, pressure_from_height
+    from navjax.barometer import L, pressure_from_height
 
     for name, value in (("--baro-noise-m", noise_m), ("--baro-drift-m-per-h", drift_m_per_h),
                         ("--baro-rw-m-per-sqrt-h", rw_m_per_sqrt_h)):

@@ -29,7 +29,8 @@ import numpy as np
 from navjax import params as _params
 from navjax import units
 from navjax.errors import NavjaxError
-from navjax.sim import barometer, profiles, sensors, trajectory
+from navjax import barometer  # eq. 8 lives beside the other physical models; re-exported here
+from navjax.sim import profiles, sensors, trajectory
 from navjax.sim.profiles import Profile, Route, Segment
 from navjax.sim.sensors import BaroData, GnssData, ImuData, OdoData, TrueConstants
 from navjax.sim.trajectory import Trajectory, ideal_imu, mount, odometer_mounting

@@ -31,7 +31,7 @@ import jax.numpy as jnp
 
 from navjax import earth
 from navjax import rotations as rot
-from navjax.sim import barometer as baro
+from navjax import barometer as baro
 
 
 class TrueConstants(NamedTuple):
