@@ -683,7 +683,8 @@ def run_suite(sizes: Sizes | None = None, *, peers: bool = True, profile: bool =
         "machine": machine(),
         "sizes": dict(sizes._asdict()),
         "compilation_cache": ("persistent cache off; each jitted function compiled once in this process"
-                              if compile_cache is None else f"persistent cache in {compile_cache} (compile_s not meaningful)"),
+                              if compile_cache is None
+                              else f"persistent cache in {compile_cache} (compile_s not meaningful)"),
     }
     for k in (*KEYS, "montecarlo_config_runs_per_minute", "montecarlo_chunk"):
         report[k] = None
@@ -810,7 +811,8 @@ def _section_list(text: str):
     names = tuple(x.strip() for x in text.split(",") if x.strip())
     bad = [x for x in names if x not in SECTIONS]
     if bad or not names:
-        raise argparse.ArgumentTypeError(f"unknown section(s) {', '.join(bad) or '(none)'}; choose from {', '.join(SECTIONS)}")
+        raise argparse.ArgumentTypeError(
+            f"unknown section(s) {', '.join(bad) or '(none)'}; choose from {', '.join(SECTIONS)}")
     return names
 
 

@@ -8,6 +8,7 @@ Hessian 90 s: about 3.5 minutes in all), so the default test runs the drive, fil
 pyins sections (about 30 s) and the test of every section is marked slow (``pytest -m slow``).
 """
 
+import importlib.util
 import json
 import math
 import subprocess
@@ -19,7 +20,8 @@ import pytest
 from navjax.commands import bench as bench_cmd
 
 SUITE = bench_cmd.load_suite()
-FAST = ("filter", "numpy", "pyins")
+# the peer runs where pyins is installed (the `bench` extra); CI's test install has no pyins
+FAST = ("filter", "numpy") + (("pyins",) if importlib.util.find_spec("pyins") else ())
 
 
 def _positive(x):

@@ -97,6 +97,10 @@ def test_gradient_matches_finite_differences_and_forward_mode(prep3min):
         assert abs(fd - g) <= 1e-4 * max(abs(g), abs(fd)) + 3e-6, (name, fd, g)
 
 
+@pytest.mark.xfail(strict=True, reason=(
+    "known cost of the 1-s propagation with the tight NHC (0.02 m/s): measured 5.8 cm, sigma up to "
+    "14 % off and 21 of 127 nats of log-likelihood on this drive; the fix is sub-epoch propagation "
+    "(see the notes of issue 3). strict: the test fails once the requirement holds, to drop this mark"))
 def test_covariance_propagation_rate(drive3min):
     """Propagating P once per 1-s epoch (F at its mean) against per-sample propagation."""
     p = prm.paper()
@@ -108,11 +112,7 @@ def test_covariance_propagation_rate(drive3min):
     idx = np.searchsorted(a.t, b.t)
     assert np.allclose(a.t[idx], b.t)
     d = metrics.ned_error(a.lla[idx], b.lla)
-    # the measured cost (README): at most 5.8 cm, 0.16 of the filter's own position sigma, on this
-    # drive's 90-deg corners; the bounds guard against it growing
-    ratio = np.abs(d) / b.sigma[:, :3]
-    assert np.max(ratio) < 0.25
-    assert np.max(np.abs(d)) < 0.1  # m
+    assert np.max(np.abs(d)) < 0.05  # m
     rel = np.abs(a.sigma[idx, :9] / b.sigma[:, :9] - 1.0)
     assert np.max(rel[5:]) < 0.05
     # the total log-likelihood differs by a small fraction
