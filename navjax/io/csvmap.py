@@ -63,6 +63,7 @@ from navjax.errors import NavjaxError
 from navjax.io.atomic import atomic_dir
 from navjax.io.drive import FILES, G0, read_drive, write_drive
 from navjax.io.driveconfig import CONFIG_FILE
+from navjax.io.textfiles import read_text
 
 SENSORS = ("imu", "gnss", "odo", "baro")
 REQUIRED = {"imu": ("t", "gx", "gy", "gz", "ax", "ay", "az"), "gnss": ("t", "lat", "lon", "h"),
@@ -304,7 +305,7 @@ def read_columns(path, mapping: dict[str, str], *, delimiter=None, header=True, 
         count of rows dropped for NaN/inf (only with ``skip_nonfinite``).
     """
     path = Path(path)
-    text = _read_text(path)
+    text = read_text(path, path.name).replace("\r\n", "\n").replace("\r", "\n")
     rows = [(n, line) for n, line in enumerate(text.split("\n"), 1)
             if line.strip() and not line.lstrip().startswith("#")]
     if not rows:
@@ -362,23 +363,6 @@ def read_columns(path, mapping: dict[str, str], *, delimiter=None, header=True, 
         if not len(out):
             raise NavjaxError("every row holds NaN or inf", path=path)
     return {key: out[:, j] for j, key in enumerate(cols)}, lines, dropped
-
-
-def _read_text(path: Path) -> str:
-    if not path.is_file():
-        raise NavjaxError("CSV file not found (or not a file)", path=path)
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise NavjaxError(f"cannot read CSV file: {exc.strerror}", path=path) from None
-    nul = raw.find(b"\x00")
-    if nul >= 0:
-        raise NavjaxError("binary data (NUL byte), not a CSV text file", path=path, line=raw.count(b"\n", 0, nul) + 1)
-    try:
-        return raw.decode("utf-8-sig").replace("\r\n", "\n").replace("\r", "\n")
-    except UnicodeDecodeError as exc:
-        raise NavjaxError("undecodable bytes (not UTF-8 text)", path=path,
-                          line=raw.count(b"\n", 0, exc.start) + 1) from None
 
 
 def _splitter(delim):

@@ -45,7 +45,7 @@ def read_table_lines(path, ncols, *, name: str | None = None) -> tuple[np.ndarra
     path = Path(path)
     name = name or path.name
     allowed = (ncols,) if isinstance(ncols, int) else tuple(ncols)
-    rows, lines = _data_rows(_read_text(path, name))
+    rows, lines = _data_rows(read_text(path, name))
     if not rows:
         raise NavjaxError(f"{name} has no data rows (empty file)", path=path)
     tokens, width = _split_rows(rows, lines, allowed, path)
@@ -54,7 +54,7 @@ def read_table_lines(path, ncols, *, name: str | None = None) -> tuple[np.ndarra
     return data, np.asarray(lines, dtype=np.int64)
 
 
-def _read_text(path: Path, name: str) -> str:
+def read_text(path: Path, name: str) -> str:
     """The file's text, decoded as UTF-8 (an optional BOM is dropped)."""
     if not path.exists():
         raise NavjaxError(f"missing file {name}", path=path)
