@@ -263,8 +263,8 @@ def _stack(c: Carry, latches, blk: Epochs, start: Start, noise: Noise):
     lg, lo, lb = latches
     sig_pos = jnp.stack([noise.gnss_pos_h, noise.gnss_pos_h, noise.gnss_pos_v]) * blk.gnss_scale
     zp, Hp, Rp = meas.gnss_position(lg.lla, lg.v_n, lg.q_nb, blk.gnss_lla, blk.gnss_age, start.lever_b, sig_pos)
-    w_nb = lg.w_ib - dcm_from_quat(lg.q_nb).T @ earth.omega_ie_n(lg.lla[0])
-    zv, Hv, Rv = meas.gnss_velocity(lg.v_n, lg.q_nb, w_nb, blk.gnss_vel, start.lever_b, noise.gnss_vel * blk.gnss_vel_scale)
+    w_eb = lg.w_ib - dcm_from_quat(lg.q_nb).T @ earth.omega_ie_n(lg.lla[0])  # body rate over the Earth
+    zv, Hv, Rv = meas.gnss_velocity(lg.v_n, lg.q_nb, w_eb, blk.gnss_vel, start.lever_b, noise.gnss_vel * blk.gnss_vel_scale)
     zo, Ho, Ro = meas.odometer(lo.v_n, lo.q_nb, blk.odo_speed, c.odo, noise.odo_speed, noise.odo_nhc)
     zb, Hb, Rb = meas.barometer(lb.lla[2], start.h0, blk.baro_dh, c.k_zb, noise.baro_h, c.b_h)
     z = jnp.concatenate([zp, zv, zo, zb])

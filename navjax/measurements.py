@@ -44,7 +44,8 @@ def gnss_position(lla, v_n, q_nb, lla_gnss, dt, lever_b, sigma_ned):
 
 
 def gnss_velocity(v_n, q_nb, w_nb_b, v_gnss, lever_b, sigma_ned):
-    """GNSS antenna velocity in NED [m/s]; ``w_nb_b`` is the body rate relative to n."""
+    """GNSS antenna velocity in NED [m/s]; ``w_nb_b`` is the body rate over the ground (the gyro
+    rate less the Earth rate; the transport rate is negligible at the lever arm)."""
     C_nb = dcm_from_quat(q_nb)
     v_lever_n = C_nb @ jnp.cross(w_nb_b, lever_b)
     z = v_n + v_lever_n - v_gnss

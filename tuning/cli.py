@@ -37,7 +37,7 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
             out = fitmod.minimize(loss.value_and_grad, loss.value, u0, options, resume=resume, progress=progress)
     except FloatingPointError as e:
         raise NavjaxError(f"{e}: check the initial parameters and the drive") from None
-    unc = uncertainty.from_hessian(loss.fisher(out.u))
+    unc = uncertainty.from_information(loss.fisher(out.u))
     fitted = tp.from_unconstrained(out.u, init, spec)
     ll, rows = loss.loglik(out.u)
     ds = prm.to_datasheet(fitted)

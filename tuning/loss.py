@@ -85,11 +85,6 @@ def score_and_fisher(u, data, keys, config, gating):
     return score, info + jnp.diag(jnp.where(has, 1.0 / s**2, 0.0))
 
 
-def fisher_information(u, data, keys, config, gating):
-    """The information matrix of :func:`score_and_fisher`."""
-    return score_and_fisher(u, data, keys, config, gating)[1]
-
-
 def _neg_log_posterior(u, data, keys, config, gating):
     ll, _ = _total_loglik(u, data, keys, config, gating)
     return -(ll + log_prior(u, FitSpec(keys, data[2], data[3])))

@@ -8,7 +8,7 @@ A parameter is flagged *unidentifiable* when
   - its standard error exceeds ``max_std`` (default 0.5: the data cannot pin it to within a
     factor e^0.5 = 1.65), or
   - its correlation with another fitted parameter exceeds ``max_corr`` in magnitude (0.95), or
-  - the Hessian is not positive definite along it (a flat or saddle direction).
+  - the information matrix is not positive definite along it (a flat or saddle direction).
 Such parameters are reported as flagged, never as if known.
 """
 
@@ -27,7 +27,7 @@ class Uncertainty(NamedTuple):
     hessian_pd: bool
 
 
-def from_hessian(H, *, max_std: float = 0.5, max_corr: float = 0.95) -> Uncertainty:
+def from_information(H, *, max_std: float = 0.5, max_corr: float = 0.95) -> Uncertainty:
     H = np.asarray(H, dtype=np.float64)
     H = 0.5 * (H + H.T)
     n = H.shape[0]
