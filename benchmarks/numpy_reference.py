@@ -8,23 +8,27 @@ vectors and matrices, :mod:`math` for the scalars.  It is the yardstick the jit-
 speed benchmark (:func:`time_numpy_reference`).  navjax is imported only for the WGS84
 constants and, in the timing helper, for the input preparation.
 
-Per epoch of K IMU samples:
+Per epoch of K IMU samples, cut at the odometer's sample ``s`` (the last sample if none) into
+the segments ``[0, s]`` and ``(s, K)``:
 
 1. per sample with ``dt > 0`` (padding samples, ``dt == 0``, leave the state untouched): the
    increments compensated by the current bias estimates ``dth_c = dth - b_g dt``,
    ``dv_c = dv - b_a dt``, one strapdown step (predictor-corrector midpoint; sculling and coning
-   with the previous compensated increments); the epoch sums ``sum C_nb(k-1) dv_c``,
+   with the previous compensated increments); per segment the sums ``sum C_nb(k-1) dv_c``,
    ``sum C_nb(k-1) dt`` and ``sum v_k dt``; the navigation state (and ``w_ib = dth_c / dt``)
    latched at each sensor's sample;
-2. F at the epoch means (``lla`` the epoch-end position), masked to the configuration's
+2. per segment F at its means (``lla`` the segment-end position), masked to the configuration's
    states, with the normal-gravity gradient taken analytically from the Somigliana formula;
    ``Phi, Qd`` by the third-order series over ``T / 16`` and four doublings;
-   ``P = Phi P Phi^T + Qd``;
 3. the stacked measurement (GNSS position 3, GNSS velocity 3, odometer + NHC 3, barometer 1
-   rows), row masks (sensor present, used by the configuration, GNSS outside the outage
-   windows ``[a, b)``), the chi-square gate per sensor on the prior NIS, and one masked Joseph
-   update through a single Cholesky factor that also gives the log-likelihood;
-4. closed-loop feedback of the correction into the navigation state and the sensor estimates.
+   rows) and row masks (sensor present, used by the configuration, GNSS outside the outage
+   windows ``[a, b)``); then two stages: A propagates P to the odometer sample and applies the
+   odometer rows, B carries the correction ``dx`` and P to the epoch end (``dx <- Phi dx``) and
+   applies the GNSS and barometer rows with the innovation ``z - H dx``; in each stage a
+   chi-square gate per sensor on the prior NIS and one masked Joseph update through a single
+   Cholesky factor that also gives the log-likelihood;
+4. closed-loop feedback of the summed correction into the navigation state and the sensor
+   estimates.
 """
 
 from __future__ import annotations
@@ -459,10 +463,11 @@ def run(epochs, start, noise, aiding, outages, gate_chi2) -> Reference:
     for k in range(nb):
         dth_blk, dv_blk, dt_blk = ep["dtheta"][k], ep["dvel"][k], ep["dt"][k]
         gi, oi, bi = int(ep["gnss_idx"][k]), int(ep["odo_idx"][k]), int(ep["baro_idx"][k])
-        # 1. mechanize the epoch's samples
+        # 1. mechanize the epoch's samples; the epoch is cut at the odometer sample
+        split = oi if oi >= 0 else K - 1
         latch0 = (lla, v, q, np.zeros(3))
         lat_g = lat_o = lat_b = latch0
-        fdt, Cdt, vdt = np.zeros(3), np.zeros((3, 3)), np.zeros(3)
+        seg = [[np.zeros(3), np.zeros((3, 3)), np.zeros(3), 0.0, None] for _ in range(2)]  # fdt Cdt vdt T lla
         for j in range(K):
             dt = float(dt_blk[j])
             dth_c = dth_blk[j] - b_g * dt
@@ -471,9 +476,12 @@ def run(epochs, start, noise, aiding, outages, gate_chi2) -> Reference:
             if dt > 0:
                 lla, v, q = mech_step(lla, v, q, dth_prev, dv_prev, dth_c, dv_c, dt)
                 dth_prev, dv_prev = dth_c, dv_c
-            fdt = fdt + C_prev @ dv_c
-            Cdt = Cdt + C_prev * dt
-            vdt = vdt + v * dt
+            acc = seg[0 if j <= split else 1]
+            acc[0] = acc[0] + C_prev @ dv_c
+            acc[1] = acc[1] + C_prev * dt
+            acc[2] = acc[2] + v * dt
+            acc[3] += dt
+            acc[4] = lla
             if j in (gi, oi, bi):
                 latch = (lla, v, q, dth_c / (dt if dt > 0 else 1.0))
                 if j == gi:
@@ -482,14 +490,13 @@ def run(epochs, start, noise, aiding, outages, gate_chi2) -> Reference:
                     lat_o = latch
                 if j == bi:
                     lat_b = latch
-        # 2. covariance over the epoch, F at its mean
-        T = float(np.sum(dt_blk))
-        Ts = T if T > 0 else 1.0
-        F = system_matrix(lla, vdt / Ts, Cdt / Ts, fdt / Ts) * st_outer
-        Phi, Qd = discretize(F, q_eff, T)
-        P = Phi @ P @ Phi.T + Qd
-        P = 0.5 * (P + P.T)
-        # 3. stacked measurement, availability, gate, update
+        # 2. Phi, Qd of each segment, F at its mean
+        trans = []
+        for fdt, Cdt, vdt, T, lla_end in seg:
+            Ts = T if T > 0 else 1.0
+            F = system_matrix(lla if lla_end is None else lla_end, vdt / Ts, Cdt / Ts, fdt / Ts) * st_outer
+            trans.append(discretize(F, q_eff, T))
+        # 3. stacked measurement, availability
         z, H, R = _stack(lat_g, lat_o, lat_b, ep, k, h0, lever_b, odo_est, k_zb, b_h, nz)
         H = H * st[None, :]
         gnss = gi >= 0 and not bool(np.any((ep["gnss_t"][k] >= outages[:, 0]) & (ep["gnss_t"][k] < outages[:, 1])))
@@ -500,21 +507,36 @@ def run(epochs, start, noise, aiding, outages, gate_chi2) -> Reference:
         baro = bi >= 0 and flags["baro"]
         rows = np.array([pos] * 3 + [vel] * 3 + [odo, nhc, nhc, baro])
         nis, use, present = np.zeros(4), np.zeros(4, bool), np.zeros(4, bool)
-        for s, (a, b) in enumerate(SENSOR_ROWS):
-            n = int(np.sum(rows[a:b]))
-            if n == 0:
-                use[s] = True  # nothing to gate (0 <= inf)
-                continue
-            present[s] = True
-            zs, Hs, Rs = _mask(z[a:b], H[a:b], R[a:b, a:b], rows[a:b])
-            nis[s] = _nis(P, zs, Hs, Rs)
-            use[s] = nis[s] <= gate[n] or streak[s] >= 5  # nan (S not PD) is rejected
-            streak[s] = 0 if use[s] else streak[s] + 1
-        use_rows = np.repeat(use, [3, 3, 3, 1])
-        rows_used = rows & use_rows
-        lla_prior = lla.copy()
-        dx, P, ll, fault = kalman_update(P, z, H, R, rows_used)
-        dx = dx * st
+        # stage A (odometer, at its sample) then stage B (GNSS and barometer, at the epoch end):
+        # propagate, gate on the prior NIS of the innovation z - H dx, update
+        dx_prior = np.zeros(N_STATES)
+        ll, fault = 0.0, False
+        for stage, sensors in ((0, (2,)), (1, (0, 1, 3))):
+            Phi, Qd = trans[stage]
+            dx_prior = Phi @ dx_prior
+            P = Phi @ P @ Phi.T + Qd
+            P = 0.5 * (P + P.T)
+            if stage == 1:
+                lla_prior = lla - _ned_to_dlla(dx_prior[0:3], lla)
+            innov = z - H @ dx_prior
+            stage_rows = np.zeros(N_ROWS, bool)
+            for s in sensors:
+                a, b = SENSOR_ROWS[s]
+                n = int(np.sum(rows[a:b]))
+                if n == 0:
+                    continue
+                present[s] = True
+                zs, Hs, Rs = _mask(innov[a:b], H[a:b], R[a:b, a:b], rows[a:b])
+                nis[s] = _nis(P, zs, Hs, Rs)
+                use[s] = nis[s] <= gate[n] or streak[s] >= 5  # nan (S not PD) is rejected
+                streak[s] = 0 if use[s] else streak[s] + 1
+                stage_rows[a:b] = rows[a:b] & use[s]
+            d, P, ll_s, fault_s = kalman_update(P, innov, H, R, stage_rows)
+            dx_prior = dx_prior + d
+            ll += ll_s
+            fault = fault or fault_s
+            n_rows += 0 if fault_s else int(np.sum(stage_rows))
+        dx = dx_prior * st
         # 4. closed-loop feedback
         lla = lla - _ned_to_dlla(dx[0:3], lla)
         v = v - dx[3:6]
@@ -523,7 +545,6 @@ def run(epochs, start, noise, aiding, outages, gate_chi2) -> Reference:
         b_a, b_g, odo_est = b_a + dx[9:12], b_g + dx[12:15], odo_est + dx[15:18]
         k_zb, b_h = k_zb + dx[18], b_h + dx[19]
         total += ll
-        n_rows += 0 if fault else int(np.sum(rows_used))
         out["t"].append(float(ep["t_end"][k]))
         out["lla_prior"].append(lla_prior)
         out["lla"].append(lla.copy())

@@ -3,18 +3,24 @@
 Data flow per epoch (a block of K IMU samples, see :mod:`navjax.epochs`):
 
 1. an inner scan mechanizes the K samples (:func:`navjax.ins.mech_step`) with the increments
-   compensated by the current bias estimates, accumulates the mean specific force and attitude
-   for F, and *latches* the navigation state at the sample where each aiding sensor has a
-   measurement (the measurement is formed there; its error state is taken equal to the one at
-   the epoch end, the usual delayed-state approximation, exact when the measurement falls on the
-   epoch end as GNSS does);
-2. the covariance is propagated once over the epoch: Phi, Qd of :mod:`navjax.error_model` with F
-   at its epoch mean (the choice the filter tests measure against per-sample propagation);
-3. all measurements of the epoch are stacked (GNSS position 3, GNSS velocity 3, odometer+NHC 3,
-   barometer 1 rows), gated per sensor by a chi-square test on the prior NIS, and applied in one
-   Joseph-form update (:mod:`navjax.kalman`), whose Cholesky also gives the log-likelihood;
-4. the correction is fed back into the navigation state and the sensor-error estimates, and the
-   error state is reset to zero (closed loop).
+   compensated by the current bias estimates; the navigation state at every sample is kept, and
+   each aiding sensor's measurement is formed at its own sample (*latched*);
+2. the epoch is cut at the odometer's sample into two segments; each has its Phi, Qd
+   (:mod:`navjax.error_model`) with F at the segment's mean specific force, attitude and
+   velocity;
+3. stage A: P is propagated to the odometer sample and the odometer + NHC rows are applied
+   there (the error state at the odometer's own time: its velocity error moves by about
+   g x attitude error within an epoch, comparable with the 0.02 m/s NHC noise);
+4. stage B: the stage-A correction and P are carried to the epoch end with the second Phi, and
+   the GNSS position (3 rows), GNSS velocity (3) and barometer (1) rows are applied there with
+   the innovation z - H dx.  GNSS fixes end the epochs by construction (navjax.epochs); a
+   barometer sample inside the epoch uses the epoch-end error state (its height error moves by
+   dv_D dt, far below its noise);
+5. each stage gates its sensors by a chi-square test on their prior NIS and applies them in one
+   Joseph-form update (:mod:`navjax.kalman`), whose Cholesky also gives the log-likelihood (the
+   two stages' innovations are independent, so their log-likelihoods add);
+6. the summed correction is fed back into the navigation state and the sensor-error estimates,
+   and the error state is reset to zero (closed loop).
 
 Which sensors a configuration uses and the outage windows are arrays, so one compiled program
 serves every configuration and every outage placement (and they can be batched with vmap).
@@ -214,47 +220,69 @@ class Latch(NamedTuple):
     w_ib: jnp.ndarray
 
 
-def _latch(l: Latch, hit, nav: NavState, w_ib) -> Latch:
-    sel = lambda new, old: jnp.where(hit, new, old)  # noqa: E731
-    return Latch(sel(nav.lla, l.lla), sel(nav.v_n, l.v_n), sel(nav.q_nb, l.q_nb), sel(w_ib, l.w_ib))
-
-
 def _mechanize_epoch(c: Carry, blk: Epochs):
-    """Inner scan: K strapdown steps, means for F, and the latched states of each sensor."""
-    nav0 = c.mech.nav
-    l0 = Latch(nav0.lla, nav0.v_n, nav0.q_nb, jnp.zeros(3))
-    acc0 = (jnp.zeros(3), jnp.zeros((3, 3)), jnp.zeros(3))
+    """Inner scan: K strapdown steps (only ``Mech`` is carried; each step is rematerialized in
+    reverse mode, so the gradient stores one carry per sample).  Returns the epoch-end Mech, the
+    navigation state at every sample (stacked) and the bias-compensated increments."""
+    dth_c = blk.dtheta - c.b_g * blk.dt[:, None]
+    dv_c = blk.dvel - c.b_a * blk.dt[:, None]
 
-    def step(state, x):
-        m, (fdt, Cdt, vdt), lg, lo, lb = state
-        k, dth, dv, dt = x
-        dth_c = dth - c.b_g * dt
-        dv_c = dv - c.b_a * dt
-        C_prev = dcm_from_quat(m.nav.q_nb)
-        m_new = mech_step(m, dth_c, dv_c, dt)
+    @jax.checkpoint
+    def step(m, x):
+        dth, dv, dt = x
+        m_new = mech_step(m, dth, dv, dt)
         m = jax.tree_util.tree_map(lambda a, b: jnp.where(dt > 0, a, b), m_new, m)
-        acc = (fdt + C_prev @ dv_c, Cdt + C_prev * dt, vdt + m.nav.v_n * dt)
-        w_ib = dth_c / jnp.where(dt > 0, dt, 1.0)
-        lg = _latch(lg, k == blk.gnss_idx, m.nav, w_ib)
-        lo = _latch(lo, k == blk.odo_idx, m.nav, w_ib)
-        lb = _latch(lb, k == blk.baro_idx, m.nav, w_ib)
-        return (m, acc, lg, lo, lb), None
+        return m, m.nav
 
-    K = blk.dt.shape[0]
-    xs = (jnp.arange(K), blk.dtheta, blk.dvel, blk.dt)
-    (m, acc, lg, lo, lb), _ = jax.lax.scan(step, (c.mech, acc0, l0, l0, l0), xs)
-    return m, acc, (lg, lo, lb)
+    m, navs = jax.lax.scan(step, c.mech, (dth_c, dv_c, blk.dt))
+    return m, navs, dth_c, dv_c
 
 
-def _propagate(c: Carry, m: Mech, acc, T, noise: Noise, active):
-    """P over the epoch with F at its mean (error_model.discretize)."""
-    fdt, Cdt, vdt = acc
+def _latches(navs: NavState, dth_c, dt, blk: Epochs):
+    """The navigation state at the sample of each sensor's measurement (GNSS, odometer, baro);
+    an absent measurement (index -1) latches sample 0, which its masked rows never use."""
+    w_ib = dth_c / jnp.where(dt > 0, dt, 1.0)[:, None]
+
+    def at(idx):
+        k = jnp.clip(idx, 0, dt.shape[0] - 1)
+        return Latch(navs.lla[k], navs.v_n[k], navs.q_nb[k], w_ib[k])
+
+    return at(blk.gnss_idx), at(blk.odo_idx), at(blk.baro_idx)
+
+
+def _segments(nav0: NavState, navs: NavState, dv_c, dt, split):
+    """F's operating points on the two segments of the epoch, samples ``[0, split]`` and
+    ``(split, K)``: the means of C_nb(k-1) dv_k / T, C_nb(k-1) and v_k over each segment's
+    samples, the position at its end, and its length T (padding samples have dt = 0)."""
+    K = dt.shape[0]
+    k = jnp.arange(K)
+    seg = jnp.stack([k <= split, k > split]).astype(dt.dtype)  # (2, K)
+    w = seg * dt
+    q_prev = jnp.concatenate([nav0.q_nb[None], navs.q_nb[:-1]])
+    C_prev = jax.vmap(dcm_from_quat)(q_prev)
+    T = jnp.sum(w, axis=1)
     Ts = jnp.where(T > 0, T, 1.0)
-    lin = error_model.Linearization(m.nav.lla, vdt / Ts, Cdt / Ts, fdt / Ts)
-    F = error_model.system_matrix(lin) * jnp.outer(active, active)
+    f_n = jnp.einsum("kab,kb,jk->ja", C_prev, dv_c, seg) / Ts[:, None]
+    C_nb = jnp.einsum("kab,jk->jab", C_prev, w) / Ts[:, None, None]
+    v_n = (w @ navs.v_n) / Ts[:, None]
+    lla = jnp.stack([navs.lla[split], navs.lla[-1]])
+    return error_model.Linearization(lla, v_n, C_nb, f_n), T
+
+
+def _transitions(lin: error_model.Linearization, T, noise: Noise, active):
+    """Phi and Qd of each segment, F at its mean (error_model.discretize), masked to the
+    configuration's states."""
+    mask = jnp.outer(active, active)
     q = error_model.noise_psd(noise.process) * active
-    Phi, Qd = error_model.discretize(F, q, T)
-    P = Phi @ c.P @ Phi.T + Qd
+
+    def phi_qd(lin_j, T_j):
+        return error_model.discretize(error_model.system_matrix(lin_j) * mask, q, T_j)
+
+    return jax.vmap(phi_qd)(lin, T)
+
+
+def _propagate(P, Phi, Qd):
+    P = Phi @ P @ Phi.T + Qd
     return 0.5 * (P + P.T)
 
 
@@ -290,20 +318,30 @@ def _rows_available(blk: Epochs, aid: Aiding, outages):
     )
 
 
-def _gate(P, z, H, R, rows, gate_chi2, streak):
-    """Prior NIS of each sensor block and the chi-square gate (threshold by dof; inf = off); a
-    sensor gated GATE_MAX_STREAK epochs in a row passes."""
+def _gate(P, z, H, R, rows, gate_chi2, streak, names):
+    """Prior NIS of the sensor blocks ``names`` and the chi-square gate (threshold by dof; inf =
+    off); a sensor gated GATE_MAX_STREAK epochs in a row passes.  Returns (4,) arrays, with 0, 0,
+    True for the sensors not in ``names``."""
     nis, dof, ok = [], [], []
-    for name in SENSORS:
+    for i, name in enumerate(SENSORS):
+        if name not in names:
+            nis.append(jnp.zeros(()))
+            dof.append(jnp.zeros((), dtype=int))
+            ok.append(jnp.asarray(True))
+            continue
         s = ROWS[name]
         zs, Hs, Rs = kalman.mask_rows(z[s], H[s], R[s][:, s], rows[s])
         n = jnp.sum(rows[s])
         v = jnp.where(n > 0, kalman.nis(P, zs, Hs, Rs), 0.0)
         nis.append(v)
         dof.append(n)
-        ok.append(v <= gate_chi2[n])
-    ok = jnp.stack(ok) | (streak >= GATE_MAX_STREAK)
-    return jnp.stack(nis), jnp.stack(dof), ok
+        ok.append((v <= gate_chi2[n]) | (streak[i] >= GATE_MAX_STREAK))
+    return jnp.stack(nis), jnp.stack(dof), jnp.stack(ok)
+
+
+def _sensor_rows(flags):
+    """(4,) per-sensor flags -> (10,) row flags."""
+    return jnp.repeat(flags, jnp.array([3, 3, 3, 1]), total_repeat_length=N_ROWS)
 
 
 def _feedback(m: Mech, c: Carry, dx):
@@ -318,28 +356,50 @@ def _feedback(m: Mech, c: Carry, dx):
             c.b_h + dx[S.B_H])
 
 
+# Stage A of an epoch updates the odometer rows at the odometer's own sample, stage B the GNSS and
+# barometer rows at the epoch end (module docstring).
+STAGE_A = ("odo",)
+STAGE_B = ("gnss_pos", "gnss_vel", "baro")
+_IN_A = jnp.array([name in STAGE_A for name in SENSORS])
+
+
 def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2):
-    m, acc, latches = _mechanize_epoch(c, blk)
-    T = jnp.sum(blk.dt)
-    P = _propagate(c, m, acc, T, noise, aid.states)
+    K = blk.dt.shape[0]
+    m, navs, dth_c, dv_c = _mechanize_epoch(c, blk)
+    latches = _latches(navs, dth_c, blk.dt, blk)
+    split = jnp.where(blk.odo_idx >= 0, blk.odo_idx, K - 1)
+    lin, T = _segments(c.mech.nav, navs, dv_c, blk.dt, split)
+    Phi, Qd = _transitions(lin, T, noise, aid.states)
     z, H, R = _stack(c, latches, blk, start, noise)
     H = H * aid.states[None, :]
     rows = _rows_available(blk, aid, outages)
-    nis, dof, ok = _gate(P, z, H, R, rows, gate_chi2, c.gate_streak)
+    # stage A: to the odometer sample, odometer + NHC update (the error state there, prior zero)
+    P_a = _propagate(c.P, Phi[0], Qd[0])
+    nis_a, dof_a, ok_a = _gate(P_a, z, H, R, rows, gate_chi2, c.gate_streak, STAGE_A)
+    rows_a = rows & _sensor_rows(ok_a & _IN_A)
+    up_a = kalman.update(P_a, z, H, R, rows_a)
+    # stage B: the correction carried to the epoch end, GNSS + barometer update there
+    dx_b = Phi[1] @ up_a.dx
+    P = _propagate(up_a.P, Phi[1], Qd[1])
+    z_b = z - H @ dx_b
+    nis_b, dof_b, ok_b = _gate(P, z_b, H, R, rows, gate_chi2, c.gate_streak, STAGE_B)
+    rows_b = rows & _sensor_rows(ok_b & ~_IN_A)
+    up = kalman.update(P, z_b, H, R, rows_b)
+    nis, dof, ok = nis_a + nis_b, dof_a + dof_b, ok_a & ok_b
     present = dof > 0
     streak = jnp.where(present, jnp.where(ok, 0, c.gate_streak + 1), c.gate_streak)
     use = present & ok
-    rows_used = rows & jnp.concatenate([jnp.full(3, use[0]), jnp.full(3, use[1]), jnp.full(3, use[2]), use[3:4]])
-    up = kalman.update(P, z, H, R, rows_used)
-    mech, b_a, b_g, odo, k_zb, b_h = _feedback(m, c, up.dx * aid.states)
-    fault = jnp.where(up.fault, FAULT_S_NOT_PD, 0)
+    mech, b_a, b_g, odo, k_zb, b_h = _feedback(m, c, (dx_b + up.dx) * aid.states)
+    any_fault = up_a.fault | up.fault
+    fault = jnp.where(any_fault, FAULT_S_NOT_PD, 0)
     fault = fault | jnp.where(jnp.all(jnp.isfinite(up.P)), 0, FAULT_NONFINITE_P)
     fault = fault | jnp.where(jnp.all(jnp.isfinite(mech.nav.lla)) & jnp.all(jnp.isfinite(mech.nav.v_n)), 0, FAULT_NONFINITE_STATE)
-    n_used = jnp.sum(rows_used) * (~up.fault)
-    c_new = Carry(mech, b_a, b_g, odo, k_zb, up.P, c.loglik + up.loglik, c.n_rows + n_used, b_h, streak)
+    n_used = jnp.sum(rows_a) * (~up_a.fault) + jnp.sum(rows_b) * (~up.fault)
+    loglik = up_a.loglik + up.loglik
+    c_new = Carry(mech, b_a, b_g, odo, k_zb, up.P, c.loglik + loglik, c.n_rows + n_used, b_h, streak)
     out = EpochOut(
         t=blk.t_end,
-        lla_prior=m.nav.lla,
+        lla_prior=m.nav.lla - earth.ned_to_dlla(dx_b[S.POS], m.nav.lla),
         sigma_pos_prior=jnp.sqrt(jnp.maximum(jnp.diagonal(P)[S.POS], 0.0)),
         P_pos_prior=P[S.POS, S.POS],
         lla=mech.nav.lla,
@@ -349,13 +409,13 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2):
         P_nav=up.P[:9, :9],
         sensor_est=jnp.concatenate([b_a, b_g, odo, k_zb[None], b_h[None]]),
         innovation=z * rows,
-        z_used=up.z,
-        S_used=up.S,
+        z_used=up_a.z + up.z,
+        S_used=up_a.S + up.S - jnp.eye(N_ROWS),  # the two stages' blocks (identity elsewhere)
         nis=nis,
         nis_dof=dof,
         used=use & present,
         gated=present & ~ok,
-        loglik=up.loglik,
+        loglik=loglik,
         fault=fault,
     )
     return c_new, out

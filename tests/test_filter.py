@@ -97,26 +97,25 @@ def test_gradient_matches_finite_differences_and_forward_mode(prep3min):
         assert abs(fd - g) <= 1e-4 * max(abs(g), abs(fd)) + 3e-6, (name, fd, g)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "known cost of the 1-s propagation with the tight NHC (0.02 m/s): measured 5.8 cm, sigma up to "
-    "14 % off and 21 of 127 nats of log-likelihood on this drive; the fix is sub-epoch propagation "
-    "(see the notes of issue 3). strict: the test fails once the requirement holds, to drop this mark"))
-def test_covariance_propagation_rate(drive3min):
-    """Propagating P once per 1-s epoch (F at its mean) against per-sample propagation."""
+@pytest.mark.parametrize("config", ["gnss_ins", "full"])
+def test_covariance_propagation_rate(drive3min, config):
+    """The epoch filter (two propagation segments per 1-s epoch, the odometer applied at its own
+    sample) against the per-sample filter (K = 1).  Measured: 1.0 mm, sigma within 0.6 %, 0.01
+    nats (full); with one segment and the odometer moved to the epoch end it was 5.8 cm, 14 %
+    and 21 nats, the delayed odometer being the cost."""
     p = prm.paper()
-    slow = runner.run(runner.prepare(drive3min, K=1), p, "full", gating=None)
-    fast = runner.run(runner.prepare(drive3min, K=50), p, "full", gating=None)
+    slow = runner.run(runner.prepare(drive3min, K=1), p, config, gating=None)
+    fast = runner.run(runner.prepare(drive3min, K=50), p, config, gating=None)
     a = jax.tree_util.tree_map(np.asarray, slow.epochs)
     b = jax.tree_util.tree_map(np.asarray, fast.epochs)
     # compare at the 1-s epoch ends: every 50th sample of the per-sample run
     idx = np.searchsorted(a.t, b.t)
     assert np.allclose(a.t[idx], b.t)
     d = metrics.ned_error(a.lla[idx], b.lla)
-    assert np.max(np.abs(d)) < 0.05  # m
+    assert np.max(np.abs(d)) < 0.01  # m
     rel = np.abs(a.sigma[idx, :9] / b.sigma[:, :9] - 1.0)
-    assert np.max(rel[5:]) < 0.05
-    # the total log-likelihood differs by a small fraction
-    assert abs(float(slow.loglik) - float(fast.loglik)) < 0.02 * abs(float(fast.loglik)) + 5.0
+    assert np.max(rel[5:]) < 0.02
+    assert abs(float(slow.loglik) - float(fast.loglik)) < 1.0  # nats, of ~150 (full)
 
 
 def test_numerical_faults_are_flags_not_crashes(prep3min):

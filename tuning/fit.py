@@ -95,6 +95,12 @@ def minimize_fisher(value: Callable, score_and_fisher: Callable, u0, opt: Option
         if not (np.all(np.isfinite(s)) and np.all(np.isfinite(info))):
             reason = "no_finite_step"
             break
+        # the Newton decrement: the log-likelihood a full Newton step from here would still
+        # gain, 1/2 s^T I^-1 s [nats] (pseudo-inverse: flat directions have no score either)
+        remaining = 0.5 * float(s @ np.linalg.pinv(info, rcond=1e-12, hermitian=True) @ s)
+        if remaining < opt.decrement_tol:
+            reason = "newton_decrement"
+            break
         d = np.diag(info).copy()
         d = d + 1e-9 * max(float(d.max()), 1e-300)
         accepted = False
@@ -117,11 +123,9 @@ def minimize_fisher(value: Callable, score_and_fisher: Callable, u0, opt: Option
         hist.u.append(u.copy())
         if progress:
             progress(k + 1, loss, hist.grad_norm[-1])
-        # the (damped) Newton decrement s^T step: the log-likelihood the step expected to gain [nats]
-        decrement = float(s @ step)
-        small = small + 1 if (rel < opt.rtol or decrement < opt.decrement_tol) else 0
+        small = small + 1 if rel < opt.rtol else 0
         if small >= 2:
-            reason = "newton_decrement" if decrement < opt.decrement_tol else "relative_loss_change"
+            reason = "relative_loss_change"
             break
     converged = reason in ("relative_loss_change", "newton_decrement")
     return FitOutput(u, hist.loss[0], loss, len(hist.loss) - 1, converged, reason, hist, time.perf_counter() - t0)
