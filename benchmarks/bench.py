@@ -45,6 +45,7 @@ TARGETS = {
     "speedup_vs_numpy": (">=", 30.0),
     "montecarlo_runs_per_minute": (">=", 5000.0),
     "fit_s_10min": ("<=", 60.0),
+    "fit_s_10min_fisher": None,
 }
 KEYS = tuple(TARGETS)
 # the sections of the suite, in the order they run; "profile" only on request
@@ -240,8 +241,10 @@ class Drive(NamedTuple):
     description: dict
 
 
-def make_drive(duration_s: float, root: Path, *, seed: int = 0, name: str | None = None) -> Drive:
-    """Simulate a campus drive, write it as a drive folder, read it back and prepare it."""
+def make_drive(duration_s: float, root: Path, *, seed: int = 0, name: str | None = None, sensors=None,
+               sensors_name: str = SENSORS) -> Drive:
+    """Simulate a campus drive, write it as a drive folder, read it back and prepare it
+    (``sensors``: a navjax.params.Params for the simulator; default the ``SENSORS`` file)."""
     import jax
     import numpy as np
 
@@ -249,11 +252,11 @@ def make_drive(duration_s: float, root: Path, *, seed: int = 0, name: str | None
     from navjax import runner, sim
     from navjax.io import read_drive, write_drive
 
-    p = prm.load(SENSORS)
+    p = prm.load(SENSORS) if sensors is None else sensors
     t = time.perf_counter()
     d = sim.simulate(sim.profiles.get(PROFILE), p, jax.random.PRNGKey(seed), duration_s=duration_s,
                      imu_rate_hz=IMU_RATE_HZ)
-    arrays = sim.to_folder_arrays(d, profile=PROFILE, seed=seed, sensors_name=SENSORS)
+    arrays = sim.to_folder_arrays(d, profile=PROFILE, seed=seed, sensors_name=sensors_name)
     cfg = arrays.pop("config")
     path = Path(root) / (name or f"{PROFILE}_{duration_s:g}s_seed{seed}")
     write_drive(path, config=cfg, **arrays)
@@ -264,7 +267,7 @@ def make_drive(duration_s: float, root: Path, *, seed: int = 0, name: str | None
     filtered = float(np.sum(np.asarray(ep.dt)))
     desc = {
         "profile": PROFILE,
-        "sensors": SENSORS,
+        "sensors": sensors_name,
         "seed": seed,
         "duration_s": float(duration_s),
         "imu_rate_hz": IMU_RATE_HZ,
@@ -488,15 +491,21 @@ def bench_montecarlo(runs: int, chunk: int, vehicle_s: float, seed: int = 0) -> 
     }
 
 
-def bench_fit(duration_s: float, root: Path, steps: int | None = None, seed: int = 1) -> dict:
-    """A complete tuning.cli.fit_drives on a simulated drive (compile included), default options."""
+def bench_fit(duration_s: float, root: Path, steps: int | None = None, seed: int = 1, optimizer: str = "adam") -> dict:
+    """A complete tuning.cli.fit_drives (compile included) on a drive simulated with the "true"
+    sensors of benchmarks/fit_recovery.py (each noise term 3x away from the datasheet), fitted
+    from the datasheet values with the default options of ``optimizer``."""
     from navjax import params as prm
     from tuning import fit as fitmod
     from tuning.cli import fit_drives
 
-    d = make_drive(duration_s, root, seed=seed, name=f"fit_{duration_s:g}s_seed{seed}")
+    truth = load_sibling("fit_recovery").true_params()
+    d = make_drive(duration_s, root, seed=seed, name=f"fit_{duration_s:g}s_seed{seed}", sensors=truth,
+                   sensors_name="fit_recovery.true_params()")
     folder = d.folder
-    options = fitmod.Options() if steps is None else fitmod.Options(steps=steps)
+    options = fitmod.Options(optimizer=optimizer)
+    if steps is not None:
+        options = options._replace(steps=steps)
     last = [time.perf_counter()]
 
     def progress(step, loss, gnorm):
@@ -510,6 +519,7 @@ def bench_fit(duration_s: float, root: Path, steps: int | None = None, seed: int
     return {
         "drive_s": duration_s,
         "filtered_s": d.description["filtered_s"],
+        "optimizer": optimizer,
         "options": dict(options._asdict()),
         "wall_s": wall,
         "fit_wall_s": rep["wall_s"],
@@ -733,6 +743,11 @@ def run_suite(sizes: Sizes | None = None, *, peers: bool = True, profile: bool =
         if ft:
             details["fit"] = ft
             report["fit_s_10min"] = ft["wall_s"]
+        ff = (_section(report, "fit_fisher", bench_fit, sizes.fit_drive_s, root, sizes.fit_steps, optimizer="fisher")
+              if "fit" in run else None)
+        if ff:
+            details["fit_fisher"] = ff
+            report["fit_s_10min_fisher"] = ff["wall_s"]
         if "pyins" in run and drive is not None:
             pr = _section(report, "pyins", bench_pyins, drive, sizes.repeats)
             report["peers"]["pyins"] = pr if pr is not None else {"error": report["errors"]["pyins"]}

@@ -16,7 +16,7 @@ from pathlib import Path
 from navjax.errors import NavjaxError
 
 
-def _enable_compilation_cache():
+def enable_compilation_cache():
     """JAX's persistent compilation cache in the user's cache folder: a rerun does not compile."""
     import jax
 
@@ -129,7 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    _enable_compilation_cache()
+    enable_compilation_cache()
     try:
         return int(args.func(args) or 0)
     except NavjaxError as e:

@@ -4,8 +4,9 @@ The epoch length K is chosen so that every aiding sensor has at most one measure
 (default: the GNSS interval, 1 s), and the first epoch starts right after a GNSS fix so that the
 following fixes fall on epoch ends.  The last epoch is padded with zero-length samples (dt = 0),
 which the mechanization skips.  The GNSS sigma of each fix enters as a DOP factor, the reported
-sigma over its median, which scales the fitted sigma of the parameters (the seed's DOP-scaled
-measurement noise).
+sigma over its median over the drive as recorded (navjax.io.drive.gnss_sigma_reference; a
+cropped span keeps the whole drive's median), which scales the sigma of the parameters (the
+seed's DOP-scaled measurement noise): the parameter is the sigma of a fix of median quality.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import numpy as np
 
 from navjax.barometer import relative_height
 from navjax.filter import Epochs
+from navjax.io.drive import gnss_sigma_reference
 
 
 def sample_dt(t) -> np.ndarray:
@@ -56,7 +58,7 @@ def _per_epoch(mask, nb, K, i0, n):
     return idx, sample
 
 
-def make_epochs(drive, start_index: int, K: int, baro_ref=None) -> Epochs:
+def make_epochs(drive, start_index: int, K: int, baro_ref=None, gnss_sigma_ref=None) -> Epochs:
     """Cut the drive from ``start_index`` into epochs of K samples (the filter's input).
 
     Args:
@@ -64,6 +66,8 @@ def make_epochs(drive, start_index: int, K: int, baro_ref=None) -> Epochs:
       start_index: first IMU sample the filter integrates (the sample after the start state).
       K: samples per epoch.
       baro_ref: (P0 [Pa], T0 [K]) of seed eq. 8, from the start-up; None if no barometer.
+      gnss_sigma_ref: (position, velocity) median reported sigma, the unit of the DOP factor
+        (None: the median over ``drive``).
     """
     n = len(drive.t)
     i0 = start_index
@@ -82,10 +86,7 @@ def make_epochs(drive, start_index: int, K: int, baro_ref=None) -> Epochs:
     bi, bs = _per_epoch(drive.baro_mask, nb, K, i0, n)
     has_g = gi >= 0
 
-    sig = drive.gnss_pos_sigma[drive.gnss_mask]
-    med = np.median(sig, axis=0) if sig.size else np.ones(3)
-    vsig = drive.gnss_vel_sigma[drive.gnss_mask & drive.gnss_vel_mask]
-    vmed = np.median(vsig, axis=0) if vsig.size else np.ones(3)
+    med, vmed = gnss_sigma_ref if gnss_sigma_ref is not None else gnss_sigma_reference(drive)
     gnss_scale = np.where(has_g[:, None], drive.gnss_pos_sigma[gs] / med, 1.0)
     vel_ok = has_g & drive.gnss_vel_mask[gs]
     gnss_vel_scale = np.where(vel_ok[:, None], drive.gnss_vel_sigma[gs] / vmed, 1.0)

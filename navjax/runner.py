@@ -74,7 +74,7 @@ def prepare(folder, K: int | None = None) -> Prepared:
     i0 = ep.aligned_start(folder.drive, info.start_index, K)
     if i0 != info.start_index:  # mechanize the few samples up to the aligned start first
         info = _advance(folder.drive, info, i0)
-    epochs = ep.make_epochs(folder.drive, info.start_index, K, info.baro_ref)
+    epochs = ep.make_epochs(folder.drive, info.start_index, K, info.baro_ref, folder.gnss_sigma_ref)
     return Prepared(jax.tree_util.tree_map(jnp.asarray, epochs), info.start, info, K)
 
 

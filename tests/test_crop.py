@@ -2,6 +2,8 @@
 
 import navjax  # noqa: F401  (x64)
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -70,6 +72,28 @@ def test_crop_open_ends(folder):
     tail = apply_span(folder, "150:")
     assert tail.drive.t[-1] == folder.drive.t[-1] and tail.drive.t[0] == pytest.approx(T0 + 150.0)
     assert apply_span(folder, None) is folder
+
+
+def test_crop_keeps_the_whole_drives_gnss_sigma_reference(folder):
+    """The DOP factor's unit is the median reported sigma of the drive as recorded, so a span
+    with worse fixes gets factors > 1 (and fitted sigmas mean the same on every span)."""
+    from navjax.epochs import make_epochs
+    from navjax.io.drive import gnss_sigma_reference
+
+    d = folder.drive
+    worse = d.gnss_pos_sigma.copy()
+    worse[d.t >= T0 + 150.0] *= 3.0  # the second half reports 3x the sigma
+    f = dataclasses.replace(folder, drive=d._replace(gnss_pos_sigma=worse))
+    ref = gnss_sigma_reference(f.drive)
+    tail = crop(f, 200.0, None)
+    np.testing.assert_array_equal(tail.gnss_sigma_ref[0], ref[0])
+    assert crop(tail, 10.0, None).gnss_sigma_ref is tail.gnss_sigma_ref  # a crop of a crop too
+    ep = make_epochs(tail.drive, 0, 10, None, tail.gnss_sigma_ref)
+    has = ep.gnss_idx >= 0
+    np.testing.assert_allclose(ref[0], 2.0)  # half the fixes report 1 m, half 3 m
+    np.testing.assert_allclose(ep.gnss_scale[has], 1.5)
+    # without the reference, the span would be normalized by its own median (factor 1)
+    np.testing.assert_allclose(make_epochs(tail.drive, 0, 10).gnss_scale[has], 1.0)
 
 
 def test_crop_too_short_or_no_gnss(folder, tmp_path):

@@ -140,3 +140,31 @@ def test_fit_cli_bad_input_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("navjax: error:")
     assert not (tmp_path / "p.toml").exists()
+
+
+def test_fit_with_the_outage_protocol_holds_the_gnss_out(simulated_folder, fast_truth, tmp_path):
+    """--outage-protocol kfgins: the drive is fitted three times jointly, once per shift of the
+    60-s windows, and the held-out fixes are not in the likelihood."""
+    from tuning.cli import protocol_copies
+
+    path, _ = fast_truth
+    folder = simulated_folder(300.0, seed=5, sensors=path)
+    copies, windows = protocol_copies([folder], settle=30.0)
+    assert len(copies) == 3 and all(c is folder for c in copies)
+    assert windows[0][0][1] - windows[0][0][0] == 60.0
+    assert [w[0][0] - windows[0][0][0] for w in windows] == [0.0, 60.0, 120.0]
+    rep = tmp_path / "fit.json"
+    assert main(["fit", str(folder.path), "--config", "gnss_ins", "--optimizer", "adam", "--steps", "1",
+                 "--freeze", "imu.gyro_bias_rw_deg_per_h_per_sqrt_h,imu.accel_bias_rw_mg_per_sqrt_h",
+                 "--outage-protocol", "kfgins", "--settle", "30", "--no-gating", "--out", str(tmp_path / "p.toml"),
+                 "--report", str(rep)]) == 0
+    r = json.loads(rep.read_text())
+    assert r["outage_windows"] == [len(w) for w in windows]
+    # each held-out window drops 60 fixes of position and velocity rows from the likelihood
+    plain = main(["fit", str(folder.path), "--config", "gnss_ins", "--optimizer", "adam", "--steps", "1",
+                  "--freeze", "imu.gyro_bias_rw_deg_per_h_per_sqrt_h,imu.accel_bias_rw_mg_per_sqrt_h",
+                  "--no-gating", "--out", str(tmp_path / "q.toml"), "--report", str(tmp_path / "plain.json")])
+    assert plain == 0
+    rows_plain = json.loads((tmp_path / "plain.json").read_text())["measurement_rows"]
+    held = sum(len(w) for w in windows) * 60 * 6
+    assert r["measurement_rows"] == pytest.approx(3 * rows_plain - held, abs=6 * 3)

@@ -11,10 +11,13 @@ from navjax.errors import NavjaxError
 
 
 def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None, options=None, gating=None,
-               resume=None, progress=None, K=None):
+               resume=None, progress=None, K=None, outages=None):
     """Fit the parameters on drive folders; returns (fitted Params, report dict, history).
 
-    This is the library entry point behind ``navjax fit`` (notebooks call it too).
+    This is the library entry point behind ``navjax fit`` (notebooks call it too).  ``outages``
+    (one list of ``(start, end)`` windows per folder, or None) holds the GNSS out of those windows
+    during the fit, so the likelihood of the first fixes after each window scores the filter's
+    prediction over the outage (:func:`protocol_copies` builds them for the KF-GINS schedule).
     """
     from navjax import params as prm
     from navjax import runner
@@ -27,7 +30,7 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
     options = options or fitmod.Options()
     preps = tuple(runner.prepare(f, K=K) for f in folders)
     spec = tp.make_spec(config, init, keys=keys or tp.DEFAULT, freeze=freeze, prior_sigma=prior_sigma)
-    prob = Problem(preps, init, spec, config, gating)
+    prob = Problem(preps, init, spec, config, gating, tuple(outages) if outages is not None else ())
     u0 = tp.to_unconstrained(init, spec)
     loss = make_loss(prob, u0)
     try:
@@ -75,9 +78,26 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
         "rejected_steps": out.history.rejected,
         "hessian_positive_definite": unc.hessian_pd,
         "prior_sigma_ln": prior_sigma,
+        "outage_windows": [len(w) for w in outages] if outages is not None else None,
+        "param_path": {k.replace("__", "."): [float(np.exp(u[i])) for u in out.history.u] for i, k in enumerate(spec.keys)},
         "wall_s": time.perf_counter() - t0,
     }
     return fitted, report, out.history
+
+
+def protocol_copies(folders, settle: float = 180.0):
+    """The KF-GINS schedule for a fit: each folder three times, once per shift of its 60-s outages
+    every 180 s (the same schedule as ``navjax run --outage-protocol kfgins``).  Returns
+    (folders, outages) for :func:`fit_drives`."""
+    from navjax import protocols, runner
+
+    out_f, out_w = [], []
+    for f in folders:
+        start = float(runner.prepare(f).epochs.t_end[0])
+        for windows in protocols.kfgins(start, float(f.drive.t[-1]), settle=settle):
+            out_f.append(f)
+            out_w.append(windows)
+    return out_f, out_w
 
 
 def cmd_fit(args) -> int:
@@ -108,16 +128,21 @@ def cmd_fit(args) -> int:
     options = fitmod.Options(optimizer=args.optimizer, steps=args.steps, learning_rate=args.lr,
                              checkpoint=str(args.checkpoint) if args.checkpoint else None)
     freeze = [k for k in (args.freeze or "").split(",") if k.strip()]
+    outages = None
+    if args.outage_protocol:
+        folders, outages = protocol_copies(folders, settle=args.settle)
+        if not any(outages):
+            raise NavjaxError(f"the drive is too short for a 60-s outage after {args.settle:g} s of settling",
+                              field="--outage-protocol")
     bar = _progress_bar(args.steps)
     try:
         fitted, report, hist = fit_drives(folders, init, args.config, freeze=freeze, prior_sigma=args.prior_sigma,
                                           options=options, gating=None if args.no_gating else 0.9999,
-                                          resume=resume, progress=bar.update if bar else None)
+                                          resume=resume, progress=bar.update if bar else None, outages=outages)
     finally:
         if bar:
             bar.close()
     report["history"] = {"loss": hist.loss, "grad_norm": hist.grad_norm}
-    report["param_path"] = {k: [float(np.exp(u[i])) for u in hist.u] for i, k in enumerate(report["fitted"])}
     header = (f"navjax fit ({args.config}) of {', '.join(str(d) for d in args.drives)}\n"
               f"converged: {report['converged']} ({report['stop_reason']}), iterations {report['iterations']}\n"
               f"unidentifiable: {', '.join(report['unidentifiable']) or 'none'}")
@@ -171,6 +196,10 @@ def add_parser(sub):
     p.add_argument("--prior-sigma", type=float, default=None,
                    help="log-normal prior on each fitted value around --init, sigma of ln (MAP); default none (ML)")
     p.add_argument("--no-gating", action="store_true", help="no chi-square gating during the fit")
+    p.add_argument("--outage-protocol", choices=["kfgins"],
+                   help="hold the GNSS out of 60-s windows every 180 s (three shifts, fitted jointly), so the fit "
+                        "also scores the prediction over outages")
+    p.add_argument("--settle", type=float, default=180.0, help="seconds without outages at the start (protocol)")
     p.add_argument("--checkpoint", type=Path, help="checkpoint file, written every few steps and on Ctrl-C")
     p.add_argument("--resume", action="store_true", help="continue from --checkpoint")
     p.set_defaults(func=cmd_fit)

@@ -3,8 +3,13 @@
 ``rows`` is the number of measurement rows the filter used with the initial parameters, a
 constant, so the loss is a per-update negative log-likelihood that is comparable across drives
 and steps.  Each drive is a :class:`navjax.runner.Prepared`; several drives are fitted jointly
-by summing their log-likelihoods.  The drives' arrays are arguments of the jitted functions,
-not constants baked into them.
+by summing their log-likelihoods.
+
+Each drive is its own jitted call (value, gradient, Fisher information), summed in Python: drives
+of the same shape (e.g. the three outage schedules of one drive) share one compiled program, and
+no program holds several independent filter scans (one that held three hung for good inside the
+XLA CPU runtime, twice, at a later Fisher step).  The drives' arrays are arguments of the jitted
+functions, not constants baked into them.
 """
 
 from __future__ import annotations
@@ -28,66 +33,48 @@ class Problem(NamedTuple):
     outages: tuple = ()  # per drive: windows held out of the GNSS during the fit (usually none)
 
 
-def _data(prob: Problem):
-    """The array part of a problem (a PyTree for jit)."""
-    drives = tuple((p.epochs, p.start, runner.outage_array(prob.outages[i] if prob.outages else ()))
-                   for i, p in enumerate(prob.preps))
-    return drives, prob.base, prob.spec.prior_center, prob.spec.prior_sigma
+def _drives(prob: Problem):
+    """The array part of each drive (a PyTree for jit): epochs, start, held-out GNSS windows."""
+    return tuple((p.epochs, p.start, runner.outage_array(prob.outages[i] if prob.outages else ()))
+                 for i, p in enumerate(prob.preps))
 
 
-def _total_loglik(u, data, keys, config, gating):
-    drives, base, center, sigma = data
-    spec = FitSpec(keys, center, sigma)
-    noise = flt.noise_from_params(from_unconstrained(u, base, spec))
-    aid = flt.aiding(config)
-    gate = runner.gate_thresholds(gating)
-    ll, rows = 0.0, 0.0
-    for epochs, start, outages in drives:
-        r = flt.run(epochs, start, noise, aid, outages, gate)
-        ll, rows = ll + r.loglik, rows + r.n_rows
-    return ll, rows
+def _noise(u, base, spec: FitSpec):
+    return flt.noise_from_params(from_unconstrained(u, base, spec))
 
 
-def _innovations(u, data, keys, config, gating):
-    """Per drive: the applied innovations z_k (nb, 10) and their covariances S_k (nb, 10, 10)."""
-    drives, base, center, sigma = data
-    noise = flt.noise_from_params(from_unconstrained(u, base, FitSpec(keys, center, sigma)))
-    aid = flt.aiding(config)
-    gate = runner.gate_thresholds(gating)
-    outs = [flt.run(ep, st, noise, aid, ou, gate, checkpoint=False).epochs for ep, st, ou in drives]
-    return tuple((o.z_used, o.S_used) for o in outs)
+def drive_loglik(u, drive, base, spec: FitSpec, *, config, gating):
+    """(log-likelihood, rows used) of one drive."""
+    epochs, start, outages = drive
+    r = flt.run(epochs, start, _noise(u, base, spec), flt.aiding(config), outages, runner.gate_thresholds(gating))
+    return r.loglik, r.n_rows
 
 
-def score_and_fisher(u, data, keys, config, gating):
-    """Score (gradient of the log-posterior) and expected Fisher information of u, from one
-    forward-mode pass through the filter (Gaussian innovations z_k ~ N(0, S_k)):
+def _innovations(u, drive, base, spec: FitSpec, *, config, gating):
+    """The applied innovations z_k (nb, 10) and their covariances S_k (nb, 10, 10) of one drive."""
+    epochs, start, outages = drive
+    out = flt.run(epochs, start, _noise(u, base, spec), flt.aiding(config), outages,
+                  runner.gate_thresholds(gating), checkpoint=False).epochs
+    return out.z_used, out.S_used
+
+
+def drive_score_and_fisher(u, drive, base, spec: FitSpec, *, config, gating):
+    """Score (gradient of the log-likelihood) and expected Fisher information of u on one drive,
+    from one forward-mode pass through the filter (Gaussian innovations z_k ~ N(0, S_k)):
 
         s_i  = sum_k -1/2 tr(S^-1 dS_i) + 1/2 z^T S^-1 dS_i S^-1 z - dz_i^T S^-1 z
         I_ij = sum_k 1/2 tr(S^-1 dS_i S^-1 dS_j) + dz_i^T S^-1 dz_j
-
-    plus the prior's gradient and curvature (1/sigma^2 on the diagonal).
     """
-    zs = _innovations(u, data, keys, config, gating)
-    dzs = jax.jacfwd(lambda v: _innovations(v, data, keys, config, gating))(u)
-    n = u.shape[0]
-    info, score = jnp.zeros((n, n)), jnp.zeros(n)
-    for (z, S), (dz, dS) in zip(zs, dzs):
-        Sinv = jnp.linalg.inv(S)  # (nb, m, m)
-        A = jnp.einsum("kab,kbci->kaci", Sinv, dS)  # S^-1 dS/du_i
-        w = jnp.einsum("kab,kb->ka", Sinv, z)  # S^-1 z
-        info = info + 0.5 * jnp.einsum("kabi,kbaj->ij", A, A) + jnp.einsum("kai,kab,kbj->ij", dz, Sinv, dz)
-        score = score + (-0.5 * jnp.einsum("kaai->i", A) + 0.5 * jnp.einsum("ka,kabi,kb->i", w, dS, w)
-                         - jnp.einsum("kai,ka->i", dz, w))
-    _, _, center, sigma = data
-    has = jnp.isfinite(sigma)
-    s = jnp.where(has, sigma, 1.0)
-    score = score + jnp.where(has, -(u - jnp.log(center)) / s**2, 0.0)
-    return score, info + jnp.diag(jnp.where(has, 1.0 / s**2, 0.0))
-
-
-def _neg_log_posterior(u, data, keys, config, gating):
-    ll, _ = _total_loglik(u, data, keys, config, gating)
-    return -(ll + log_prior(u, FitSpec(keys, data[2], data[3])))
+    f = lambda v: _innovations(v, drive, base, spec, config=config, gating=gating)  # noqa: E731
+    z, S = f(u)
+    dz, dS = jax.jacfwd(f)(u)
+    Sinv = jnp.linalg.inv(S)  # (nb, m, m)
+    A = jnp.einsum("kab,kbci->kaci", Sinv, dS)  # S^-1 dS/du_i
+    w = jnp.einsum("kab,kb->ka", Sinv, z)  # S^-1 z
+    info = 0.5 * jnp.einsum("kabi,kbaj->ij", A, A) + jnp.einsum("kai,kab,kbj->ij", dz, Sinv, dz)
+    score = (-0.5 * jnp.einsum("kaai->i", A) + 0.5 * jnp.einsum("ka,kabi,kb->i", w, dS, w)
+             - jnp.einsum("kai,ka->i", dz, w))
+    return score, info
 
 
 class Loss(NamedTuple):
@@ -104,27 +91,57 @@ class Loss(NamedTuple):
 
 
 def make_loss(prob: Problem, u0) -> Loss:
-    data = _data(prob)
-    static = dict(keys=prob.spec.keys, config=prob.config, gating=prob.gating)
-    ll_j = jax.jit(lambda u, d: _total_loglik(u, d, **static))
-    rows = float(ll_j(u0, data)[1])
+    drives = _drives(prob)
+    base, keys = prob.base, prob.spec.keys
+    prior = (prob.spec.prior_center, prob.spec.prior_sigma)  # arguments (data); the keys are static
+    static = dict(config=prob.config, gating=prob.gating)
 
-    def loss(u, d):
-        return _neg_log_posterior(u, d, **static) / rows
+    def per_drive(fn):
+        return lambda u, d, b, c, s: fn(u, d, b, FitSpec(keys, c, s), **static)
 
-    nlp = lambda u, d: _neg_log_posterior(u, d, **static)  # noqa: E731
-    v = jax.jit(loss)
-    vg = jax.jit(jax.value_and_grad(loss))
-    h = jax.jit(jax.jacfwd(jax.grad(nlp)))
-    sf = jax.jit(lambda u, d: score_and_fisher(u, d, **static))
-    nlp_j = jax.jit(nlp)
+    ll_j = jax.jit(per_drive(drive_loglik))
+    nll = per_drive(lambda *a, **k: -drive_loglik(*a, **k)[0])
+    vg_j = jax.jit(jax.value_and_grad(nll))
+    h_j = jax.jit(jax.jacfwd(jax.grad(nll)))
+    sf_j = jax.jit(per_drive(drive_score_and_fisher))
+    log_p = lambda u, c, s: log_prior(u, FitSpec(keys, c, s))  # noqa: E731
+    lp = jax.jit(log_p)
+    lp_vg = jax.jit(jax.value_and_grad(log_p))
+    lp_h = jax.jit(jax.hessian(log_p))
+    def loglik(u):
+        parts = [ll_j(u, d, base, *prior) for d in drives]
+        return sum(p[0] for p in parts), sum(p[1] for p in parts)
+
+    rows = float(loglik(u0)[1])
+
+    def nlp(u):  # the un-normalized negative log-posterior
+        return -(loglik(u)[0] + lp(u, *prior))
+
+    def value_and_grad(u):
+        v, g = lp_vg(u, *prior)
+        v, g = -v, -g
+        for d in drives:
+            vd, gd = vg_j(u, d, base, *prior)
+            v, g = v + vd, g + gd
+        return v / rows, g / rows
+
+    def hessian(u):
+        return sum(h_j(u, d, base, *prior) for d in drives) - lp_h(u, *prior)
+
+    def score_and_fisher(u):  # of the log-posterior (the prior's gradient and curvature added)
+        s, info = lp_vg(u, *prior)[1], -lp_h(u, *prior)
+        for d in drives:
+            sd, idd = sf_j(u, d, base, *prior)
+            s, info = s + sd, info + idd
+        return s, info
+
     return Loss(
-        value=lambda u: v(u, data),
-        value_and_grad=lambda u: vg(u, data),
-        neg_log_posterior=lambda u: nlp_j(u, data),
-        hessian=lambda u: h(u, data),
-        fisher=lambda u: sf(u, data)[1],
-        score_and_fisher=lambda u: sf(u, data),
-        loglik=lambda u: ll_j(u, data),
+        value=lambda u: nlp(u) / rows,
+        value_and_grad=value_and_grad,
+        neg_log_posterior=nlp,
+        hessian=hessian,
+        fisher=lambda u: score_and_fisher(u)[1],
+        score_and_fisher=score_and_fisher,
+        loglik=loglik,
         rows=rows,
     )

@@ -4,7 +4,9 @@ A span is ``START:END`` in seconds from the drive's first IMU sample (like the `
 offsets); either end may be empty (``:1500`` = the first 1500 s, ``1500:`` = from 1500 s to the
 end).  :func:`crop` keeps the IMU samples with ``t`` in ``[t0 + START, t0 + END]`` together with
 the measurements aligned to them (each keeps its ``dt`` to its IMU sample) and the reference rows
-in the same interval.  A span that does not start at the drive start drops
+in the same interval, and the GNSS sigma reference of the whole drive (the unit of the DOP
+factor, :func:`navjax.io.drive.gnss_sigma_reference`: parameters fitted on one span then mean the
+same noise on another).  A span that does not start at the drive start drops
 ``[alignment] static_s`` (the standstill it describes is no longer at the start), so the start-up
 detects a standstill itself or makes a moving start.
 """
@@ -17,7 +19,7 @@ import math
 import numpy as np
 
 from navjax.errors import NavjaxError
-from navjax.io.drive import DriveFolder
+from navjax.io.drive import DriveFolder, gnss_sigma_reference
 
 MIN_SPAN_S = 60.0
 _SCALAR = {"odo": "odo_mask", "baro": "baro_mask"}
@@ -95,7 +97,8 @@ def crop(folder: DriveFolder, start_s: float | None = None, end_s: float | None 
     if "truth" in counts:
         counts["truth_dropped_span"] = n_truth_dropped
         counts["truth"] = 0 if truth is None else len(truth.t)
-    return DriveFolder(path=folder.path, drive=drive, truth=truth, config=config, counts=counts)
+    ref = folder.gnss_sigma_ref if folder.gnss_sigma_ref is not None else gnss_sigma_reference(d)
+    return DriveFolder(path=folder.path, drive=drive, truth=truth, config=config, counts=counts, gnss_sigma_ref=ref)
 
 
 def apply_span(folder: DriveFolder, text: str | None) -> DriveFolder:

@@ -89,6 +89,19 @@ class DriveFolder:
     truth: Truth | None
     config: dict  # drive.toml with defaults filled (see navjax.io.driveconfig)
     counts: dict  # rows used, rows in file, rows dropped per sensor
+    # the unit of the GNSS DOP factor: median reported (position, velocity) sigma, (3,) each, of
+    # the drive as recorded (a cropped span keeps it); None: taken from ``drive``
+    gnss_sigma_ref: tuple | None = None
+
+
+def gnss_sigma_reference(drive: Drive) -> tuple[np.ndarray, np.ndarray]:
+    """Median reported GNSS position and velocity sigma (N, E, D) over the drive's fixes (ones
+    where it has none): the filter's DOP factor is the reported sigma over this."""
+    sig = drive.gnss_pos_sigma[drive.gnss_mask]
+    vsig = drive.gnss_vel_sigma[drive.gnss_mask & drive.gnss_vel_mask]
+    pos = np.median(sig, axis=0) if sig.size else np.ones(3)
+    vel = np.median(vsig, axis=0) if vsig.size else np.ones(3)
+    return pos, vel
 
 
 class _Table(NamedTuple):

@@ -1,0 +1,168 @@
+"""The Kingston 2008 study (issue 6): fit on the first 25 minutes, outage protocol on the rest.
+
+    python benchmarks/kingston_study.py --data ../shared/data/kingston2008 --work /tmp/kingston_study \
+        --report kingston.json --markdown kingston.md
+
+Every step is a `navjax` command run in this process (so the compiled filter is shared), with the
+same arguments a user would type (they are printed):
+
+1. `navjax convert kingston DATA --out WORK/drive` and, with `--synthetic-baro`, `WORK/drive_baro`
+   (the barometer of the `full` rows is synthesized from the reference height; labelled so);
+2. `navjax fit WORK/drive --span :FIT --config gnss_ins_odo --optimizer fisher`;
+3. `navjax run ... --span FIT: --outage-protocol kfgins` for each parameter set (fitted, hand-set
+   `examples/kingston_handset.toml`, `paper`) and configuration (`gnss_ins`, `gnss_ins_odo` on the
+   drive, `full` on the synthesized-barometer drive);
+4. for `gnss_ins_odo`, how the chi-square gate treated the GNSS fixes, by their true error
+   against the reference (the urban GPS-only fix has outliers up to about 79 m).
+
+The report holds each run's protocol metrics, NIS and gating counts, the fitted parameters and the
+two targets (fitted `gnss_ins_odo` >= 20 % better than hand-set in RMS maximum horizontal error,
+and within 2 % of the distance travelled during the outages).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+HANDSET = REPO / "examples" / "kingston_handset.toml"
+PARAM_SETS = ("fitted", "hand-set", "paper")
+RUNS = (("gnss_ins", "drive"), ("gnss_ins_odo", "drive"), ("full", "drive_baro"))
+
+
+def _navjax(*args) -> None:
+    from navjax.cli import main
+
+    print("navjax " + " ".join(str(a) for a in args), file=sys.stderr, flush=True)
+    rc = main([str(a) for a in args])
+    if rc != 0:
+        raise SystemExit(f"navjax {args[0]} failed (exit {rc})")
+
+
+def _gate_by_true_error(drive_dir: Path, params_file: str, fit_s: float) -> dict:
+    """GNSS fixes of the test span by their true horizontal error, and how many the gate rejected."""
+    from navjax import earth, runner
+    from navjax import params as prm
+    from navjax.io import read_drive
+    from navjax.io.crop import crop
+
+    f = crop(read_drive(drive_dir), fit_s, None)
+    d, tr = f.drive, f.truth
+    g = np.flatnonzero(d.gnss_mask)
+    t_fix = d.t[g] - d.gnss_dt[g]
+    ref = np.column_stack([np.interp(t_fix, tr.t, tr.lla[:, k]) for k in range(3)])
+    err = np.linalg.norm(np.asarray(earth.dlla_to_ned(d.gnss_lla[g] - ref, ref))[:, :2], axis=1)
+    prep = runner.prepare(f)
+    out = runner.run(prep, prm.load(params_file), "gnss_ins_odo").epochs
+    t_out, gated_pos = np.asarray(out.t), np.asarray(out.gated)[:, 0]
+    k = np.searchsorted(t_out, d.t[g] - 1e-9)
+    inside = k < len(t_out)
+    gated = np.zeros(len(g), bool)
+    gated[inside] = gated_pos[k[inside]]
+    rows = {"fixes": int(len(g)), "true_error_median_m": float(np.median(err)),
+            "true_error_p95_m": float(np.percentile(err, 95)), "true_error_max_m": float(err.max()),
+            "worst_fix_gated": bool(gated[np.argmax(err)])}
+    for lo, hi in ((0, 2), (2, 5), (5, 20), (20, np.inf)):
+        m = (err >= lo) & (err < hi)
+        rows[f"error_{lo}_{hi:g}_m"] = {"fixes": int(m.sum()), "gated": int(gated[m].sum())}
+    return rows
+
+
+def _row(rep: dict) -> dict:
+    p = rep["protocol"]
+    worst = max((w["max_horizontal_error_m"] for w in p["windows"]), default=float("nan"))
+    return {
+        "rms_max_horizontal_m": p["rms_max_horizontal_error_m"],
+        "mean_percent_of_distance": p["mean_max_horizontal_error_percent_of_distance"],
+        "worst_m": worst,
+        "outages": p["outages"],
+        "nis_mean": rep["nis_mean"],
+        "nis_by_sensor": {k: v["mean"] for k, v in rep["nis_by_sensor"].items()},
+        "gated_by_sensor": rep["updates_gated_by_sensor"],
+        "updates_by_sensor": {k: v["updates"] for k, v in rep["nis_by_sensor"].items()},
+        "wall_s": rep["wall_s"],
+    }
+
+
+def run_study(data: Path, work: Path, fit_s: float = 1500.0, reuse: bool = False) -> dict:
+    work.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    for name, extra in (("drive", ()), ("drive_baro", ("--synthetic-baro",))):
+        if not (reuse and (work / name).is_dir()):
+            _navjax("convert", "kingston", data, "--out", work / name, *extra)
+    fitted = work / "fitted.toml"
+    if not (reuse and fitted.is_file()):
+        _navjax("fit", work / "drive", "--span", f":{fit_s:g}", "--config", "gnss_ins_odo", "--optimizer", "fisher",
+                "--out", fitted, "--report", work / "fit.json")
+    files = {"fitted": str(fitted), "hand-set": str(HANDSET), "paper": "paper"}
+    results = {}
+    for pname in PARAM_SETS:
+        for config, folder in RUNS:
+            out = work / f"run_{config}_{pname}.json"
+            _navjax("run", work / folder, "--span", f"{fit_s:g}:", "--config", config, "--params", files[pname],
+                    "--outage-protocol", "kfgins", "--report", out)
+            results[f"{config}/{pname}"] = _row(json.loads(out.read_text()))
+    gates = {pname: _gate_by_true_error(work / "drive", files[pname], fit_s) for pname in PARAM_SETS}
+    fit = json.loads((work / "fit.json").read_text())
+    f_odo, h_odo = results["gnss_ins_odo/fitted"], results["gnss_ins_odo/hand-set"]
+    gain = 1.0 - f_odo["rms_max_horizontal_m"] / h_odo["rms_max_horizontal_m"]
+    return {
+        "machine": {"platform": platform.platform(), "processor": platform.processor(), "python": platform.python_version()},
+        "fit_span_s": [0.0, fit_s],
+        "fit": {k: fit[k] for k in ("params", "std_errors", "iterations", "converged", "unidentifiable", "wall_s")},
+        "runs": results,
+        "gate_by_true_error": gates,
+        "targets": {
+            "fitted_vs_handset_rms_gain": {"value": gain, "target": 0.20, "pass": bool(gain >= 0.20)},
+            "fitted_percent_of_distance": {"value": f_odo["mean_percent_of_distance"], "target": 2.0,
+                                           "pass": bool(f_odo["mean_percent_of_distance"] <= 2.0)},
+        },
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+def markdown(rep: dict) -> str:
+    lines = ["| config | params | RMS max horiz. [m] | mean % dist | worst [m] | nis_mean | NIS pos / vel / odo / baro "
+             "| gated pos / vel / odo / baro |", "|---|---|---:|---:|---:|---:|---|---|"]
+    fmt = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
+    for key, r in rep["runs"].items():
+        config, pname = key.split("/")
+        label = "full (synth. baro)" if config == "full" else config
+        nis = " / ".join(fmt(r["nis_by_sensor"][s]) for s in ("gnss_pos", "gnss_vel", "odo", "baro"))
+        gated = " / ".join(str(r["gated_by_sensor"][s]) for s in ("gnss_pos", "gnss_vel", "odo", "baro"))
+        lines.append(f"| {label} | {pname} | {r['rms_max_horizontal_m']:.2f} | {r['mean_percent_of_distance']:.2f} | "
+                     f"{r['worst_m']:.1f} | {r['nis_mean']:.2f} | {nis} | {gated} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, required=True, help="the kingston2008 folder (../shared/data/kingston2008)")
+    ap.add_argument("--work", type=Path, required=True, help="folder for the converted drives, fit and run reports")
+    ap.add_argument("--fit-s", type=float, default=1500.0, help="fit on [0, FIT_S], test on [FIT_S, end] (s)")
+    ap.add_argument("--reuse", action="store_true", help="keep converted drives and the fit already in --work")
+    ap.add_argument("--report", type=Path)
+    ap.add_argument("--markdown", type=Path)
+    a = ap.parse_args(argv)
+    rep = run_study(a.data, a.work, a.fit_s, a.reuse)
+    from navjax.io.atomic import atomic_write_text
+
+    if a.report:
+        atomic_write_text(a.report, json.dumps(rep, indent=2))
+    table = markdown(rep)
+    if a.markdown:
+        atomic_write_text(a.markdown, table)
+    print(table)
+    print(json.dumps({"targets": rep["targets"], "gate_by_true_error": rep["gate_by_true_error"]}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
