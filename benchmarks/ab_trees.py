@@ -1,0 +1,66 @@
+"""Time the filter, its gradient and its Fisher pass for the navjax of a given source tree, so two
+commits can be compared side by side (A/B) on one machine in one session.
+
+    git worktree add /tmp/old <commit>
+    for i in 1 2; do for T in /tmp/old .; do python benchmarks/ab_trees.py $T; done; done
+
+Each call prints one JSON line: forward (``runner.run``, ``full``), value-and-gradient of the fit
+loss and the score + Fisher information (``tuning.loss``), in seconds per hour of drive, best of
+3 after the first call, on a 10-minute simulated campus drive with the paper sensors (simulated
+once into /tmp/navjax_ab_10min by the first tree that runs).  Alternate the trees and repeat:
+the machine's load moves absolute times by tens of percent.
+"""
+
+import json
+import sys
+import time
+from pathlib import Path
+
+tree = str(Path(sys.argv[1] if len(sys.argv) > 1 else ".").resolve())
+sys.path.insert(0, tree)
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+import navjax  # noqa: E402
+from navjax import params as prm  # noqa: E402
+from navjax import runner, sim  # noqa: E402
+from navjax.io import read_drive, write_drive  # noqa: E402
+from tuning import parameters as tp  # noqa: E402
+from tuning.loss import Problem, make_loss  # noqa: E402
+
+assert navjax.__file__.startswith(tree), f"navjax imported from {navjax.__file__}, not from {tree}"
+DRIVE = Path("/tmp/navjax_ab_10min")
+
+
+def best(f, n=3):
+    f()
+    times = []
+    for _ in range(n):
+        t = time.perf_counter()
+        f()
+        times.append(time.perf_counter() - t)
+    return min(times)
+
+
+def main():
+    if not DRIVE.exists():
+        d = sim.simulate(sim.profiles.get("campus"), prm.paper(), jax.random.PRNGKey(3), duration_s=600.0)
+        a = sim.to_folder_arrays(d)
+        cfg = a.pop("config")
+        write_drive(DRIVE, config=cfg, **a)
+    prep = runner.prepare(read_drive(DRIVE))
+    p = prm.paper()
+    hours = float(np.sum(np.asarray(prep.epochs.dt))) / 3600.0
+    fwd = best(lambda: runner.run(prep, p, "full").loglik.block_until_ready())
+    spec = tp.make_spec("full", p)
+    u0 = tp.to_unconstrained(p, spec)
+    loss = make_loss(Problem((prep,), p, spec, "full", None), u0)
+    grad = best(lambda: loss.value_and_grad(u0)[1].block_until_ready())
+    fisher = best(lambda: loss.score_and_fisher(u0)[1].block_until_ready(), 2)
+    print(json.dumps({"tree": tree, "forward_s_per_h": fwd / hours, "grad_s_per_h": grad / hours,
+                      "grad_over_forward": grad / fwd, "fisher_s_per_h": fisher / hours}))
+
+
+if __name__ == "__main__":
+    main()
