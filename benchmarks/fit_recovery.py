@@ -1,6 +1,9 @@
 """Fit recovery on simulated drives where the truth is known (issue 4, item 5).
 
     python benchmarks/fit_recovery.py --duration 1800 --seeds 20 --mc-runs 200 --report recovery.json
+    # interrupted? continue, keeping the seeds already in the report:
+    python benchmarks/fit_recovery.py --duration 1800 --seeds 20 --mc-runs 200 --report recovery.json \
+        --resume recovery.json
 
 The "true" sensors differ from the datasheet (paper) values by a factor of 3 in each fitted noise
 term, some up and some down (TRUE_FACTORS).  Each seed simulates a campus drive with the true
@@ -74,7 +77,9 @@ def tuned_vs_oracle(fitted_file, truth_file, runs: int, workdir: Path) -> dict:
     return out
 
 
-def run(duration, seeds, steps=30, optimizer="fisher", keys=None, mc_runs=0, report=None):
+def run(duration, seeds, steps=30, optimizer="fisher", keys=None, mc_runs=0, report=None, resume=None):
+    """The study (module docstring); ``resume``: an earlier report of the same study, whose seeds
+    are kept and not fitted again."""
     import jax
 
     from navjax import params as prm
@@ -89,9 +94,16 @@ def run(duration, seeds, steps=30, optimizer="fisher", keys=None, mc_runs=0, rep
     ds = prm.to_datasheet(prm.paper())
     truth = true_params()
     truth_ds = prm.to_datasheet(truth)
-    rows = []
+    rows, mc = [], None
+    if resume:
+        if resume["duration_s"] != duration or resume["optimizer"] != optimizer:
+            raise SystemExit("--resume: that report is of another duration or optimizer")
+        rows, mc = list(resume["runs"]), resume.get("tuned_vs_oracle")
+    done = {row["seed"] for row in rows}
     tmp = Path(tempfile.mkdtemp())
     for seed in range(seeds):
+        if seed in done:
+            continue
         d = sim.simulate(sim.profiles.get("campus"), truth, jax.random.PRNGKey(100 + seed), duration_s=duration)
         a = sim.to_folder_arrays(d)
         cfg = a.pop("config")
@@ -122,9 +134,9 @@ def run(duration, seeds, steps=30, optimizer="fisher", keys=None, mc_runs=0, rep
                   f"se {r['std_error_ln']}", file=sys.stderr)
         if seed == 0 and mc_runs:
             mc = tuned_vs_oracle(fitted_file, truth_file, mc_runs, tmp)
-        if report:  # after every seed, so an interrupted study leaves its seeds so far
-            _write(report, _summary(duration, len(rows), optimizer, rows, mc if mc_runs else None))
-    return _summary(duration, seeds, optimizer, rows, mc if mc_runs else None)
+        if report:  # after every seed, so an interrupted study leaves its seeds so far (--resume)
+            _write(report, _summary(duration, len(rows), optimizer, rows, mc))
+    return _summary(duration, len(rows), optimizer, rows, mc)
 
 
 def _write(path, rep):
@@ -157,8 +169,10 @@ def main():
     ap.add_argument("--optimizer", default="fisher")
     ap.add_argument("--mc-runs", type=int, default=0, help="Monte Carlo runs of the tuned-vs-oracle check (0: skip)")
     ap.add_argument("--report", type=Path)
+    ap.add_argument("--resume", type=Path, help="an earlier (interrupted) report: keep its seeds, fit the others")
     a = ap.parse_args()
-    rep = run(a.duration, a.seeds, a.steps, a.optimizer, mc_runs=a.mc_runs, report=a.report)
+    resume = json.loads(a.resume.read_text()) if a.resume else None
+    rep = run(a.duration, a.seeds, a.steps, a.optimizer, mc_runs=a.mc_runs, report=a.report, resume=resume)
     if a.report:
         _write(a.report, rep)
     print(json.dumps({k: v for k, v in rep.items() if k != "runs"}, indent=2))
