@@ -341,7 +341,8 @@ def _gate(P, z, H, R, rows, gate_chi2, streak, names):
 
 def _sensor_rows(flags):
     """(4,) per-sensor flags -> (10,) row flags."""
-    return jnp.repeat(flags, jnp.array([3, 3, 3, 1]), total_repeat_length=N_ROWS)
+    sizes = [ROWS[name].stop - ROWS[name].start for name in SENSORS]  # the layout of ROWS
+    return jnp.repeat(flags, jnp.array(sizes), total_repeat_length=N_ROWS)
 
 
 def _feedback(m: Mech, c: Carry, dx):

@@ -28,7 +28,11 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
 
     t0 = time.perf_counter()
     options = options or fitmod.Options()
-    preps = tuple(runner.prepare(f, K=K) for f in folders)
+    prepared = {}  # a folder given several times (protocol_copies) is prepared once
+    for f in folders:
+        if id(f) not in prepared:
+            prepared[id(f)] = runner.prepare(f, K=K)
+    preps = tuple(prepared[id(f)] for f in folders)
     spec = tp.make_spec(config, init, keys=keys or tp.DEFAULT, freeze=freeze, prior_sigma=prior_sigma)
     prob = Problem(preps, init, spec, config, gating, tuple(outages) if outages is not None else ())
     u0 = tp.to_unconstrained(init, spec)
