@@ -809,28 +809,6 @@ def summary_lines(report: dict) -> list:
     return lines
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--report", type=Path, required=True, help="JSON report (written atomically)")
-    p.add_argument("--hours", type=float, default=1.0, help="length of the main simulated drive [h]")
-    p.add_argument("--quick", action="store_true", help="a small version (minutes, not comparable to the targets)")
-    p.add_argument("--no-peers", action="store_true", help="skip the pyins comparison")
-    p.add_argument("--profile", action="store_true", help="also time the filter's sub-functions")
-    p.add_argument("--workdir", type=Path, help="keep the simulated drive folders here (default: a temp folder)")
-    p.add_argument("--compile-cache", type=Path, metavar="DIR",
-                   help="use JAX's persistent compilation cache in DIR (default: off, so compile_s is real)")
-    p.add_argument("--sections", type=_section_list, metavar="A,B",
-                   help=f"run only these sections ({', '.join(SECTIONS)})")
-
-
-def _section_list(text: str):
-    names = tuple(x.strip() for x in text.split(",") if x.strip())
-    bad = [x for x in names if x not in SECTIONS]
-    if bad or not names:
-        raise argparse.ArgumentTypeError(
-            f"unknown section(s) {', '.join(bad) or '(none)'}; choose from {', '.join(SECTIONS)}")
-    return names
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="bench.py", description=__doc__.splitlines()[0])
     ap.add_argument("--rss-child", metavar="FOLDER", help=argparse.SUPPRESS)
@@ -841,10 +819,15 @@ def main(argv=None) -> int:
         args, _ = ap.parse_known_args(argv)
         print(json.dumps(peak_rss_child(args.rss_child, args.config, args.compile_cache)))
         return 0
+    from navjax.commands.bench import add_arguments, check_args
+    from navjax.errors import NavjaxError
+
     add_arguments(ap)
     args = ap.parse_args(argv)
-    if not args.hours > 0:
-        ap.error("--hours must be positive")
+    try:
+        check_args(args, sys.modules[__name__])
+    except NavjaxError as exc:
+        ap.error(str(exc))
     sizes = Sizes.tiny() if args.tiny else Sizes.for_run(args.hours, args.quick)
     report = run_suite(sizes, peers=not args.no_peers, profile=args.profile, workdir=args.workdir,
                        quick=args.quick or args.tiny, compile_cache=args.compile_cache, sections=args.sections)

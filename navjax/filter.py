@@ -318,31 +318,48 @@ def _rows_available(blk: Epochs, aid: Aiding, outages):
     )
 
 
-def _gate(P, z, H, R, rows, gate_chi2, streak, names):
-    """Prior NIS of the sensor blocks ``names`` and the chi-square gate (threshold by dof; inf =
-    off); a sensor gated GATE_MAX_STREAK epochs in a row passes.  Returns (4,) arrays, with 0, 0,
-    True for the sensors not in ``names``."""
+class Stage(NamedTuple):
+    """The sensors one update stage applies: their rows of the stacked measurement, in order, and
+    each sensor's slice of those rows."""
+
+    names: tuple
+    idx: jnp.ndarray  # (m,) int rows of the 10-row stack
+    blocks: dict  # name -> slice into the stage's m rows
+
+
+def stage(names) -> Stage:
+    idx, blocks = [], {}
+    for name in SENSORS:
+        if name in names:
+            r = ROWS[name]
+            blocks[name] = slice(len(idx), len(idx) + r.stop - r.start)
+            idx.extend(range(r.start, r.stop))
+    return Stage(tuple(names), jnp.array(idx), blocks)
+
+
+def _gate(P, z, H, R, rows, gate_chi2, streak, st: Stage):
+    """Prior NIS of each sensor of the stage (``z, H, R, rows``: the stage's rows) and the
+    chi-square gate (threshold by dof; inf = off); a sensor gated GATE_MAX_STREAK epochs in a row
+    passes.  Returns (4,) arrays over SENSORS, with 0, 0, True for the sensors not in the stage,
+    and the stage's row flags after the gate."""
     nis, dof, ok = [], [], []
+    keep = rows
     for i, name in enumerate(SENSORS):
-        if name not in names:
+        if name not in st.blocks:
             nis.append(jnp.zeros(()))
             dof.append(jnp.zeros((), dtype=int))
             ok.append(jnp.asarray(True))
             continue
-        s = ROWS[name]
+        s = st.blocks[name]
         zs, Hs, Rs = kalman.mask_rows(z[s], H[s], R[s][:, s], rows[s])
         n = jnp.sum(rows[s])
         v = jnp.where(n > 0, kalman.nis(P, zs, Hs, Rs), 0.0)
+        pas = (v <= gate_chi2[n]) | (streak[i] >= GATE_MAX_STREAK)
+        keep = keep.at[s].set(rows[s] & pas)
         nis.append(v)
         dof.append(n)
-        ok.append((v <= gate_chi2[n]) | (streak[i] >= GATE_MAX_STREAK))
-    return jnp.stack(nis), jnp.stack(dof), jnp.stack(ok)
-
-
-def _sensor_rows(flags):
-    """(4,) per-sensor flags -> (10,) row flags."""
-    sizes = [ROWS[name].stop - ROWS[name].start for name in SENSORS]  # the layout of ROWS
-    return jnp.repeat(flags, jnp.array(sizes), total_repeat_length=N_ROWS)
+        ok.append(pas)
+    return jnp.stack(nis), jnp.stack(dof), jnp.stack(ok), keep
 
 
 def _feedback(m: Mech, c: Carry, dx):
@@ -359,9 +376,23 @@ def _feedback(m: Mech, c: Carry, dx):
 
 # Stage A of an epoch updates the odometer rows at the odometer's own sample, stage B the GNSS and
 # barometer rows at the epoch end (module docstring).
-STAGE_A = ("odo",)
-STAGE_B = ("gnss_pos", "gnss_vel", "baro")
-_IN_A = jnp.array([name in STAGE_A for name in SENSORS])
+STAGE_A = stage(("odo",))
+STAGE_B = stage(("gnss_pos", "gnss_vel", "baro"))
+
+
+def _apply(P, z, H, R, rows, gate_chi2, streak, st: Stage):
+    """One update stage: the stage's rows of the stack, gated, in one Kalman update."""
+    i = st.idx
+    z, H, R, rows = z[i], H[i], R[i][:, i], rows[i]
+    nis, dof, ok, keep = _gate(P, z, H, R, rows, gate_chi2, streak, st)
+    return kalman.update(P, z, H, R, keep), keep, nis, dof, ok
+
+
+def _blocks(S_a, S_b):
+    """The two stages' innovation covariances in the 10-row layout (zero across stages)."""
+    S = jnp.zeros((N_ROWS, N_ROWS))
+    S = S.at[STAGE_A.idx[:, None], STAGE_A.idx[None, :]].set(S_a)
+    return S.at[STAGE_B.idx[:, None], STAGE_B.idx[None, :]].set(S_b)
 
 
 def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2):
@@ -376,16 +407,11 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2):
     rows = _rows_available(blk, aid, outages)
     # stage A: to the odometer sample, odometer + NHC update (the error state there, prior zero)
     P_a = _propagate(c.P, Phi[0], Qd[0])
-    nis_a, dof_a, ok_a = _gate(P_a, z, H, R, rows, gate_chi2, c.gate_streak, STAGE_A)
-    rows_a = rows & _sensor_rows(ok_a & _IN_A)
-    up_a = kalman.update(P_a, z, H, R, rows_a)
+    up_a, rows_a, nis_a, dof_a, ok_a = _apply(P_a, z, H, R, rows, gate_chi2, c.gate_streak, STAGE_A)
     # stage B: the correction carried to the epoch end, GNSS + barometer update there
     dx_b = Phi[1] @ up_a.dx
     P = _propagate(up_a.P, Phi[1], Qd[1])
-    z_b = z - H @ dx_b
-    nis_b, dof_b, ok_b = _gate(P, z_b, H, R, rows, gate_chi2, c.gate_streak, STAGE_B)
-    rows_b = rows & _sensor_rows(ok_b & ~_IN_A)
-    up = kalman.update(P, z_b, H, R, rows_b)
+    up, rows_b, nis_b, dof_b, ok_b = _apply(P, z - H @ dx_b, H, R, rows, gate_chi2, c.gate_streak, STAGE_B)
     nis, dof, ok = nis_a + nis_b, dof_a + dof_b, ok_a & ok_b
     present = dof > 0
     streak = jnp.where(present, jnp.where(ok, 0, c.gate_streak + 1), c.gate_streak)
@@ -410,8 +436,8 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2):
         P_nav=up.P[:9, :9],
         sensor_est=jnp.concatenate([b_a, b_g, odo, k_zb[None], b_h[None]]),
         innovation=z * rows,
-        z_used=up_a.z + up.z,
-        S_used=up_a.S + up.S - jnp.eye(N_ROWS),  # the two stages' blocks (identity elsewhere)
+        z_used=jnp.zeros(N_ROWS).at[STAGE_A.idx].set(up_a.z).at[STAGE_B.idx].set(up.z),
+        S_used=_blocks(up_a.S, up.S),
         nis=nis,
         nis_dof=dof,
         used=use & present,

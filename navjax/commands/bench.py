@@ -31,15 +31,20 @@ def load_suite(path: Path = _SUITE):
     return mod
 
 
-def cmd_bench(args) -> int:
+def check_args(args, suite) -> None:
+    """Raise a NavjaxError for a non-positive ``--hours`` or a section the suite does not have."""
     if not args.hours > 0:
         raise NavjaxError(f"--hours must be positive, got {args.hours:g}", field="--hours")
-    suite = load_suite()
     if args.sections is not None:
         bad = [x for x in args.sections if x not in suite.SECTIONS] or ([] if args.sections else ["(none)"])
         if bad:
             raise NavjaxError(f"unknown section(s) {', '.join(bad)}; choose from {', '.join(suite.SECTIONS)}",
                               field="--sections")
+
+
+def cmd_bench(args) -> int:
+    suite = load_suite()
+    check_args(args, suite)
     sizes = suite.Sizes.for_run(args.hours, args.quick)
     report = suite.run_suite(sizes, peers=not args.no_peers, profile=args.profile, workdir=args.workdir,
                              quick=args.quick, compile_cache=args.compile_cache, sections=args.sections)
@@ -50,8 +55,8 @@ def cmd_bench(args) -> int:
     return 0
 
 
-def add_parser(sub):
-    p = sub.add_parser("bench", help="speed benchmark: filter, gradient, compile, memory, Monte Carlo, fit, peers")
+def add_arguments(p) -> None:
+    """The options of ``navjax bench`` (also those of ``python benchmarks/bench.py``)."""
     p.add_argument("--report", type=Path, required=True, help="JSON report (written atomically)")
     p.add_argument("--hours", type=float, default=1.0, help="length of the main simulated drive [h]")
     p.add_argument("--quick", action="store_true", help="a small version (minutes; not comparable to the targets)")
@@ -62,6 +67,11 @@ def add_parser(sub):
                    help="use JAX's persistent compilation cache in DIR (default: off, so compile_s is a real compile)")
     p.add_argument("--sections", metavar="A,B", type=_sections,
                    help="run only these sections (filter, grad, numpy, peak_rss, montecarlo, fit, pyins, profile)")
+
+
+def add_parser(sub):
+    p = sub.add_parser("bench", help="speed benchmark: filter, gradient, compile, memory, Monte Carlo, fit, peers")
+    add_arguments(p)
     p.set_defaults(func=cmd_bench)
 
 

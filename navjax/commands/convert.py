@@ -30,7 +30,7 @@ FORMATS = ("kingston", "nmea", "csv", "obgins")
 
 
 def _vector(text: str, field: str) -> list[float]:
-    from navjax.io.csvmap import parse_vector
+    from navjax.io.adapters import parse_vector
 
     return parse_vector(text, 3, field)
 

@@ -50,7 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from navjax.errors import NavjaxError
-from navjax.io.csvmap import check_increasing, drop_outside, imu_span, increments, write_converted
+from navjax.io.adapters import check_increasing, drop_outside, imu_span, increments, write_converted
 
 REPOSITORY = "hanymragab/Full_IMU_Mechanization"
 COMMIT = "6c344ea9e1e5dae583d8141481c4cfbd6494da85"

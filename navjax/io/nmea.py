@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from navjax.errors import NavjaxError
-from navjax.io.csvmap import drop_outside, imu_span, quiet_numpy, write_converted
+from navjax.io.adapters import drop_outside, imu_span, quiet_numpy, write_converted
 from navjax.io.obgins import odo_table, read_imu_file
 
 KNOT = 1852.0 / 3600.0  # m/s

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from navjax.errors import NavjaxError
-from navjax.io.csvmap import check_increasing, drop_outside, imu_span, quiet_numpy, write_converted
+from navjax.io.adapters import check_increasing, drop_outside, imu_span, quiet_numpy, write_converted
 from navjax.io.textfiles import read_table_lines
 
 
