@@ -72,6 +72,26 @@ def test_nan_steps_are_rejected_and_parameters_stay_finite():
     assert out.final_loss < out.initial_loss
 
 
+def test_fisher_scoring_converges_on_the_newton_decrement_and_reports_a_step_it_cannot_take():
+    """A quadratic: Fisher scoring stops on the decrement.  The same quadratic with a jump just
+    past the start (a gate flipping): the line search fails, the start is kept, and the report
+    says how much the Newton step still predicted."""
+
+    def score_and_fisher(u):
+        return -2.0 * (u - 1.0), 2.0 * np.eye(2)
+
+    smooth = lambda u: float(np.sum((u - 1.0) ** 2))  # noqa: E731
+    out = fm.minimize_fisher(smooth, score_and_fisher, np.zeros(2), fm.Options(optimizer="fisher", steps=10))
+    assert out.converged and out.reason == "newton_decrement"
+    np.testing.assert_allclose(out.u, 1.0, atol=1e-2)  # Levenberg damping 1e-3
+
+    jump = lambda u: smooth(u) + (10.0 if np.max(np.abs(u)) > 0.0 else 0.0)  # noqa: E731
+    out = fm.minimize_fisher(jump, score_and_fisher, np.zeros(2), fm.Options(optimizer="fisher", steps=10))
+    assert not out.converged and out.reason == "no_descent"
+    np.testing.assert_array_equal(out.u, 0.0)
+    assert out.newton_decrement == pytest.approx(2.0)  # 1/2 s^T I^-1 s with s = (2, 2), I = 2 I
+
+
 def test_checkpoint_and_resume(tmp_path):
     import jax
 
@@ -168,3 +188,20 @@ def test_fit_with_the_outage_protocol_holds_the_gnss_out(simulated_folder, fast_
     rows_plain = json.loads((tmp_path / "plain.json").read_text())["measurement_rows"]
     held = sum(len(w) for w in windows) * 60 * 6
     assert r["measurement_rows"] == pytest.approx(3 * rows_plain - held, abs=6 * 3)
+
+
+@pytest.mark.slow
+def test_full_recovery_study(tmp_path):
+    """The issue's acceptance on simulated drives, in full (hours on 2 cores; the README's table
+    comes from the same study, `benchmarks/fit_recovery.py --duration 1800 --seeds 20 --mc-runs
+    200`): every target noise term within 15 % on 20 seeds of 30 minutes, the truth within +-2
+    standard errors for >= 85 % of the pairs, and the fitted filter within 10 % of the oracle on 200
+    Monte Carlo outages."""
+    from navjax.commands.bench import load_suite
+
+    study = load_suite().load_sibling("fit_recovery")
+    rep = study.run(1800.0, 20, mc_runs=200, report=tmp_path / "recovery.json")
+    assert all(rep["within_15_percent_checked"].values()), rep["within_15_percent_checked"]
+    assert rep["fraction_within_2se"] >= 0.85
+    mc = rep["tuned_vs_oracle"]
+    assert mc["horizontal_rms_m_within_10_percent"] and mc["vertical_rms_m_within_10_percent"], mc

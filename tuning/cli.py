@@ -79,6 +79,7 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
         "iterations": out.iterations,
         "converged": out.converged,
         "stop_reason": out.reason,
+        "newton_decrement_nats": out.newton_decrement,
         "rejected_steps": out.history.rejected,
         "hessian_positive_definite": unc.hessian_pd,
         "prior_sigma_ln": prior_sigma,
@@ -155,6 +156,10 @@ def cmd_fit(args) -> int:
         write_report(args.report, report)
     print(f"fit {args.config}: loss {report['initial_loss']:.4f} -> {report['final_loss']:.4f} in "
           f"{report['iterations']} steps ({report['stop_reason']}), {report['wall_s']:.1f} s; wrote {args.out}")
+    if report["stop_reason"] == "no_descent":
+        print(f"  not converged: the line search found no lower loss while the Newton step still predicts "
+              f"{report['newton_decrement_nats']:.2g} nats (the loss is probably not smooth there, a chi-square "
+              "gate decision flipping); the file holds the best parameters found")
     if report["unidentifiable"]:
         print("  not identifiable from these drives: " + ", ".join(report["unidentifiable"]))
     return 0

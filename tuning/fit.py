@@ -57,6 +57,7 @@ class FitOutput(NamedTuple):
     reason: str
     history: History
     wall_s: float
+    newton_decrement: float | None = None  # Fisher scoring: nats a full Newton step would still gain
 
 
 def make_optimizer(opt: Options):
@@ -88,7 +89,7 @@ def minimize_fisher(value: Callable, score_and_fisher: Callable, u0, opt: Option
     if not np.isfinite(loss):
         raise FloatingPointError("the loss is not finite at the initial parameters")
     hist = History([loss], [], [u.copy()], 0)
-    lam, small, reason, k = 1e-3, 0, "max_steps", 0
+    lam, small, reason, k, remaining = 1e-3, 0, "max_steps", 0, None
     for k in range(opt.steps):
         s, info = (np.asarray(x) for x in score_and_fisher(u))
         hist.grad_norm.append(float(np.linalg.norm(s)))
@@ -128,7 +129,8 @@ def minimize_fisher(value: Callable, score_and_fisher: Callable, u0, opt: Option
             reason = "relative_loss_change"
             break
     converged = reason in ("relative_loss_change", "newton_decrement")
-    return FitOutput(u, hist.loss[0], loss, len(hist.loss) - 1, converged, reason, hist, time.perf_counter() - t0)
+    return FitOutput(u, hist.loss[0], loss, len(hist.loss) - 1, converged, reason, hist, time.perf_counter() - t0,
+                     remaining)
 
 
 def minimize(value_and_grad: Callable, value: Callable, u0, opt: Options, *, resume: dict | None = None,
