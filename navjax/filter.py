@@ -322,19 +322,19 @@ class Stage(NamedTuple):
     """The sensors one update stage applies: their rows of the stacked measurement, in order, and
     each sensor's slice of those rows."""
 
-    names: tuple
     idx: jnp.ndarray  # (m,) int rows of the 10-row stack
     blocks: dict  # name -> slice into the stage's m rows
 
 
 def stage(names) -> Stage:
+    """The Stage of the sensors ``names`` (in the order of SENSORS, rows as in ROWS)."""
     idx, blocks = [], {}
     for name in SENSORS:
         if name in names:
             r = ROWS[name]
             blocks[name] = slice(len(idx), len(idx) + r.stop - r.start)
             idx.extend(range(r.start, r.stop))
-    return Stage(tuple(names), jnp.array(idx), blocks)
+    return Stage(jnp.array(idx), blocks)
 
 
 def _gate(P, z, H, R, rows, gate_chi2, streak, st: Stage):
