@@ -491,18 +491,22 @@ def bench_montecarlo(runs: int, chunk: int, vehicle_s: float, seed: int = 0) -> 
     }
 
 
+def fit_drive(duration_s: float, root: Path, seed: int = 1) -> Drive:
+    """The fit section's drive: the campus profile simulated with the "true" sensors of
+    benchmarks/fit_recovery.py (each noise term 3x away from the datasheet)."""
+    truth = load_sibling("fit_recovery").true_params()
+    return make_drive(duration_s, root, seed=seed, name=f"fit_{duration_s:g}s_seed{seed}", sensors=truth,
+                      sensors_name="fit_recovery.true_params()")
+
+
 def bench_fit(duration_s: float, root: Path, steps: int | None = None, seed: int = 1, optimizer: str = "adam") -> dict:
-    """A complete tuning.cli.fit_drives (compile included) on a drive simulated with the "true"
-    sensors of benchmarks/fit_recovery.py (each noise term 3x away from the datasheet), fitted
-    from the datasheet values with the default options of ``optimizer``."""
+    """A complete tuning.cli.fit_drives (compile included) on :func:`fit_drive`, fitted from the
+    datasheet values with the default options of ``optimizer``."""
     from navjax import params as prm
     from tuning import fit as fitmod
     from tuning.cli import fit_drives
 
-    truth = load_sibling("fit_recovery").true_params()
-    d = make_drive(duration_s, root, seed=seed, name=f"fit_{duration_s:g}s_seed{seed}", sensors=truth,
-                   sensors_name="fit_recovery.true_params()")
-    folder = d.folder
+    d = fit_drive(duration_s, root, seed)
     options = fitmod.Options(optimizer=optimizer)
     if steps is not None:
         options = options._replace(steps=steps)
@@ -514,7 +518,7 @@ def bench_fit(duration_s: float, root: Path, steps: int | None = None, seed: int
             log(f"  fit step {step}: loss {loss:.5f}, |grad| {gnorm:.2e}")
 
     t = time.perf_counter()
-    _, rep, hist = fit_drives([folder], prm.load(SENSORS), CONFIG, options=options, progress=progress)
+    _, rep, hist = fit_drives([d.folder], prm.load(SENSORS), CONFIG, options=options, progress=progress)
     wall = time.perf_counter() - t
     return {
         "drive_s": duration_s,

@@ -47,9 +47,7 @@ def main(argv=None) -> int:
 
     enable_compilation_cache()
     a.workdir.mkdir(parents=True, exist_ok=True)
-    truth = bench.load_sibling("fit_recovery").true_params()
-    d = bench.make_drive(a.duration, a.workdir, seed=a.seed, name=f"fit_{a.duration:g}s_seed{a.seed}", sensors=truth,
-                         sensors_name="fit_recovery.true_params()")
+    d = bench.fit_drive(a.duration, a.workdir, seed=a.seed)
     rows, ref = {}, None
     for name, fields in settings.items():
         t = time.perf_counter()

@@ -27,7 +27,9 @@ import numpy as np
 
 
 def outage_errors(prep, folder, params, config: str, settle: float = 180.0) -> dict:
-    """The protocol's per-outage maximum horizontal error and along/cross-track split (module docstring)."""
+    """The protocol's per-outage maximum horizontal error (navjax.metrics.outage_metrics, as
+    ``navjax run --outage-protocol kfgins`` pools it) and its along/cross-track split (module
+    docstring)."""
     from navjax import earth, metrics, protocols, runner
 
     t0 = float(prep.epochs.t_end[0])
@@ -41,14 +43,14 @@ def outage_errors(prep, folder, params, config: str, settle: float = 180.0) -> d
         ne = np.asarray(earth.lla_to_ned(ref, ref[0]))[:, :2]
         u = np.gradient(ne, t, axis=0)
         u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-6)
-        for a, b in windows:
-            k = np.flatnonzero((t > a) & (t <= b + 1e-9))
-            if not k.size:
+        for (a, b), row in zip(windows, metrics.outage_metrics(out, windows, truth=folder.truth)):
+            if not row["valid"]:
                 continue
+            k = np.flatnonzero((t > a) & (t <= b + 1e-9))
             de = np.diff(np.vstack([e_post[k[0] - 1], e[k]]), axis=0)  # increments from the last fix on
             along.append(float(np.sum(de[:, 0] * u[k, 0] + de[:, 1] * u[k, 1])))
             cross.append(float(np.sum(-de[:, 0] * u[k, 1] + de[:, 1] * u[k, 0])))
-            mx.append(float(np.linalg.norm(e[k], axis=1).max()))
+            mx.append(row["max_horizontal_error_m"])
     rms = lambda x: float(np.sqrt(np.mean(np.square(x))))  # noqa: E731
     return {"outages": len(mx), "rms_max_horizontal_m": rms(mx), "rms_along_track_m": rms(along),
             "rms_cross_track_m": rms(cross), "mean_along_track_m": float(np.mean(along))}
