@@ -213,3 +213,58 @@ def dump(p: Params, path, header: str = "") -> None:
     if header:
         text = "".join(f"# {line}\n" for line in header.splitlines()) + text
     atomic_write_text(path, text)
+
+
+# Physical range of each key, in datasheet units: (low, high).  A value outside it is not a
+# sensor that exists on a car (a MEMS gyro with 1e-7 deg/sqrt(h) of ARW, a GNSS fix good to
+# 1 mm): the fit keeps fitted values inside it and settings files are checked against it.  Keys
+# that may be 0 (``Spec.positive`` false: 0 switches a model term off) are checked only when
+# non-zero.  The ranges span consumer MEMS to navigation grade.
+BOUNDS = {
+    "imu__gyro_arw_deg_per_sqrt_h": (1e-3, 30.0),
+    "imu__accel_vrw_m_per_s_per_sqrt_h": (1e-3, 3.0),
+    "imu__gyro_bias_deg_per_h": (1e-3, 36000.0),
+    "imu__accel_bias_mg": (1e-3, 200.0),
+    "imu__gyro_bias_rw_deg_per_h_per_sqrt_h": (1e-3, 1000.0),
+    "imu__accel_bias_rw_mg_per_sqrt_h": (1e-4, 100.0),
+    "imu__gyro_scale_factor_ppm": (1.0, 50000.0),
+    "imu__accel_scale_factor_ppm": (1.0, 50000.0),
+    "imu__gyro_range_deg_per_s": (10.0, 10000.0),
+    "imu__accel_range_g": (1.0, 100.0),
+    "imu__gyro_quantization_mdps": (1e-6, 1000.0),
+    "imu__accel_quantization_mg": (1e-6, 100.0),
+    "gnss__pos_sigma_h_m": (5e-3, 100.0),
+    "gnss__pos_sigma_v_m": (5e-3, 200.0),
+    "gnss__vel_sigma_m_per_s": (1e-3, 10.0),
+    "gnss__pos_corr_sigma_m": (1e-2, 100.0),
+    "gnss__pos_corr_tau_s": (1.0, 3600.0),
+    "odometer__speed_sigma_m_per_s": (1e-3, 5.0),
+    "odometer__nhc_sigma_m_per_s": (1e-3, 2.0),
+    "odometer__scale_factor_error": (1e-4, 0.5),
+    "odometer__yaw_misalignment_deg": (1e-3, 20.0),
+    "odometer__pitch_misalignment_deg": (1e-3, 20.0),
+    "odometer__scale_factor_rw_per_sqrt_h": (1e-6, 1.0),
+    "odometer__misalignment_rw_deg_per_sqrt_h": (1e-4, 100.0),
+    "odometer__pulse_factor": (1e-4, 100.0),
+    "odometer__pulses_per_count": (1.0, 1e6),
+    "barometer__height_sigma_m": (1e-2, 50.0),
+    "barometer__scale_factor_error": (1e-4, 0.5),
+    "barometer__scale_factor_rw_per_sqrt_h": (1e-6, 1.0),
+    "barometer__bias_rw_m_per_sqrt_h": (1e-3, 100.0),
+    "barometer__bias_sigma_m": (1e-3, 100.0),
+    "barometer__drift_sigma_m": (1e-3, 100.0),
+    "barometer__drift_tau_s": (1.0, 1e6),
+    "barometer__temperature_k": (200.0, 350.0),
+    "barometer__sea_level_pressure_mbar": (800.0, 1100.0),
+    "priors__pos_sigma_m": (1e-3, 1000.0),
+    "priors__vel_sigma_m_per_s": (1e-3, 100.0),
+    "priors__roll_pitch_sigma_deg": (1e-3, 30.0),
+    "priors__yaw_sigma_deg": (1e-3, 180.0),
+}
+
+
+def bounds_si(field: str) -> tuple[float, float]:
+    """The physical range of ``field`` ("section__key") in SI."""
+    spec = _BY_KEY[tuple(field.split("__", 1))]
+    lo, hi = BOUNDS[field]
+    return float(spec.to_si(lo)), float(spec.to_si(hi))
