@@ -16,6 +16,15 @@ t = T / 2^s the third-order series
     Phi = I + F t + (F t)^2 / 2 + (F t)^3 / 6
     Qd  = Q t + (F Q + Q F^T) t^2/2 + (F^2 Q + 2 F Q F^T + Q F^2T) t^3/6
 then s doublings (scaling and squaring); tested against expm and Van Loan.
+
+Optional states (:class:`navjax.states.Layout`):
+
+- IMU scale-factor errors s_a, s_g (random constants): with the compensated specific force f_b
+  and rate w_b, ``d(dv)/dt += C_nb diag(f_b) s_a`` and ``d(phi)/dt += -C_nb diag(w_b) s_g``
+  (the bias blocks with f_b, w_b as the regressors; KF-GINS's 21-state model);
+- Gauss-Markov GNSS position error e (per axis): ``de/dt = -e / tau + w``, PSD ``2 sigma^2 / tau``.
+  It couples to nothing in F, so its block is discretized exactly on its own:
+  ``Phi = exp(-T / tau)``, ``Qd = sigma^2 (1 - exp(-2 T / tau))``.
 """
 
 from typing import NamedTuple
@@ -35,6 +44,8 @@ class Linearization(NamedTuple):
     v_n: jnp.ndarray  # (3,)
     C_nb: jnp.ndarray  # (3, 3)
     f_n: jnp.ndarray  # (3,) specific force in n [m/s^2]
+    C_fb: jnp.ndarray = None  # (3, 3) mean of C_nb diag(f_b) (IMU scale-factor layout only)
+    C_wb: jnp.ndarray = None  # (3, 3) mean of C_nb diag(w_ib_b) (IMU scale-factor layout only)
 
 
 # Local names follow KF-GINS: R_M is the meridian radius, R_N the prime-vertical radius
@@ -135,6 +146,23 @@ def system_matrix(lin: Linearization):
     F = F.at[S.ATT, S.ATT].set(-skew(w_in))
     F = F.at[S.ATT, S.BG].set(-lin.C_nb)
     return F
+
+
+def system_matrix_core(lin: Linearization, layout=S.BASE):
+    """F of the layout's core states (``layout.n_core``): the 20 states of :func:`system_matrix`
+    plus, with ``layout.imu_scale``, the scale-factor columns of the module docstring."""
+    F = system_matrix(lin)
+    if not layout.imu_scale:
+        return F
+    F = jnp.pad(F, ((0, 6), (0, 6)))
+    F = F.at[S.VEL, layout.SA].set(lin.C_fb)
+    return F.at[S.ATT, layout.SG].set(-lin.C_wb)
+
+
+def gauss_markov(sigma, tau, T):
+    """Exact Phi and Qd of a first-order Gauss-Markov state over T (module docstring)."""
+    phi = jnp.exp(-T / tau)
+    return phi, sigma**2 * (1.0 - phi**2)
 
 
 class ProcessNoise(NamedTuple):

@@ -24,6 +24,15 @@ Data flow per epoch (a block of K IMU samples, see :mod:`navjax.epochs`):
 
 Which sensors a configuration uses and the outage windows are arrays, so one compiled program
 serves every configuration and every outage placement (and they can be batched with vmap).
+
+Optional states (:class:`navjax.states.Layout`, a static choice: one program per layout): IMU
+scale-factor errors, compensated in the increments like the biases, and a Gauss-Markov GNSS
+position error, which the GNSS position rows see beside their white noise
+(``z = ... + e_hat``, ``H_e = -I``) and whose estimate decays as ``exp(-T / tau)`` between fixes.
+The layout is derived from the parameters (:func:`layout_for`): a nonzero
+``gnss.pos_corr_sigma_m`` switches the Gauss-Markov block on, a nonzero
+``imu.gyro_scale_factor_ppm`` or ``imu.accel_scale_factor_ppm`` the scale factors (their prior
+sigma).  Without them the program is the 19 + 1-state filter, unchanged.
 """
 
 from typing import NamedTuple
@@ -35,7 +44,7 @@ from navjax import earth, error_model, kalman
 from navjax import measurements as meas
 from navjax import states as S
 from navjax.ins import Mech, NavState, mech_step
-from navjax.rotations import dcm_from_quat, euler_from_quat, quat_from_rotvec, quat_mul
+from navjax.rotations import dcm_from_quat, euler_from_quat, quat_from_rotvec, quat_mul, skew
 
 N_ROWS = 10
 ROWS = {"gnss_pos": slice(0, 3), "gnss_vel": slice(3, 6), "odo": slice(6, 9), "baro": slice(9, 10)}
@@ -58,18 +67,20 @@ class Aiding(NamedTuple):
     odo: jnp.ndarray  # () bool, odometer speed row
     nhc: jnp.ndarray  # () bool, the two non-holonomic rows
     baro: jnp.ndarray  # () bool
-    states: jnp.ndarray  # (20,) float 0/1, the estimated states
+    states: jnp.ndarray  # (n,) float 0/1, the estimated states of the layout
 
 
-def aiding(name: str) -> Aiding:
+def aiding(name: str, layout: S.Layout = S.BASE) -> Aiding:
     """The named configurations: ``gnss_ins`` (the seed's 15-state baseline), ``gnss_ins_odo``
-    (18), ``gnss_ins_baro`` (15 + K_zb + b_h), ``full`` (the seed's 19 + b_h)."""
+    (18), ``gnss_ins_baro`` (15 + K_zb + b_h), ``full`` (the seed's 19 + b_h); the layout's
+    optional states (IMU and GNSS errors) are estimated in every configuration."""
     use_odo = name in ("gnss_ins_odo", "full")
     use_baro = name in ("gnss_ins_baro", "full")
     if name not in CONFIGS:
         raise ValueError(f"unknown configuration {name!r}; choose one of {', '.join(CONFIGS)}")
     st = jnp.concatenate(
-        [jnp.ones(S.N_INS), jnp.full(3, float(use_odo)), jnp.full(2, float(use_baro))]
+        [jnp.ones(S.N_INS), jnp.full(3, float(use_odo)), jnp.full(2, float(use_baro)),
+         jnp.ones(layout.n - S.N)]
     )
     t = jnp.asarray(True)
     return Aiding(t, t, jnp.asarray(use_odo), jnp.asarray(use_odo), jnp.asarray(use_baro), st)
@@ -88,7 +99,9 @@ class Noise(NamedTuple):
     odo_speed: jnp.ndarray  # m/s
     odo_nhc: jnp.ndarray  # m/s
     baro_h: jnp.ndarray  # m
-    P0_diag: jnp.ndarray  # (20,) initial variances (b_h: its floor; start.h0_sigma adds to it)
+    P0_diag: jnp.ndarray  # (n,) initial variances (b_h: its floor; start.h0_sigma adds to it)
+    gnss_gm_sigma: jnp.ndarray = 0.0  # m, Gauss-Markov GNSS position error (per axis, at a median fix)
+    gnss_gm_tau: jnp.ndarray = 1.0  # s, its correlation time
 
 
 class Epochs(NamedTuple):
@@ -132,6 +145,9 @@ class Carry(NamedTuple):
     n_rows: jnp.ndarray  # () measurement rows used
     b_h: jnp.ndarray = 0.0  # () barometer height-offset estimate
     gate_streak: jnp.ndarray = jnp.zeros(4, dtype=jnp.int32)  # (4,) consecutive gated epochs per sensor
+    s_a: jnp.ndarray = jnp.zeros(3)  # (3,) accelerometer scale-factor estimate (Layout.imu_scale)
+    s_g: jnp.ndarray = jnp.zeros(3)  # (3,) gyro scale-factor estimate (Layout.imu_scale)
+    e_gnss: jnp.ndarray = jnp.zeros(3)  # (3,) GNSS position-error estimate, NED [m] (Layout.gnss_gm)
 
 
 class EpochOut(NamedTuple):
@@ -144,9 +160,9 @@ class EpochOut(NamedTuple):
     lla: jnp.ndarray  # (3,)
     v_n: jnp.ndarray  # (3,)
     rpy: jnp.ndarray  # (3,)
-    sigma: jnp.ndarray  # (20,) state standard deviations
+    sigma: jnp.ndarray  # (n,) state standard deviations
     P_nav: jnp.ndarray  # (9, 9) covariance of position, velocity, attitude (after the update)
-    sensor_est: jnp.ndarray  # (11,) b_a, b_g, K_xo, dpsi, dtheta, K_zb, b_h
+    sensor_est: jnp.ndarray  # (11 [+6] [+3],) b_a, b_g, K_xo, dpsi, dtheta, K_zb, b_h [, s_a, s_g] [, e_gnss]
     innovation: jnp.ndarray  # (10,) stacked z (0 where absent)
     z_used: jnp.ndarray  # (10,) the innovation rows applied (0 elsewhere)
     S_used: jnp.ndarray  # (10, 10) their covariance H P H^T + R (identity on rows not applied):
@@ -166,8 +182,17 @@ class Result(NamedTuple):
     final: Carry
 
 
-def noise_from_params(p) -> Noise:
-    """Map the SI parameter set (navjax.params.Params) onto the filter's noise and priors."""
+def layout_for(p) -> S.Layout:
+    """The state layout the parameters call for (concrete values: decide it before tracing)."""
+    g = p.values
+    scale = float(g["imu__gyro_scale_factor_ppm"]) > 0 or float(g["imu__accel_scale_factor_ppm"]) > 0
+    return S.Layout(imu_scale=scale, gnss_gm=float(g["gnss__pos_corr_sigma_m"]) > 0)
+
+
+def noise_from_params(p, layout: S.Layout | None = None) -> Noise:
+    """Map the SI parameter set (navjax.params.Params) onto the filter's noise and priors, for
+    ``layout`` (default: :func:`layout_for` of ``p``, which needs concrete values)."""
+    layout = layout_for(p) if layout is None else layout
     g = p.values
     proc = error_model.ProcessNoise(
         vrw=g["imu__accel_vrw_m_per_s_per_sqrt_h"],
@@ -198,6 +223,9 @@ def noise_from_params(p) -> Noise:
                 ]
             ),
         ]
+        + ([g["imu__accel_scale_factor_ppm"] ** 2 * o3, g["imu__gyro_scale_factor_ppm"] ** 2 * o3]
+           if layout.imu_scale else [])
+        + ([g["gnss__pos_corr_sigma_m"] ** 2 * o3] if layout.gnss_gm else [])
     )
     return Noise(
         process=proc,
@@ -208,6 +236,8 @@ def noise_from_params(p) -> Noise:
         odo_nhc=g["odometer__nhc_sigma_m_per_s"],
         baro_h=g["barometer__height_sigma_m"],
         P0_diag=P0,
+        gnss_gm_sigma=g["gnss__pos_corr_sigma_m"],
+        gnss_gm_tau=g["gnss__pos_corr_tau_s"],
     )
 
 
@@ -220,12 +250,16 @@ class Latch(NamedTuple):
     w_ib: jnp.ndarray
 
 
-def _mechanize_epoch(c: Carry, blk: Epochs):
+def _mechanize_epoch(c: Carry, blk: Epochs, layout: S.Layout):
     """Inner scan: K strapdown steps (only ``Mech`` is carried; each step is rematerialized in
     reverse mode, so the gradient stores one carry per sample).  Returns the epoch-end Mech, the
-    navigation state at every sample (stacked) and the bias-compensated increments."""
+    navigation state at every sample (stacked) and the compensated increments (biases, and with
+    the IMU scale-factor layout ``(x - b dt) / (1 + s)``)."""
     dth_c = blk.dtheta - c.b_g * blk.dt[:, None]
     dv_c = blk.dvel - c.b_a * blk.dt[:, None]
+    if layout.imu_scale:
+        dth_c = dth_c / (1.0 + c.s_g)
+        dv_c = dv_c / (1.0 + c.s_a)
 
     @jax.checkpoint
     def step(m, x):
@@ -250,10 +284,11 @@ def _latches(navs: NavState, dth_c, dt, blk: Epochs):
     return at(blk.gnss_idx), at(blk.odo_idx), at(blk.baro_idx)
 
 
-def _segments(nav0: NavState, navs: NavState, dv_c, dt, split):
+def _segments(nav0: NavState, navs: NavState, dv_c, dth_c, dt, split, layout: S.Layout):
     """F's operating points on the two segments of the epoch, samples ``[0, split]`` and
     ``(split, K)``: the means of C_nb(k-1) dv_k / T, C_nb(k-1) and v_k over each segment's
-    samples, the position at its end, and its length T (padding samples have dt = 0)."""
+    samples, the position at its end, and its length T (padding samples have dt = 0); with the
+    IMU scale-factor layout also the means of C_nb diag(f_b) and C_nb diag(w_b)."""
     K = dt.shape[0]
     k = jnp.arange(K)
     seg = jnp.stack([k <= split, k > split]).astype(dt.dtype)  # (2, K)
@@ -266,19 +301,35 @@ def _segments(nav0: NavState, navs: NavState, dv_c, dt, split):
     C_nb = jnp.einsum("kab,jk->jab", C_prev, w) / Ts[:, None, None]
     v_n = (w @ navs.v_n) / Ts[:, None]
     lla = jnp.stack([navs.lla[split], navs.lla[-1]])
-    return error_model.Linearization(lla, v_n, C_nb, f_n), T
+    if not layout.imu_scale:
+        return error_model.Linearization(lla, v_n, C_nb, f_n), T
+    C_fb = jnp.einsum("kab,kb,jk->jab", C_prev, dv_c, seg) / Ts[:, None, None]
+    C_wb = jnp.einsum("kab,kb,jk->jab", C_prev, dth_c, seg) / Ts[:, None, None]
+    return error_model.Linearization(lla, v_n, C_nb, f_n, C_fb, C_wb), T
 
 
-def _transitions(lin: error_model.Linearization, T, noise: Noise, active):
-    """Phi and Qd of each segment, F at its mean (error_model.discretize), masked to the
-    configuration's states."""
-    mask = jnp.outer(active, active)
-    q = error_model.noise_psd(noise.process) * active
+def _transitions(lin: error_model.Linearization, T, noise: Noise, active, layout: S.Layout, gnss_scale):
+    """Phi and Qd of each segment: the core states with F at the segment's mean
+    (error_model.discretize), masked to the configuration's states, and the Gauss-Markov GNSS
+    block exactly (error_model.gauss_markov; its driving noise scaled by the epoch's DOP factor,
+    as the white GNSS noise is)."""
+    nc = layout.n_core
+    act = active[:nc]
+    mask = jnp.outer(act, act)
+    q = jnp.concatenate([error_model.noise_psd(noise.process), jnp.zeros(nc - S.N)]) * act
 
     def phi_qd(lin_j, T_j):
-        return error_model.discretize(error_model.system_matrix(lin_j) * mask, q, T_j)
+        return error_model.discretize(error_model.system_matrix_core(lin_j, layout) * mask, q, T_j)
 
-    return jax.vmap(phi_qd)(lin, T)
+    Phi, Qd = jax.vmap(phi_qd)(lin, T)
+    if not layout.gnss_gm:
+        return Phi, Qd
+    phi, qd = error_model.gauss_markov(noise.gnss_gm_sigma, noise.gnss_gm_tau, T)  # (2,)
+    pad = ((0, 0), (0, 3), (0, 3))
+    gm = layout.GM
+    Phi = jnp.pad(Phi, pad).at[:, gm, gm].set(phi[:, None, None] * jnp.eye(3))
+    Qd = jnp.pad(Qd, pad).at[:, gm, gm].set(jax.vmap(jnp.diag)(qd[:, None] * gnss_scale**2))
+    return Phi, Qd
 
 
 def _propagate(P, Phi, Qd):
@@ -286,8 +337,9 @@ def _propagate(P, Phi, Qd):
     return 0.5 * (P + P.T)
 
 
-def _stack(c: Carry, latches, blk: Epochs, start: Start, noise: Noise):
-    """The epoch's measurements as stacked (z, H, R) and the availability of each row."""
+def _stack(c: Carry, latches, blk: Epochs, start: Start, noise: Noise, layout: S.Layout, e_gnss):
+    """The epoch's measurements as stacked (z, H, R) over the layout's states; ``e_gnss`` is the
+    GNSS position-error estimate at the fix (Layout.gnss_gm)."""
     lg, lo, lb = latches
     sig_pos = jnp.stack([noise.gnss_pos_h, noise.gnss_pos_h, noise.gnss_pos_v]) * blk.gnss_scale
     zp, Hp, Rp = meas.gnss_position(lg.lla, lg.v_n, lg.q_nb, blk.gnss_lla, blk.gnss_age, start.lever_b, sig_pos)
@@ -298,6 +350,14 @@ def _stack(c: Carry, latches, blk: Epochs, start: Start, noise: Noise):
     z = jnp.concatenate([zp, zv, zo, zb])
     H = jnp.concatenate([Hp, Hv, Ho, Hb])
     R = jax.scipy.linalg.block_diag(Rp, Rv, Ro, Rb)
+    if layout.n == S.N:
+        return z, H, R
+    H = jnp.pad(H, ((0, 0), (0, layout.n - S.N)))
+    if layout.imu_scale:  # the lever-arm velocity sees the gyro scale error through w_ib
+        H = H.at[ROWS["gnss_vel"], layout.SG].set(-dcm_from_quat(lg.q_nb) @ skew(start.lever_b) * lg.w_ib[None, :])
+    if layout.gnss_gm:  # y = truth + e + white: z = h(x_ins) - y + e_hat = dr - (e - e_hat) + ...
+        z = z.at[ROWS["gnss_pos"]].add(e_gnss)
+        H = H.at[ROWS["gnss_pos"], layout.GM].set(-jnp.eye(3))
     return z, H, R
 
 
@@ -362,16 +422,23 @@ def _gate(P, z, H, R, rows, gate_chi2, streak, st: Stage):
     return jnp.stack(nis), jnp.stack(dof), jnp.stack(ok), keep
 
 
-def _feedback(m: Mech, c: Carry, dx):
-    """Closed-loop correction of the navigation state and the sensor-error estimates."""
+def _feedback(m: Mech, c: Carry, dx, layout: S.Layout, e_gnss):
+    """Closed-loop correction of the navigation state and the sensor-error estimates (the
+    layout's optional estimates too: ``e_gnss`` is the GNSS error estimate carried to the epoch
+    end)."""
     nav = m.nav
     lla = nav.lla - earth.ned_to_dlla(dx[S.POS], nav.lla)
     v_n = nav.v_n - dx[S.VEL]
     q = quat_mul(quat_from_rotvec(dx[S.ATT]), nav.q_nb)  # C_true = exp([phi x]) C_ins
     q = q / jnp.linalg.norm(q)
     mech = Mech(NavState(lla, v_n, q), m.dtheta_prev, m.dvel_prev)
+    extra = {}
+    if layout.imu_scale:
+        extra.update(s_a=c.s_a + dx[layout.SA], s_g=c.s_g + dx[layout.SG])
+    if layout.gnss_gm:
+        extra.update(e_gnss=e_gnss + dx[layout.GM])
     return (mech, c.b_a + dx[S.BA], c.b_g + dx[S.BG], c.odo + dx[S.ODO], c.k_zb + dx[S.K_ZB],
-            c.b_h + dx[S.B_H])
+            c.b_h + dx[S.B_H], extra)
 
 
 # Stage A of an epoch updates the odometer rows at the odometer's own sample, stage B the GNSS and
@@ -395,14 +462,16 @@ def _blocks(S_a, S_b):
     return S.at[STAGE_B.idx[:, None], STAGE_B.idx[None, :]].set(S_b)
 
 
-def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2):
+def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layout):
     K = blk.dt.shape[0]
-    m, navs, dth_c, dv_c = _mechanize_epoch(c, blk)
+    m, navs, dth_c, dv_c = _mechanize_epoch(c, blk, layout)
     latches = _latches(navs, dth_c, blk.dt, blk)
     split = jnp.where(blk.odo_idx >= 0, blk.odo_idx, K - 1)
-    lin, T = _segments(c.mech.nav, navs, dv_c, blk.dt, split)
-    Phi, Qd = _transitions(lin, T, noise, aid.states)
-    z, H, R = _stack(c, latches, blk, start, noise)
+    lin, T = _segments(c.mech.nav, navs, dv_c, dth_c, blk.dt, split, layout)
+    Phi, Qd = _transitions(lin, T, noise, aid.states, layout, blk.gnss_scale)
+    # the GNSS error estimate decays to the epoch end, where the fix is (navjax.epochs)
+    e_gnss = c.e_gnss * jnp.exp(-jnp.sum(T) / noise.gnss_gm_tau) if layout.gnss_gm else c.e_gnss
+    z, H, R = _stack(c, latches, blk, start, noise, layout, e_gnss)
     H = H * aid.states[None, :]
     rows = _rows_available(blk, aid, outages)
     # stage A: to the odometer sample, odometer + NHC update (the error state there, prior zero)
@@ -416,14 +485,15 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2):
     present = dof > 0
     streak = jnp.where(present, jnp.where(ok, 0, c.gate_streak + 1), c.gate_streak)
     use = present & ok
-    mech, b_a, b_g, odo, k_zb, b_h = _feedback(m, c, (dx_b + up.dx) * aid.states)
+    mech, b_a, b_g, odo, k_zb, b_h, extra = _feedback(m, c, (dx_b + up.dx) * aid.states, layout, e_gnss)
     any_fault = up_a.fault | up.fault
     fault = jnp.where(any_fault, FAULT_S_NOT_PD, 0)
     fault = fault | jnp.where(jnp.all(jnp.isfinite(up.P)), 0, FAULT_NONFINITE_P)
     fault = fault | jnp.where(jnp.all(jnp.isfinite(mech.nav.lla)) & jnp.all(jnp.isfinite(mech.nav.v_n)), 0, FAULT_NONFINITE_STATE)
     n_used = jnp.sum(rows_a) * (~up_a.fault) + jnp.sum(rows_b) * (~up.fault)
     loglik = up_a.loglik + up.loglik
-    c_new = Carry(mech, b_a, b_g, odo, k_zb, up.P, c.loglik + loglik, c.n_rows + n_used, b_h, streak)
+    c_new = Carry(mech, b_a, b_g, odo, k_zb, up.P, c.loglik + loglik, c.n_rows + n_used, b_h, streak,
+                  c.s_a, c.s_g, c.e_gnss)._replace(**extra)
     out = EpochOut(
         t=blk.t_end,
         lla_prior=m.nav.lla - earth.ned_to_dlla(dx_b[S.POS], m.nav.lla),
@@ -434,7 +504,9 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2):
         rpy=euler_from_quat(mech.nav.q_nb),
         sigma=jnp.sqrt(jnp.maximum(jnp.diagonal(up.P), 0.0)),
         P_nav=up.P[:9, :9],
-        sensor_est=jnp.concatenate([b_a, b_g, odo, k_zb[None], b_h[None]]),
+        sensor_est=jnp.concatenate([b_a, b_g, odo, k_zb[None], b_h[None]]
+                                   + ([c_new.s_a, c_new.s_g] if layout.imu_scale else [])
+                                   + ([c_new.e_gnss] if layout.gnss_gm else [])),
         innovation=z * rows,
         z_used=jnp.zeros(N_ROWS).at[STAGE_A.idx].set(up_a.z).at[STAGE_B.idx].set(up.z),
         S_used=_blocks(up_a.S, up.S),
@@ -453,10 +525,11 @@ def initial_carry(start: Start, noise: Noise, aid: Aiding) -> Carry:
     P0_diag = noise.P0_diag.at[S.B_H].add(jnp.asarray(start.h0_sigma) ** 2)
     P0 = jnp.diag(P0_diag * aid.states)
     z = jnp.zeros(())
-    return Carry(Mech(start.nav, z3, z3), z3, z3, z3, z, P0, z, z, z, jnp.zeros(4, dtype=jnp.int32))
+    return Carry(Mech(start.nav, z3, z3), z3, z3, z3, z, P0, z, z, z, jnp.zeros(4, dtype=jnp.int32), z3, z3, z3)
 
 
-def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_chi2, *, checkpoint=True) -> Result:
+def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_chi2, *, checkpoint=True,
+        layout: S.Layout | None = None) -> Result:
     """Run the filter over all epochs (pure; jit it, vmap it, differentiate it).
 
     Args:
@@ -468,8 +541,16 @@ def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_c
       gate_chi2: (4,) chi-square thresholds by degrees of freedom 0..3 (inf: no gating).
       checkpoint: rematerialize each epoch's inner scan in reverse mode, so the gradient stores
         one carry per epoch instead of one per IMU sample.
+      layout: the state layout (navjax.states.Layout); default: the one of the arrays' size
+        (``aid.states``), which must match ``noise.P0_diag``.
     """
-    body = lambda c, blk: _epoch(c, blk, start=start, noise=noise, aid=aid, outages=outages, gate_chi2=gate_chi2)  # noqa: E731
+    n = aid.states.shape[-1]
+    if noise.P0_diag.shape[-1] != n:
+        raise ValueError(f"noise has {noise.P0_diag.shape[-1]} states, the aiding flags {n}: "
+                         "build both for one layout (noise_from_params, aiding)")
+    layout = S.layout_of_size(n) if layout is None else layout
+    body = lambda c, blk: _epoch(c, blk, start=start, noise=noise, aid=aid, outages=outages, gate_chi2=gate_chi2,  # noqa: E731
+                                 layout=layout)
     if checkpoint:
         body = jax.checkpoint(body)
     final, outs = jax.lax.scan(body, initial_carry(start, noise, aid), epochs)

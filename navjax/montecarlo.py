@@ -207,9 +207,9 @@ def run_chunk(vehicle, p, noise, aids, gate, keys, i0s, lengths, *, win: Window,
     return jax.vmap(f)(keys, i0s, lengths)
 
 
-def stack_aiding(names):
+def stack_aiding(names, layout=flt.S.BASE):
     """Aiding flags of several configurations with a leading axis (for vmap)."""
-    return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[flt.aiding(n) for n in names])
+    return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[flt.aiding(n, layout) for n in names])
 
 
 def shard_batch(x, mesh: Mesh):
@@ -239,8 +239,9 @@ def run_study(vehicle, p_true, p_filter, keys, outage_starts_s, lengths, configs
     n_dev = len(devices)
     chunk = max(n_dev, (chunk // n_dev) * n_dev)
     mesh = Mesh(np.array(devices), ("runs",))
-    noise = flt.noise_from_params(p_filter)
-    aids = stack_aiding(configs)
+    layout = flt.layout_for(p_filter)
+    noise = flt.noise_from_params(p_filter, layout)
+    aids = stack_aiding(configs, layout)
     R = len(keys)
     rate = win.imu_rate_hz
     starts = np.asarray(outage_starts_s, dtype=np.float64)

@@ -95,5 +95,7 @@ _run_jit = jax.jit(flt.run, static_argnames=("checkpoint",))
 
 def run(prep: Prepared, params, config: str = "full", outages=(), gating: float | None = GATE_PROB) -> flt.Result:
     """Run one configuration with fixed parameters (navjax.params.Params)."""
-    noise = flt.noise_from_params(params)
-    return _run_jit(prep.epochs, prep.start, noise, flt.aiding(config), outage_array(outages), gate_thresholds(gating))
+    layout = flt.layout_for(params)
+    noise = flt.noise_from_params(params, layout)
+    return _run_jit(prep.epochs, prep.start, noise, flt.aiding(config, layout), outage_array(outages),
+                    gate_thresholds(gating))

@@ -1,6 +1,8 @@
 """The error-state index table: one place that says where each error state lives.
 
 x = [dr_n (3), dv_n (3), phi (3), b_a (3), b_g (3), K_xo, dpsi, dtheta, K_zb, b_h]   (19 + 1)
+    [+ s_a (3), s_g (3)]   optional: IMU scale-factor errors          (Layout.imu_scale)
+    [+ e_gnss (3)]         optional: Gauss-Markov GNSS position error (Layout.gnss_gm)
 
 The first 19 are the seed's model (eq. 10).  The 20th, b_h, is navjax's addition: the barometer
 height offset.  The seed's initial height (the mean GNSS height over a minute at standstill)
@@ -20,7 +22,17 @@ dpsi   odometer-to-body yaw misalignment [rad] (seed eq. 4-5)
 dtheta odometer-to-body pitch misalignment [rad]
 K_zb   barometer scale-factor error (seed eq. 9)
 b_h    barometer height offset [m] (truth minus estimate, like the other sensor errors)
+s_a    accelerometer scale-factor error [-], body axes: f_meas = (1 + s_a) f + b_a + noise
+s_g    gyro scale-factor error [-], body axes: w_meas = (1 + s_g) w + b_g + noise
+e_gnss time-correlated GNSS position error, NED [m] (a first-order Gauss-Markov process: the
+       slowly wandering part of the receiver's error, which white measurement noise cannot
+       describe; docs/kingston.md), truth minus estimate like the sensor errors
+
+The optional blocks are switched on by a :class:`Layout`, a static choice: a layout without them
+is exactly the 19 + 1-state filter (same program, same numbers).
 """
+
+from typing import NamedTuple
 
 POS = slice(0, 3)
 VEL = slice(3, 6)
@@ -40,3 +52,53 @@ NAMES = (
     "dr_N", "dr_E", "dr_D", "dv_N", "dv_E", "dv_D", "phi_N", "phi_E", "phi_D",
     "ba_x", "ba_y", "ba_z", "bg_x", "bg_y", "bg_z", "K_xo", "dpsi", "dtheta", "K_zb", "b_h",
 )
+
+
+class Layout(NamedTuple):
+    """Which optional state blocks the filter carries (hashable: a static argument of jit).
+
+    The blocks follow the 20 states above in this order: s_a, s_g (if ``imu_scale``), then
+    e_gnss (if ``gnss_gm``).  The first ``n_core`` states are discretized together (the scale
+    factors couple into the INS errors); the Gauss-Markov block couples to nothing in F and is
+    discretized exactly on its own (navjax.error_model.gauss_markov).
+    """
+
+    imu_scale: bool = False
+    gnss_gm: bool = False
+
+    @property
+    def n_core(self) -> int:
+        return N + (6 if self.imu_scale else 0)
+
+    @property
+    def n(self) -> int:
+        return self.n_core + (3 if self.gnss_gm else 0)
+
+    @property
+    def SA(self) -> slice:
+        return slice(N, N + 3)
+
+    @property
+    def SG(self) -> slice:
+        return slice(N + 3, N + 6)
+
+    @property
+    def GM(self) -> slice:
+        return slice(self.n_core, self.n_core + 3)
+
+    @property
+    def names(self) -> tuple:
+        extra = ("sa_x", "sa_y", "sa_z", "sg_x", "sg_y", "sg_z") if self.imu_scale else ()
+        gm = ("egnss_N", "egnss_E", "egnss_D") if self.gnss_gm else ()
+        return NAMES + extra + gm
+
+
+BASE = Layout()
+
+
+def layout_of_size(n: int) -> Layout:
+    """The layout whose state count is ``n`` (the counts 20, 23, 26, 29 are distinct)."""
+    for lay in (Layout(False, False), Layout(False, True), Layout(True, False), Layout(True, True)):
+        if lay.n == n:
+            return lay
+    raise ValueError(f"no state layout has {n} states")

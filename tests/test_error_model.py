@@ -109,3 +109,55 @@ def test_discretization_matches_matrix_exponential_and_van_loan():
     Phi1, Qd1 = error_model.discretize(F, qd, 1.0, squarings=0)
     rel1 = jnp.abs(Qd1 - Qd_exact) / jnp.sqrt(jnp.outer(jnp.diag(Qd_exact), jnp.diag(Qd_exact)))
     assert float(jnp.max(rel1)) > 1e-2
+
+
+def _numeric_F_scale(lla, v, q, f_b, w_b):
+    """d(error)/dt with respect to the IMU scale-factor errors s_a, s_g, by jacfwd: the
+    compensated force and rate are f_b and w_b, so the truth is driven by f_b - s_a f_b, w_b -
+    s_g w_b (to first order, f_c = f + s_a f with s_a = truth minus estimate)."""
+
+    def err_rate(ds):
+        sa, sg = ds[0:3], ds[3:6]
+        xh = (lla, v, q)
+        xh_dot = _ins_rates(lla, v, q, f_b, w_b)
+        x_dot = _ins_rates(lla, v, q, f_b - sa * f_b, w_b - sg * w_b)
+        _, e_dot = jax.jvp(_error, (xh, xh), (xh_dot, x_dot))
+        return e_dot
+
+    return jax.jacfwd(err_rate)(jnp.zeros(6))
+
+
+def test_F_scale_factor_columns_match_jacfwd():
+    lla = jnp.array([np.deg2rad(44.2), -1.3, 90.0])
+    v = jnp.array([9.0, -3.0, 0.1])
+    q = quat_from_euler(jnp.deg2rad(jnp.array([3.0, -2.0, 75.0])))
+    f_b = jnp.array([1.1, -0.6, -9.6])
+    w_b = jnp.array([0.05, -0.02, 0.35])
+    C = dcm_from_quat(q)
+    lay = S.Layout(imu_scale=True)
+    lin = error_model.Linearization(lla, v, C, C @ f_b, C * f_b[None, :], C * w_b[None, :])
+    F = error_model.system_matrix_core(lin, lay)
+    assert F.shape == (26, 26)
+    np.testing.assert_allclose(F[:9, 20:26], _numeric_F_scale(lla, v, q, f_b, w_b), rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(F[:20, :20], error_model.system_matrix(lin))
+    assert float(jnp.max(jnp.abs(F[20:, :]))) == 0.0  # random constants
+    # without the layout the core is the 20-state F itself
+    np.testing.assert_array_equal(error_model.system_matrix_core(lin), error_model.system_matrix(lin))
+
+
+@pytest.mark.parametrize("T", [0.02, 0.5, 1.0, 30.0])
+def test_gauss_markov_block_is_exact(T):
+    """Phi = exp(-T/tau), Qd = sigma^2 (1 - exp(-2T/tau)) against expm and Van Loan of
+    F = -1/tau, Q = 2 sigma^2 / tau, and against the stationary variance over many steps."""
+    sigma, tau = 2.0, 20.0
+    phi, qd = error_model.gauss_markov(sigma, tau, T)
+    F = jnp.array([[-1.0 / tau]])
+    Q = jnp.array([[2 * sigma**2 / tau]])
+    M = jnp.block([[-F, Q], [jnp.zeros((1, 1)), F.T]]) * T
+    EM = jax.scipy.linalg.expm(M)
+    np.testing.assert_allclose(phi, jax.scipy.linalg.expm(F * T)[0, 0], rtol=1e-13)
+    np.testing.assert_allclose(qd, (EM[1:, 1:].T @ EM[:1, 1:])[0, 0], rtol=1e-10)
+    P = sigma**2  # stationary: P = phi P phi + qd holds exactly
+    np.testing.assert_allclose(phi * P * phi + qd, sigma**2, rtol=1e-13)
+    # a first-order guess (Qd = Q T) is not exact: the check can fail
+    assert abs(float(Q[0, 0] * T - qd)) > 1e-4 * float(qd)

@@ -257,7 +257,8 @@ def test_truth_is_the_filter_feedback(seed):
     mech = Mech(NavState(c["lla"], c["v_n"], c["q_nb"]), jnp.zeros(3), jnp.zeros(3))
     carry = flt.Carry(mech, c["b_a"], c["b_g"], c["odo"], c["k_zb"], jnp.eye(S.N), jnp.zeros(()), jnp.zeros(()),
                       c["b_h"])
-    m, b_a, b_g, odo, k_zb, b_h = flt._feedback(mech, carry, dx)
+    m, b_a, b_g, odo, k_zb, b_h, extra = flt._feedback(mech, carry, dx, S.BASE, carry.e_gnss)
+    assert extra == {}  # the 20-state layout has no optional estimates
     t = _truth(c, "v_n", dx)
     for got, want in ((m.nav.lla, t["lla"]), (m.nav.v_n, t["v_n"]), (m.nav.q_nb, t["q_nb"]), (b_a, t["b_a"]),
                       (b_g, t["b_g"]), (odo, t["odo"]), (k_zb, t["k_zb"]), (b_h, t["b_h"])):

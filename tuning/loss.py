@@ -21,6 +21,7 @@ import jax.numpy as jnp
 
 from navjax import filter as flt
 from navjax import runner
+from navjax import states as S
 from tuning.parameters import FitSpec, from_unconstrained, log_prior
 
 
@@ -39,33 +40,34 @@ def _drives(prob: Problem):
                  for i, p in enumerate(prob.preps))
 
 
-def _noise(u, base, spec: FitSpec):
-    return flt.noise_from_params(from_unconstrained(u, base, spec))
+def _noise(u, base, spec: FitSpec, layout):
+    return flt.noise_from_params(from_unconstrained(u, base, spec), layout)
 
 
-def drive_loglik(u, drive, base, spec: FitSpec, *, config, gating):
+def drive_loglik(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE):
     """(log-likelihood, rows used) of one drive."""
     epochs, start, outages = drive
-    r = flt.run(epochs, start, _noise(u, base, spec), flt.aiding(config), outages, runner.gate_thresholds(gating))
+    r = flt.run(epochs, start, _noise(u, base, spec, layout), flt.aiding(config, layout), outages,
+                runner.gate_thresholds(gating))
     return r.loglik, r.n_rows
 
 
-def _innovations(u, drive, base, spec: FitSpec, *, config, gating):
+def _innovations(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE):
     """The applied innovations z_k (nb, 10) and their covariances S_k (nb, 10, 10) of one drive."""
     epochs, start, outages = drive
-    out = flt.run(epochs, start, _noise(u, base, spec), flt.aiding(config), outages,
+    out = flt.run(epochs, start, _noise(u, base, spec, layout), flt.aiding(config, layout), outages,
                   runner.gate_thresholds(gating), checkpoint=False).epochs
     return out.z_used, out.S_used
 
 
-def drive_score_and_fisher(u, drive, base, spec: FitSpec, *, config, gating):
+def drive_score_and_fisher(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE):
     """Score (gradient of the log-likelihood) and expected Fisher information of u on one drive,
     from one forward-mode pass through the filter (Gaussian innovations z_k ~ N(0, S_k)):
 
         s_i  = sum_k -1/2 tr(S^-1 dS_i) + 1/2 z^T S^-1 dS_i S^-1 z - dz_i^T S^-1 z
         I_ij = sum_k 1/2 tr(S^-1 dS_i S^-1 dS_j) + dz_i^T S^-1 dz_j
     """
-    f = lambda v: _innovations(v, drive, base, spec, config=config, gating=gating)  # noqa: E731
+    f = lambda v: _innovations(v, drive, base, spec, config=config, gating=gating, layout=layout)  # noqa: E731
     z, S = f(u)
     dz, dS = jax.jacfwd(f)(u)
     Sinv = jnp.linalg.inv(S)  # (nb, m, m)
@@ -94,7 +96,8 @@ def make_loss(prob: Problem, u0) -> Loss:
     drives = _drives(prob)
     base, keys = prob.base, prob.spec.keys
     prior = (prob.spec.prior_center, prob.spec.prior_sigma)  # arguments (data); the keys are static
-    static = dict(config=prob.config, gating=prob.gating)
+    # the state layout is static: decided by the starting values (navjax.filter.layout_for)
+    static = dict(config=prob.config, gating=prob.gating, layout=flt.layout_for(base))
 
     def per_drive(fn):
         return lambda u, d, b, c, s: fn(u, d, b, FitSpec(keys, c, s), **static)
