@@ -76,9 +76,10 @@ TABLE = (
        lambda x: units.to_mg(x) * units.SQRT_H, True,
        "accelerometer bias random walk density: 1 mg after one hour"),
     _S("imu", "gyro_scale_factor_ppm", 0.0, units.ppm, lambda x: x / 1e-6, False,
-       "simulator only: scale-factor error (1 sigma per axis); 0 in the paper profile, which has no figure"),
+       "scale-factor error (1 sigma per axis, random constant); nonzero, the filter estimates it "
+       "(6 more states with the accelerometer's); 0 in the paper profile, which has no figure"),
     _S("imu", "accel_scale_factor_ppm", 0.0, units.ppm, lambda x: x / 1e-6, False,
-       "simulator only: scale-factor error (1 sigma per axis)"),
+       "scale-factor error (1 sigma per axis, random constant); nonzero, the filter estimates it"),
     _S("imu", "gyro_range_deg_per_s", 250.0, _deg, _undeg, True, "A3G4250D full scale"),
     _S("imu", "accel_range_g", 2.0, lambda x: x * _g, lambda x: x / _g, True, "AIS328DQ full scale"),
     _S("imu", "gyro_quantization_mdps", 8.75, lambda x: x * 1e-3 * units.DEG, lambda x: x / (1e-3 * units.DEG), False,
@@ -90,7 +91,8 @@ TABLE = (
     _S("gnss", "pos_sigma_v_m", 3.0, _ident, _ident, True, "vertical is about twice the horizontal"),
     _S("gnss", "vel_sigma_m_per_s", 0.1, _ident, _ident, True, "Doppler velocity, per axis"),
     _S("gnss", "pos_corr_sigma_m", 0.0, _ident, _ident, False,
-       "simulator only: time-correlated (Gauss-Markov) position error, per axis; off by default"),
+       "time-correlated (first-order Gauss-Markov) position error, per axis, at a median fix (scaled "
+       "by the DOP factor like pos_sigma_*); nonzero, the filter estimates it (3 more states); off by default"),
     _S("gnss", "pos_corr_tau_s", 60.0, _ident, _ident, True, "its correlation time"),
     # --- odometer (seed Table 2, eq. 1-7) -------------------------------------------------------
     _S("odometer", "speed_sigma_m_per_s", 0.1, _ident, _ident, True, "OBD speed noise"),

@@ -112,16 +112,24 @@ def gauss_markov(key, n: int, dt: float, sigma, tau, dim: int = 1):
     return _gauss_markov(w, dt, sigma, tau)
 
 
-def _gauss_markov(w, dt, sigma, tau):
-    """:func:`gauss_markov` from standard normals ``w`` (n + 1, dim); the last row draws x_{-1}."""
+def _gauss_markov(w, dt, sigma, tau, scale=None):
+    """:func:`gauss_markov` from standard normals ``w`` (n + 1, dim); the last row draws x_{-1}.
+
+    ``scale`` (n,): a per-step factor of the driving noise (and of the start's sigma), so the
+    process's level follows a slowly varying DOP factor: ``x_k = phi x_{k-1} + sigma s_k sqrt(1 -
+    phi^2) w_k`` (the filter's model of the GNSS error, navjax.filter)."""
     phi = jnp.exp(-dt / tau)
     e = sigma * jnp.sqrt(1.0 - phi**2) * w[:-1]
+    x0 = sigma * w[-1]
+    if scale is not None:
+        e = e * scale[:, None]
+        x0 = x0 * scale[0]
 
     def step(x, e_k):
         x = phi * x + e_k
         return x, x
 
-    return jax.lax.scan(step, sigma * w[-1], e)[1]
+    return jax.lax.scan(step, x0, e)[1]
 
 
 def random_walk(key, n: int, dt: float, density, dim: int = 1):
@@ -209,7 +217,9 @@ def gnss_measurements(key, traj, p, *, stride: int, dt: float, lever_arm, dop=No
     sigma_pos = dop[:, None] * sig_p
     sigma_vel = dop[:, None] * jnp.broadcast_to(p["gnss__vel_sigma_m_per_s"], (3,))
     err = sigma_pos * w[:K, 0:3]
-    err = err + _gauss_markov(w[:, 3:6], dt, p["gnss__pos_corr_sigma_m"], p["gnss__pos_corr_tau_s"])
+    # the time-correlated part follows the DOP factor too (the receiver's sigma says how good a
+    # fix is, wandering multipath included): the same model as the filter's Gauss-Markov state
+    err = err + _gauss_markov(w[:, 3:6], dt, p["gnss__pos_corr_sigma_m"], p["gnss__pos_corr_tau_s"], dop)
     lla_meas = lla_ant + earth.ned_to_dlla(err, lla_ant)
     vel = v_ant + sigma_vel * w[:K, 6:9]
     return GnssData(traj.t[idx], lla_meas, sigma_pos, vel, sigma_vel)
