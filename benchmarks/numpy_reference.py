@@ -1,34 +1,52 @@
-"""An independent plain-NumPy, per-sample reference of the navjax closed-loop 19(+1)-state filter.
+"""An independent plain-NumPy, per-sample reference of the navjax closed-loop 19(+1)-state filter,
+with the optional state blocks of :class:`navjax.states.Layout`.
 
 This file re-implements :func:`navjax.filter.run` from the equations written in the module
 docstrings of navjax (``ins``, ``error_model``, ``measurements``, ``kalman``, ``filter``,
-``earth``), with no JAX inside: Python loops over epochs and IMU samples, NumPy for the small
-vectors and matrices, :mod:`math` for the scalars.  It is the yardstick the jit-compiled
+``earth``, ``states``), with no JAX inside: Python loops over epochs and IMU samples, NumPy for
+the small vectors and matrices, :mod:`math` for the scalars.  It is the yardstick the jit-compiled
 ``lax.scan`` is checked against (``tests/test_numpy_reference.py``) and the baseline of the
 speed benchmark (:func:`time_numpy_reference`).  navjax is imported only for the WGS84
 constants and, in the timing helper, for the input preparation.
+
+States (``navjax/states.py``): the 20 base states ``dr, dv, phi, b_a, b_g, K_xo, dpsi, dtheta,
+K_zb, b_h``, then optionally the IMU scale-factor errors ``s_a, s_g`` (states 20-25, the
+``imu_scale`` block) and the Gauss-Markov GNSS position error ``e`` (NED, the last 3, the
+``gnss_gm`` block).  The layout is the one of the arrays' size (20, 23, 26 or 29 states, as
+``navjax.states.layout_of_size``) or given as ``layout``; the first 20 or 26 ("core") states
+are discretized together, the Gauss-Markov block exactly on its own.
 
 Per epoch of K IMU samples, cut at the odometer's sample ``s`` (the last sample if none) into
 the segments ``[0, s]`` and ``(s, K)``:
 
 1. per sample with ``dt > 0`` (padding samples, ``dt == 0``, leave the state untouched): the
    increments compensated by the current bias estimates ``dth_c = dth - b_g dt``,
-   ``dv_c = dv - b_a dt``, one strapdown step (predictor-corrector midpoint; sculling and coning
+   ``dv_c = dv - b_a dt`` (with ``imu_scale`` then divided elementwise by ``1 + s_g``,
+   ``1 + s_a``), one strapdown step (predictor-corrector midpoint; sculling and coning
    with the previous compensated increments); per segment the sums ``sum C_nb(k-1) dv_c``,
-   ``sum C_nb(k-1) dt`` and ``sum v_k dt``; the navigation state (and ``w_ib = dth_c / dt``)
+   ``sum C_nb(k-1) dt`` and ``sum v_k dt`` (with ``imu_scale`` also ``sum C_nb(k-1) diag(dv_c)``
+   and ``sum C_nb(k-1) diag(dth_c)``); the navigation state (and ``w_ib = dth_c / dt``)
    latched at each sensor's sample;
 2. per segment F at its means (``lla`` the segment-end position), masked to the configuration's
    states, with the normal-gravity gradient taken analytically from the Somigliana formula;
-   ``Phi, Qd`` by the third-order series over ``T / 16`` and four doublings;
+   with ``imu_scale`` the columns ``F[dv, s_a] = mean C_nb diag(f_b)`` and
+   ``F[phi, s_g] = -mean C_nb diag(w_b)`` (navjax/error_model.py); the core ``Phi, Qd`` by the
+   third-order series over ``T / 16`` and four doublings; with ``gnss_gm`` the block
+   ``Phi = exp(-T / tau) I``, ``Qd = sigma^2 (1 - exp(-2 T / tau)) diag(gnss_scale^2)`` (the
+   epoch's DOP factors N, E, D) beside it, block-diagonal;
 3. the stacked measurement (GNSS position 3, GNSS velocity 3, odometer + NHC 3, barometer 1
-   rows) and row masks (sensor present, used by the configuration, GNSS outside the outage
-   windows ``[a, b)``); then two stages: A propagates P to the odometer sample and applies the
-   odometer rows, B carries the correction ``dx`` and P to the epoch end (``dx <- Phi dx``) and
-   applies the GNSS and barometer rows with the innovation ``z - H dx``; in each stage a
-   chi-square gate per sensor on the prior NIS and one masked Joseph update through a single
-   Cholesky factor that also gives the log-likelihood;
+   rows; with ``imu_scale`` the GNSS velocity rows see the gyro scale error through the lever
+   arm, ``H[vel, s_g] = -C_nb [l_b x] diag(w_ib)``; with ``gnss_gm`` the GNSS position rows get
+   ``z + e_prior`` and ``H[pos, e] = -I``, where ``e_prior = e_hat exp(-T_epoch / tau)`` is the
+   carried estimate decayed over the epoch, ``T_epoch = sum dt``) and row masks (sensor present,
+   used by the configuration, GNSS outside the outage windows ``[a, b)``); then two stages:
+   A propagates P to the odometer sample and applies the odometer rows, B carries the
+   correction ``dx`` and P to the epoch end (``dx <- Phi dx``) and applies the GNSS and
+   barometer rows with the innovation ``z - H dx``; in each stage a chi-square gate per sensor
+   on the prior NIS and one masked Joseph update through a single Cholesky factor that also
+   gives the log-likelihood;
 4. closed-loop feedback of the summed correction into the navigation state and the sensor
-   estimates.
+   estimates (``s_a += dx[s_a]``, ``s_g += dx[s_g]``, ``e_hat = e_prior + dx[e]``).
 """
 
 from __future__ import annotations
@@ -50,12 +68,39 @@ from navjax.earth import (  # WGS84 constants only
 )
 
 LOG_2PI = math.log(2.0 * math.pi)
-N_STATES = 20
+N_STATES = 20  # the base states; the optional blocks follow them
 N_ROWS = 10
+SA, SG = slice(20, 23), slice(23, 26)  # IMU scale-factor errors (imu_scale), after the base states
 # rows of the stacked measurement, per sensor (navjax.filter.ROWS)
 SENSOR_ROWS = ((0, 3), (3, 6), (6, 9), (9, 10))  # gnss_pos, gnss_vel, odo (+NHC), baro
 I3 = np.eye(3)
-I_N = np.eye(N_STATES)
+
+
+class Layout(NamedTuple):
+    """Which optional blocks the filter carries (the fields of navjax.states.Layout)."""
+
+    imu_scale: bool = False
+    gnss_gm: bool = False
+
+    @property
+    def n_core(self) -> int:
+        return N_STATES + (6 if self.imu_scale else 0)
+
+    @property
+    def n(self) -> int:
+        return self.n_core + (3 if self.gnss_gm else 0)
+
+    @property
+    def GM(self) -> slice:
+        return slice(self.n_core, self.n_core + 3)
+
+
+def layout_of_size(n: int) -> Layout:
+    """The layout of ``n`` states (20, 23, 26, 29 are distinct)."""
+    for lay in (Layout(False, False), Layout(False, True), Layout(True, False), Layout(True, True)):
+        if lay.n == n:
+            return lay
+    raise ValueError(f"no state layout has {n} states")
 
 
 # ------------------------------------------------------------------------------------ helpers
@@ -236,8 +281,10 @@ def mech_step(lla, v, q, dth_prev, dv_prev, dth, dv, dt):
 # ----------------------------------------------------------------------------- error model
 
 
-def system_matrix(lla, v, C_nb, f_n):
-    """Continuous-time F (19 x 19) of navjax.error_model, every block written out."""
+def system_matrix(lla, v, C_nb, f_n, C_fb=None, C_wb=None):
+    """Continuous-time F of navjax.error_model, every block written out: 20 x 20, or 26 x 26
+    with the scale-factor columns ``F[dv, s_a] = C_fb``, ``F[phi, s_g] = -C_wb`` (the means of
+    C_nb diag(f_b) and C_nb diag(w_b)) when those are given."""
     lat, h = lla[0], lla[2]
     R_M, R_N = _radii(lat)
     rmh, rnh = R_M + h, R_N + h
@@ -245,7 +292,8 @@ def system_matrix(lla, v, C_nb, f_n):
     w = _OMEGA_IE
     dg_dlat, dg_dh = _gamma_gradient(lat, h)
     vN, vE, vD = v
-    F = np.zeros((N_STATES, N_STATES))
+    n = N_STATES if C_fb is None else N_STATES + 6
+    F = np.zeros((n, n))
     F[0:3, 0:3] = [
         [-vD / rmh, 0.0, vN / rmh],
         [vE * t / rnh, -(vD + vN * t) / rnh, vE / rnh],
@@ -273,6 +321,9 @@ def system_matrix(lla, v, C_nb, f_n):
     w_in = _w_ie(lat) + _w_en(lla, v)
     F[6:9, 6:9] = -_skew(w_in)
     F[6:9, 12:15] = -C_nb
+    if C_fb is not None:
+        F[3:6, SA] = C_fb
+        F[6:9, SG] = -C_wb
     return F
 
 
@@ -291,7 +342,7 @@ def discretize(F, q_diag, T, squarings=4):
     Q = np.diag(q_diag)
     FT = F * t
     FT2 = FT @ FT
-    Phi = I_N + FT + FT2 / 2 + FT2 @ FT / 6
+    Phi = np.eye(F.shape[0]) + FT + FT2 / 2 + FT2 @ FT / 6
     FQ = F @ Q
     F2Q = F @ FQ
     Qd = Q * t + (FQ + FQ.T) * (t**2 / 2) + (F2Q + F2Q.T + 2.0 * FQ @ F.T) * (t**3 / 6)
@@ -304,10 +355,11 @@ def discretize(F, q_diag, T, squarings=4):
 # ----------------------------------------------------------------------------- measurements
 
 
-def _stack(lat_g, lat_o, lat_b, ep, k, start_h0, lever_b, odo_est, k_zb, b_h, noise):
-    """Stacked (z, H, R) of the epoch (10 rows), from the latched states."""
+def _stack(lat_g, lat_o, lat_b, ep, k, start_h0, lever_b, odo_est, k_zb, b_h, noise, layout=Layout(), e_prior=None):
+    """Stacked (z, H, R) of the epoch (10 rows, ``layout.n`` columns), from the latched states;
+    ``e_prior`` is the GNSS error estimate at the fix (``layout.gnss_gm``)."""
     z = np.zeros(N_ROWS)
-    H = np.zeros((N_ROWS, N_STATES))
+    H = np.zeros((N_ROWS, layout.n))
     Rd = np.zeros(N_ROWS)
     # GNSS position, compensated for the fix age and the lever arm
     lla, v, q, w_ib = lat_g
@@ -326,6 +378,11 @@ def _stack(lat_g, lat_o, lat_b, ep, k, start_h0, lever_b, odo_est, k_zb, b_h, no
     H[3:6, 3:6] = I3
     H[3:6, 6:9] = _skew(v_lever_n)
     H[3:6, 12:15] = -C @ _skew(lever_b)
+    if layout.imu_scale:  # w_ib_hat - w_ib = diag(w_ib) ds_g
+        H[3:6, SG] = -C @ _skew(lever_b) @ np.diag(w_ib)
+    if layout.gnss_gm:  # y = truth + e + white, so z + e_hat = dr - (e - e_hat) - white
+        z[0:3] += e_prior
+        H[0:3, layout.GM] = -I3
     Rd[3:6] = (noise["gnss_vel"] * ep["gnss_vel_scale"][k]) ** 2
     # odometer speed and the two non-holonomic rows, body axes
     _, v, q, _ = lat_o
@@ -386,7 +443,7 @@ def kalman_update(P, z, H, R, active):
     w = _forward(L, z)
     K = _backward(L.T, _forward(L, PHt.T)).T  # K^T = S^-1 H P
     dx = K @ z
-    IKH = I_N - K @ H
+    IKH = np.eye(P.shape[0]) - K @ H
     P_new = IKH @ P @ IKH.T + K @ R @ K.T
     P_new = 0.5 * (P_new + P_new.T)
     m = int(np.sum(active))
@@ -406,8 +463,8 @@ class Reference(NamedTuple):
     v_n: np.ndarray  # (nb, 3)
     q_nb: np.ndarray  # (nb, 4)
     rpy: np.ndarray  # (nb, 3)
-    sigma: np.ndarray  # (nb, 20) posterior standard deviations
-    sensor_est: np.ndarray  # (nb, 11) b_a, b_g, K_xo, dpsi, dtheta, K_zb, b_h
+    sigma: np.ndarray  # (nb, n) posterior standard deviations (n = layout.n)
+    sensor_est: np.ndarray  # (nb, 11 [+6] [+3]) b_a, b_g, K_xo, dpsi, dtheta, K_zb, b_h [, s_a, s_g] [, e_gnss]
     nis: np.ndarray  # (nb, 4) prior NIS per sensor (0 where absent)
     used: np.ndarray  # (nb, 4) bool
     gated: np.ndarray  # (nb, 4) bool
@@ -424,17 +481,27 @@ _EPOCH_FIELDS = (
 _NOISE_FIELDS = ("gnss_pos_h", "gnss_pos_v", "gnss_vel", "odo_speed", "odo_nhc", "baro_h")
 
 
-def run(epochs, start, noise, aiding, outages, gate_chi2) -> Reference:
+def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Reference:
     """The filter of navjax.filter.run, sample by sample in NumPy (same inputs).
 
     Args:
       epochs: a navjax.filter.Epochs (any array type; converted with np.asarray).
       start: navjax.filter.Start (``nav.lla, nav.v_n, nav.q_nb, h0, lever_b``).
-      noise: navjax.filter.Noise (``process`` a ProcessNoise, the measurement sigmas, ``P0_diag``).
+      noise: navjax.filter.Noise (``process`` a ProcessNoise, the measurement sigmas, ``P0_diag``,
+        with ``gnss_gm`` also ``gnss_gm_sigma`` and ``gnss_gm_tau``).
       aiding: navjax.filter.Aiding (``gnss_pos, gnss_vel, odo, nhc, baro`` flags, ``states`` 0/1).
       outages: (n, 2) GNSS outage windows [start, end); +inf rows unused.
       gate_chi2: (4,) thresholds by degrees of freedom 0..3 (inf: off).
+      layout: anything with the booleans ``imu_scale`` and ``gnss_gm`` (a navjax.states.Layout);
+        default: the layout of the size of ``aiding.states``, which ``noise.P0_diag`` must match.
     """
+    P0_diag = np.asarray(noise.P0_diag, dtype=np.float64).copy()
+    st = np.asarray(aiding.states, dtype=np.float64)
+    if P0_diag.shape != st.shape:
+        raise ValueError(f"noise has {P0_diag.shape[-1]} states, the aiding flags {st.shape[-1]}")
+    lay = layout_of_size(st.shape[-1]) if layout is None else Layout(bool(layout.imu_scale), bool(layout.gnss_gm))
+    if lay.n != st.shape[-1]:
+        raise ValueError(f"layout {lay} has {lay.n} states, the arrays {st.shape[-1]}")
     ep = {name: np.asarray(getattr(epochs, name)) for name in _EPOCH_FIELDS}
     lla = np.asarray(start.nav.lla, dtype=np.float64).copy()
     v = np.asarray(start.nav.v_n, dtype=np.float64).copy()
@@ -442,20 +509,22 @@ def run(epochs, start, noise, aiding, outages, gate_chi2) -> Reference:
     h0 = float(np.asarray(start.h0))
     lever_b = np.asarray(start.lever_b, dtype=np.float64)
     nz = {name: float(np.asarray(getattr(noise, name))) for name in _NOISE_FIELDS}
-    q_psd = noise_psd(noise.process)
-    P0_diag = np.asarray(noise.P0_diag, dtype=np.float64).copy()
+    n_x, n_c = lay.n, lay.n_core
+    q_psd = np.concatenate([noise_psd(noise.process), np.zeros(n_c - N_STATES)])
+    gm_sigma = float(np.asarray(noise.gnss_gm_sigma)) if lay.gnss_gm else 0.0
+    gm_tau = float(np.asarray(noise.gnss_gm_tau)) if lay.gnss_gm else 1.0
     P0_diag[19] += float(np.asarray(start.h0_sigma)) ** 2
     flags = {name: bool(np.asarray(getattr(aiding, name))) for name in ("gnss_pos", "gnss_vel", "odo", "nhc", "baro")}
-    st = np.asarray(aiding.states, dtype=np.float64)
     st_outer = np.outer(st, st)
     outages = np.asarray(outages, dtype=np.float64).reshape(-1, 2)
     gate = np.asarray(gate_chi2, dtype=np.float64)
 
     b_a, b_g, odo_est, k_zb, b_h = np.zeros(3), np.zeros(3), np.zeros(3), 0.0, 0.0
+    s_a, s_g, e_gnss = np.zeros(3), np.zeros(3), np.zeros(3)  # optional blocks' estimates
     streak = np.zeros(4, dtype=int)  # consecutive gated epochs per sensor (5 in a row: accept)
     dth_prev, dv_prev = np.zeros(3), np.zeros(3)
     P = np.diag(P0_diag * st)
-    q_eff = q_psd * st
+    q_eff = q_psd * st[:n_c]
 
     nb, K = ep["dt"].shape
     out = {name: [] for name in Reference._fields[:-2]}
@@ -467,11 +536,16 @@ def run(epochs, start, noise, aiding, outages, gate_chi2) -> Reference:
         split = oi if oi >= 0 else K - 1
         latch0 = (lla, v, q, np.zeros(3))
         lat_g = lat_o = lat_b = latch0
-        seg = [[np.zeros(3), np.zeros((3, 3)), np.zeros(3), 0.0, None] for _ in range(2)]  # fdt Cdt vdt T lla
+        # per segment: sum C dv, sum C dt, sum v dt, T, end lla, sum C diag(dv), sum C diag(dth)
+        seg = [[np.zeros(3), np.zeros((3, 3)), np.zeros(3), 0.0, None, np.zeros((3, 3)), np.zeros((3, 3))]
+               for _ in range(2)]
         for j in range(K):
             dt = float(dt_blk[j])
             dth_c = dth_blk[j] - b_g * dt
             dv_c = dv_blk[j] - b_a * dt
+            if lay.imu_scale:
+                dth_c = dth_c / (1.0 + s_g)
+                dv_c = dv_c / (1.0 + s_a)
             C_prev = _dcm(q)
             if dt > 0:
                 lla, v, q = mech_step(lla, v, q, dth_prev, dv_prev, dth_c, dv_c, dt)
@@ -482,6 +556,10 @@ def run(epochs, start, noise, aiding, outages, gate_chi2) -> Reference:
             acc[2] = acc[2] + v * dt
             acc[3] += dt
             acc[4] = lla
+            if lay.imu_scale:
+                for i in range(3):  # C diag(x): column i of C times x_i
+                    acc[5][:, i] += C_prev[:, i] * dv_c[i]
+                    acc[6][:, i] += C_prev[:, i] * dth_c[i]
             if j in (gi, oi, bi):
                 latch = (lla, v, q, dth_c / (dt if dt > 0 else 1.0))
                 if j == gi:
@@ -492,12 +570,27 @@ def run(epochs, start, noise, aiding, outages, gate_chi2) -> Reference:
                     lat_b = latch
         # 2. Phi, Qd of each segment, F at its mean
         trans = []
-        for fdt, Cdt, vdt, T, lla_end in seg:
+        T_epoch = 0.0
+        for fdt, Cdt, vdt, T, lla_end, Cfdt, Cwdt in seg:
             Ts = T if T > 0 else 1.0
-            F = system_matrix(lla if lla_end is None else lla_end, vdt / Ts, Cdt / Ts, fdt / Ts) * st_outer
-            trans.append(discretize(F, q_eff, T))
+            T_epoch += T
+            sf = (Cfdt / Ts, Cwdt / Ts) if lay.imu_scale else (None, None)
+            F = system_matrix(lla if lla_end is None else lla_end, vdt / Ts, Cdt / Ts, fdt / Ts, *sf)
+            Phi_c, Qd_c = discretize(F * st_outer[:n_c, :n_c], q_eff, T)
+            Phi, Qd = np.zeros((n_x, n_x)), np.zeros((n_x, n_x))
+            Phi[:n_c, :n_c], Qd[:n_c, :n_c] = Phi_c, Qd_c
+            if lay.gnss_gm:  # exact first-order Gauss-Markov, driving noise scaled by the DOP
+                a = math.exp(-T / gm_tau)
+                for i in range(3):
+                    Phi[n_c + i, n_c + i] = a
+                    scale = float(ep["gnss_scale"][k][i])
+                    Qd[n_c + i, n_c + i] = gm_sigma**2 * (1.0 - math.exp(-2.0 * T / gm_tau)) * scale**2
+                Qd = Qd * st_outer
+            trans.append((Phi, Qd))
+        # the GNSS error estimate decayed over the epoch (the fix ends the epoch)
+        e_prior = e_gnss * math.exp(-T_epoch / gm_tau) if lay.gnss_gm else e_gnss
         # 3. stacked measurement, availability
-        z, H, R = _stack(lat_g, lat_o, lat_b, ep, k, h0, lever_b, odo_est, k_zb, b_h, nz)
+        z, H, R = _stack(lat_g, lat_o, lat_b, ep, k, h0, lever_b, odo_est, k_zb, b_h, nz, lay, e_prior)
         H = H * st[None, :]
         gnss = gi >= 0 and not bool(np.any((ep["gnss_t"][k] >= outages[:, 0]) & (ep["gnss_t"][k] < outages[:, 1])))
         pos = gnss and flags["gnss_pos"]
@@ -509,7 +602,7 @@ def run(epochs, start, noise, aiding, outages, gate_chi2) -> Reference:
         nis, use, present = np.zeros(4), np.zeros(4, bool), np.zeros(4, bool)
         # stage A (odometer, at its sample) then stage B (GNSS and barometer, at the epoch end):
         # propagate, gate on the prior NIS of the innovation z - H dx, update
-        dx_prior = np.zeros(N_STATES)
+        dx_prior = np.zeros(n_x)
         ll, fault = 0.0, False
         for stage, sensors in ((0, (2,)), (1, (0, 1, 3))):
             Phi, Qd = trans[stage]
@@ -544,6 +637,13 @@ def run(epochs, start, noise, aiding, outages, gate_chi2) -> Reference:
         q = q / math.sqrt(float(q @ q))
         b_a, b_g, odo_est = b_a + dx[9:12], b_g + dx[12:15], odo_est + dx[15:18]
         k_zb, b_h = k_zb + dx[18], b_h + dx[19]
+        extra = []
+        if lay.imu_scale:
+            s_a, s_g = s_a + dx[SA], s_g + dx[SG]
+            extra += [s_a, s_g]
+        if lay.gnss_gm:
+            e_gnss = e_prior + dx[lay.GM]
+            extra += [e_gnss]
         total += ll
         out["t"].append(float(ep["t_end"][k]))
         out["lla_prior"].append(lla_prior)
@@ -552,7 +652,7 @@ def run(epochs, start, noise, aiding, outages, gate_chi2) -> Reference:
         out["q_nb"].append(q.copy())
         out["rpy"].append(_euler(_dcm(q)))
         out["sigma"].append(np.sqrt(np.maximum(np.diagonal(P), 0.0)))
-        out["sensor_est"].append(np.concatenate([b_a, b_g, odo_est, [k_zb, b_h]]))
+        out["sensor_est"].append(np.concatenate([b_a, b_g, odo_est, [k_zb, b_h]] + extra))
         out["nis"].append(nis)
         out["used"].append(use & present)
         out["gated"].append(present & ~use)
@@ -568,7 +668,8 @@ def run(epochs, start, noise, aiding, outages, gate_chi2) -> Reference:
 def time_numpy_reference(prep, params=None, config: str = "full", outages=(), gating=0.9999, repeat: int = 1) -> dict:
     """Time the reference on a prepared drive (``navjax.runner.prepare``).
 
-    The inputs are built exactly as ``navjax.runner.run`` builds them.  Returns a dict with the
+    The inputs are built exactly as ``navjax.runner.run`` builds them (the state layout of
+    ``navjax.filter.layout_for(params)``).  Returns a dict with the
     best wall time ``seconds`` of ``repeat`` runs, the simulated duration ``simulated_s`` (sum of
     the IMU intervals), ``s_per_sim_minute`` and ``samples_per_s``, and the ``result`` of the
     last run.
@@ -578,7 +679,8 @@ def time_numpy_reference(prep, params=None, config: str = "full", outages=(), ga
     from navjax import runner
 
     p = prm.paper() if params is None else params
-    args = (prep.epochs, prep.start, flt.noise_from_params(p), flt.aiding(config),
+    layout = flt.layout_for(p)
+    args = (prep.epochs, prep.start, flt.noise_from_params(p, layout), flt.aiding(config, layout),
             runner.outage_array(outages), runner.gate_thresholds(gating))
     args = tuple(_to_numpy(a) for a in args)
     best, res = math.inf, None
@@ -606,5 +708,5 @@ def _to_numpy(tree):
     return np.asarray(tree)
 
 
-__all__ = ["Reference", "run", "mech_step", "system_matrix", "discretize", "noise_psd", "kalman_update",
-           "time_numpy_reference"]
+__all__ = ["Layout", "layout_of_size", "Reference", "run", "mech_step", "system_matrix", "discretize", "noise_psd",
+           "kalman_update", "time_numpy_reference"]

@@ -8,6 +8,12 @@ one GNSS and one odometer outlier for the chi-square gate)
 both must give the same trajectory to 1e-6 m and 1e-8 m/s, and the same log-likelihood to 1e-6
 relative, for the ``full`` and the ``gnss_ins`` configuration.  A perturbed noise parameter must
 move the reference far beyond those tolerances (so the comparison can fail).
+
+The optional state blocks (navjax/states.py: IMU scale factors, a Gauss-Markov GNSS position
+error, and both) are checked the same way, at the same tolerances, on the same drive, with
+nonzero priors (3000 ppm scale factors; 1 m, 30 s Gauss-Markov error) that switch them on
+through ``navjax.filter.layout_for``; a perturbed parameter of each block must again move the
+reference far beyond the tolerances.
 """
 
 import importlib.util
@@ -21,6 +27,7 @@ import pytest
 import navjax  # noqa: F401  (x64)
 from navjax import earth, params, runner
 from navjax import filter as flt
+from navjax import states as S
 from navjax.io import Drive, DriveFolder, Truth
 from navjax.rotations import dcm_from_quat
 from navjax.sim import barometer, profiles, trajectory
@@ -42,6 +49,21 @@ ODO_OUTLIER = 89  # odometer reading (t = 90 s)
 POS_TOL_M = 1e-6
 VEL_TOL = 1e-8
 LL_RTOL = 1e-6
+
+# the optional state blocks, switched on by their priors (datasheet units)
+SCALE_PPM = 3000.0
+GM_SIGMA_M, GM_TAU_S = 1.0, 30.0
+LAYOUTS = {"imu_scale": S.Layout(imu_scale=True), "gnss_gm": S.Layout(gnss_gm=True), "both": S.Layout(True, True)}
+
+
+def _layout_params(layout):
+    """The paper parameters with the priors that switch ``layout``'s blocks on."""
+    sections = {}
+    if layout.imu_scale:
+        sections["imu"] = {"accel_scale_factor_ppm": SCALE_PPM, "gyro_scale_factor_ppm": SCALE_PPM}
+    if layout.gnss_gm:
+        sections["gnss"] = {"pos_corr_sigma_m": GM_SIGMA_M, "pos_corr_tau_s": GM_TAU_S}
+    return params.from_datasheet(sections)
 
 
 def _drive(seed=7):
@@ -106,8 +128,10 @@ def prep():
 
 
 def _reference(prep, p, config, noise=None):
-    noise = flt.noise_from_params(p) if noise is None else noise
-    return ref.run(prep.epochs, prep.start, noise, flt.aiding(config), runner.outage_array([OUTAGE]),
+    """The reference with the inputs navjax.runner.run builds (the layout of ``p``)."""
+    layout = flt.layout_for(p)
+    noise = flt.noise_from_params(p, layout) if noise is None else noise
+    return ref.run(prep.epochs, prep.start, noise, flt.aiding(config, layout), runner.outage_array([OUTAGE]),
                    runner.gate_thresholds())
 
 
@@ -117,8 +141,8 @@ def _pos_diff_m(lla_a, lla_b):
     return float(np.max(np.abs(d)))
 
 
-def _compare(prep, config):
-    p = params.paper()
+def _compare(prep, config, p=None):
+    p = params.paper() if p is None else p
     jx = runner.run(prep, p, config, outages=[OUTAGE])
     t0 = time.perf_counter()
     rf = _reference(prep, p, config)
@@ -150,16 +174,15 @@ def test_drive_exercises_every_branch(prep, full):
     assert not e.fault.any() and not rf.fault.any()
 
 
-@pytest.mark.parametrize("config", ["full", "gnss_ins"])
-def test_jax_filter_matches_numpy_reference(prep, full, config):
-    jx, e, rf, elapsed = full if config == "full" else _compare(prep, config)
+def _assert_agree(jx, e, rf, elapsed, label):
+    """The JAX filter and the reference agree to the module's tolerances."""
     pos = _pos_diff_m(e.lla, rf.lla)
     pos_prior = _pos_diff_m(e.lla_prior, rf.lla_prior)
     vel = float(np.max(np.abs(e.v_n - rf.v_n)))
     ll_rel = abs(float(jx.loglik) - rf.loglik_total) / abs(rf.loglik_total)
     ll_epoch = float(np.max(np.abs(e.loglik - rf.loglik)))
     sig_rel = float(np.max(np.abs(e.sigma - rf.sigma) / np.maximum(rf.sigma, 1e-300)))
-    print(f"\n[{config}] max |dpos| {pos:.3e} m (prior {pos_prior:.3e}), max |dv| {vel:.3e} m/s, "
+    print(f"\n[{label}] max |dpos| {pos:.3e} m (prior {pos_prior:.3e}), max |dv| {vel:.3e} m/s, "
           f"loglik {float(jx.loglik):.6f} vs {rf.loglik_total:.6f} (rel {ll_rel:.3e}, per-epoch {ll_epoch:.3e}), "
           f"sigma rel {sig_rel:.3e}, reference {elapsed:.2f} s")
     assert pos < POS_TOL_M and pos_prior < POS_TOL_M
@@ -168,6 +191,93 @@ def test_jax_filter_matches_numpy_reference(prep, full, config):
     assert int(jx.n_rows) == rf.n_rows
     assert sig_rel < 1e-6
     assert np.max(np.abs(e.sensor_est - rf.sensor_est)) < 1e-8
+
+
+@pytest.mark.parametrize("config", ["full", "gnss_ins"])
+def test_jax_filter_matches_numpy_reference(prep, full, config):
+    jx, e, rf, elapsed = full if config == "full" else _compare(prep, config)
+    assert e.sigma.shape[1] == rf.sigma.shape[1] == S.N and e.sensor_est.shape[1] == rf.sensor_est.shape[1] == 11
+    _assert_agree(jx, e, rf, elapsed, config)
+
+
+@pytest.fixture(scope="module")
+def layout_runs(prep):
+    """``get(name, config)``: the JAX filter and the reference with LAYOUTS[name] switched on."""
+    cache = {}
+
+    def get(name, config="full"):
+        if (name, config) not in cache:
+            cache[(name, config)] = _compare(prep, config, _layout_params(LAYOUTS[name]))
+        return cache[(name, config)]
+
+    return get
+
+
+def test_layout_of_the_reference():
+    """The reference derives the layout from the arrays' size as navjax does, follows an explicit
+    one, and refuses inputs built for different layouts."""
+    for layout in list(LAYOUTS.values()) + [S.BASE]:
+        assert flt.layout_for(_layout_params(layout)) == layout
+        assert tuple(ref.layout_of_size(layout.n)) == tuple(S.layout_of_size(layout.n))
+        assert ref.Layout(*layout).n == layout.n and ref.Layout(*layout).n_core == layout.n_core
+    with pytest.raises(ValueError):
+        ref.layout_of_size(21)
+    p = _layout_params(LAYOUTS["both"])
+    args = (None, None, flt.noise_from_params(p, LAYOUTS["both"]), flt.aiding("full"), [], runner.gate_thresholds())
+    with pytest.raises(ValueError, match="states"):  # 29-state noise, 20-state aiding flags
+        ref.run(*args)
+    aid = flt.aiding("full", LAYOUTS["both"])
+    with pytest.raises(ValueError, match="layout"):
+        ref.run(args[0], args[1], args[2], aid, args[4], args[5], layout=LAYOUTS["gnss_gm"])
+
+
+@pytest.mark.parametrize("name, config", [("imu_scale", "full"), ("gnss_gm", "full"), ("both", "full"),
+                                          ("both", "gnss_ins")])
+def test_layout_matches_numpy_reference(layout_runs, name, config):
+    """With the optional blocks on, the JAX filter and the reference agree as the 20-state ones
+    do; the blocks are there, estimated (their sigma below the prior) and in the outputs."""
+    layout = LAYOUTS[name]
+    jx, e, rf, elapsed = layout_runs(name, config)
+    n_extra = 6 * layout.imu_scale + 3 * layout.gnss_gm
+    assert e.sigma.shape[1] == rf.sigma.shape[1] == layout.n
+    assert e.sensor_est.shape[1] == rf.sensor_est.shape[1] == 11 + n_extra
+    prior = np.sqrt(np.asarray(flt.noise_from_params(_layout_params(layout), layout).P0_diag[S.N:]))
+    assert np.all(prior > 0) and np.all(rf.sigma[-1, S.N:] < prior)
+    assert np.all(np.abs(rf.sensor_est[-1, 11:]) > 0)
+    np.testing.assert_array_equal(rf.used, e.used)
+    np.testing.assert_array_equal(rf.gated, e.gated)
+    assert not e.fault.any() and not rf.fault.any()
+    _assert_agree(jx, e, rf, elapsed, f"{name}, {config}")
+
+
+@pytest.mark.parametrize("name", ["imu_scale", "gnss_gm"])
+def test_perturbed_layout_is_detected(prep, layout_runs, name):
+    """A wrong parameter of the block in the reference (the scale-factor prior sigmas doubled,
+    the Gauss-Markov sigma, its prior and driving noise, 10 % larger) moves it far beyond the
+    tolerances."""
+    layout = LAYOUTS[name]
+    jx, e, _, _ = layout_runs(name)
+    p = _layout_params(layout)
+    if layout.imu_scale:
+        p = p.replace(imu__accel_scale_factor_ppm=2.0 * p["imu__accel_scale_factor_ppm"],
+                      imu__gyro_scale_factor_ppm=2.0 * p["imu__gyro_scale_factor_ppm"])
+    else:
+        p = p.replace(gnss__pos_corr_sigma_m=1.1 * p["gnss__pos_corr_sigma_m"])
+    bad = _reference(prep, p, "full")
+    assert _pos_diff_m(e.lla, bad.lla) > 1e3 * POS_TOL_M
+    assert float(np.max(np.abs(e.v_n - bad.v_n))) > 1e3 * VEL_TOL
+    assert abs(float(jx.loglik) - bad.loglik_total) / abs(bad.loglik_total) > 1e3 * LL_RTOL
+
+
+def test_timing_helper_follows_the_layout(prep, layout_runs):
+    """time_numpy_reference builds its inputs as navjax.runner.run does, for the parameters'
+    layout: the same numbers as the compared reference run."""
+    _, _, rf, _ = layout_runs("both")
+    timed = ref.time_numpy_reference(prep, _layout_params(LAYOUTS["both"]), "full", outages=[OUTAGE])
+    res = timed["result"]
+    assert res.sigma.shape[1] == LAYOUTS["both"].n and timed["seconds"] > 0
+    assert res.loglik_total == rf.loglik_total
+    np.testing.assert_array_equal(res.lla, rf.lla)
 
 
 def test_perturbed_noise_is_detected(prep, full):
