@@ -8,16 +8,19 @@ same arguments a user would type (they are printed):
 
 1. `navjax convert kingston DATA --out WORK/drive` and, with `--synthetic-baro`, `WORK/drive_baro`
    (the barometer of the `full` rows is synthesized from the reference height; labelled so);
-2. `navjax fit WORK/drive --span :FIT --config gnss_ins_odo --optimizer fisher`;
-3. `navjax run ... --span FIT: --outage-protocol kfgins` for each parameter set (fitted, hand-set
+2. `navjax fit WORK/drive --span :FIT --config C --optimizer fisher [--states ...]` for each model
+   variant (VARIANTS: the seed's white GNSS noise, `fitted`; with the Gauss-Markov GNSS error,
+   `fitted-gm`; with the IMU scale factors too, `fitted-gm-scale`) and each fitted configuration
+   (`gnss_ins_odo`, whose file also serves the `full` rows, and `gnss_ins`);
+3. `navjax run ... --span FIT: --outage-protocol kfgins` for each parameter set (the fits, hand-set
    `examples/kingston_handset.toml`, `paper`) and configuration (`gnss_ins`, `gnss_ins_odo` on the
    drive, `full` on the synthesized-barometer drive);
 4. for `gnss_ins_odo`, how the chi-square gate treated the GNSS fixes, by their true error
    against the reference (the urban GPS-only fix has outliers up to about 79 m).
 
 The report holds each run's protocol metrics, NIS and gating counts, the fitted parameters and the
-two targets (fitted `gnss_ins_odo` >= 20 % better than hand-set in RMS maximum horizontal error,
-and within 2 % of the distance travelled during the outages).
+targets (each fitted `gnss_ins_odo` and `gnss_ins` >= 20 % better than hand-set in RMS maximum
+horizontal error, and within 2 % of the distance travelled during the outages).
 """
 
 from __future__ import annotations
@@ -33,8 +36,15 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 HANDSET = REPO / "examples" / "kingston_handset.toml"
-PARAM_SETS = ("fitted", "hand-set", "paper")
+# fitted model variants: label -> extra `navjax fit` arguments
+VARIANTS = {
+    "fitted": (),  # the seed's model: white GNSS noise
+    "fitted-gm": ("--states", "gnss_gm"),
+    "fitted-gm-scale": ("--states", "gnss_gm,imu_scale"),
+}
+FIXED_SETS = ("hand-set", "paper")
 RUNS = (("gnss_ins", "drive"), ("gnss_ins_odo", "drive"), ("full", "drive_baro"))
+FIT_CONFIG = {"gnss_ins": "gnss_ins", "gnss_ins_odo": "gnss_ins_odo", "full": "gnss_ins_odo"}  # which fit a row uses
 
 
 def _navjax(*args) -> None:
@@ -91,39 +101,56 @@ def _row(rep: dict) -> dict:
     }
 
 
-def run_study(data: Path, work: Path, fit_s: float = 1500.0, reuse: bool = False) -> dict:
+def _fit_file(work: Path, variant: str, config: str) -> Path:
+    # the white gnss_ins_odo fit keeps the file name of the first study (fitted.toml)
+    stem = variant if config == "gnss_ins_odo" else f"{variant}_{config}"
+    return work / f"{stem}.toml"
+
+
+def run_study(data: Path, work: Path, fit_s: float = 1500.0, reuse: bool = False, variants=tuple(VARIANTS)) -> dict:
     work.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     for name, extra in (("drive", ()), ("drive_baro", ("--synthetic-baro",))):
         if not (reuse and (work / name).is_dir()):
             _navjax("convert", "kingston", data, "--out", work / name, *extra)
-    fitted = work / "fitted.toml"
-    if not (reuse and fitted.is_file()):
-        _navjax("fit", work / "drive", "--span", f":{fit_s:g}", "--config", "gnss_ins_odo", "--optimizer", "fisher",
-                "--out", fitted, "--report", work / "fit.json")
-    files = {"fitted": str(fitted), "hand-set": str(HANDSET), "paper": "paper"}
+    fits = {}
+    for variant in variants:
+        for config in ("gnss_ins_odo", "gnss_ins"):
+            path = _fit_file(work, variant, config)
+            report = path.with_suffix(".json")
+            if not (reuse and path.is_file() and report.is_file()):
+                _navjax("fit", work / "drive", "--span", f":{fit_s:g}", "--config", config, "--optimizer", "fisher",
+                        *VARIANTS[variant], "--out", path, "--report", report)
+            fit = json.loads(report.read_text())
+            fits[f"{variant}/{config}"] = {k: fit.get(k) for k in ("params", "std_errors", "iterations", "converged",
+                                                                    "unidentifiable", "log_likelihood", "wall_s")}
     results = {}
-    for pname in PARAM_SETS:
+    for pname in (*variants, *FIXED_SETS):
         for config, folder in RUNS:
+            params = (_fit_file(work, pname, FIT_CONFIG[config]) if pname in VARIANTS
+                      else {"hand-set": HANDSET, "paper": "paper"}[pname])
             out = work / f"run_{config}_{pname}.json"
-            _navjax("run", work / folder, "--span", f"{fit_s:g}:", "--config", config, "--params", files[pname],
+            _navjax("run", work / folder, "--span", f"{fit_s:g}:", "--config", config, "--params", params,
                     "--outage-protocol", "kfgins", "--report", out)
             results[f"{config}/{pname}"] = _row(json.loads(out.read_text()))
-    gates = {pname: _gate_by_true_error(work / "drive", files[pname], fit_s) for pname in PARAM_SETS}
-    fit = json.loads((work / "fit.json").read_text())
-    f_odo, h_odo = results["gnss_ins_odo/fitted"], results["gnss_ins_odo/hand-set"]
-    gain = 1.0 - f_odo["rms_max_horizontal_m"] / h_odo["rms_max_horizontal_m"]
+    gate_files = {v: str(_fit_file(work, v, "gnss_ins_odo")) for v in variants}
+    gate_files.update({"hand-set": str(HANDSET), "paper": "paper"})
+    gates = {pname: _gate_by_true_error(work / "drive", f, fit_s) for pname, f in gate_files.items()}
+    targets = {}
+    for variant in variants:
+        for config in ("gnss_ins_odo", "gnss_ins"):
+            f, h = results[f"{config}/{variant}"], results[f"{config}/hand-set"]
+            gain = 1.0 - f["rms_max_horizontal_m"] / h["rms_max_horizontal_m"]
+            targets[f"{variant}/{config}_vs_handset_rms_gain"] = {"value": gain, "target": 0.20, "pass": bool(gain >= 0.20)}
+        pct = results[f"gnss_ins_odo/{variant}"]["mean_percent_of_distance"]
+        targets[f"{variant}/gnss_ins_odo_percent_of_distance"] = {"value": pct, "target": 2.0, "pass": bool(pct <= 2.0)}
     return {
         "machine": {"platform": platform.platform(), "processor": platform.processor(), "python": platform.python_version()},
         "fit_span_s": [0.0, fit_s],
-        "fit": {k: fit[k] for k in ("params", "std_errors", "iterations", "converged", "unidentifiable", "wall_s")},
+        "fits": fits,
         "runs": results,
         "gate_by_true_error": gates,
-        "targets": {
-            "fitted_vs_handset_rms_gain": {"value": gain, "target": 0.20, "pass": bool(gain >= 0.20)},
-            "fitted_percent_of_distance": {"value": f_odo["mean_percent_of_distance"], "target": 2.0,
-                                           "pass": bool(f_odo["mean_percent_of_distance"] <= 2.0)},
-        },
+        "targets": targets,
         "wall_s": time.perf_counter() - t0,
     }
 
@@ -147,11 +174,16 @@ def main(argv=None) -> int:
     ap.add_argument("--data", type=Path, required=True, help="the kingston2008 folder (../shared/data/kingston2008)")
     ap.add_argument("--work", type=Path, required=True, help="folder for the converted drives, fit and run reports")
     ap.add_argument("--fit-s", type=float, default=1500.0, help="fit on [0, FIT_S], test on [FIT_S, end] (s)")
-    ap.add_argument("--reuse", action="store_true", help="keep converted drives and the fit already in --work")
+    ap.add_argument("--reuse", action="store_true", help="keep converted drives and the fits already in --work")
+    ap.add_argument("--variants", default=",".join(VARIANTS), help=f"fitted model variants ({', '.join(VARIANTS)})")
     ap.add_argument("--report", type=Path)
     ap.add_argument("--markdown", type=Path)
     a = ap.parse_args(argv)
-    rep = run_study(a.data, a.work, a.fit_s, a.reuse)
+    variants = tuple(v for v in a.variants.split(",") if v)
+    unknown = [v for v in variants if v not in VARIANTS]
+    if unknown:
+        ap.error(f"unknown variant(s) {', '.join(unknown)}")
+    rep = run_study(a.data, a.work, a.fit_s, a.reuse, variants)
     from navjax.io.atomic import atomic_write_text
 
     if a.report:

@@ -183,6 +183,29 @@ def from_datasheet(sections: dict, *, source="parameters") -> Params:
     return Params(values)
 
 
+# Optional filter states (navjax.states.Layout) and the values that switch each on when a
+# parameter set has them at 0 (datasheet units): the start of a fit that adds the block.
+OPTIONAL_STATES = {
+    "gnss_gm": {"gnss__pos_corr_sigma_m": 1.0},
+    "imu_scale": {"imu__gyro_scale_factor_ppm": 1000.0, "imu__accel_scale_factor_ppm": 1000.0},
+}
+
+
+def with_states(p: Params, names) -> Params:
+    """``p`` with the optional state blocks ``names`` (keys of OPTIONAL_STATES) switched on: each
+    of their keys that is 0 takes its start value; nonzero values are kept."""
+    out = p
+    for name in names:
+        if name not in OPTIONAL_STATES:
+            raise NavjaxError(f"unknown state block {name!r} (choose from {', '.join(OPTIONAL_STATES)})",
+                              field="--states")
+        for field, start in OPTIONAL_STATES[name].items():
+            if float(p[field]) == 0.0:
+                spec = _BY_KEY[tuple(field.split("__", 1))]
+                out = out.replace(**{field: jnp.asarray(spec.to_si(start), dtype=jnp.float64)})
+    return out
+
+
 def to_datasheet(p: Params) -> dict:
     """``{section: {key: value}}`` in datasheet units (plain floats), for files and reports."""
     out = {sec: {} for sec in SECTIONS}

@@ -122,6 +122,8 @@ def cmd_fit(args) -> int:
 
         folders = [apply_span(f, args.span) for f in folders]
     init = prm.load(args.init)
+    if args.states:
+        init = prm.with_states(init, [n.strip() for n in args.states.split(",") if n.strip()])
     resume = None
     if args.resume:
         if not Path(args.checkpoint).is_file():
@@ -196,6 +198,9 @@ def add_parser(sub):
     p.add_argument("--report", type=Path, help="JSON report")
     p.add_argument("--span", metavar="START:END",
                    help="fit only this time span of every drive, seconds from its start (e.g. :1500)")
+    p.add_argument("--states", metavar="BLOCKS",
+                   help="optional filter states to add and fit, comma-separated: gnss_gm (time-correlated "
+                        "GNSS position error: sigma and tau), imu_scale (gyro and accelerometer scale factors)")
     p.add_argument("--steps", type=int, default=200)
     p.add_argument("--optimizer", choices=["adam", "lbfgs", "fisher"], default="adam",
                    help="adam (default: decaying step, clipping), lbfgs, or fisher (Fisher scoring: "

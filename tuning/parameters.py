@@ -29,12 +29,18 @@ NOISE = (
     "odometer__speed_sigma_m_per_s",
     "odometer__nhc_sigma_m_per_s",
     "barometer__height_sigma_m",
+    # the optional Gauss-Markov GNSS error (navjax.states.Layout.gnss_gm): fitted when it is on
+    "gnss__pos_corr_sigma_m",
+    "gnss__pos_corr_tau_s",
 )
 PRIORS = (
     "odometer__scale_factor_error",
     "odometer__yaw_misalignment_deg",
     "odometer__pitch_misalignment_deg",
     "barometer__scale_factor_error",
+    # the optional IMU scale-factor states (Layout.imu_scale): their prior sigma, when they are on
+    "imu__gyro_scale_factor_ppm",
+    "imu__accel_scale_factor_ppm",
 )
 DEFAULT = NOISE + PRIORS
 
@@ -45,6 +51,10 @@ _USES = {
     "gnss_ins_baro": ("imu__", "gnss__", "priors__", "barometer__"),
     "full": ("imu__", "gnss__", "priors__", "odometer__", "barometer__"),
 }
+
+
+# a key that means something only while another is on (nonzero): fitted only then
+_NEEDS = {"gnss__pos_corr_tau_s": "gnss__pos_corr_sigma_m"}
 
 
 class FitSpec(NamedTuple):
@@ -71,7 +81,8 @@ def make_spec(config: str, init: Params, *, keys=DEFAULT, freeze=(), prior_sigma
     (default: the initial values) with log-sigma ``prior_sigma`` (None: maximum likelihood)."""
     frozen = {parse_key(k) for k in freeze}
     uses = _USES[config]
-    ks = tuple(k for k in keys if k not in frozen and k.startswith(uses) and float(init[k]) > 0)
+    ks = tuple(k for k in keys if k not in frozen and k.startswith(uses) and float(init[k]) > 0
+               and float(init[_NEEDS.get(k, k)]) > 0)
     if not ks:
         raise NavjaxError("nothing left to fit (every parameter is frozen or unused by this configuration)", field="--freeze")
     center = prior_center if prior_center is not None else init

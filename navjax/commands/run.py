@@ -64,6 +64,7 @@ def summarize(res, prep, folder, windows):
             "rpy_deg": np.rad2deg(prep.info.rpy0).tolist(),
         },
     }
+    report["states"] = _optional_states(out)
     if folder.truth is not None:
         report["position_rms_m"] = metrics.position_rms(out.t, out.lla, folder.truth)
     else:
@@ -72,6 +73,23 @@ def summarize(res, prep, folder, windows):
     fixes = (g.t[g.gnss_mask] - g.gnss_dt[g.gnss_mask], g.gnss_lla[g.gnss_mask])
     report["outages"] = metrics.outage_metrics(out, windows, folder.truth, fixes)
     return report, out
+
+
+def _optional_states(out) -> dict:
+    """The state count and, for the optional blocks (navjax.states.Layout), their estimates at the
+    last epoch with sigma (scale factors in ppm) or, for the GNSS error, its RMS over the run."""
+    from navjax import states as S
+
+    lay = S.layout_of_size(out.sigma.shape[1])
+    rep = {"count": lay.n, "names": list(lay.names[S.N:])}
+    est, sig = out.sensor_est[-1], out.sigma[-1]
+    if lay.imu_scale:
+        for name, e, sl in (("accel", est[11:14], lay.SA), ("gyro", est[14:17], lay.SG)):
+            rep[f"{name}_scale_factor_ppm"] = {"estimate": (e * 1e6).tolist(), "sigma": (sig[sl] * 1e6).tolist()}
+    if lay.gnss_gm:
+        e = out.sensor_est[:, -3:]
+        rep["gnss_error_estimate_rms_m"] = np.sqrt(np.mean(e**2, axis=0)).tolist()
+    return rep
 
 
 def _numpy(tree):
