@@ -46,7 +46,9 @@ the segments ``[0, s]`` and ``(s, K)``:
    on the prior NIS and one masked Joseph update through a single Cholesky factor that also
    gives the log-likelihood;
 4. closed-loop feedback of the summed correction into the navigation state and the sensor
-   estimates (``s_a += dx[s_a]``, ``s_g += dx[s_g]``, ``e_hat = e_prior + dx[e]``).
+   estimates (``s_a += dx[s_a]``, ``s_g += dx[s_g]``, ``e_hat = e_prior + dx[e]``); with
+   ``gnss_gm``, an epoch whose GNSS position was gated adds ``jump^2 gnss_scale^2`` to the
+   variance of e (after the epoch's outputs are recorded).
 """
 
 from __future__ import annotations
@@ -513,6 +515,7 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
     q_psd = np.concatenate([noise_psd(noise.process), np.zeros(n_c - N_STATES)])
     gm_sigma = float(np.asarray(noise.gnss_gm_sigma)) if lay.gnss_gm else 0.0
     gm_tau = float(np.asarray(noise.gnss_gm_tau)) if lay.gnss_gm else 1.0
+    gm_jump = float(np.asarray(getattr(noise, "gnss_jump", 0.0))) if lay.gnss_gm else 0.0
     P0_diag[19] += float(np.asarray(start.h0_sigma)) ** 2
     flags = {name: bool(np.asarray(getattr(aiding, name))) for name in ("gnss_pos", "gnss_vel", "odo", "nhc", "baro")}
     st_outer = np.outer(st, st)
@@ -658,6 +661,8 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
         out["gated"].append(present & ~use)
         out["loglik"].append(ll)
         out["fault"].append(fault)
+        if lay.gnss_gm and present[0] and not use[0]:  # a gated fix: the GNSS error may have jumped
+            P[lay.GM, lay.GM] += np.diag(gm_jump**2 * np.asarray(ep["gnss_scale"][k]) ** 2)
     arrays = {name: np.asarray(vals) for name, vals in out.items()}
     return Reference(**arrays, loglik_total=float(total), n_rows=int(n_rows))
 

@@ -102,6 +102,7 @@ class Noise(NamedTuple):
     P0_diag: jnp.ndarray  # (n,) initial variances (b_h: its floor; start.h0_sigma adds to it)
     gnss_gm_sigma: jnp.ndarray = 0.0  # m, Gauss-Markov GNSS position error (per axis, at a median fix)
     gnss_gm_tau: jnp.ndarray = 1.0  # s, its correlation time
+    gnss_jump: jnp.ndarray = 0.0  # m, jump sigma of that error after a gated fix (at a median fix)
 
 
 class Epochs(NamedTuple):
@@ -238,6 +239,7 @@ def noise_from_params(p, layout: S.Layout | None = None) -> Noise:
         P0_diag=P0,
         gnss_gm_sigma=g["gnss__pos_corr_sigma_m"],
         gnss_gm_tau=g["gnss__pos_corr_tau_s"],
+        gnss_jump=g["gnss__pos_jump_sigma_m"],
     )
 
 
@@ -492,7 +494,11 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
     fault = fault | jnp.where(jnp.all(jnp.isfinite(mech.nav.lla)) & jnp.all(jnp.isfinite(mech.nav.v_n)), 0, FAULT_NONFINITE_STATE)
     n_used = jnp.sum(rows_a) * (~up_a.fault) + jnp.sum(rows_b) * (~up.fault)
     loglik = up_a.loglik + up.loglik
-    c_new = Carry(mech, b_a, b_g, odo, k_zb, up.P, c.loglik + loglik, c.n_rows + n_used, b_h, streak,
+    P_new = up.P
+    if layout.gnss_gm:  # a gated fix: the receiver's correlated error may have jumped
+        jump = jnp.where(present[0] & ~ok[0], noise.gnss_jump**2, 0.0) * blk.gnss_scale**2
+        P_new = P_new.at[layout.GM, layout.GM].add(jnp.diag(jump))
+    c_new = Carry(mech, b_a, b_g, odo, k_zb, P_new, c.loglik + loglik, c.n_rows + n_used, b_h, streak,
                   c.s_a, c.s_g, c.e_gnss)._replace(**extra)
     out = EpochOut(
         t=blk.t_end,

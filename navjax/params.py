@@ -94,6 +94,9 @@ TABLE = (
        "time-correlated (first-order Gauss-Markov) position error, per axis, at a median fix (scaled "
        "by the DOP factor like pos_sigma_*); nonzero, the filter estimates it (3 more states); off by default"),
     _S("gnss", "pos_corr_tau_s", 60.0, _ident, _ident, True, "its correlation time"),
+    _S("gnss", "pos_jump_sigma_m", 0.0, _ident, _ident, False,
+       "filter, with pos_corr_sigma_m: a gated fix is taken as a possible jump of the correlated error "
+       "(a satellite change, multipath), whose variance grows by this sigma squared (at a median fix)"),
     # --- odometer (seed Table 2, eq. 1-7) -------------------------------------------------------
     _S("odometer", "speed_sigma_m_per_s", 0.1, _ident, _ident, True, "OBD speed noise"),
     _S("odometer", "nhc_sigma_m_per_s", 0.02, _ident, _ident, True,
@@ -186,7 +189,7 @@ def from_datasheet(sections: dict, *, source="parameters") -> Params:
 # Optional filter states (navjax.states.Layout) and the values that switch each on when a
 # parameter set has them at 0 (datasheet units): the start of a fit that adds the block.
 OPTIONAL_STATES = {
-    "gnss_gm": {"gnss__pos_corr_sigma_m": 1.0},
+    "gnss_gm": {"gnss__pos_corr_sigma_m": 1.0, "gnss__pos_jump_sigma_m": 3.0},
     "imu_scale": {"imu__gyro_scale_factor_ppm": 1000.0, "imu__accel_scale_factor_ppm": 1000.0},
 }
 
@@ -263,6 +266,7 @@ BOUNDS = {
     "gnss__vel_sigma_m_per_s": (1e-3, 10.0),
     "gnss__pos_corr_sigma_m": (1e-2, 100.0),
     "gnss__pos_corr_tau_s": (1.0, 3600.0),
+    "gnss__pos_jump_sigma_m": (1e-2, 100.0),
     "odometer__speed_sigma_m_per_s": (1e-3, 5.0),
     "odometer__nhc_sigma_m_per_s": (1e-3, 2.0),
     "odometer__scale_factor_error": (1e-4, 0.5),

@@ -128,3 +128,26 @@ def test_feedback_of_the_optional_estimates():
     np.testing.assert_allclose(extra["s_a"], c.s_a + dx[lay.SA])
     np.testing.assert_allclose(extra["s_g"], c.s_g + dx[lay.SG])
     np.testing.assert_allclose(extra["e_gnss"], e_prior + dx[lay.GM])
+
+
+def test_gated_fix_inflates_the_gnss_error_variance(prep3min):
+    """With pos_jump_sigma_m, a gated fix (here a 40-m outlier) raises the variance of the
+    Gauss-Markov GNSS error by jump^2 (at a median fix); without a gated fix nothing changes."""
+    k = 90
+    lla = np.asarray(prep3min.epochs.gnss_lla).copy()
+    lla[k, 0] += 40.0 / 6.4e6  # 40 m north
+    prep = prep3min._replace(epochs=prep3min.epochs._replace(gnss_lla=jnp.asarray(lla)))
+    lay = S.Layout(gnss_gm=True)
+    p = prm.paper().replace(gnss__pos_corr_sigma_m=jnp.asarray(1.0), gnss__pos_corr_tau_s=jnp.asarray(30.0))
+    quiet = runner.run(prep, p, "full")
+    jump = runner.run(prep, p.replace(gnss__pos_jump_sigma_m=jnp.asarray(5.0)), "full")
+    assert bool(quiet.epochs.gated[k, 0]) and bool(jump.epochs.gated[k, 0])
+    # identical up to the gated epoch, then the GNSS error is less certain in the jump run
+    np.testing.assert_array_equal(np.asarray(quiet.epochs.sigma[:k + 1]), np.asarray(jump.epochs.sigma[:k + 1]))
+    s_q, s_j = np.asarray(quiet.epochs.sigma[k + 1, lay.GM]), np.asarray(jump.epochs.sigma[k + 1, lay.GM])
+    assert np.all(s_j > s_q)
+    # and with no gated fix the jump sigma is never used
+    clean_q = runner.run(prep3min, p, "full")
+    clean_j = runner.run(prep3min, p.replace(gnss__pos_jump_sigma_m=jnp.asarray(5.0)), "full")
+    assert not np.any(np.asarray(clean_q.epochs.gated[:, 0]))
+    np.testing.assert_array_equal(np.asarray(clean_q.epochs.sigma), np.asarray(clean_j.epochs.sigma))

@@ -62,7 +62,7 @@ def _layout_params(layout):
     if layout.imu_scale:
         sections["imu"] = {"accel_scale_factor_ppm": SCALE_PPM, "gyro_scale_factor_ppm": SCALE_PPM}
     if layout.gnss_gm:
-        sections["gnss"] = {"pos_corr_sigma_m": GM_SIGMA_M, "pos_corr_tau_s": GM_TAU_S}
+        sections["gnss"] = {"pos_corr_sigma_m": GM_SIGMA_M, "pos_corr_tau_s": GM_TAU_S, "pos_jump_sigma_m": 2.0}
     return params.from_datasheet(sections)
 
 

@@ -32,6 +32,7 @@ NOISE = (
     # the optional Gauss-Markov GNSS error (navjax.states.Layout.gnss_gm): fitted when it is on
     "gnss__pos_corr_sigma_m",
     "gnss__pos_corr_tau_s",
+    "gnss__pos_jump_sigma_m",
 )
 PRIORS = (
     "odometer__scale_factor_error",
@@ -54,7 +55,7 @@ _USES = {
 
 
 # a key that means something only while another is on (nonzero): fitted only then
-_NEEDS = {"gnss__pos_corr_tau_s": "gnss__pos_corr_sigma_m"}
+_NEEDS = {"gnss__pos_corr_tau_s": "gnss__pos_corr_sigma_m", "gnss__pos_jump_sigma_m": "gnss__pos_corr_sigma_m"}
 
 
 class FitSpec(NamedTuple):
