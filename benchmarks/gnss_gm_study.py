@@ -50,7 +50,8 @@ def _mc(sensors, params, runs, outage, workdir: Path, name: str) -> dict:
             "predicted_horizontal_sigma_m": r["predicted_horizontal_sigma_m"], "runs": r["runs"]}
 
 
-def run(duration=1800.0, seed=0, mc_runs=200, outage=60, fit_keys="default", steps=30, workdir=None) -> dict:
+def run(duration=1800.0, seed=0, mc_runs=200, outage=60, fit_keys="default", steps=30, workdir=None,
+        config="full") -> dict:
     import jax
 
     from navjax import params as prm
@@ -78,11 +79,12 @@ def run(duration=1800.0, seed=0, mc_runs=200, outage=60, fit_keys="default", ste
     prm.dump(truth, truth_file)
     rep = {"duration_s": duration, "seed": seed, "true_gnss": TRUE_GNSS, "fit_keys": fit_keys, "fits": {}, "mc": {}}
     for name, init in inits.items():
-        fitted, fr, _ = fit_drives([folder], init, "full", keys=keys, gating=0.9999,
+        fitted, fr, _ = fit_drives([folder], init, config, keys=keys, gating=0.9999,
                                    options=fm.Options(optimizer="fisher", steps=steps))
         prm.dump(fitted, work / f"{name}.toml")
         g = fr["params"]["gnss"]
-        rep["fits"][name] = {"gnss": {k: g[k] for k in TRUE_GNSS}, "iterations": fr["iterations"],
+        rep["fits"][name] = {"gnss": {k: g[k] for k in TRUE_GNSS}, "std_errors_ln": fr["std_errors"].get("gnss"),
+                             "iterations": fr["iterations"],
                              "converged": fr["converged"], "unidentifiable": fr["unidentifiable"],
                              "log_likelihood": fr["log_likelihood"], "wall_s": fr["wall_s"]}
         print(json.dumps({name: rep["fits"][name]}), file=sys.stderr, flush=True)
@@ -103,13 +105,14 @@ def main(argv=None) -> int:
     ap.add_argument("--mc-runs", type=int, default=200)
     ap.add_argument("--outage", type=int, default=60, help="outage length [s]")
     ap.add_argument("--fit-keys", choices=("default", "gnss"), default="default")
+    ap.add_argument("--config", default="full", help="the fitted configuration")
     ap.add_argument("--work", type=Path)
     ap.add_argument("--report", type=Path)
     a = ap.parse_args(argv)
     from navjax.cli import enable_compilation_cache
 
     enable_compilation_cache()
-    rep = run(a.duration, a.seed, a.mc_runs, a.outage, a.fit_keys, workdir=a.work)
+    rep = run(a.duration, a.seed, a.mc_runs, a.outage, a.fit_keys, workdir=a.work, config=a.config)
     text = json.dumps(rep, indent=2)
     if a.report:
         from navjax.io.atomic import atomic_write_text

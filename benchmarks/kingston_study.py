@@ -36,11 +36,12 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 HANDSET = REPO / "examples" / "kingston_handset.toml"
-# fitted model variants: label -> extra `navjax fit` arguments
+# fitted model variants: label -> (extra `navjax fit` arguments, fitted configurations)
+BOTH = ("gnss_ins_odo", "gnss_ins")
 VARIANTS = {
-    "fitted": (),  # the seed's model: white GNSS noise
-    "fitted-gm": ("--states", "gnss_gm"),
-    "fitted-gm-scale": ("--states", "gnss_gm,imu_scale"),
+    "fitted": ((), BOTH),  # the seed's model: white GNSS noise
+    "fitted-gm": (("--states", "gnss_gm"), BOTH),  # + Gauss-Markov GNSS error with jumps
+    "fitted-gm-scale": (("--states", "gnss_gm,imu_scale"), ("gnss_ins_odo",)),  # + IMU scale factors
 }
 FIXED_SETS = ("hand-set", "paper")
 RUNS = (("gnss_ins", "drive"), ("gnss_ins_odo", "drive"), ("full", "drive_baro"))
@@ -115,18 +116,21 @@ def run_study(data: Path, work: Path, fit_s: float = 1500.0, reuse: bool = False
             _navjax("convert", "kingston", data, "--out", work / name, *extra)
     fits = {}
     for variant in variants:
-        for config in ("gnss_ins_odo", "gnss_ins"):
+        args, configs = VARIANTS[variant]
+        for config in configs:
             path = _fit_file(work, variant, config)
             report = path.with_suffix(".json")
             if not (reuse and path.is_file() and report.is_file()):
                 _navjax("fit", work / "drive", "--span", f":{fit_s:g}", "--config", config, "--optimizer", "fisher",
-                        *VARIANTS[variant], "--out", path, "--report", report)
+                        *args, "--out", path, "--report", report)
             fit = json.loads(report.read_text())
             fits[f"{variant}/{config}"] = {k: fit.get(k) for k in ("params", "std_errors", "iterations", "converged",
                                                                     "unidentifiable", "log_likelihood", "wall_s")}
     results = {}
     for pname in (*variants, *FIXED_SETS):
         for config, folder in RUNS:
+            if pname in VARIANTS and FIT_CONFIG[config] not in VARIANTS[pname][1]:
+                continue
             params = (_fit_file(work, pname, FIT_CONFIG[config]) if pname in VARIANTS
                       else {"hand-set": HANDSET, "paper": "paper"}[pname])
             out = work / f"run_{config}_{pname}.json"
@@ -138,7 +142,7 @@ def run_study(data: Path, work: Path, fit_s: float = 1500.0, reuse: bool = False
     gates = {pname: _gate_by_true_error(work / "drive", f, fit_s) for pname, f in gate_files.items()}
     targets = {}
     for variant in variants:
-        for config in ("gnss_ins_odo", "gnss_ins"):
+        for config in VARIANTS[variant][1]:
             f, h = results[f"{config}/{variant}"], results[f"{config}/hand-set"]
             gain = 1.0 - f["rms_max_horizontal_m"] / h["rms_max_horizontal_m"]
             targets[f"{variant}/{config}_vs_handset_rms_gain"] = {"value": gain, "target": 0.20, "pass": bool(gain >= 0.20)}
