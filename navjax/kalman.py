@@ -10,7 +10,9 @@ log-likelihood together.
 Rows of a stacked measurement may be switched off with a mask: an inactive row gets H = 0,
 z = 0 and R = 1, so it decouples exactly (S block = 1, zero gain, zero residual) and is not
 counted in m.  A factor that is not positive definite or not finite is reported as a fault and
-the update is skipped (the prior is kept), never a crash.
+the update is skipped (the prior is kept), never a crash.  Its log-likelihood is -inf, not 0: a
+skipped update must not look like a likely one (a fit's loss is then +inf, so an optimizer step
+onto such parameters is rejected, and a run's total says that something failed).
 """
 
 from typing import NamedTuple
@@ -64,7 +66,7 @@ def update(P, z, H, R, active=None):
     return Update(
         dx=jnp.where(ok, dx, 0.0),
         P=jnp.where(ok, P_new, P),
-        loglik=jnp.where(ok, loglik, 0.0),
+        loglik=jnp.where(ok, loglik, -jnp.inf),
         fault=fault,
         z=z,
         S=jnp.where(ok, S, jnp.eye(S.shape[0])),

@@ -96,6 +96,12 @@ def test_not_positive_definite_is_a_flag_not_a_crash():
     up = kalman.update(P, jnp.ones(2), jnp.eye(2, 3), jnp.eye(2) * 1e-3)
     assert bool(up.fault)
     np.testing.assert_array_equal(up.P, P)
-    assert float(up.loglik) == 0.0 and np.all(np.asarray(up.dx) == 0.0)
+    # a skipped update is not a likely one: its log-likelihood is -inf, never 0
+    assert float(up.loglik) == -np.inf and np.all(np.asarray(up.dx) == 0.0)
     up = kalman.update(jnp.eye(3), jnp.array([jnp.nan, 1.0]), jnp.eye(2, 3), jnp.eye(2))
     assert bool(up.fault) and np.all(np.isfinite(np.asarray(up.P)))
+    assert float(up.loglik) == -np.inf
+    # the same update with a valid R keeps its finite log-likelihood and gradient
+    ll = lambda r: kalman.update(jnp.eye(3), jnp.ones(2), jnp.eye(2, 3), jnp.eye(2) * r).loglik  # noqa: E731
+    assert np.isfinite(float(ll(1.0))) and np.isfinite(float(jax.grad(ll)(1.0)))
+    assert float(ll(-2.0)) == -np.inf
