@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from navjax.errors import NavjaxError
-from navjax.io.atomic import atomic_dir
+from navjax.io.atomic import atomic_dir, clean_stale
 from navjax.io.drive import FILES, read_drive, write_drive
 from navjax.io.driveconfig import CONFIG_FILE
 
@@ -122,7 +122,9 @@ def write_converted(out, source, *, imu, gnss, odo=None, baro=None, truth=None, 
     """
     out = check_out(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.convert.", dir=out.parent))
+    stage_name = out.with_name(f"{out.name}.convert")
+    clean_stale(stage_name)  # the staging folders of killed conversions
+    stage = Path(tempfile.mkdtemp(prefix=f".{stage_name.name}.{os.getpid()}.", suffix=".tmp", dir=out.parent))
     try:
         staged = stage / "drive"
         try:
@@ -135,15 +137,8 @@ def write_converted(out, source, *, imu, gnss, odo=None, baro=None, truth=None, 
             text = str(exc).replace(str(staged) + os.sep, "")
             raise NavjaxError(f"the converted drive does not validate ({text})", path=source) from None
         with atomic_dir(out) as tmp:
-            os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it private; a drive folder is not
             for item in staged.iterdir():
                 os.replace(item, tmp / item.name)
         return counts
     finally:
         shutil.rmtree(stage, ignore_errors=True)
-
-
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
