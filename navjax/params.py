@@ -200,7 +200,26 @@ def load(path_or_name) -> Params:
         data = tomllib.loads(path.read_text())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise NavjaxError(f"not valid TOML: {e}", path=path) from None
-    return from_datasheet(data, source=path)
+    p = from_datasheet(data, source=path)
+    check_bounds(data, source=path)
+    return p
+
+
+def check_bounds(sections: dict, *, source="parameters") -> None:
+    """Every value given in a parameter file must lie in :data:`BOUNDS` (datasheet units): a one-
+    line error naming the file and key, with the range.  0 is allowed only where it switches a
+    model term off (``Spec.positive`` False); a sigma of 0 elsewhere would make the filter trust a
+    sensor completely (or, for a prior, not estimate the state at all).  Call after
+    :func:`from_datasheet`, which checks the keys and types."""
+    for sec, kv in sections.items():
+        for key, val in kv.items():
+            spec, (lo, hi) = _BY_KEY[(sec, key)], BOUNDS[f"{sec}__{key}"]
+            if val == 0 and not spec.positive:
+                continue
+            if not lo <= val <= hi:
+                zero = " (0 is allowed only for the terms that 0 switches off)" if val == 0 else ""
+                raise NavjaxError(f"{val!r} is outside the physical range [{lo:g}, {hi:g}] of {sec}.{key} "
+                                  f"(datasheet units){zero}", path=source, field=f"{sec}.{key}")
 
 
 def dump(p: Params, path, header: str = "") -> None:

@@ -20,6 +20,7 @@ is widened) and takes velocity and heading from GNSS.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import NamedTuple
 
 import jax.numpy as jnp
@@ -34,6 +35,10 @@ from navjax.rotations import euler_from_quat, quat_from_euler
 STATIC_SPEED = 0.3  # m/s
 HEADING_SPEED = 5.0  # m/s
 HEADING_EPOCHS = 5
+# clear motion, to check a given [alignment] static_s: this many GNSS velocity fixes (or odometer
+# samples) in a row at >= 1 m/s, ten times the noise of a Doppler velocity
+MOVING_SPEED = 1.0  # m/s
+MOVING_RUN = 3
 
 
 class StartInfo(NamedTuple):
@@ -45,11 +50,39 @@ class StartInfo(NamedTuple):
     moving_start: bool
 
 
-def _static_end(drive, config) -> int:
+def first_motion(drive, t_limit: float):
+    """(time, sensor) of the first clear motion starting at or before ``t_limit``: MOVING_RUN
+    GNSS velocity fixes or odometer samples in a row at >= MOVING_SPEED; None if there is none."""
+    found = []
+    g = np.flatnonzero(drive.gnss_mask & drive.gnss_vel_mask)
+    o = np.flatnonzero(drive.odo_mask)
+    for idx, speed, t_meas, name in (
+        (g, np.linalg.norm(drive.gnss_vel[g, :2], axis=1), drive.t[g] - drive.gnss_dt[g], "GNSS speed"),
+        (o, np.abs(drive.odo_speed[o]), drive.t[o] - drive.odo_dt[o], "odometer speed"),
+    ):
+        fast = speed >= MOVING_SPEED
+        if fast.size < MOVING_RUN:
+            continue
+        run = np.convolve(fast.astype(int), np.ones(MOVING_RUN, dtype=int), mode="valid") == MOVING_RUN
+        k = np.flatnonzero(run & (t_meas[: run.size] <= t_limit))
+        if k.size:
+            found.append((float(t_meas[k[0]]), name))
+    return min(found) if found else None
+
+
+def _static_end(drive, config, path=None) -> int:
     """Index of the last IMU sample of the initial standstill (-1 if the drive starts moving)."""
     t = drive.t
     static_s = (config.get("alignment") or {}).get("static_s")
     if static_s is not None:
+        moving = first_motion(drive, t[0] + float(static_s)) if static_s > 0 else None
+        if moving is not None:
+            t_move, what = moving
+            raise NavjaxError(
+                f"{float(static_s):g} s is longer than the standstill at the start: the car moves at "
+                f"{t_move - t[0]:.1f} s ({what} >= {MOVING_SPEED:g} m/s); give at most "
+                f"{max(np.floor(t_move - t[0] - 1.0), 0.0):g} s, or leave it out and the standstill is detected",
+                path=None if path is None else Path(path) / "drive.toml", field="alignment.static_s")
         return int(np.searchsorted(t, t[0] + float(static_s), side="right")) - 1
     g = np.flatnonzero(drive.gnss_mask & drive.gnss_vel_mask)
     if g.size == 0:
@@ -60,6 +93,24 @@ def _static_end(drive, config) -> int:
     if last_static < 0 or t[last_static] - t[0] < 2.0:
         return -1
     return int(last_static)
+
+
+def _no_fix_overlap(folder) -> str:
+    """Why a drive has no GNSS fix on its IMU time grid, from the reader's counts."""
+    c, t = folder.counts, folder.drive.t
+    rows, before, after = c.get("gnss_rows", 0), c.get("gnss_dropped_before_imu", 0), c.get("gnss_dropped_after_imu", 0)
+    span = f"the IMU data span t = {t[0]:.3f} to {t[-1]:.3f} s"
+    fixes = c.get("gnss_t_range")
+    fix_span = f" (fixes at t = {fixes[0]:.3f} to {fixes[1]:.3f} s)" if fixes else ""
+    if rows and after == rows:
+        where = f"all {rows} GNSS fixes lie after the IMU data"
+    elif rows and before == rows:
+        where = f"all {rows} GNSS fixes lie before the IMU data"
+    elif rows:
+        where = f"none of the {rows} GNSS fixes lies within the IMU data"
+    else:
+        return "gnss.txt has no fix: the filter cannot start without GNSS"
+    return f"{where}{fix_span}, {span}: the files do not overlap in time (check their time bases)"
 
 
 def _course(drive, i_from):
@@ -90,7 +141,9 @@ def initialize(folder) -> StartInfo:
     drive, config = folder.drive, folder.config
     t = drive.t
     dt = sample_dt(t)
-    i_end = _static_end(drive, config)
+    if not drive.gnss_mask.any():
+        raise NavjaxError(_no_fix_overlap(folder), path=folder.path)
+    i_end = _static_end(drive, config, folder.path)
     moving = i_end < 0
     if moving:
         g0 = int(np.flatnonzero(drive.gnss_mask)[0]) if drive.gnss_mask.any() else 0
@@ -103,7 +156,9 @@ def initialize(folder) -> StartInfo:
 
     gwin = np.flatnonzero(drive.gnss_mask[: i_end + 1]) if not moving else np.array([i_end])
     if gwin.size == 0:
-        raise NavjaxError("no GNSS fix during the standstill to take the initial position from", path=folder.path)
+        first = float(t[np.flatnonzero(drive.gnss_mask)[0]] - t[0])
+        raise NavjaxError(f"no GNSS fix during the standstill (the first {t[i_end] - t[0]:.1f} s) to take the "
+                          f"initial position from: the first fix is at {first:.1f} s", path=folder.path)
     lla0 = drive.gnss_lla[gwin].mean(axis=0) if not moving else drive.gnss_lla[i_end]
 
     yaw_gnss, i_h = _course(drive, i_end)

@@ -59,7 +59,6 @@ CONFIG = {
     "alignment": {"static_s": 0.5},
     "drive": {"sensors": "paper"},
     "source": {"adapter": "test", "dropped": 0},
-    "mounting": {"rpy_deg": [0.0, 1.0, 2.0]},
 }
 
 
@@ -104,7 +103,7 @@ def test_round_trip_is_lossless(tmp_path):
     assert got.config["alignment"]["static_s"] == 0.5
     assert got.config["drive"]["sensors"] == "paper"
     assert got.config["source"] == {"adapter": "test", "dropped": 0}
-    assert got.config["meta"] == {"mounting": {"rpy_deg": [0.0, 1.0, 2.0]}}
+    assert got.config["meta"] == {}  # an unknown section is an error (tests/test_faults.py)
 
 
 def test_dtypes_and_no_nan(tmp_path):

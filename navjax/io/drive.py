@@ -333,8 +333,12 @@ def _align_gnss(t: np.ndarray, table: _Table) -> tuple[dict, dict]:
         "gnss_vel": _scatter(n, idx, k[:, 7:10]) if has_vel else np.zeros((n, 3)),
         "gnss_vel_sigma": _scatter(n, idx, k[:, 10:13]) if has_vel else np.zeros((n, 3)),
     }
+    before = int(np.count_nonzero(d[:, 0] <= t[0] - (t[1] - t[0])))
     counts = {"gnss": len(idx), "gnss_rows": len(d), "gnss_vel": len(idx) if has_vel else 0,
-              "gnss_dropped_same_sample": same, "gnss_dropped_outside": outside}
+              "gnss_dropped_same_sample": same, "gnss_dropped_outside": outside,
+              "gnss_dropped_before_imu": before, "gnss_dropped_after_imu": outside - before}
+    if len(d):
+        counts["gnss_t_range"] = [float(d[0, 0]), float(d[-1, 0])]
     return fields, counts
 
 
