@@ -34,16 +34,22 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
             prepared[id(f)] = runner.prepare(f, K=K)
     preps = tuple(prepared[id(f)] for f in folders)
     spec = tp.make_spec(config, init, keys=keys or tp.DEFAULT, freeze=freeze, prior_sigma=prior_sigma)
+    identity = fit_identity(folders, init, config, spec, freeze, options.optimizer, gating, prior_sigma, outages)
+    if resume is not None:  # before the expensive part
+        fitmod.check_identity(resume, identity)
     prob = Problem(preps, init, spec, config, gating, tuple(outages) if outages is not None else ())
     u0 = tp.to_unconstrained(init, spec)
     loss = make_loss(prob, u0)
     try:
         if options.optimizer == "fisher":
-            out = fitmod.minimize_fisher(loss.value, loss.score_and_fisher, u0, options, progress=progress)
+            out = fitmod.minimize_fisher(loss.value, loss.score_and_fisher, u0, options, progress=progress,
+                                         resume=resume, identity=identity)
         else:
-            out = fitmod.minimize(loss.value_and_grad, loss.value, u0, options, resume=resume, progress=progress)
+            out = fitmod.minimize(loss.value_and_grad, loss.value, u0, options, resume=resume, progress=progress,
+                                  identity=identity)
     except FloatingPointError as e:
-        raise NavjaxError(f"{e}: check the initial parameters and the drive") from None
+        raise NavjaxError(f"{e}{_initial_faults(preps, folders, init, config, gating, outages)}: "
+                          "check the initial parameters and the drive") from None
     unc = uncertainty.from_information(loss.fisher(out.u))
     fitted = tp.from_unconstrained(out.u, init, spec)
     ll, rows = loss.loglik(out.u)
@@ -90,6 +96,43 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
     return fitted, report, out.history
 
 
+def fit_identity(folders, init, config, spec, freeze, optimizer, gating, prior_sigma, outages) -> dict:
+    """What makes a fit this fit (stored in its checkpoint; a resume must match it)."""
+    from navjax import params as prm
+
+    drives = []
+    for f in folders:
+        d = f.drive
+        drives.append({"path": str(Path(f.path).resolve()), "imu_samples": int(len(d.t)),
+                       "t": [float(d.t[0]), float(d.t[-1])], "gnss_fixes": int(np.count_nonzero(d.gnss_mask))})
+    return {
+        "keys": [k.replace("__", ".") for k in spec.keys],
+        "config": config,
+        "freeze": sorted(str(k) for k in freeze),
+        "optimizer": optimizer,
+        "drives": drives,
+        "init": prm.to_datasheet(init),
+        "gating": gating,
+        "prior_sigma": prior_sigma,
+        "outages": [[[float(a), float(b)] for a, b in w] for w in outages] if outages is not None else None,
+    }
+
+
+def _initial_faults(preps, folders, init, config, gating, outages) -> str:
+    """Where the filter faulted with the initial parameters (the usual reason for an infinite
+    initial loss: a faulted update's log-likelihood is -inf), as text for the error message."""
+    from navjax import runner
+
+    for i, (prep, f) in enumerate(zip(preps, folders)):
+        res = runner.run(prep, init, config, outages[i] if outages is not None else (), gating=gating)
+        fault, t = np.asarray(res.epochs.fault), np.asarray(res.epochs.t)
+        bad = np.flatnonzero(fault != 0)
+        if bad.size:
+            return (f" ({bad.size} epochs of {f.path} have a numerical fault with the initial parameters, the first "
+                    f"at t = {t[bad[0]]:.3f} s)")
+    return ""
+
+
 def protocol_copies(folders, settle: float = 180.0):
     """The KF-GINS schedule for a fit: each folder three times, once per shift of its 60-s outages
     every 180 s (the same schedule as ``navjax run --outage-protocol kfgins``).  Returns
@@ -116,20 +159,23 @@ def cmd_fit(args) -> int:
         raise NavjaxError(f"unknown configuration {args.config!r} (choose {', '.join(CONFIGS)})", field="--config")
     if args.resume and not args.checkpoint:
         raise NavjaxError("--resume needs --checkpoint FILE", field="--resume")
+    from navjax.cli import check_outputs
+    from navjax.io.atomic import clean_stale
+
+    check_outputs(args, files=("out", "report", "checkpoint"))
+    resume = None
+    if args.resume:
+        if not Path(args.checkpoint).is_file():
+            raise NavjaxError("no checkpoint to resume from", path=args.checkpoint)
+        resume = fitmod.load_checkpoint(args.checkpoint)  # data only; a one-line error if it is not one
+    if args.checkpoint:
+        clean_stale(args.checkpoint)  # the temporary file of a killed fit
     folders = [read_drive(d) for d in args.drives]
     if getattr(args, "span", None):
         from navjax.io.crop import apply_span
 
         folders = [apply_span(f, args.span) for f in folders]
     init = prm.load(args.init)
-    resume = None
-    if args.resume:
-        if not Path(args.checkpoint).is_file():
-            raise NavjaxError("no checkpoint to resume from", path=args.checkpoint)
-        try:
-            resume = fitmod.load_checkpoint(args.checkpoint)
-        except Exception as e:  # noqa: BLE001  (a corrupt pickle has many failure types)
-            raise NavjaxError(f"unreadable checkpoint ({type(e).__name__})", path=args.checkpoint) from None
     options = fitmod.Options(optimizer=args.optimizer, steps=args.steps, learning_rate=args.lr,
                              checkpoint=str(args.checkpoint) if args.checkpoint else None)
     freeze = [k for k in (args.freeze or "").split(",") if k.strip()]
@@ -166,18 +212,26 @@ def cmd_fit(args) -> int:
 
 
 class _Bar:
-    def __init__(self, total):
-        from tqdm import tqdm
+    """A tqdm bar that appears at the first step: a fit that stops on bad input before it (a
+    checkpoint of another fit, say) prints its one-line error and nothing else."""
 
-        self.t = tqdm(total=total, desc="fit", unit="step", leave=False)
+    def __init__(self, total):
+        import tqdm  # noqa: F401  (fail here, not at the first step, when tqdm is missing)
+
+        self.total, self.t = total, None
 
     def update(self, step, loss, gnorm):
+        if self.t is None:
+            from tqdm import tqdm
+
+            self.t = tqdm(total=self.total, desc="fit", unit="step", leave=False)
         self.t.n = step
         self.t.set_postfix(loss=f"{loss:.5f}", grad=f"{gnorm:.2e}")
         self.t.refresh()
 
     def close(self):
-        self.t.close()
+        if self.t is not None:
+            self.t.close()
 
 
 def _progress_bar(total):

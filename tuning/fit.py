@@ -8,15 +8,24 @@ converges in a handful of iterations where Adam needs a hundred gradient steps.
 Each step proposes ``u + scale * update``.  A proposal whose loss (or gradient) is not finite is
 rejected: ``u`` stays, and ``scale`` is halved, so the parameters never become NaN.  The loop
 stops when the relative loss change stays below ``rtol`` for ``patience`` steps, when the
-gradient norm falls below ``gtol``, or after ``steps`` steps.  A checkpoint (u, optimizer state,
-history) is written atomically every ``checkpoint_every`` steps and on interruption, so a killed
-fit resumes where it was.
+gradient norm falls below ``gtol``, or after ``steps`` steps.
+
+Checkpoints.  With ``Options.checkpoint`` a checkpoint is written atomically every
+``checkpoint_every`` steps (Adam, L-BFGS) or after every step (Fisher scoring, whose steps are
+expensive), on Ctrl-C, and at the end; a killed fit resumes from it to the same result, bit for
+bit, as a fit that was never interrupted.  The checkpoint is data, never code: an ``.npz``
+(read with ``allow_pickle=False``) holding ``u``, the optimizer state's leaves (its tree structure
+is rebuilt from ``optimizer.init(u0)`` on resume and every leaf's shape and dtype checked), the
+history, the loop's counters, and a JSON ``meta`` with the fit's identity (fitted keys,
+configuration, freeze list, optimizer, drives, ...: :func:`check_identity`), so resuming another
+fit is a one-line error that names what differs.
 """
 
 from __future__ import annotations
 
-import pickle
+import json
 import time
+import zipfile
 from typing import Callable, NamedTuple
 
 import jax
@@ -24,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from navjax.errors import NavjaxError
 from navjax.io.atomic import atomic_path
 
 
@@ -69,86 +79,272 @@ def make_optimizer(opt: Options):
     raise ValueError(f"unknown optimizer {opt.optimizer!r} (adam, lbfgs or fisher)")
 
 
-def _save(path, state: dict) -> None:
+# ------------------------------------------------------------------------------------ checkpoints
+
+CHECKPOINT_FORMAT = "navjax-fit-checkpoint"
+CHECKPOINT_VERSION = 1
+_META_INT = ("step", "small", "rejected", "n_leaves")
+# how each identity field is named in messages (the navjax fit option that sets it)
+IDENTITY_LABELS = {"keys": "fitted keys", "config": "--config", "freeze": "--freeze", "optimizer": "--optimizer",
+                   "drives": "drives", "init": "--init", "gating": "--no-gating", "prior_sigma": "--prior-sigma",
+                   "outages": "--outage-protocol/--settle"}
+
+
+def _save(path, *, optimizer: str, identity, u, hist: History, step: int, small: int, scale: float = 1.0,
+          lam: float = 0.0, remaining=None, leaves=()) -> None:
+    """Write a checkpoint (module docstring) atomically."""
+    meta = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "optimizer": optimizer,
+            "identity": identity, "step": int(step), "small": int(small), "rejected": int(hist.rejected),
+            "n_leaves": len(leaves)}
+    arrays = {
+        "u": np.asarray(u, dtype=np.float64),
+        "loss": np.asarray(hist.loss, dtype=np.float64),
+        "grad_norm": np.asarray(hist.grad_norm, dtype=np.float64),
+        "u_path": np.asarray(hist.u, dtype=np.float64).reshape(len(hist.u), -1),
+        "scalars": np.array([scale, lam, np.nan if remaining is None else remaining], dtype=np.float64),
+    }
+    arrays.update({f"leaf_{i}": np.asarray(x) for i, x in enumerate(leaves)})
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
-            pickle.dump(jax.tree_util.tree_map(np.asarray, state), f)
+            np.savez(f, meta=np.array(json.dumps(meta)), **arrays)
+
+
+def _bad(path, why: str):
+    return NavjaxError(f"not a usable navjax fit checkpoint: {why}", path=path)
 
 
 def load_checkpoint(path) -> dict:
-    with open(path, "rb") as f:
-        return pickle.load(f)
+    """Read and check a checkpoint; a one-line NavjaxError for anything that is not one (a
+    truncated or corrupt file, a pickle, another format, inconsistent arrays)."""
+    try:
+        z = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise NavjaxError("no checkpoint to resume from", path=path) from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+        why = "it holds pickled data, which navjax never loads" if "pickle" in str(e) else f"{type(e).__name__}"
+        raise _bad(path, f"truncated, corrupt or another format ({why})") from None
+    if not isinstance(z, np.lib.npyio.NpzFile):
+        raise _bad(path, "an .npy array, not an .npz checkpoint")
+    try:
+        with z:
+            if "meta" not in z.files:
+                raise _bad(path, "no 'meta' entry")
+            meta = json.loads(str(z["meta"][()]))
+            arrays = {k: np.asarray(z[k]) for k in z.files if k != "meta"}
+    except NavjaxError:
+        raise
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, UnicodeDecodeError) as e:
+        raise _bad(path, f"truncated or corrupt ({type(e).__name__})") from None
+    if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
+        raise _bad(path, f"its meta does not say format {CHECKPOINT_FORMAT!r}")
+    if meta.get("version") != CHECKPOINT_VERSION:
+        raise _bad(path, f"version {meta.get('version')!r}, this navjax reads version {CHECKPOINT_VERSION}")
+    for k in _META_INT:
+        if isinstance(meta.get(k), bool) or not isinstance(meta.get(k), int) or meta[k] < 0:
+            raise _bad(path, f"meta '{k}' must be a non-negative integer")
+    if not isinstance(meta.get("optimizer"), str):
+        raise _bad(path, "meta 'optimizer' must be a string")
+    need = ["u", "loss", "grad_norm", "u_path", "scalars"] + [f"leaf_{i}" for i in range(meta["n_leaves"])]
+    missing = [k for k in need if k not in arrays]
+    if missing:
+        raise _bad(path, f"missing array {missing[0]!r}")
+    u, loss, gn, up, sc = (arrays[k] for k in ("u", "loss", "grad_norm", "u_path", "scalars"))
+    for name, a in (("u", u), ("loss", loss), ("grad_norm", gn), ("u_path", up), ("scalars", sc)):
+        if a.dtype != np.float64:
+            raise _bad(path, f"array {name!r} has dtype {a.dtype}, expected float64")
+    n = loss.shape[0] if loss.ndim == 1 else -1
+    if u.ndim != 1 or n < 1 or up.shape != (n, u.shape[0]) or gn.ndim != 1 or sc.shape != (3,):
+        raise _bad(path, f"inconsistent array shapes (u {u.shape}, loss {loss.shape}, u_path {up.shape}, "
+                         f"grad_norm {gn.shape})")
+    if not (np.all(np.isfinite(u)) and np.all(np.isfinite(loss)) and np.all(np.isfinite(up))):
+        raise _bad(path, "non-finite parameters or loss")
+    return {
+        "path": str(path), "optimizer": meta["optimizer"], "identity": meta.get("identity"),
+        "u": u, "loss": [float(x) for x in loss], "grad_norm": [float(x) for x in gn],
+        "u_path": [x.copy() for x in up], "rejected": meta["rejected"], "step": meta["step"],
+        "small": meta["small"], "scale": float(sc[0]), "lam": float(sc[1]),
+        "remaining": None if np.isnan(sc[2]) else float(sc[2]),
+        "opt_leaves": [arrays[f"leaf_{i}"] for i in range(meta["n_leaves"])],
+    }
+
+
+def _short(v, n: int = 60) -> str:
+    if isinstance(v, (list, tuple)):
+        text = ",".join(str(x) for x in v) or "none"
+    elif v is None:
+        text = "none"
+    else:
+        text = str(v)
+    return text if len(text) <= n else text[: n - 3] + "..."
+
+
+def _differs(key, a, b) -> str:
+    label = IDENTITY_LABELS.get(key, key)
+    if key == "init" and isinstance(a, dict) and isinstance(b, dict):
+        diff = []
+        for sec in sorted(set(a) | set(b)):
+            for k in sorted(set(a.get(sec, {})) | set(b.get(sec, {}))):
+                x, y = a.get(sec, {}).get(k), b.get(sec, {}).get(k)
+                if x != y:
+                    diff.append(f"{sec}.{k} {x!r} in the checkpoint, {y!r} now")
+        return f"{label} ({'; '.join(diff[:2])}{'; ...' if len(diff) > 2 else ''})"
+    if key == "drives" and isinstance(a, list) and isinstance(b, list):
+        pa = [d.get("path") if isinstance(d, dict) else d for d in a]
+        pb = [d.get("path") if isinstance(d, dict) else d for d in b]
+        if pa == pb:
+            return f"{label} (the same folders, but their data differ: another --span, or edited files)"
+        return f"{label} (checkpoint {_short(pa)}, now {_short(pb)})"
+    return f"{label} (checkpoint {_short(a)}, now {_short(b)})"
+
+
+def check_identity(resume: dict, identity: dict | None) -> None:
+    """A one-line NavjaxError naming every field of the fit's identity that differs between the
+    checkpoint and this run (no check when ``identity`` is None: a library caller's own loop)."""
+    if identity is None:
+        return
+    saved = resume.get("identity")
+    now = json.loads(json.dumps(identity))  # what the checkpoint would hold
+    if not isinstance(saved, dict):
+        raise NavjaxError("the checkpoint does not say which fit it belongs to; start without --resume",
+                          path=resume.get("path"), field="--resume")
+    keys = [k for k in now if saved.get(k) != now[k]] + [k for k in saved if k not in now]
+    if "keys" in keys and ({"freeze", "config"} & set(keys)):
+        keys.remove("keys")  # implied by the option that changed
+    if keys:
+        what = "; ".join(_differs(k, saved.get(k), now.get(k)) for k in keys)
+        raise NavjaxError(f"the checkpoint belongs to another fit: {what}; rerun with the checkpoint's options, "
+                          "or start without --resume", path=resume.get("path"), field="--resume")
+
+
+def _check_resume(resume: dict, optimizer: str, u0, ref_leaves=None) -> list:
+    """The optimizer, the parameter vector and the optimizer state's leaves of a checkpoint
+    against this fit's; returns the leaves (one-line NavjaxError on a mismatch)."""
+    path = resume.get("path")
+    if resume.get("optimizer") != optimizer:
+        raise NavjaxError(f"the checkpoint belongs to another fit: --optimizer (checkpoint {resume.get('optimizer')}, "
+                          f"now {optimizer})", path=path, field="--resume")
+    u = np.asarray(resume["u"])
+    if u.shape != np.shape(u0):
+        raise NavjaxError(f"the checkpoint fits {u.shape[0] if u.ndim else 0} parameters, this fit "
+                          f"{np.shape(u0)[0]}", path=path, field="--resume")
+    leaves = list(resume.get("opt_leaves", []))
+    if ref_leaves is None:
+        return leaves
+    if len(leaves) != len(ref_leaves):
+        raise NavjaxError(f"the checkpoint's optimizer state has {len(leaves)} arrays, {optimizer} has "
+                          f"{len(ref_leaves)}", path=path, field="--resume")
+    for i, (a, r) in enumerate(zip(leaves, ref_leaves)):
+        if np.shape(a) != np.shape(r) or np.asarray(a).dtype != np.asarray(r).dtype:
+            raise NavjaxError(f"the checkpoint's optimizer state array {i} is {np.asarray(a).dtype}{np.shape(a)}, "
+                              f"{optimizer} needs {np.asarray(r).dtype}{np.shape(r)}", path=path, field="--resume")
+    return leaves
 
 
 def minimize_fisher(value: Callable, score_and_fisher: Callable, u0, opt: Options, *,
-                    progress: Callable | None = None, max_step: float = 1.0) -> FitOutput:
-    """Fisher scoring with Levenberg damping; each coordinate moves at most ``max_step`` in ln."""
+                    progress: Callable | None = None, max_step: float = 1.0, resume: dict | None = None,
+                    identity: dict | None = None) -> FitOutput:
+    """Fisher scoring with Levenberg damping; each coordinate moves at most ``max_step`` in ln.
+
+    With ``opt.checkpoint`` the state after every accepted step is written (module docstring);
+    ``resume`` (:func:`load_checkpoint`) continues from one.
+    """
     t0 = time.perf_counter()
     u = np.asarray(u0, dtype=np.float64)
-    loss = float(value(u))
-    if not np.isfinite(loss):
-        raise FloatingPointError("the loss is not finite at the initial parameters")
-    hist = History([loss], [], [u.copy()], 0)
-    lam, small, reason, k, remaining = 1e-3, 0, "max_steps", 0, None
-    for k in range(opt.steps):
-        s, info = (np.asarray(x) for x in score_and_fisher(u))
-        hist.grad_norm.append(float(np.linalg.norm(s)))
-        if not (np.all(np.isfinite(s)) and np.all(np.isfinite(info))):
-            reason = "no_finite_step"
-            break
-        # the Newton decrement: the log-likelihood a full Newton step from here would still
-        # gain, 1/2 s^T I^-1 s [nats] (pseudo-inverse: flat directions have no score either)
-        remaining = 0.5 * float(s @ np.linalg.pinv(info, rcond=1e-12, hermitian=True) @ s)
-        if remaining < opt.decrement_tol:
-            reason = "newton_decrement"
-            break
-        d = np.diag(info).copy()
-        d = d + 1e-9 * max(float(d.max()), 1e-300)
-        accepted = False
-        for _ in range(12):
-            step = np.linalg.solve(info + lam * np.diag(d), s)
-            step = np.clip(step, -max_step, max_step)
-            l_new = float(value(u + step))
-            if np.isfinite(l_new) and l_new <= loss:
-                accepted = True
+    lam, small, reason, k0, remaining = 1e-3, 0, "max_steps", 0, None
+    if resume is not None:
+        check_identity(resume, identity)
+        _check_resume(resume, "fisher", u)
+        u = np.asarray(resume["u"], dtype=np.float64).copy()
+        hist = History([float(x) for x in resume["loss"]], [float(x) for x in resume["grad_norm"]],
+                       [np.asarray(x, dtype=np.float64).copy() for x in resume["u_path"]], int(resume["rejected"]))
+        loss, lam, small, k0 = hist.loss[-1], float(resume["lam"]), int(resume["small"]), int(resume["step"])
+        remaining = resume.get("remaining")
+    else:
+        loss = float(value(u))
+        if not np.isfinite(loss):
+            raise FloatingPointError("the loss is not finite at the initial parameters")
+        hist = History([loss], [], [u.copy()], 0)
+
+    def snapshot(step):  # the state between two iterations (what a resume starts from)
+        return dict(u=u.copy(), n=len(hist.loss), n_g=len(hist.grad_norm), rejected=hist.rejected, step=step,
+                    small=small, lam=lam, remaining=remaining)
+
+    def checkpoint(snap):
+        if opt.checkpoint:
+            h = History(hist.loss[: snap["n"]], hist.grad_norm[: snap["n_g"]], hist.u[: snap["n"]], snap["rejected"])
+            _save(opt.checkpoint, optimizer="fisher", identity=identity, u=snap["u"], hist=h, step=snap["step"],
+                  small=snap["small"], lam=snap["lam"], remaining=snap["remaining"])
+
+    snap = snapshot(k0)
+    k = k0
+    try:
+        for k in range(k0, opt.steps):
+            s, info = (np.asarray(x) for x in score_and_fisher(u))
+            hist.grad_norm.append(float(np.linalg.norm(s)))
+            if not (np.all(np.isfinite(s)) and np.all(np.isfinite(info))):
+                reason = "no_finite_step"
                 break
-            hist = hist._replace(rejected=hist.rejected + 1)
-            lam *= 4.0
-        if not accepted:
-            reason = "no_descent"
-            break
-        rel = abs(l_new - loss) / max(abs(loss), 1.0)
-        u, loss = u + step, l_new
-        lam = max(lam / 3.0, 1e-6)
-        hist.loss.append(loss)
-        hist.u.append(u.copy())
-        if progress:
-            progress(k + 1, loss, hist.grad_norm[-1])
-        small = small + 1 if rel < opt.rtol else 0
-        if small >= 2:
-            reason = "relative_loss_change"
-            break
+            # the Newton decrement: the log-likelihood a full Newton step from here would still
+            # gain, 1/2 s^T I^-1 s [nats] (pseudo-inverse: flat directions have no score either)
+            remaining = 0.5 * float(s @ np.linalg.pinv(info, rcond=1e-12, hermitian=True) @ s)
+            if remaining < opt.decrement_tol:
+                reason = "newton_decrement"
+                break
+            d = np.diag(info).copy()
+            d = d + 1e-9 * max(float(d.max()), 1e-300)
+            accepted = False
+            for _ in range(12):
+                step = np.linalg.solve(info + lam * np.diag(d), s)
+                step = np.clip(step, -max_step, max_step)
+                l_new = float(value(u + step))
+                if np.isfinite(l_new) and l_new <= loss:
+                    accepted = True
+                    break
+                hist = hist._replace(rejected=hist.rejected + 1)
+                lam *= 4.0
+            if not accepted:
+                reason = "no_descent"
+                break
+            rel = abs(l_new - loss) / max(abs(loss), 1.0)
+            u, loss = u + step, l_new
+            lam = max(lam / 3.0, 1e-6)
+            hist.loss.append(loss)
+            hist.u.append(u.copy())
+            small = small + 1 if rel < opt.rtol else 0
+            snap = snapshot(k + 1)
+            checkpoint(snap)
+            if progress:
+                progress(k + 1, loss, hist.grad_norm[-1])
+            if small >= 2:
+                reason = "relative_loss_change"
+                break
+    except KeyboardInterrupt:
+        checkpoint(snap)
+        raise
+    checkpoint(snap)  # also when no step was accepted
     converged = reason in ("relative_loss_change", "newton_decrement")
     return FitOutput(u, hist.loss[0], loss, len(hist.loss) - 1, converged, reason, hist, time.perf_counter() - t0,
                      remaining)
 
 
 def minimize(value_and_grad: Callable, value: Callable, u0, opt: Options, *, resume: dict | None = None,
-             progress: Callable | None = None) -> FitOutput:
-    """Minimize ``value(u)`` from ``u0`` (module docstring for the rules)."""
+             progress: Callable | None = None, identity: dict | None = None) -> FitOutput:
+    """Minimize ``value(u)`` from ``u0`` (module docstring for the rules and the checkpoints)."""
     t0 = time.perf_counter()
     tx = make_optimizer(opt)
     u = jnp.asarray(u0, dtype=jnp.float64)
     state = tx.init(u)
     hist = History([], [], [], 0)
-    scale, step0 = 1.0, 0
+    scale, step0, small = 1.0, 0, 0
     if resume is not None:
+        check_identity(resume, identity)
+        ref = jax.tree_util.tree_leaves(state)
+        leaves = _check_resume(resume, opt.optimizer, np.asarray(u0), ref)
         u = jnp.asarray(resume["u"])
-        state = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(state),
-                                             [jnp.asarray(x) for x in resume["opt_leaves"]])
-        hist = History(list(resume["loss"]), list(resume["grad_norm"]), [np.asarray(x) for x in resume["u_path"]],
-                       int(resume["rejected"]))
-        scale, step0 = float(resume["scale"]), int(resume["step"])
+        state = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(state), [jnp.asarray(x) for x in leaves])
+        hist = History([float(x) for x in resume["loss"]], [float(x) for x in resume["grad_norm"]],
+                       [np.asarray(x) for x in resume["u_path"]], int(resume["rejected"]))
+        scale, step0, small = float(resume["scale"]), int(resume["step"]), int(resume["small"])
     loss, g = value_and_grad(u)
     if not (np.isfinite(float(loss)) and np.all(np.isfinite(np.asarray(g)))):
         raise FloatingPointError("the loss is not finite at the initial parameters")
@@ -157,16 +353,20 @@ def minimize(value_and_grad: Callable, value: Callable, u0, opt: Options, *, res
         hist.loss.append(float(loss))
         hist.grad_norm.append(float(jnp.linalg.norm(g)))
         hist.u.append(np.asarray(u))
-    small, reason, k = 0, "max_steps", step0
+    reason, k = "max_steps", step0
 
-    def checkpoint(step):
+    def snapshot(step):  # the state between two iterations (what a resume starts from)
+        return dict(u=np.asarray(u), leaves=[np.asarray(x) for x in jax.tree_util.tree_leaves(state)],
+                    n=len(hist.loss), rejected=hist.rejected, scale=scale, small=small, step=step)
+
+    def checkpoint(snap):
         if opt.checkpoint:
-            _save(opt.checkpoint, {
-                "u": u, "opt_leaves": jax.tree_util.tree_leaves(state), "loss": hist.loss,
-                "grad_norm": hist.grad_norm, "u_path": hist.u, "rejected": hist.rejected,
-                "scale": scale, "step": step,
-            })
+            n = snap["n"]
+            h = History(hist.loss[:n], hist.grad_norm[:n], hist.u[:n], snap["rejected"])
+            _save(opt.checkpoint, optimizer=opt.optimizer, identity=identity, u=snap["u"], hist=h, step=snap["step"],
+                  small=snap["small"], scale=snap["scale"], leaves=snap["leaves"])
 
+    snap = snapshot(step0)
     try:
         for k in range(step0, opt.steps):
             if float(jnp.linalg.norm(g)) < opt.gtol:
@@ -181,6 +381,7 @@ def minimize(value_and_grad: Callable, value: Callable, u0, opt: Options, *, res
             if not (np.isfinite(float(l_new)) and np.all(np.isfinite(np.asarray(g_new)))):
                 scale *= 0.5
                 hist = hist._replace(rejected=hist.rejected + 1)
+                snap = snapshot(k + 1)
                 if scale < 1e-6:
                     reason = "no_finite_step"
                     break
@@ -190,21 +391,22 @@ def minimize(value_and_grad: Callable, value: Callable, u0, opt: Options, *, res
             hist.loss.append(float(loss))
             hist.grad_norm.append(float(jnp.linalg.norm(g)))
             hist.u.append(np.asarray(u))
+            small = small + 1 if rel < opt.rtol else 0
+            snap = snapshot(k + 1)
             if progress:
                 progress(k + 1, float(loss), float(jnp.linalg.norm(g)))
-            small = small + 1 if rel < opt.rtol else 0
             if small >= opt.patience:
                 reason = "relative_loss_change"
                 k += 1
                 break
             if (k + 1) % opt.checkpoint_every == 0:
-                checkpoint(k + 1)
+                checkpoint(snap)
         else:
             k = opt.steps
     except KeyboardInterrupt:
-        checkpoint(k)
+        checkpoint(snap)
         raise
-    checkpoint(k)
+    checkpoint(snap)
     converged = reason in ("gradient_norm", "relative_loss_change")
     return FitOutput(np.asarray(u), initial, float(loss), len(hist.loss) - 1, converged, reason, hist,
                      time.perf_counter() - t0)
