@@ -781,9 +781,10 @@ def run_suite(sizes: Sizes | None = None, *, peers: bool = True, profile: bool =
 
 def write_report(path, report: dict) -> None:
     """Atomically (navjax.io.atomic)."""
+    from navjax.cli import strict_json
     from navjax.io.atomic import atomic_write_text
 
-    atomic_write_text(path, json.dumps(report, indent=2, default=_json_default) + "\n")
+    atomic_write_text(path, strict_json(report, default=_json_default) + "\n")
 
 
 def _json_default(x):

@@ -32,21 +32,137 @@ def enable_compilation_cache():
 
 
 def write_report(path, report: dict) -> None:
+    """Write ``report`` as strict JSON (RFC 8259), atomically: see :func:`strict_json`."""
     from navjax.io.atomic import atomic_write_text
 
-    atomic_write_text(path, json.dumps(report, indent=2, sort_keys=False, default=_json_default) + "\n")
+    atomic_write_text(path, strict_json(report) + "\n")
 
 
-def _json_default(x):
+def strict_json(report: dict, **kw) -> str:
+    """JSON text with no bare NaN/Infinity (which JSON does not have and strict parsers reject).
+
+    Every non-finite number becomes ``null`` and the dict holding it gets a sibling key
+    ``KEY_not_finite`` saying what it was: ``"-inf"`` for a value, or ``{"index": "nan", ...}``
+    for the entries of a list (nested lists: the index path joined by ``/``).
+    """
+    return json.dumps(_finite(_plain(report)), indent=2, sort_keys=False, allow_nan=False, **kw)
+
+
+def _plain(x):
+    """Numpy scalars and arrays (and anything with ``.item``/``.tolist``) to Python values."""
     import numpy as np
 
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
     if isinstance(x, np.ndarray):
-        return x.tolist()
+        return _plain(x.tolist())
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        return x.item()
+    if isinstance(x, (str, int, float, bool)) or x is None:
+        return x
+    if hasattr(x, "tolist"):
+        return _plain(x.tolist())
     if hasattr(x, "item"):
         return x.item()
-    raise TypeError(f"not JSON serializable: {type(x)}")
+    if isinstance(x, os.PathLike):
+        return os.fspath(x)
+    return x  # json.dumps's ``default`` (or its TypeError) decides
+
+
+def _bad(v) -> bool:
+    import math
+
+    return isinstance(v, float) and not math.isfinite(v)
+
+
+def _list_nonfinite(x, path=""):
+    """(index path, repr) of each non-finite number in a nested list; x with them as None."""
+    found, out = [], []
+    for i, v in enumerate(x):
+        where = f"{path}/{i}" if path else str(i)
+        if isinstance(v, list):
+            f, w = _list_nonfinite(v, where)
+            found += f
+            out.append(w)
+        elif _bad(v):
+            found.append((where, repr(v)))
+            out.append(None)
+        else:
+            out.append(_finite(v))
+    return found, out
+
+
+def _finite(x):
+    if isinstance(x, dict):
+        out = {}
+        for k, v in x.items():
+            if _bad(v):
+                out[k], out[f"{k}_not_finite"] = None, repr(v)
+            elif isinstance(v, list):
+                found, out[k] = _list_nonfinite(v)
+                if found:
+                    out[f"{k}_not_finite"] = dict(found)
+            else:
+                out[k] = _finite(v)
+        return out
+    if isinstance(x, list):
+        return _list_nonfinite(x)[1]
+    return None if _bad(x) else x
+
+
+# --- numerical faults -----------------------------------------------------------------------------
+
+EXIT_FAULTS = 3
+FAULT_BITS = {1: "s_not_positive_definite", 2: "nonfinite_covariance", 4: "nonfinite_state"}
+
+
+def fault_summary(fault, t) -> dict:
+    """The report keys of the filter's per-epoch fault flags (navjax.filter.FAULT_*)."""
+    import numpy as np
+
+    fault = np.asarray(fault)
+    bad = np.flatnonzero(fault != 0)
+    return {
+        "faults": int(bad.size),
+        "first_fault_t": float(np.asarray(t)[bad[0]]) if bad.size else None,
+        "faults_by_kind": {name: int(np.count_nonzero(fault & bit)) for bit, name in FAULT_BITS.items()},
+    }
+
+
+def fault_exit(count: int, where: str, allow: bool) -> int:
+    """Print the one-line warning for ``count`` faulted epochs (``where``: "first at t = ...");
+    returns the exit code: 3, or 0 with ``--allow-faults``.  Nothing is printed for 0."""
+    if not count:
+        return 0
+    what = (f"{count} epoch{'s' if count != 1 else ''} with a numerical fault of the filter (S not positive "
+            f"definite, or a non-finite state or covariance), {where}")
+    if allow:
+        print(f"navjax: warning: {what}; accepted (--allow-faults)", file=sys.stderr)
+        return 0
+    print(f"navjax: warning: {what}; the outputs say so (faults, first_fault_t); exit {EXIT_FAULTS} "
+          "(--allow-faults accepts them)", file=sys.stderr)
+    return EXIT_FAULTS
+
+
+def add_allow_faults(p) -> None:
+    p.add_argument("--allow-faults", action="store_true",
+                   help=f"exit 0 even when the filter had numerical faults (default: exit {EXIT_FAULTS})")
+
+
+def check_outputs(args, files=(), folders=()) -> None:
+    """Check the output paths of ``args`` (attribute names; None skipped) before any work."""
+    from navjax.io.atomic import check_writable
+
+    for name in files:
+        v = getattr(args, name, None)
+        if v is not None:
+            check_writable(v, "--" + name.replace("_", "-"))
+    for name in folders:
+        v = getattr(args, name, None)
+        if v is not None:
+            check_writable(v, "--" + name.replace("_", "-"), folder=True)
 
 
 def _positive_float(text):
@@ -69,6 +185,11 @@ def cmd_simulate(args) -> int:
     from navjax import sim
     from navjax.io import write_drive
 
+    check_outputs(args, files=("report",))
+    from navjax.io.adapters import check_out
+
+    check_out(args.out)  # replaced whole: only a drive folder may be there
+    check_outputs(args, folders=("out",))
     p = prm.load(args.sensors)
     profile = sim.profiles.get(args.profile)
     t = time.perf_counter()
@@ -134,7 +255,7 @@ def main(argv=None) -> int:
         return int(args.func(args) or 0)
     except NavjaxError as e:
         print(f"navjax: error: {e}", file=sys.stderr)
-        return 2
+        return getattr(e, "exit_code", 2)
     except KeyboardInterrupt:
         print("navjax: interrupted", file=sys.stderr)
         return 130

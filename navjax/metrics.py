@@ -61,7 +61,9 @@ def outage_metrics(out, windows, truth=None, gnss=None):
         inside = (t > a) & (t <= b + 1e-9)
         end = np.flatnonzero(t >= b - 1e-9)
         if not inside.any() or not end.size:
-            rows.append({"start_s": a, "end_s": b, "valid": False})
+            why = ("the drive ends before the window does" if not end.size
+                   else "no filter epoch inside the window")
+            rows.append({"start_s": a, "end_s": b, "valid": False, "why": why})
             continue
         k = int(end[0])
         lla_end = np.asarray(out.lla_prior[k])
@@ -78,7 +80,8 @@ def outage_metrics(out, windows, truth=None, gnss=None):
             t_fix, lla_fix = gnss
             j = np.flatnonzero(t_fix >= b - 1e-9)
             if not j.size:
-                rows.append({"start_s": a, "end_s": b, "valid": False})
+                rows.append({"start_s": a, "end_s": b, "valid": False,
+                             "why": "no reference and no GNSS fix after the window to measure the error against"})
                 continue
             e_end = ned_error(lla_end[None], lla_fix[j[0]][None])[0]
             e_in = e_end[None]

@@ -43,8 +43,11 @@ def check_args(args, suite) -> None:
 
 
 def cmd_bench(args) -> int:
+    from navjax.cli import check_outputs
+
     suite = load_suite()
     check_args(args, suite)
+    check_outputs(args, files=("report",))
     sizes = suite.Sizes.for_run(args.hours, args.quick)
     report = suite.run_suite(sizes, peers=not args.no_peers, profile=args.profile, workdir=args.workdir,
                              quick=args.quick, compile_cache=args.compile_cache, sections=args.sections)

@@ -111,6 +111,11 @@ def _obgins(args) -> dict:
 
 def cmd_convert(args) -> int:
     """Run one conversion; print a summary; write the JSON report if asked."""
+    from navjax.cli import check_outputs
+    from navjax.io.adapters import check_out
+
+    check_outputs(args, files=("report",), folders=("out",))
+    check_out(args.out)  # replaced whole: only a drive folder may be there
     start = time.perf_counter()
     summary = {"kingston": _kingston, "nmea": _nmea, "csv": _csv, "obgins": _obgins}[args.format](args)
     report = {"command": "convert", **summary, "sources": [str(p) for p in args.src],

@@ -7,12 +7,15 @@
 4. the vmap Monte Carlo outage study with the fitted parameters, all four configurations
    (``navjax montecarlo``);
 5. a markdown report that gathers the numbers and the plots.
-Every step is the same command a user would type; ``DIR/commands.sh`` lists them.
+Every step is the same command a user would type; ``DIR/commands.sh`` lists them (run from
+inside ``DIR``: the paths are relative to it).  The folder is written as a set: the steps run in
+a temporary folder beside ``DIR`` that replaces it only when every step has succeeded.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import shlex
 import time
 from pathlib import Path
@@ -41,13 +44,33 @@ def _true_sensors(path: Path) -> dict:
     return changed
 
 
+DEMO_FILES = ("true_sensors.toml", "commands.sh", "drive", "simulate.json", "params.toml", "fit.json", "run",
+              "run.json", "run.png", "run_gnss_ins.json", "mc.json", "mc.png", "mc.md", "fit.png", "report.md")
+
+
 def cmd_demo(args) -> int:
+    from navjax.io.atomic import atomic_dir, check_output_folder
+
+    final = Path(args.out).absolute()
+    check_output_folder(final, "--out", DEMO_FILES)
+    cwd = os.getcwd()
+    with atomic_dir(final) as tmp:
+        os.chdir(tmp)
+        try:
+            _demo(Path(), args)
+        finally:
+            os.chdir(cwd)
+    print(f"wrote {args.out} ({args.out / 'report.md'})")
+    return 0
+
+
+def _demo(out: Path, args) -> None:
+    """The demo's steps, writing under ``out`` (relative to the current folder)."""
     from navjax import plots
+    from navjax.cli import EXIT_FAULTS
     from navjax.cli import main as navjax_main
     from navjax.io.atomic import atomic_write_text
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     duration = 420 if args.quick else 900
     runs = 64 if args.quick else 400
     truth_file = out / "true_sensors.toml"
@@ -67,18 +90,28 @@ def cmd_demo(args) -> int:
          "--configs", "gnss_ins,gnss_ins_odo,gnss_ins_baro,full", "--report", str(out / "mc.json"),
          "--plot", str(out / "mc.png"), "--table", str(out / "mc.md")],
     ]
-    atomic_write_text(out / "commands.sh", "".join("navjax " + shlex.join(s) + "\n" for s in steps))
+    if args.allow_faults:
+        steps = [s + ["--allow-faults"] if s[0] in ("run", "montecarlo") else s for s in steps]
+    atomic_write_text(out / "commands.sh", "# run from inside this folder (the paths are relative to it)\n"
+                      + "".join("navjax " + shlex.join(s) + "\n" for s in steps))
     t0 = time.perf_counter()
     for i, s in enumerate(steps, 1):
         print(f"[{i}/{len(steps)}] navjax {shlex.join(s)}", flush=True)
         rc = navjax_main(s)
+        if rc == EXIT_FAULTS:
+            raise DemoFaults(f"demo step {i} (navjax {s[0]}) had numerical faults; nothing was written to --out "
+                             "(--allow-faults goes on)")
         if rc:
-            raise NavjaxError(f"demo step {i} (navjax {s[0]}) failed with exit code {rc}")
+            raise NavjaxError(f"demo step {i} (navjax {s[0]}) failed with exit code {rc}; nothing was written to --out")
     fit = json.loads((out / "fit.json").read_text())
     plots.save(plots.fit_convergence(fit["history"]["loss"], fit["param_path"]), out / "fit.png")
     _write_report(out, changed, fit, time.perf_counter() - t0)
-    print(f"wrote {out / 'report.md'}")
-    return 0
+
+
+class DemoFaults(NavjaxError):
+    """A step of the demo exited 3 (numerical faults): the demo exits 3 as well."""
+
+    exit_code = 3
 
 
 def _write_report(out: Path, changed: dict, fit: dict, wall: float) -> None:
@@ -121,4 +154,7 @@ def add_parser(sub):
     p = sub.add_parser("demo", help="the main job on the bundled demo drive: simulate, fit, outage study, report")
     p.add_argument("--out", type=Path, default=Path("demo"), help="output folder")
     p.add_argument("--quick", action="store_true", help="a smaller drive and study (a few minutes)")
+    from navjax.cli import add_allow_faults
+
+    add_allow_faults(p)
     p.set_defaults(func=cmd_demo)

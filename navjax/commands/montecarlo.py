@@ -392,11 +392,25 @@ def load_runs(path):
         return mc.Study(m, tuple(str(c) for c in z["configs"]), z["lengths"], z["starts_s"])
 
 
+def fault_report(study) -> dict:
+    """Faulted epochs over the study, and where the first faulted run is (report keys)."""
+    f = np.asarray(study.metrics.faults)  # (windows, configs)
+    runs = np.argwhere(f != 0)
+    first = None
+    if runs.size:
+        i, j = (int(x) for x in runs[0])
+        first = {"window": i, "config": study.configs[j], "length_s": int(study.lengths[i]),
+                 "start_s": float(study.starts_s[i]), "epochs": int(f[i, j])}
+    return {"faulted_runs": int(runs.shape[0]), "first_faulted_run": first}
+
+
 def cmd_montecarlo(args) -> int:
-    from navjax.cli import write_report
+    from navjax.cli import check_outputs, fault_exit, write_report
     from navjax.io.atomic import atomic_write_text
 
+    check_outputs(args, files=("report", "plot", "table", "save_runs"))
     report, study, setup = run(args)
+    report.update(fault_report(study))
     text = tables(report)
     if args.report:
         write_report(args.report, report)
@@ -418,7 +432,11 @@ def cmd_montecarlo(args) -> int:
           f"{'all within' if c['all_pass'] else 'not all within'} ±{100 * CONSISTENCY_TOLERANCE:.0f} %")
     print(f"{report['windows']} runs in {report['timing']['study_s']:.1f} s "
           f"({report['runs_per_minute']:.0f} runs/min), {report['faults']} numerical faults")
-    return 0
+    first = report["first_faulted_run"]
+    where = "" if first is None else (
+        f"in {report['faulted_runs']} runs; the first in window {first['window']} ({first['config']}, "
+        f"{first['length_s']}-s outage starting at t = {first['start_s']:.0f} s of the profile)")
+    return fault_exit(report["faults"], where, args.allow_faults)
 
 
 def add_parser(sub):
@@ -442,4 +460,7 @@ def add_parser(sub):
     p.add_argument("--plot", type=Path, help="PNG: CDFs of the end errors and the error growth")
     p.add_argument("--table", type=Path, help="markdown table(s), seed Table 4 style")
     p.add_argument("--save-runs", type=Path, help="per-run metrics (.npz), read back by load_runs")
+    from navjax.cli import add_allow_faults
+
+    add_allow_faults(p)
     p.set_defaults(func=cmd_montecarlo)

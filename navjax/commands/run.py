@@ -47,14 +47,17 @@ def summarize(res, prep, folder, windows):
         }
     norm = out.nis[used] / np.maximum(out.nis_dof[used], 1)
     gated = {name: int(out.gated[:, j].sum()) for j, name in enumerate(flt.SENSORS)}
+    from navjax.cli import fault_summary
+
+    faults = fault_summary(out.fault, out.t)
     report = {
         "log_likelihood": float(res.loglik),
+        **faults,
         "measurement_rows": int(res.n_rows),
         "nis_mean": float(norm.mean()) if norm.size else None,
         "nis_by_sensor": nis,
         "updates_gated": sum(gated.values()),
         "updates_gated_by_sensor": gated,
-        "faults": int(np.count_nonzero(out.fault)),
         "epochs": int(len(out.t)),
         "epoch_samples": prep.K,
         "start": {
@@ -71,6 +74,11 @@ def summarize(res, prep, folder, windows):
     g = folder.drive
     fixes = (g.t[g.gnss_mask] - g.gnss_dt[g.gnss_mask], g.gnss_lla[g.gnss_mask])
     report["outages"] = metrics.outage_metrics(out, windows, folder.truth, fixes)
+    if faults["faults"]:
+        report["log_likelihood_note"] = (
+            f"{faults['faults']} epochs had a numerical fault (S not positive definite or a non-finite state or "
+            "covariance); a faulted update is skipped and makes the log-likelihood -inf (null in this JSON), "
+            "so the total is not a likelihood of these parameters")
     return report, out
 
 
@@ -80,20 +88,39 @@ def _numpy(tree):
     return jax.tree_util.tree_map(np.asarray, tree)
 
 
+RUN_FILES = ("trajectory.csv", "trajectory.npz")  # what --out DIR holds
+
+
 def write_trajectory(out_dir: Path, out) -> None:
-    """trajectory.csv (degrees, metres) and trajectory.npz (every filter output), atomically."""
-    from navjax.io.atomic import atomic_path
+    """trajectory.csv (degrees, metres) and trajectory.npz (every filter output, with the fault
+    flags), written as a set: into a temporary folder beside ``out_dir`` that then replaces it
+    whole (navjax.io.atomic.atomic_dir), so the two files always come from the same run."""
+    from navjax.io.atomic import atomic_dir
 
     deg = np.rad2deg
     cols = np.column_stack(
         [out.t, deg(out.lla[:, 0]), deg(out.lla[:, 1]), out.lla[:, 2], out.v_n, deg(out.rpy),
          out.sigma[:, 0:6], deg(out.sigma[:, 6:9])]
     )
-    with atomic_path(out_dir / "trajectory.csv") as tmp:
-        np.savetxt(tmp, cols, fmt="%.10f", header=TRAJECTORY_HEADER)
-    with atomic_path(out_dir / "trajectory.npz") as tmp:
-        with open(tmp, "wb") as f:
+    with atomic_dir(out_dir) as tmp:
+        np.savetxt(tmp / RUN_FILES[0], cols, fmt="%.10f", header=TRAJECTORY_HEADER)
+        with open(tmp / RUN_FILES[1], "wb") as f:
             np.savez_compressed(f, **out._asdict())
+
+
+def check_windows(windows, texts, prep, folder) -> None:
+    """Each outage window must end inside the filtered drive, or its error cannot be measured
+    (it would be reported as ``"valid": false``): one-line errors before the run."""
+    t0, t_last = float(folder.drive.t[0]), float(folder.drive.t[-1])
+    t_first = float(prep.epochs.t_end[0])
+    for (a, b), text in zip(windows, texts):
+        if b > t_last + 1e-9:
+            raise NavjaxError(f"outage {text!r} ends at {b - t0:.1f} s from the drive start, after the drive's "
+                              f"last sample at {t_last - t0:.1f} s: the error at its end cannot be measured",
+                              field="--outage")
+        if b <= t_first:
+            raise NavjaxError(f"outage {text!r} ends at {b - t0:.1f} s from the drive start, before the filter "
+                              f"starts at {t_first - t0:.1f} s (after the start-up standstill)", field="--outage")
 
 
 def run_protocol(prep, p, args, folder, gating):
@@ -102,10 +129,13 @@ def run_protocol(prep, p, args, folder, gating):
 
     start = float(prep.epochs.t_end[0])
     schedules = protocols.kfgins(start, float(folder.drive.t[-1]), settle=args.settle)
-    rows = []
+    rows, faults, first = [], 0, None
     for shift, windows in zip((0, 60, 120), schedules):
         res = runner.run(prep, p, args.config, windows, gating=gating)
         rep, _ = summarize(res, prep, folder, windows)
+        faults += rep["faults"]
+        if rep["first_fault_t"] is not None:
+            first = rep["first_fault_t"] if first is None else min(first, rep["first_fault_t"])
         for o in rep["outages"]:
             o["shift_s"] = shift
         rows += [o for o in rep["outages"] if o.get("valid")]
@@ -115,6 +145,8 @@ def run_protocol(prep, p, args, folder, gating):
         "name": args.outage_protocol,
         "outages": len(rows),
         "settle_s": args.settle,
+        "faults": faults,
+        "first_fault_t": first,
         "rms_max_horizontal_error_m": float(np.sqrt(np.mean(mh**2))) if rows else None,
         "mean_max_horizontal_error_percent_of_distance": float(np.mean(100 * mh / np.maximum(dist, 1e-9))) if rows else None,
         "windows": rows,
@@ -124,12 +156,16 @@ def run_protocol(prep, p, args, folder, gating):
 def cmd_run(args) -> int:
     from navjax import params as prm
     from navjax import runner
-    from navjax.cli import write_report
+    from navjax.cli import check_outputs, fault_exit, write_report
     from navjax.filter import CONFIGS
     from navjax.io import read_drive
+    from navjax.io.atomic import check_output_folder
 
     if args.config not in CONFIGS:
         raise NavjaxError(f"unknown configuration {args.config!r} (choose {', '.join(CONFIGS)})", field="--config")
+    check_outputs(args, files=("report", "plot"))
+    if args.out:
+        check_output_folder(args.out, "--out", RUN_FILES)
     folder = read_drive(args.drive)
     if getattr(args, "span", None):
         from navjax.io.crop import apply_span
@@ -140,14 +176,13 @@ def cmd_run(args) -> int:
     gating = None if args.no_gating else runner.GATE_PROB
     t = time.perf_counter()
     prep = runner.prepare(folder)
+    check_windows(windows, args.outage or [], prep, folder)
     res = runner.run(prep, p, args.config, windows, gating=gating)
     res.loglik.block_until_ready()
     wall = time.perf_counter() - t
     report, out = summarize(res, prep, folder, windows)
     if args.outage_protocol:
         report["protocol"] = run_protocol(prep, p, args, folder, gating)
-    if not np.all(np.isfinite(out.lla)):
-        raise NavjaxError("the filter diverged (non-finite state); see the fault flags in trajectory.npz", path=args.drive)
     report = {"drive": str(args.drive), "config": args.config, "gating": not args.no_gating, **report,
               "wall_s": wall, "params": prm.to_datasheet(p)}
     if args.out:
@@ -169,7 +204,15 @@ def cmd_run(args) -> int:
         if o.get("valid"):
             print(f"  outage {o['start_s']:.0f}-{o['end_s']:.0f} s: horizontal {o['horizontal_error_m']:.2f} m "
                   f"(sigma {o['predicted_horizontal_sigma_m']:.2f}), vertical {o['vertical_error_m']:.2f} m")
-    return 0
+        else:
+            print(f"  outage {o['start_s']:.0f}-{o['end_s']:.0f} s: not measured ({o.get('why', 'no data')})")
+    n_faults, first = report["faults"], report["first_fault_t"]
+    if args.outage_protocol:
+        n_faults += report["protocol"]["faults"]
+        firsts = [x for x in (first, report["protocol"]["first_fault_t"]) if x is not None]
+        first = min(firsts) if firsts else None
+    where = "" if first is None else f"the first at t = {first:.3f} s ({first - float(folder.drive.t[0]):.1f} s from the drive start)"
+    return fault_exit(n_faults, where, args.allow_faults)
 
 
 def add_parser(sub):
@@ -185,7 +228,10 @@ def add_parser(sub):
                    help="kfgins: 60-s outages every 180 s, repeated with shifts 0, 60, 120 s (three runs)")
     p.add_argument("--settle", type=float, default=180.0, help="seconds without outages at the start (protocol)")
     p.add_argument("--no-gating", action="store_true", help="turn the chi-square innovation gate off")
-    p.add_argument("--out", type=Path, help="folder for trajectory.csv and trajectory.npz")
+    p.add_argument("--out", type=Path, help="folder for trajectory.csv and trajectory.npz (replaced whole)")
     p.add_argument("--report", type=Path, help="JSON report")
     p.add_argument("--plot", type=Path, help="PNG: map, height profile, error with 3-sigma, NIS")
+    from navjax.cli import add_allow_faults
+
+    add_allow_faults(p)
     p.set_defaults(func=cmd_run)
