@@ -108,6 +108,89 @@ def test_checkpoint_and_resume(tmp_path):
     np.testing.assert_allclose(more.history.loss[:6], first.history.loss)
 
 
+class _Killed(BaseException):
+    """Stands for kill -9: not a KeyboardInterrupt, so no checkpoint is written on the way out."""
+
+
+def _kill_at(step):
+    def progress(k, loss, gnorm):
+        if k == step:
+            raise _Killed
+
+    return progress
+
+
+def _same_fit(a, b):
+    """Bit-identical results: parameters, losses, path, counters."""
+    assert a.u.tobytes() == b.u.tobytes()
+    assert a.history.loss == b.history.loss and a.history.grad_norm == b.history.grad_norm
+    assert len(a.history.u) == len(b.history.u)
+    assert all(x.tobytes() == y.tobytes() for x, y in zip(a.history.u, b.history.u))
+    assert (a.iterations, a.reason, a.history.rejected, a.final_loss) == (b.iterations, b.reason, b.history.rejected,
+                                                                          b.final_loss)
+
+
+@pytest.mark.parametrize("interrupt", [_Killed, KeyboardInterrupt])
+def test_killed_adam_fit_resumes_bit_identically(tmp_path, interrupt):
+    """The NaN-walled quadratic (rejected steps, a halved step scale): killed at its 4th accepted
+    step (the last periodic checkpoint is from before it) or interrupted there (Ctrl-C writes
+    the step it was at), then resumed."""
+    import jax
+
+    def value(u):
+        return jnp.where(jnp.max(jnp.abs(u)) > 1.0, jnp.nan, jnp.sum((u - 3.0) ** 2))
+
+    vg = jax.value_and_grad(value)
+    opt = dict(learning_rate=0.5, steps=20, decay=1.0, clip=10.0, rtol=0, checkpoint_every=3)
+    whole = fm.minimize(vg, value, jnp.zeros(2), fm.Options(**opt))
+    assert whole.history.rejected > 0  # the case that needs the scale and counters saved
+    ck = tmp_path / "fit.ckpt"
+
+    at = []
+
+    def stop(k, loss, gnorm):
+        at.append(k)
+        if len(at) == 4:
+            raise interrupt
+
+    with pytest.raises(interrupt):
+        fm.minimize(vg, value, jnp.zeros(2), fm.Options(**opt, checkpoint=str(ck)), progress=stop)
+    state = fm.load_checkpoint(ck)
+    if interrupt is _Killed:
+        assert 0 < state["step"] < at[-1] and state["step"] % 3 == 0
+    else:
+        assert state["step"] == at[-1]
+    again = fm.minimize(vg, value, jnp.zeros(2), fm.Options(**opt, checkpoint=str(ck)), resume=state)
+    _same_fit(whole, again)
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def _fisher_problem():
+    c = np.array([20.0, 0.05, 3.0])
+    value = lambda u: float(np.sum(np.exp(u) - c * u))  # noqa: E731
+    score_and_fisher = lambda u: (c - np.exp(u), np.diag(np.exp(u)))  # noqa: E731
+    return value, score_and_fisher
+
+
+def test_fisher_scoring_writes_checkpoints_and_a_killed_fit_resumes_bit_identically(tmp_path):
+    value, sf = _fisher_problem()
+    opt = fm.Options(optimizer="fisher", steps=30, decrement_tol=1e-10)
+    whole = fm.minimize_fisher(value, sf, np.zeros(3), opt)
+    assert whole.converged and whole.iterations >= 5
+    ck = tmp_path / "fisher.ckpt"
+    with pytest.raises(_Killed):
+        fm.minimize_fisher(value, sf, np.zeros(3), opt._replace(checkpoint=str(ck)), progress=_kill_at(3))
+    state = fm.load_checkpoint(ck)  # written after every Fisher step
+    assert state["step"] == 3 and state["optimizer"] == "fisher" and len(state["loss"]) == 4
+    again = fm.minimize_fisher(value, sf, np.zeros(3), opt._replace(checkpoint=str(ck)), resume=state)
+    _same_fit(whole, again)
+    assert again.newton_decrement == whole.newton_decrement
+    # the final checkpoint is the finished fit; another optimizer cannot resume it
+    assert fm.load_checkpoint(ck)["step"] == whole.iterations
+    with pytest.raises(NavjaxError, match="--optimizer"):
+        fm.minimize(lambda u: (0.0, u), None, jnp.zeros(3), fm.Options(), resume=fm.load_checkpoint(ck))
+
+
 @pytest.fixture(scope="module")
 def fast_truth(tmp_path_factory):
     return _true_file(tmp_path_factory, FAST_FACTORS)

@@ -385,6 +385,8 @@ def minimize(value_and_grad: Callable, value: Callable, u0, opt: Options, *, res
                 if scale < 1e-6:
                     reason = "no_finite_step"
                     break
+                if (k + 1) % opt.checkpoint_every == 0:
+                    checkpoint(snap)
                 continue
             rel = abs(float(l_new) - float(loss)) / max(abs(float(loss)), 1.0)
             u, state, loss, g = u_new, new_state, l_new, g_new
