@@ -35,10 +35,10 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
     preps = tuple(prepared[id(f)] for f in folders)
     spec = tp.make_spec(config, init, keys=keys or tp.DEFAULT, freeze=freeze, prior_sigma=prior_sigma)
     identity = fit_identity(folders, init, config, spec, freeze, options.optimizer, gating, prior_sigma, outages)
-    if resume is not None:  # before the expensive part
-        fitmod.check_identity(resume, identity)
-    prob = Problem(preps, init, spec, config, gating, tuple(outages) if outages is not None else ())
     u0 = tp.to_unconstrained(init, spec)
+    if resume is not None:  # before the expensive part
+        fitmod.check_resume(resume, options, u0, identity)
+    prob = Problem(preps, init, spec, config, gating, tuple(outages) if outages is not None else ())
     loss = make_loss(prob, u0)
     try:
         if options.optimizer == "fisher":

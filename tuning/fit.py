@@ -134,6 +134,8 @@ def load_checkpoint(path) -> dict:
     except NavjaxError:
         raise
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, UnicodeDecodeError) as e:
+        if "pickle" in str(e):
+            raise _bad(path, "it holds pickled (object) arrays, which navjax never loads") from None
         raise _bad(path, f"truncated or corrupt ({type(e).__name__})") from None
     if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
         raise _bad(path, f"its meta does not say format {CHECKPOINT_FORMAT!r}")
@@ -214,6 +216,15 @@ def check_identity(resume: dict, identity: dict | None) -> None:
         what = "; ".join(_differs(k, saved.get(k), now.get(k)) for k in keys)
         raise NavjaxError(f"the checkpoint belongs to another fit: {what}; rerun with the checkpoint's options, "
                           "or start without --resume", path=resume.get("path"), field="--resume")
+
+
+def check_resume(resume: dict, opt: Options, u0, identity: dict | None = None) -> None:
+    """Everything :func:`minimize` / :func:`minimize_fisher` check about a checkpoint, without
+    running anything (the identity, the optimizer, the parameter vector, the optimizer state's
+    tree from ``optimizer.init(u0)``): call it before the expensive set-up."""
+    check_identity(resume, identity)
+    ref = None if opt.optimizer == "fisher" else jax.tree_util.tree_leaves(make_optimizer(opt).init(jnp.asarray(u0)))
+    _check_resume(resume, opt.optimizer, np.asarray(u0), ref)
 
 
 def _check_resume(resume: dict, optimizer: str, u0, ref_leaves=None) -> list:
