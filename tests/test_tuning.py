@@ -165,6 +165,24 @@ def test_killed_adam_fit_resumes_bit_identically(tmp_path, interrupt):
     assert not list(tmp_path.glob(".*.tmp"))
 
 
+def test_killed_lbfgs_fit_resumes_bit_identically(tmp_path):
+    """L-BFGS keeps a memory and a line-search state in its optimizer state: all of it is saved."""
+    import jax
+
+    def value(u):
+        return jnp.sum((u - jnp.array([1.0, -2.0])) ** 2 * jnp.array([1.0, 10.0])) + jnp.sum(u**4)
+
+    vg = jax.value_and_grad(value)
+    opt = fm.Options(optimizer="lbfgs", steps=12, rtol=0, gtol=0, checkpoint_every=3)
+    whole = fm.minimize(vg, value, jnp.zeros(2), opt)
+    ck = tmp_path / "fit.ckpt"
+    with pytest.raises(_Killed):
+        fm.minimize(vg, value, jnp.zeros(2), opt._replace(checkpoint=str(ck)), progress=_kill_at(8))
+    state = fm.load_checkpoint(ck)
+    assert state["step"] == 6 and len(state["opt_leaves"]) > 3
+    _same_fit(whole, fm.minimize(vg, value, jnp.zeros(2), opt._replace(checkpoint=str(ck)), resume=state))
+
+
 def _fisher_problem():
     c = np.array([20.0, 0.05, 3.0])
     value = lambda u: float(np.sum(np.exp(u) - c * u))  # noqa: E731
