@@ -128,7 +128,8 @@ def _initial_faults(preps, folders, init, config, gating, outages) -> str:
         fault, t = np.asarray(res.epochs.fault), np.asarray(res.epochs.t)
         bad = np.flatnonzero(fault != 0)
         if bad.size:
-            return (f" ({bad.size} epochs of {f.path} have a numerical fault with the initial parameters, the first "
+            n = f"{bad.size} epoch{'s' if bad.size != 1 else ''}"
+            return (f" ({n} of {f.path} with a numerical fault of the filter at the initial parameters, the first "
                     f"at t = {t[bad[0]]:.3f} s)")
     return ""
 
