@@ -5,6 +5,13 @@ Levenberg-damped Newton step on the log-posterior with the expected Fisher infor
 from one forward-mode pass (tuning.loss.score_and_fisher), with a backtracking line search.  It
 converges in a handful of iterations where Adam needs a hundred gradient steps.
 
+Bounds: with ``bounds=(lower, upper)`` (ln-bounds, tuning.parameters.FitSpec) every optimizer
+keeps ``u`` in that box.  The start is clipped into it, Adam's and L-BFGS's proposals are
+projected (clipped) into it (L-BFGS's line search sees the projected loss), and Fisher scoring
+solves its Newton system over the free coordinates only: a coordinate on a bound whose score
+points outward is held there (projected Newton), and the Newton decrement that stops it is that
+of the free coordinates.  The gradient-norm stop of Adam / L-BFGS uses the projected gradient.
+
 Each step proposes ``u + scale * update``.  A proposal whose loss (or gradient) is not finite is
 rejected: ``u`` stays, and ``scale`` is halved, so the parameters never become NaN.  The loop
 stops when the relative loss change stays below ``rtol`` for ``patience`` steps, when the
@@ -80,11 +87,27 @@ def load_checkpoint(path) -> dict:
         return pickle.load(f)
 
 
+def _box(bounds, n):
+    """(lower, upper) as float arrays; +-inf without bounds."""
+    if bounds is None:
+        return np.full(n, -np.inf), np.full(n, np.inf)
+    lo, hi = (np.broadcast_to(np.asarray(b, dtype=np.float64), (n,)) for b in bounds)
+    return lo, hi
+
+
+def _pinned(u, lo, hi, descent):
+    """Coordinates on a bound that the descent direction ``descent`` pushes out of the box."""
+    return ((u <= lo) & (descent < 0)) | ((u >= hi) & (descent > 0))
+
+
 def minimize_fisher(value: Callable, score_and_fisher: Callable, u0, opt: Options, *,
-                    progress: Callable | None = None, max_step: float = 1.0) -> FitOutput:
-    """Fisher scoring with Levenberg damping; each coordinate moves at most ``max_step`` in ln."""
+                    progress: Callable | None = None, max_step: float = 1.0, bounds=None) -> FitOutput:
+    """Fisher scoring with Levenberg damping; each coordinate moves at most ``max_step`` in ln;
+    ``bounds`` (lower, upper) keep u in a box (module docstring)."""
     t0 = time.perf_counter()
     u = np.asarray(u0, dtype=np.float64)
+    lo, hi = _box(bounds, u.shape[0])
+    u = np.clip(u, lo, hi)
     loss = float(value(u))
     if not np.isfinite(loss):
         raise FloatingPointError("the loss is not finite at the initial parameters")
@@ -96,19 +119,23 @@ def minimize_fisher(value: Callable, score_and_fisher: Callable, u0, opt: Option
         if not (np.all(np.isfinite(s)) and np.all(np.isfinite(info))):
             reason = "no_finite_step"
             break
+        # a coordinate on a bound whose score points outward is held there; the rest is free
+        free = ~_pinned(u, lo, hi, s)
+        sf, info_f = s[free], info[np.ix_(free, free)]
         # the Newton decrement: the log-likelihood a full Newton step from here would still
         # gain, 1/2 s^T I^-1 s [nats] (pseudo-inverse: flat directions have no score either)
-        remaining = 0.5 * float(s @ np.linalg.pinv(info, rcond=1e-12, hermitian=True) @ s)
+        remaining = 0.5 * float(sf @ np.linalg.pinv(info_f, rcond=1e-12, hermitian=True) @ sf) if sf.size else 0.0
         if remaining < opt.decrement_tol:
             reason = "newton_decrement"
             break
-        d = np.diag(info).copy()
+        d = np.diag(info_f).copy()
         d = d + 1e-9 * max(float(d.max()), 1e-300)
         accepted = False
         for _ in range(12):
-            step = np.linalg.solve(info + lam * np.diag(d), s)
-            step = np.clip(step, -max_step, max_step)
-            l_new = float(value(u + step))
+            step = np.zeros_like(u)
+            step[free] = np.clip(np.linalg.solve(info_f + lam * np.diag(d), sf), -max_step, max_step)
+            u_try = np.clip(u + step, lo, hi)
+            l_new = float(value(u_try))
             if np.isfinite(l_new) and l_new <= loss:
                 accepted = True
                 break
@@ -118,7 +145,7 @@ def minimize_fisher(value: Callable, score_and_fisher: Callable, u0, opt: Option
             reason = "no_descent"
             break
         rel = abs(l_new - loss) / max(abs(loss), 1.0)
-        u, loss = u + step, l_new
+        u, loss = u_try, l_new
         lam = max(lam / 3.0, 1e-6)
         hist.loss.append(loss)
         hist.u.append(u.copy())
@@ -134,11 +161,14 @@ def minimize_fisher(value: Callable, score_and_fisher: Callable, u0, opt: Option
 
 
 def minimize(value_and_grad: Callable, value: Callable, u0, opt: Options, *, resume: dict | None = None,
-             progress: Callable | None = None) -> FitOutput:
-    """Minimize ``value(u)`` from ``u0`` (module docstring for the rules)."""
+             progress: Callable | None = None, bounds=None) -> FitOutput:
+    """Minimize ``value(u)`` from ``u0`` within ``bounds`` (module docstring for the rules)."""
     t0 = time.perf_counter()
     tx = make_optimizer(opt)
-    u = jnp.asarray(u0, dtype=jnp.float64)
+    lo, hi = (jnp.asarray(b) for b in _box(bounds, np.shape(u0)[0]))
+    u = jnp.clip(jnp.asarray(u0, dtype=jnp.float64), lo, hi)
+    if bounds is not None:  # the line search of L-BFGS sees the loss of the projected point
+        value = (lambda f: lambda v: f(jnp.clip(v, lo, hi)))(value)
     state = tx.init(u)
     hist = History([], [], [], 0)
     scale, step0 = 1.0, 0
@@ -169,14 +199,14 @@ def minimize(value_and_grad: Callable, value: Callable, u0, opt: Options, *, res
 
     try:
         for k in range(step0, opt.steps):
-            if float(jnp.linalg.norm(g)) < opt.gtol:
+            if float(jnp.linalg.norm(jnp.where(_pinned(u, lo, hi, -g), 0.0, g))) < opt.gtol:
                 reason = "gradient_norm"
                 break
             if opt.optimizer == "lbfgs":
                 updates, new_state = tx.update(g, state, u, value=loss, grad=g, value_fn=value)
             else:
                 updates, new_state = tx.update(g, state, u)
-            u_new = u + scale * updates
+            u_new = jnp.clip(u + scale * updates, lo, hi)
             l_new, g_new = value_and_grad(u_new)
             if not (np.isfinite(float(l_new)) and np.all(np.isfinite(np.asarray(g_new)))):
                 scale *= 0.5

@@ -1,6 +1,9 @@
 """Fitted parameters: a subset of navjax.params, in log coordinates, with optional priors.
 
-Every fitted parameter is positive, so its unconstrained coordinate is ``u = ln(value_SI)``.
+Every fitted parameter is positive, so its coordinate is ``u = ln(value_SI)``.  It is kept inside
+the physical range of its key (:data:`navjax.params.BOUNDS`, in ln: ``FitSpec.lower/upper``):
+every optimizer of :mod:`tuning.fit` projects (clips) its steps into that box, and
+:func:`bound_flags` says which fitted values ended on a bound or moved more than 30x.
 A log-normal prior centred on the datasheet value ``c`` with log-standard-deviation ``s`` is a
 Gaussian on ``u``: ``log p(u) = -1/2 ((u - ln c) / s)^2 - ln(s sqrt(2 pi))``.  With priors the fit
 is a MAP estimate, without them maximum likelihood.  Reports give the standard error of ``u``,
@@ -11,10 +14,13 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import math
+
 import jax.numpy as jnp
+import numpy as np
 
 from navjax.errors import NavjaxError
-from navjax.params import FIELDS, Params
+from navjax.params import FIELDS, Params, bounds_si
 
 # What `navjax fit` estimates by default: the noise densities and sigmas (Q and R) and the
 # priors of the odometer/barometer random constants.  Keys are "section__key" of navjax.params.
@@ -48,11 +54,14 @@ _USES = {
 
 
 class FitSpec(NamedTuple):
-    """What is fitted: keys, and the log-normal prior (centre in SI, sigma of ln) of each."""
+    """What is fitted: keys, the log-normal prior (centre in SI, sigma of ln) of each, and the
+    physical range of each in ln (None: unbounded)."""
 
     keys: tuple  # fitted "section__key" names
     prior_center: jnp.ndarray  # (n,) SI; ignored where prior_sigma is inf
     prior_sigma: jnp.ndarray  # (n,) sigma of ln(value); inf = no prior
+    lower: np.ndarray | None = None  # (n,) ln of the lower bound (SI)
+    upper: np.ndarray | None = None  # (n,) ln of the upper bound (SI)
 
 
 def parse_key(text: str) -> str:
@@ -66,9 +75,11 @@ def parse_key(text: str) -> str:
     raise NavjaxError(f"unknown parameter {text!r} (use section.key, e.g. gnss.pos_sigma_h_m)", field="--freeze")
 
 
-def make_spec(config: str, init: Params, *, keys=DEFAULT, freeze=(), prior_sigma=None, prior_center=None) -> FitSpec:
+def make_spec(config: str, init: Params, *, keys=DEFAULT, freeze=(), prior_sigma=None, prior_center=None,
+              bounded: bool = True) -> FitSpec:
     """Fitted keys usable by ``config``, minus ``freeze``; priors centred on ``prior_center``
-    (default: the initial values) with log-sigma ``prior_sigma`` (None: maximum likelihood)."""
+    (default: the initial values) with log-sigma ``prior_sigma`` (None: maximum likelihood);
+    each key bounded by its physical range (``bounded=False``: unbounded)."""
     frozen = {parse_key(k) for k in freeze}
     uses = _USES[config]
     ks = tuple(k for k in keys if k not in frozen and k.startswith(uses) and float(init[k]) > 0)
@@ -77,7 +88,55 @@ def make_spec(config: str, init: Params, *, keys=DEFAULT, freeze=(), prior_sigma
     center = prior_center if prior_center is not None else init
     c = jnp.array([float(center[k]) for k in ks])
     s = jnp.full(len(ks), jnp.inf if prior_sigma is None else float(prior_sigma))
-    return FitSpec(ks, c, s)
+    if not bounded:
+        return FitSpec(ks, c, s)
+    lo, hi = np.log(np.array([bounds_si(k) for k in ks])).T
+    return FitSpec(ks, c, s, lo, hi)
+
+
+def bounds(spec: FitSpec):
+    """``(lower, upper)`` arrays of ln-bounds (+-inf where the spec has none)."""
+    n = len(spec.keys)
+    lo = np.full(n, -np.inf) if spec.lower is None else np.asarray(spec.lower, dtype=np.float64)
+    hi = np.full(n, np.inf) if spec.upper is None else np.asarray(spec.upper, dtype=np.float64)
+    return lo, hi
+
+
+def project(u, spec: FitSpec) -> np.ndarray:
+    """``u`` clipped into the spec's ln-bounds."""
+    lo, hi = bounds(spec)
+    return np.clip(np.asarray(u, dtype=np.float64), lo, hi)
+
+
+def subset(spec: FitSpec, idx) -> FitSpec:
+    """The spec of the keys ``idx`` (indices into ``spec.keys``) only."""
+    idx = np.asarray(idx, dtype=int)
+    pick = lambda a: None if a is None else a[idx]  # noqa: E731
+    return FitSpec(tuple(spec.keys[i] for i in idx), spec.prior_center[idx], spec.prior_sigma[idx],
+                   pick(spec.lower), pick(spec.upper))
+
+
+ON_BOUND_TOL = 1e-6  # in ln: a value this close to a bound is on it
+MOVED_FACTOR = 30.0
+
+
+def bound_flags(u, u_start, spec: FitSpec) -> dict:
+    """Per fitted key ("section.key"): ``on_bound`` (within 1e-6 in ln of a bound), ``bound``
+    ("lower", "upper" or None), ``moved_over_30x`` (``|ln(final / start)| > ln 30``) and
+    ``factor`` (final / start)."""
+    u, u_start = np.asarray(u, dtype=np.float64), np.asarray(u_start, dtype=np.float64)
+    lo, hi = bounds(spec)
+    out = {}
+    for i, k in enumerate(spec.keys):
+        side = ("lower" if abs(u[i] - lo[i]) <= ON_BOUND_TOL else
+                "upper" if abs(u[i] - hi[i]) <= ON_BOUND_TOL else None)
+        out[k.replace("__", ".")] = {
+            "on_bound": side is not None,
+            "bound": side,
+            "moved_over_30x": bool(abs(u[i] - u_start[i]) > math.log(MOVED_FACTOR)),
+            "factor": float(np.exp(u[i] - u_start[i])),
+        }
+    return out
 
 
 def to_unconstrained(p: Params, spec: FitSpec) -> jnp.ndarray:
