@@ -9,7 +9,9 @@ fall inside them (:func:`navjax.runner.outage_array`).
 - :func:`random_windows`: uniform random starts (explicit PRNG key).
 - :func:`kfgins`: the KF-GINS evaluation (Niu et al. 2025): 60-s outages every 180 s, the whole
   schedule repeated with its first outage shifted by 0, 60 and 120 s, so that every part of the
-  drive is inside an outage once.
+  drive is inside an outage once.  :func:`evaluate_kfgins` runs the filter on that schedule and
+  pools the outage errors (``navjax run --outage-protocol kfgins``, the held-out validation of
+  ``navjax fit``).
 """
 
 from __future__ import annotations
@@ -39,6 +41,45 @@ def kfgins(t_first: float, t_last: float, length: float = 60.0, period: float = 
             a += period
         out.append(w)
     return out
+
+
+def evaluate_kfgins(prep, params, config: str, folder, *, gating, settle: float = 180.0, name: str = "kfgins"):
+    """The KF-GINS schedule on one prepared drive: one filter run per shift (0, 60, 120 s; the
+    same compiled program), each outage's errors (:func:`navjax.metrics.outage_metrics`, against
+    ``folder.truth`` or, without one, the jump to the first fix after the outage) pooled: the RMS
+    over the outages of the maximum horizontal error inside each, its mean in % of the distance
+    driven, and the worst.
+
+    Args:
+      prep: navjax.runner.Prepared of ``folder``; params: navjax.params.Params; gating: the gate
+        probability (None: off); settle: seconds without outages after the filter's start.
+    """
+    from navjax import metrics, runner
+
+    shifts = (0, 60, 120)
+    start = float(prep.epochs.t_end[0])
+    schedules = kfgins(start, float(folder.drive.t[-1]), shifts=shifts, settle=settle)
+    g = folder.drive
+    fixes = (g.t[g.gnss_mask] - g.gnss_dt[g.gnss_mask], g.gnss_lla[g.gnss_mask])
+    rows = []
+    for shift, windows in zip(shifts, schedules):
+        res = runner.run(prep, params, config, windows, gating=gating)
+        out = jax.tree_util.tree_map(np.asarray, res.epochs)
+        for o in metrics.outage_metrics(out, windows, folder.truth, fixes):
+            o["shift_s"] = shift
+            if o.get("valid"):
+                rows.append(o)
+    mh = np.array([o["max_horizontal_error_m"] for o in rows])
+    dist = np.array([o["distance_m"] for o in rows])
+    return {
+        "name": name,
+        "outages": len(rows),
+        "settle_s": settle,
+        "rms_max_horizontal_error_m": float(np.sqrt(np.mean(mh**2))) if rows else None,
+        "mean_max_horizontal_error_percent_of_distance": float(np.mean(100 * mh / np.maximum(dist, 1e-9))) if rows else None,
+        "worst_max_horizontal_error_m": float(np.max(mh)) if rows else None,
+        "windows": rows,
+    }
 
 
 def random_windows(key, n: int, length: float, t_min: float, t_max: float):

@@ -97,28 +97,11 @@ def write_trajectory(out_dir: Path, out) -> None:
 
 
 def run_protocol(prep, p, args, folder, gating):
-    """The KF-GINS schedule: one filter run per shift (same compiled program), pooled metrics."""
-    from navjax import protocols, runner
+    """The KF-GINS schedule (navjax.protocols.evaluate_kfgins): one run per shift, pooled metrics."""
+    from navjax import protocols
 
-    start = float(prep.epochs.t_end[0])
-    schedules = protocols.kfgins(start, float(folder.drive.t[-1]), settle=args.settle)
-    rows = []
-    for shift, windows in zip((0, 60, 120), schedules):
-        res = runner.run(prep, p, args.config, windows, gating=gating)
-        rep, _ = summarize(res, prep, folder, windows)
-        for o in rep["outages"]:
-            o["shift_s"] = shift
-        rows += [o for o in rep["outages"] if o.get("valid")]
-    mh = np.array([o["max_horizontal_error_m"] for o in rows])
-    dist = np.array([o["distance_m"] for o in rows])
-    return {
-        "name": args.outage_protocol,
-        "outages": len(rows),
-        "settle_s": args.settle,
-        "rms_max_horizontal_error_m": float(np.sqrt(np.mean(mh**2))) if rows else None,
-        "mean_max_horizontal_error_percent_of_distance": float(np.mean(100 * mh / np.maximum(dist, 1e-9))) if rows else None,
-        "windows": rows,
-    }
+    return protocols.evaluate_kfgins(prep, p, args.config, folder, gating=gating, settle=args.settle,
+                                     name=args.outage_protocol)
 
 
 def cmd_run(args) -> int:
