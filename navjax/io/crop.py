@@ -25,12 +25,13 @@ MIN_SPAN_S = 60.0
 _SCALAR = {"odo": "odo_mask", "baro": "baro_mask"}
 
 
-def parse_span(text: str) -> tuple[float | None, float | None]:
-    """``START:END`` seconds from the drive start (either may be empty) as ``(start, end)``."""
+def parse_span(text: str, field: str = "--span") -> tuple[float | None, float | None]:
+    """``START:END`` seconds from the drive start (either may be empty) as ``(start, end)``;
+    errors name ``field`` (the option that gave the span)."""
     parts = str(text).split(":")
     if len(parts) != 2:
         raise NavjaxError(f"span must be START:END seconds from the drive start (either may be empty), got {text!r}",
-                          field="--span")
+                          field=field)
     out = []
     for part in parts:
         part = part.strip()
@@ -41,20 +42,22 @@ def parse_span(text: str) -> tuple[float | None, float | None]:
             value = float(part)
         except ValueError:
             raise NavjaxError(f"span must be START:END seconds from the drive start, got {text!r}",
-                              field="--span") from None
+                              field=field) from None
         if not math.isfinite(value):
-            raise NavjaxError(f"span ends must be finite seconds, got {text!r}", field="--span")
+            raise NavjaxError(f"span ends must be finite seconds, got {text!r}", field=field)
         out.append(value)
     start, end = out
     if start is not None and start < 0:
-        raise NavjaxError(f"span start must be >= 0 s from the drive start, got {text!r}", field="--span")
+        raise NavjaxError(f"span start must be >= 0 s from the drive start, got {text!r}", field=field)
     if start is not None and end is not None and not end > start:
-        raise NavjaxError(f"span end must follow its start, got {text!r}", field="--span")
+        raise NavjaxError(f"span end must follow its start, got {text!r}", field=field)
     return start, end
 
 
-def crop(folder: DriveFolder, start_s: float | None = None, end_s: float | None = None) -> DriveFolder:
-    """The drive cut to ``[t0 + start_s, t0 + end_s]`` (``None``: that end of the drive).
+def crop(folder: DriveFolder, start_s: float | None = None, end_s: float | None = None, *,
+         field: str = "--span") -> DriveFolder:
+    """The drive cut to ``[t0 + start_s, t0 + end_s]`` (``None``: that end of the drive); errors
+    name ``field``.
 
     Raises:
         NavjaxError: the span leaves less than 60 s of IMU data or no GNSS fix.
@@ -69,9 +72,9 @@ def crop(folder: DriveFolder, start_s: float | None = None, end_s: float | None 
     dur = float(d.t[keep][-1] - d.t[keep][0]) if n >= 2 else 0.0
     if dur < MIN_SPAN_S:
         raise NavjaxError(f"{what} leaves {dur:.1f} s of IMU data (the drive is {float(d.t[-1]) - t0:.1f} s), "
-                          f"need at least {MIN_SPAN_S:g} s", path=folder.path, field="--span")
+                          f"need at least {MIN_SPAN_S:g} s", path=folder.path, field=field)
     if not d.gnss_mask[keep].any():
-        raise NavjaxError(f"{what} holds no GNSS fix", path=folder.path, field="--span")
+        raise NavjaxError(f"{what} holds no GNSS fix", path=folder.path, field=field)
     drive = d._replace(**{name: np.asarray(getattr(d, name))[keep].copy() for name in d._fields})
 
     truth = folder.truth
@@ -101,8 +104,8 @@ def crop(folder: DriveFolder, start_s: float | None = None, end_s: float | None 
     return DriveFolder(path=folder.path, drive=drive, truth=truth, config=config, counts=counts, gnss_sigma_ref=ref)
 
 
-def apply_span(folder: DriveFolder, text: str | None) -> DriveFolder:
-    """``crop`` by a ``--span`` string; ``None`` returns the folder unchanged."""
+def apply_span(folder: DriveFolder, text: str | None, field: str = "--span") -> DriveFolder:
+    """``crop`` by a ``--span`` string (errors name ``field``); ``None`` returns the folder unchanged."""
     if text is None:
         return folder
-    return crop(folder, *parse_span(text))
+    return crop(folder, *parse_span(text, field), field=field)
