@@ -10,70 +10,163 @@ import numpy as np
 from navjax.errors import NavjaxError
 
 
+OBJECTIVES = ("innovation", "outage", "both")
+REFIT_STEPS = 10  # Fisher-scoring steps of the refit after unidentifiable keys are frozen
+
+
 def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None, options=None, gating=None,
-               resume=None, progress=None, K=None, outages=None):
+               resume=None, progress=None, K=None, outages=None, objective="innovation", settle=180.0,
+               validate=None, freeze_unidentifiable=False, bounded=True):
     """Fit the parameters on drive folders; returns (fitted Params, report dict, history).
 
     This is the library entry point behind ``navjax fit`` (notebooks call it too).  ``outages``
     (one list of ``(start, end)`` windows per folder, or None) holds the GNSS out of those windows
     during the fit, so the likelihood of the first fixes after each window scores the filter's
     prediction over the outage (:func:`protocol_copies` builds them for the KF-GINS schedule).
+
+    ``objective``: ``innovation`` (the likelihood of the drives as given), ``outage`` (only the
+    KF-GINS copies of each drive, :func:`protocol_copies` with ``settle``: ``navjax fit
+    --outage-protocol kfgins``) or ``both`` (the drives and their copies, summed).
+
+    Every fitted value stays inside its physical range (:data:`navjax.params.BOUNDS`; the start
+    is clipped into it, the report's ``start_clipped`` says where; ``bounded=False``: no bounds).
+    The report's ``flags`` say, per fitted key, whether it ended on a bound or moved more than 30x.
+    ``freeze_unidentifiable`` (``navjax fit`` without ``--keep-unidentifiable``): the keys the
+    Fisher information flags as unidentifiable are set back to their start values and the others
+    refitted from where they are (a short Fisher-scoring fit, the report's ``refit``), instead of
+    being returned at degenerate values (``frozen_unidentifiable``).  ``validate``: drive folders
+    held out of the fit, on which the start and the fitted values are compared
+    (:func:`tuning.validate.held_out`, the report's ``validation``).
     """
     from navjax import params as prm
     from navjax import runner
     from tuning import fit as fitmod
     from tuning import parameters as tp
     from tuning import uncertainty
+    from tuning import validate as val
     from tuning.loss import Problem, make_loss
 
     t0 = time.perf_counter()
     options = options or fitmod.Options()
+    if objective not in OBJECTIVES:
+        raise NavjaxError(f"unknown objective {objective!r} (choose {', '.join(OBJECTIVES)})", field="--objective")
+    if objective != "innovation":
+        if outages is not None:
+            raise NavjaxError("give outage windows or an outage objective, not both", field="--objective")
+        copies, windows = protocol_copies(folders, settle=settle)
+        if not any(windows):
+            raise NavjaxError(f"the drive is too short for a 60-s outage after {settle:g} s of settling "
+                              "(--objective outage/both, --outage-protocol)", field="--objective")
+        if objective == "outage":
+            folders, outages = copies, windows
+        else:
+            folders, outages = list(folders) + copies, [[] for _ in folders] + windows
     prepared = {}  # a folder given several times (protocol_copies) is prepared once
     for f in folders:
         if id(f) not in prepared:
             prepared[id(f)] = runner.prepare(f, K=K)
     preps = tuple(prepared[id(f)] for f in folders)
-    spec = tp.make_spec(config, init, keys=keys or tp.DEFAULT, freeze=freeze, prior_sigma=prior_sigma)
-    prob = Problem(preps, init, spec, config, gating, tuple(outages) if outages is not None else ())
-    u0 = tp.to_unconstrained(init, spec)
+    outages_t = tuple(outages) if outages is not None else ()
+    spec = tp.make_spec(config, init, keys=keys or tp.DEFAULT, freeze=freeze, prior_sigma=prior_sigma,
+                        bounded=bounded)
+    lo, hi = tp.bounds(spec)
+    box = (lo, hi) if bounded else None
+    u_given = np.asarray(tp.to_unconstrained(init, spec))
+    u0 = tp.project(u_given, spec)  # the start, clipped into the bounds
+    start = tp.from_unconstrained(u0, init, spec)
+    prob = Problem(preps, init, spec, config, gating, outages_t)
     loss = make_loss(prob, u0)
     try:
         if options.optimizer == "fisher":
-            out = fitmod.minimize_fisher(loss.value, loss.score_and_fisher, u0, options, progress=progress)
+            out = fitmod.minimize_fisher(loss.value, loss.score_and_fisher, u0, options, progress=progress,
+                                         bounds=box)
         else:
-            out = fitmod.minimize(loss.value_and_grad, loss.value, u0, options, resume=resume, progress=progress)
+            out = fitmod.minimize(loss.value_and_grad, loss.value, u0, options, resume=resume, progress=progress,
+                                  bounds=box)
     except FloatingPointError as e:
         raise NavjaxError(f"{e}: check the initial parameters and the drive") from None
-    unc = uncertainty.from_information(loss.fisher(out.u))
-    fitted = tp.from_unconstrained(out.u, init, spec)
-    ll, rows = loss.loglik(out.u)
-    ds = prm.to_datasheet(fitted)
-    std = {}
+    u_fit = np.asarray(out.u, dtype=np.float64)
+    unc = uncertainty.from_information(loss.fisher(u_fit))
+    n = len(spec.keys)
+    names = [k.replace("__", ".") for k in spec.keys]
+
+    def reasons_of(u_info, idx_map):
+        got = {}
+        for i, why in u_info.reasons.items():
+            if why.startswith("correlated with "):
+                idx = [int(j) for j in why[len("correlated with "):].split(", ")]
+                why = "correlated with " + ", ".join(names[idx_map[j]] for j in idx)
+            got[names[idx_map[i]]] = why
+        return got
+
+    std = np.asarray(unc.std, dtype=np.float64).copy()
+    unident = [int(i) for i in unc.unidentifiable]
+    reasons = reasons_of(unc, list(range(n)))
+    hessian_pd = unc.hessian_pd
+    u_final, frozen, refit = u_fit.copy(), [], None
+    if freeze_unidentifiable and unident:
+        frozen = list(unident)
+        free = [i for i in range(n) if i not in frozen]
+        u_final[frozen] = u0[frozen]
+        std[frozen] = np.inf
+        if free:
+            spec2 = tp.subset(spec, free)
+            base2 = tp.from_unconstrained(u_final, init, spec)
+            loss2 = make_loss(Problem(preps, base2, spec2, config, gating, outages_t), u_final[free])
+            opt2 = fitmod.Options(optimizer="fisher", steps=min(REFIT_STEPS, options.steps), rtol=options.rtol,
+                                  decrement_tol=options.decrement_tol)
+            try:
+                out2 = fitmod.minimize_fisher(loss2.value, loss2.score_and_fisher, u_final[free], opt2,
+                                              bounds=tp.bounds(spec2) if bounded else None)
+            except FloatingPointError as e:
+                raise NavjaxError(f"{e} (the refit with the unidentifiable keys frozen)") from None
+            u_final[free] = out2.u
+            unc2 = uncertainty.from_information(loss2.fisher(np.asarray(out2.u)))
+            std[free] = unc2.std
+            unident += [free[i] for i in unc2.unidentifiable]
+            reasons.update(reasons_of(unc2, free))
+            hessian_pd = unc2.hessian_pd
+            refit = {"optimizer": "fisher", "fitted": [names[i] for i in free], "iterations": out2.iterations,
+                     "converged": out2.converged, "stop_reason": out2.reason, "loss": out2.history.loss}
+    fitted = tp.from_unconstrained(u_final, init, spec)
+    ll, rows = loss.loglik(u_final)
+    final_loss = out.final_loss if refit is None and not frozen else float(loss.value(u_final))
+    ds, ds_start, ds_given = prm.to_datasheet(fitted), prm.to_datasheet(start), prm.to_datasheet(init)
+    ds_first = prm.to_datasheet(tp.from_unconstrained(u_fit, init, spec))
+
+    def dsv(table, i):
+        sec, key = spec.keys[i].split("__", 1)
+        return table[sec][key]
+
+    std_d = {}
     for i, k in enumerate(spec.keys):
         sec, key = k.split("__", 1)
-        std.setdefault(sec, {})[key] = float(unc.std[i]) if np.isfinite(unc.std[i]) else None
-    unident = []
-    for i in unc.unidentifiable:
-        sec, key = spec.keys[i].split("__", 1)
-        unident.append(f"{sec}.{key}")
-    reasons = {}
-    for i, why in unc.reasons.items():
-        sec, key = spec.keys[i].split("__", 1)
-        if why.startswith("correlated with "):
-            idx = [int(j) for j in why[len("correlated with "):].split(", ")]
-            why = "correlated with " + ", ".join(spec.keys[j].replace("__", ".") for j in idx)
-        reasons[f"{sec}.{key}"] = why
+        std_d.setdefault(sec, {})[key] = float(std[i]) if np.isfinite(std[i]) else None
+    flags = tp.bound_flags(u_final, u0, spec)
+    for i, name in enumerate(names):
+        flags[name].update(start=dsv(ds_start, i), value=dsv(ds, i), range=list(prm.BOUNDS[spec.keys[i]]))
+    first_flags = tp.bound_flags(u_fit, u0, spec)
     report = {
         "config": config,
         "drives": [str(f.path) for f in folders],
         "optimizer": options.optimizer,
+        "objective": objective,
         "params": ds,
-        "fitted": [k.replace("__", ".") for k in spec.keys],
-        "std_errors": std,
-        "unidentifiable": unident,
+        "fitted": names,
+        "std_errors": std_d,
+        "unidentifiable": [names[i] for i in unident],
         "unidentifiable_reasons": reasons,
+        "frozen_unidentifiable": {names[i]: {"fitted": dsv(ds_first, i), "written": dsv(ds, i),
+                                             "fitted_on_bound": first_flags[names[i]]["bound"],
+                                             "reason": reasons.get(names[i])} for i in frozen},
+        "refit": refit,
+        "bounded": bool(bounded),
+        "start_clipped": {names[i]: {"given": dsv(ds_given, i), "used": dsv(ds_start, i)}
+                          for i in range(n) if u0[i] != u_given[i]},
+        "flags": flags,
+        "flagged": [k for k, f in flags.items() if f["on_bound"] or f["moved_over_30x"]],
         "initial_loss": out.initial_loss,
-        "final_loss": out.final_loss,
+        "final_loss": final_loss,
         "log_likelihood": float(ll),
         "measurement_rows": int(rows),
         "iterations": out.iterations,
@@ -81,12 +174,16 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
         "stop_reason": out.reason,
         "newton_decrement_nats": out.newton_decrement,
         "rejected_steps": out.history.rejected,
-        "hessian_positive_definite": unc.hessian_pd,
+        "hessian_positive_definite": hessian_pd,
         "prior_sigma_ln": prior_sigma,
         "outage_windows": [len(w) for w in outages] if outages is not None else None,
         "param_path": {k.replace("__", "."): [float(np.exp(u[i])) for u in out.history.u] for i, k in enumerate(spec.keys)},
-        "wall_s": time.perf_counter() - t0,
+        "validation": None,
     }
+    if validate:
+        report["validation"] = val.held_out(list(validate), {"start": init, "fitted": fitted}, config,
+                                            gating=gating, settle=settle)
+    report["wall_s"] = time.perf_counter() - t0
     return fitted, report, out.history
 
 
@@ -110,17 +207,24 @@ def cmd_fit(args) -> int:
     from navjax.cli import write_report
     from navjax.filter import CONFIGS
     from navjax.io import read_drive
+    from navjax.io.crop import apply_span
     from tuning import fit as fitmod
 
     if args.config not in CONFIGS:
         raise NavjaxError(f"unknown configuration {args.config!r} (choose {', '.join(CONFIGS)})", field="--config")
     if args.resume and not args.checkpoint:
         raise NavjaxError("--resume needs --checkpoint FILE", field="--resume")
-    folders = [read_drive(d) for d in args.drives]
-    if getattr(args, "span", None):
-        from navjax.io.crop import apply_span
-
-        folders = [apply_span(f, args.span) for f in folders]
+    objective = args.objective or "innovation"
+    if args.outage_protocol:  # the older spelling of --objective outage
+        if args.objective not in (None, "outage"):
+            raise NavjaxError(f"--outage-protocol is --objective outage; it contradicts --objective {args.objective}",
+                              field="--outage-protocol")
+        objective = "outage"
+    drives = [read_drive(d) for d in args.drives]
+    folders = [apply_span(f, args.span) for f in drives] if getattr(args, "span", None) else drives
+    # the held-out drives are checked before the fit starts, so bad input costs no fit
+    validate = [apply_span(f, args.validate, field="--validate") for f in drives] if args.validate else []
+    validate += [read_drive(d) for d in (args.validate_drives or [])]
     init = prm.load(args.init)
     resume = None
     if args.resume:
@@ -133,17 +237,13 @@ def cmd_fit(args) -> int:
     options = fitmod.Options(optimizer=args.optimizer, steps=args.steps, learning_rate=args.lr,
                              checkpoint=str(args.checkpoint) if args.checkpoint else None)
     freeze = [k for k in (args.freeze or "").split(",") if k.strip()]
-    outages = None
-    if args.outage_protocol:
-        folders, outages = protocol_copies(folders, settle=args.settle)
-        if not any(outages):
-            raise NavjaxError(f"the drive is too short for a 60-s outage after {args.settle:g} s of settling",
-                              field="--outage-protocol")
     bar = _progress_bar(args.steps)
     try:
         fitted, report, hist = fit_drives(folders, init, args.config, freeze=freeze, prior_sigma=args.prior_sigma,
                                           options=options, gating=None if args.no_gating else 0.9999,
-                                          resume=resume, progress=bar.update if bar else None, outages=outages)
+                                          resume=resume, progress=bar.update if bar else None,
+                                          objective=objective, settle=args.settle, validate=validate or None,
+                                          freeze_unidentifiable=not args.keep_unidentifiable)
     finally:
         if bar:
             bar.close()
@@ -151,6 +251,8 @@ def cmd_fit(args) -> int:
     header = (f"navjax fit ({args.config}) of {', '.join(str(d) for d in args.drives)}\n"
               f"converged: {report['converged']} ({report['stop_reason']}), iterations {report['iterations']}\n"
               f"unidentifiable: {', '.join(report['unidentifiable']) or 'none'}")
+    if report["frozen_unidentifiable"]:
+        header += f"\nkept at the start value (unidentifiable): {', '.join(report['frozen_unidentifiable'])}"
     prm.dump(fitted, args.out, header=header)
     if args.report:
         write_report(args.report, report)
@@ -160,9 +262,74 @@ def cmd_fit(args) -> int:
         print(f"  not converged: the line search found no lower loss while the Newton step still predicts "
               f"{report['newton_decrement_nats']:.2g} nats (the loss is probably not smooth there, a chi-square "
               "gate decision flipping); the file holds the best parameters found")
-    if report["unidentifiable"]:
-        print("  not identifiable from these drives: " + ", ".join(report["unidentifiable"]))
+    for line in verdict_lines(report):
+        print(line)
     return 0
+
+
+_TODO = "give it a prior (--prior-sigma 1.0), or bring a longer or livelier drive"
+
+
+def verdict_lines(report: dict) -> list:
+    """What ``navjax fit`` prints after its summary line: a clipped start, one line per flagged
+    or frozen key (what happened, what to do), and the held-out comparison (its verdict last)."""
+    lines = []
+    for k, c in report.get("start_clipped", {}).items():
+        lo, hi = report["flags"][k]["range"]
+        lines.append(f"  {k}: the start {c['given']:g} is outside its physical range {lo:g}..{hi:g}; "
+                     f"the fit started from {c['used']:g}")
+    for k in report.get("flagged", []):
+        f = report["flags"][k]
+        lo, hi = f["range"]
+        todo = f"freeze it (--freeze {k}), {_TODO}"
+        if f["on_bound"]:
+            lines.append(f"  {k}: ended on its {f['bound']} bound {f['value']:g} (physical range {lo:g}..{hi:g}, "
+                         f"start {f['start']:g}): the data push it out of range; {todo}")
+        else:
+            up = f["factor"] >= 1.0
+            lines.append(f"  {k}: moved {f['factor'] if up else 1.0 / f['factor']:.0f}x {'up' if up else 'down'} "
+                         f"from its start ({f['start']:g} -> {f['value']:g}); check it: {todo}")
+    frozen = report.get("frozen_unidentifiable", {})
+    refit = report.get("refit")
+    for k, z in frozen.items():
+        had = f"{z['fitted']:g}" + (f", on its {z['fitted_on_bound']} bound" if z["fitted_on_bound"] else "")
+        lines.append(f"  {k}: not identifiable ({z['reason']}); written at its start value {z['written']:g} "
+                     f"(the fit had {had}). To fit it: {_TODO}; --keep-unidentifiable writes the fitted value")
+    if refit:
+        lines.append(f"  the other {len(refit['fitted'])} keys refitted with those at their start values: "
+                     f"{refit['iterations']} Fisher steps ({refit['stop_reason']})")
+    rest = [k for k in report["unidentifiable"] if k not in frozen]
+    if rest:
+        lines.append("  not identifiable from these drives: " + ", ".join(rest))
+    v = report.get("validation")
+    if v:
+        a, b = v["start"], v["fitted"]
+        sens = ", ".join(f"{name} {a['by_sensor'][name]['per_row']:.3f} -> {b['by_sensor'][name]['per_row']:.3f}"
+                         for name in a["by_sensor"]
+                         if a["by_sensor"][name]["per_row"] is not None and b["by_sensor"][name]["per_row"] is not None)
+        lines.append(f"  held out ({len(v['drives'])} drive(s)): log-likelihood per row, start -> fitted: "
+                     f"{_f(a['per_row'])} -> {_f(b['per_row'])} nats ({a['rows']} -> {b['rows']} rows); {sens}")
+        if a["outage_protocol"] and b["outage_protocol"]:
+            oa, ob = a["outage_protocol"], b["outage_protocol"]
+            lines.append(f"  held out, KF-GINS outages ({oa['outages']}): RMS of the max horizontal error "
+                         f"{oa['rms_max_horizontal_error_m']:.2f} -> {ob['rms_max_horizontal_error_m']:.2f} m, "
+                         f"mean {oa['mean_max_horizontal_error_percent_of_distance']:.2f} -> "
+                         f"{ob['mean_max_horizontal_error_percent_of_distance']:.2f} % of distance, worst "
+                         f"{oa['worst_max_horizontal_error_m']:.1f} -> {ob['worst_max_horizontal_error_m']:.1f} m")
+        d = v["fitted_minus_start_nats_per_row"]
+        if d is None:
+            lines.append("held-out verdict: no held-out rows to compare")
+        elif d < 0:
+            lines.append(f"held-out verdict: WORSE - the fitted values' held-out log-likelihood is {-d:.4f} nats per "
+                         "row below the start's")
+        else:
+            lines.append(f"held-out verdict: better - the fitted values' held-out log-likelihood is {d:.4f} nats per "
+                         "row above the start's")
+    return lines
+
+
+def _f(x):
+    return "-" if x is None else f"{x:.4f}"
 
 
 class _Bar:
@@ -205,10 +372,21 @@ def add_parser(sub):
     p.add_argument("--prior-sigma", type=float, default=None,
                    help="log-normal prior on each fitted value around --init, sigma of ln (MAP); default none (ML)")
     p.add_argument("--no-gating", action="store_true", help="no chi-square gating during the fit")
-    p.add_argument("--outage-protocol", choices=["kfgins"],
-                   help="hold the GNSS out of 60-s windows every 180 s (three shifts, fitted jointly), so the fit "
-                        "also scores the prediction over outages")
-    p.add_argument("--settle", type=float, default=180.0, help="seconds without outages at the start (protocol)")
+    p.add_argument("--objective", choices=list(OBJECTIVES),
+                   help="innovation (default): the likelihood of the drives as given; outage: of their KF-GINS copies "
+                        "only (the GNSS held out of 60-s windows every 180 s, three shifts, fitted jointly), so the "
+                        "fit scores the prediction over outages; both: the drives and their copies, summed")
+    p.add_argument("--outage-protocol", choices=["kfgins"], help="the same as --objective outage")
+    p.add_argument("--settle", type=float, default=180.0,
+                   help="seconds without outages at the start (the outage objective and the held-out outages)")
+    p.add_argument("--validate", metavar="START:END",
+                   help="hold out this span of every drive (seconds from its start, as --span, e.g. 1500:) and compare "
+                        "the start and fitted values on it: likelihood per sensor, KF-GINS outages where it has truth")
+    p.add_argument("--validate-drives", nargs="+", type=Path, metavar="DIR",
+                   help="drive folders held out of the fit and compared the same way (whole)")
+    p.add_argument("--keep-unidentifiable", action="store_true",
+                   help="write unidentifiable keys at their fitted values (default: keep them at the start value "
+                        "and refit the others)")
     p.add_argument("--checkpoint", type=Path, help="checkpoint file, written every few steps and on Ctrl-C")
     p.add_argument("--resume", action="store_true", help="continue from --checkpoint")
     p.set_defaults(func=cmd_fit)
