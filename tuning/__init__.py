@@ -3,12 +3,14 @@ likelihood (gradient descent with optax), with standard errors and identifiabili
 
 Layers (each a pure function over arrays; ``tuning`` imports ``navjax``, never the reverse):
 
-- :mod:`tuning.parameters`: which parameters are fitted, the unconstrained (log) coordinates,
-  the optional log-normal priors centred on datasheet values;
+- :mod:`tuning.parameters`: which parameters are fitted, the log coordinates and their
+  physical bounds, the optional log-normal priors centred on datasheet values;
 - :mod:`tuning.loss`: ``loss(u) = -(sum of drive log-likelihoods + log prior) / rows``;
-- :mod:`tuning.fit`: the optimizer loop (Adam with decay and clipping, or L-BFGS), NaN-safe
-  steps, stopping rules, checkpoints;
+- :mod:`tuning.fit`: the optimizer loop (Adam with decay and clipping, L-BFGS, or Fisher
+  scoring), kept inside the bounds, NaN-safe steps, stopping rules, checkpoints;
 - :mod:`tuning.uncertainty`: standard errors of the log-parameters from the Hessian at the
   optimum, and the parameters the data cannot identify;
+- :mod:`tuning.validate`: the held-out likelihood per sensor and outage errors of the start and
+  the fitted values on data the fit did not see;
 - :mod:`tuning.cli`: ``navjax fit``.
 """

@@ -297,7 +297,7 @@ def verdict_lines(report: dict) -> list:
                      f"(the fit had {had}). To fit it: {_TODO}; --keep-unidentifiable writes the fitted value")
     if refit:
         lines.append(f"  the other {len(refit['fitted'])} keys refitted with those at their start values: "
-                     f"{refit['iterations']} Fisher steps ({refit['stop_reason']})")
+                     f"{refit['iterations']} Fisher step{'' if refit['iterations'] == 1 else 's'} ({refit['stop_reason']})")
     rest = [k for k in report["unidentifiable"] if k not in frozen]
     if rest:
         lines.append("  not identifiable from these drives: " + ", ".join(rest))
