@@ -35,8 +35,9 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
     Fisher information flags as unidentifiable are set back to their start values and the others
     refitted from where they are (a short Fisher-scoring fit, the report's ``refit``), instead of
     being returned at degenerate values (``frozen_unidentifiable``).  ``validate``: drive folders
-    held out of the fit, on which the start and the fitted values are compared
-    (:func:`tuning.validate.held_out`, the report's ``validation``).
+    held out of the fit, on which the start values (``init`` as given) and the fitted values are
+    compared (:func:`tuning.validate.held_out`, the report's ``validation``; the KF-GINS outages
+    there start after ``settle`` seconds too).
     """
     from navjax import params as prm
     from navjax import runner
@@ -66,6 +67,8 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
         if id(f) not in prepared:
             prepared[id(f)] = runner.prepare(f, K=K)
     preps = tuple(prepared[id(f)] for f in folders)
+    validate = list(validate or [])
+    val_preps = [runner.prepare(f, K=K) for f in validate]  # before the fit: a drive that cannot start fails now
     outages_t = tuple(outages) if outages is not None else ()
     spec = tp.make_spec(config, init, keys=keys or tp.DEFAULT, freeze=freeze, prior_sigma=prior_sigma,
                         bounded=bounded)
@@ -181,8 +184,8 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
         "validation": None,
     }
     if validate:
-        report["validation"] = val.held_out(list(validate), {"start": init, "fitted": fitted}, config,
-                                            gating=gating, settle=settle)
+        report["validation"] = val.held_out(validate, {"start": init, "fitted": fitted}, config,
+                                            gating=gating, settle=settle, preps=val_preps)
     report["wall_s"] = time.perf_counter() - t0
     return fitted, report, out.history
 

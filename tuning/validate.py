@@ -99,12 +99,13 @@ def _pool(per_drive: list) -> dict:
     return tot
 
 
-def held_out(folders, sets: dict, config: str, *, gating, settle: float = 180.0) -> dict:
+def held_out(folders, sets: dict, config: str, *, gating, settle: float = 180.0, preps=None) -> dict:
     """The ``validation`` section of the fit report: each parameter set of ``sets`` (name ->
-    navjax.params.Params; ``start`` and ``fitted``) on every validation drive, and the verdict."""
+    navjax.params.Params; ``start`` and ``fitted``) on every validation drive, and the verdict
+    (``preps``: the drives' navjax.runner.Prepared, if already made)."""
     from navjax import runner
 
-    preps = [runner.prepare(f) for f in folders]
+    preps = preps or [runner.prepare(f) for f in folders]
     rep = {
         "drives": [{"path": str(f.path), "t_first": float(f.drive.t[0]), "t_last": float(f.drive.t[-1]),
                     "reference": f.truth is not None} for f in folders],
