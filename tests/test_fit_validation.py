@@ -114,6 +114,18 @@ def test_bad_validate_span_is_one_line_and_writes_nothing(simulated_folder, tmp_
     assert not out.exists() and list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("extra, field", [(["--validate-drives", "MISSING"], "MISSING"),
+                                          (["--outage-protocol", "kfgins", "--objective", "both"], "'--outage-protocol'")])
+def test_bad_validation_drive_or_objective_is_one_line(simulated_folder, tmp_path, capsys, extra, field):
+    folder = simulated_folder(300.0, seed=5)
+    out = tmp_path / "p.toml"
+    extra = [str(tmp_path / "missing") if x == "MISSING" else x for x in extra]
+    assert main(["fit", str(folder.path), *extra, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and (str(tmp_path / "missing") if field == "MISSING" else field) in err[0]
+    assert not out.exists()
+
+
 def test_objectives_innovation_outage_and_both(simulated_folder):
     """Each objective runs; ``both`` is the plain drive plus its protocol copies, so its rows are
     the sum of the other two and its loss at the start their row-weighted mean."""
