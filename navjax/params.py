@@ -244,7 +244,7 @@ def check_bounds(sections: dict, *, source="parameters") -> None:
             spec, (lo, hi) = _BY_KEY[(sec, key)], BOUNDS[f"{sec}__{key}"]
             if val == 0 and not spec.positive:
                 continue
-            if not lo <= val <= hi:
+            if not lo * (1 - 1e-9) <= val <= hi * (1 + 1e-9):  # a value written at a bound reads back within 1e-16
                 zero = " (0 is allowed only for the terms that 0 switches off)" if val == 0 else ""
                 raise NavjaxError(f"{val!r} is outside the physical range [{lo:g}, {hi:g}] of {sec}.{key} "
                                   f"(datasheet units){zero}", path=source, field=f"{sec}.{key}")

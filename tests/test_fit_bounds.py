@@ -138,23 +138,32 @@ def test_fit_cli_says_what_to_do_and_keeps_unidentifiable_keys_at_their_start(
 
 def test_keep_unidentifiable_writes_the_fitted_values_and_a_start_outside_its_range_is_clipped(
         simulated_folder, tmp_path_factory, tmp_path, capsys):
+    from navjax.io import read_drive
+    from navjax.io.crop import apply_span
+    from tuning.cli import fit_drives, verdict_lines
+
     folder = simulated_folder(300.0, seed=5)
-    init = _sensor_file(tmp_path_factory, {"imu": {"gyro_arw_deg_per_sqrt_h": 1e-5}})  # below 1e-3
-    out, rep = tmp_path / "fitted.toml", tmp_path / "fit.json"
+    bad = _sensor_file(tmp_path_factory, {"imu": {"gyro_arw_deg_per_sqrt_h": 1e-5}})  # below 1e-3
+    out = tmp_path / "fitted.toml"
     capsys.readouterr()
-    assert main(["fit", str(folder.path), "--init", str(init), "--config", "gnss_ins", "--optimizer", "fisher",
-                 "--steps", "2", "--span", ":180", "--keep-unidentifiable", "--out", str(out),
-                 "--report", str(rep)]) == 0
-    text = capsys.readouterr().out
-    r = json.loads(rep.read_text())
+    # a parameter file outside the physical range is refused (one line, nothing written) ...
+    assert main(["fit", str(folder.path), "--init", str(bad), "--config", "gnss_ins", "--optimizer", "fisher",
+                 "--steps", "2", "--span", ":180", "--keep-unidentifiable", "--out", str(out)]) == 2
+    assert "outside the physical range [0.001, 30] of imu.gyro_arw_deg_per_sqrt_h" in capsys.readouterr().err
+    assert not out.exists()
+    # ... and a start built in code is clipped into it, and the report says so
+    init = prm.from_datasheet({"imu": {"gyro_arw_deg_per_sqrt_h": 1e-5}})
+    fitted, r, _ = fit_drives([apply_span(read_drive(folder.path), ":180")], init, "gnss_ins", gating=0.9999,
+                              options=fm.Options(optimizer="fisher", steps=2))
+    text = "\n".join(verdict_lines(r))
     assert r["start_clipped"]["imu.gyro_arw_deg_per_sqrt_h"]["given"] == pytest.approx(1e-5)
     assert r["start_clipped"]["imu.gyro_arw_deg_per_sqrt_h"]["used"] == pytest.approx(1e-3, rel=1e-9)
     assert "imu.gyro_arw_deg_per_sqrt_h: the start 1e-05 is outside its physical range" in text
     assert r["param_path"]["imu.gyro_arw_deg_per_sqrt_h"][0] == pytest.approx(
         prm.bounds_si("imu__gyro_arw_deg_per_sqrt_h")[0], rel=1e-9)
     assert r["unidentifiable"] and not r["frozen_unidentifiable"] and r["refit"] is None
-    written = prm.to_datasheet(prm.load(out))
-    start = prm.to_datasheet(prm.load(init))
+    written = prm.to_datasheet(fitted)
+    start = prm.to_datasheet(init)
     moved = 0
     for key in r["unidentifiable"]:  # written where the fit ended, not at the start
         sec, k = key.split(".")
