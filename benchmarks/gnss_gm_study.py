@@ -113,12 +113,11 @@ def main(argv=None) -> int:
 
     enable_compilation_cache()
     rep = run(a.duration, a.seed, a.mc_runs, a.outage, a.fit_keys, workdir=a.work, config=a.config)
-    text = json.dumps(rep, indent=2)
-    if a.report:
-        from navjax.io.atomic import atomic_write_text
+    from navjax.cli import strict_json, write_report
 
-        atomic_write_text(a.report, text)
-    print(text)
+    if a.report:
+        write_report(a.report, rep)
+    print(strict_json(rep))
     return 0
 
 

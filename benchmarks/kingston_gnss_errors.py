@@ -14,7 +14,6 @@ reference acceleration finds.  These are the facts the Gauss-Markov GNSS error a
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -75,12 +74,12 @@ def main(argv=None) -> int:
     ap.add_argument("--split", type=float, default=1500.0)
     ap.add_argument("--report", type=Path)
     a = ap.parse_args(argv)
-    text = json.dumps(analyse(a.drive, a.split), indent=2)
-    if a.report:
-        from navjax.io.atomic import atomic_write_text
+    from navjax.cli import strict_json, write_report
 
-        atomic_write_text(a.report, text)
-    print(text)
+    rep = analyse(a.drive, a.split)
+    if a.report:
+        write_report(a.report, rep)
+    print(strict_json(rep))
     return 0
 
 

@@ -185,9 +185,9 @@ class Result(NamedTuple):
 
 def layout_for(p) -> S.Layout:
     """The state layout the parameters call for (concrete values: decide it before tracing)."""
-    g = p.values
-    scale = float(g["imu__gyro_scale_factor_ppm"]) > 0 or float(g["imu__accel_scale_factor_ppm"]) > 0
-    return S.Layout(imu_scale=scale, gnss_gm=float(g["gnss__pos_corr_sigma_m"]) > 0)
+    from navjax.params import BLOCK_SWITCHES
+
+    return S.Layout(**{block: any(float(p[k]) > 0 for k in keys) for block, keys in BLOCK_SWITCHES.items()})
 
 
 def noise_from_params(p, layout: S.Layout | None = None) -> Noise:

@@ -188,6 +188,11 @@ def from_datasheet(sections: dict, *, source="parameters") -> Params:
 
 # Optional filter states (navjax.states.Layout) and the values that switch each on when a
 # parameter set has them at 0 (datasheet units): the start of a fit that adds the block.
+# the keys whose nonzero value switches each block on (navjax.filter.layout_for)
+BLOCK_SWITCHES = {
+    "gnss_gm": ("gnss__pos_corr_sigma_m",),
+    "imu_scale": ("imu__gyro_scale_factor_ppm", "imu__accel_scale_factor_ppm"),
+}
 OPTIONAL_STATES = {
     "gnss_gm": {"gnss__pos_corr_sigma_m": 1.0, "gnss__pos_jump_sigma_m": 3.0},
     "imu_scale": {"imu__gyro_scale_factor_ppm": 1000.0, "imu__accel_scale_factor_ppm": 1000.0},

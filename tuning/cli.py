@@ -317,7 +317,7 @@ def cmd_fit(args) -> int:
     return 0
 
 
-_TODO = "give it a prior (--prior-sigma 1.0), or bring a longer or livelier drive"
+_HOW_TO_FIT = "give it a prior (--prior-sigma 1.0), or bring a longer or livelier drive"
 
 
 def verdict_lines(report: dict) -> list:
@@ -331,7 +331,7 @@ def verdict_lines(report: dict) -> list:
     for k in report.get("flagged", []):
         f = report["flags"][k]
         lo, hi = f["range"]
-        todo = f"freeze it (--freeze {k}), {_TODO}"
+        todo = f"freeze it (--freeze {k}), {_HOW_TO_FIT}"
         if f["on_bound"]:
             lines.append(f"  {k}: ended on its {f['bound']} bound {f['value']:g} (physical range {lo:g}..{hi:g}, "
                          f"start {f['start']:g}): the data push it out of range; {todo}")
@@ -344,7 +344,7 @@ def verdict_lines(report: dict) -> list:
     for k, z in frozen.items():
         had = f"{z['fitted']:g}" + (f", on its {z['fitted_on_bound']} bound" if z["fitted_on_bound"] else "")
         lines.append(f"  {k}: not identifiable ({z['reason']}); written at its start value {z['written']:g} "
-                     f"(the fit had {had}). To fit it: {_TODO}; --keep-unidentifiable writes the fitted value")
+                     f"(the fit had {had}). To fit it: {_HOW_TO_FIT}; --keep-unidentifiable writes the fitted value")
     if refit:
         lines.append(f"  the other {len(refit['fitted'])} keys refitted with those at their start values: "
                      f"{refit['iterations']} Fisher step{'' if refit['iterations'] == 1 else 's'} ({refit['stop_reason']})")

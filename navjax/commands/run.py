@@ -90,13 +90,14 @@ def _optional_states(out) -> dict:
 
     lay = S.layout_of_size(out.sigma.shape[1])
     rep = {"count": lay.n, "names": list(lay.names[S.N:])}
-    est, sig = out.sensor_est[-1], out.sigma[-1]
+    # sensor_est holds the estimates of the states from b_a on, in the state order
+    est = lambda sl: out.sensor_est[:, sl.start - S.BA.start : sl.stop - S.BA.start]  # noqa: E731
+    sig = out.sigma[-1]
     if lay.imu_scale:
-        for name, e, sl in (("accel", est[11:14], lay.SA), ("gyro", est[14:17], lay.SG)):
-            rep[f"{name}_scale_factor_ppm"] = {"estimate": (e * 1e6).tolist(), "sigma": (sig[sl] * 1e6).tolist()}
+        for name, sl in (("accel", lay.SA), ("gyro", lay.SG)):
+            rep[f"{name}_scale_factor_ppm"] = {"estimate": (est(sl)[-1] * 1e6).tolist(), "sigma": (sig[sl] * 1e6).tolist()}
     if lay.gnss_gm:
-        e = out.sensor_est[:, -3:]
-        rep["gnss_error_estimate_rms_m"] = np.sqrt(np.mean(e**2, axis=0)).tolist()
+        rep["gnss_error_estimate_rms_m"] = np.sqrt(np.mean(est(lay.GM) ** 2, axis=0)).tolist()
     return rep
 
 
