@@ -124,7 +124,7 @@ def test_fit_cli_says_what_to_do_and_keeps_unidentifiable_keys_at_their_start(
         assert f"--freeze {key}" in hit[0] and "--prior-sigma" in hit[0] and "longer or livelier drive" in hit[0]
 
     frozen = r["frozen_unidentifiable"]
-    assert frozen and set(frozen) <= set(r["unidentifiable"])
+    assert frozen and set(frozen) == set(r["unidentifiable"])  # the refits leave none unidentifiable written
     for key, z in frozen.items():
         sec, k = key.split(".")
         assert written[sec][k] == pytest.approx(start[sec][k], rel=1e-12), key  # the start, not the fit

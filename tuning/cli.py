@@ -111,30 +111,38 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
     reasons = reasons_of(unc, list(range(n)))
     hessian_pd = unc.hessian_pd
     u_final, frozen, refit = u_fit.copy(), [], None
-    if freeze_unidentifiable and unident:
-        frozen = list(unident)
+    # freeze the unidentifiable keys at their start and refit the others; a refit can leave another
+    # key unidentifiable (its partner now frozen): freeze that too and refit again, until none is left
+    new = list(unident) if freeze_unidentifiable else []
+    while new:
+        frozen += new
         free = [i for i in range(n) if i not in frozen]
         u_final[frozen] = u0[frozen]
         std[frozen] = np.inf
-        if free:
-            spec2 = tp.subset(spec, free)
-            base2 = tp.from_unconstrained(u_final, init, spec)
-            loss2 = make_loss(Problem(preps, base2, spec2, config, gating, outages_t), u_final[free])
-            opt2 = fitmod.Options(optimizer="fisher", steps=min(REFIT_STEPS, options.steps), rtol=options.rtol,
-                                  decrement_tol=options.decrement_tol)
-            try:
-                out2 = fitmod.minimize_fisher(loss2.value, loss2.score_and_fisher, u_final[free], opt2,
-                                              bounds=tp.bounds(spec2) if bounded else None)
-            except FloatingPointError as e:
-                raise NavjaxError(f"{e} (the refit with the unidentifiable keys frozen)") from None
-            u_final[free] = out2.u
-            unc2 = uncertainty.from_information(loss2.fisher(np.asarray(out2.u)))
-            std[free] = unc2.std
-            unident += [free[i] for i in unc2.unidentifiable]
-            reasons.update(reasons_of(unc2, free))
-            hessian_pd = unc2.hessian_pd
-            refit = {"optimizer": "fisher", "fitted": [names[i] for i in free], "iterations": out2.iterations,
-                     "converged": out2.converged, "stop_reason": out2.reason, "loss": out2.history.loss}
+        if not free:
+            break
+        spec2 = tp.subset(spec, free)
+        base2 = tp.from_unconstrained(u_final, init, spec)
+        loss2 = make_loss(Problem(preps, base2, spec2, config, gating, outages_t), u_final[free])
+        opt2 = fitmod.Options(optimizer="fisher", steps=min(REFIT_STEPS, options.steps), rtol=options.rtol,
+                              decrement_tol=options.decrement_tol)
+        try:
+            out2 = fitmod.minimize_fisher(loss2.value, loss2.score_and_fisher, u_final[free], opt2,
+                                          bounds=tp.bounds(spec2) if bounded else None)
+        except FloatingPointError as e:
+            raise NavjaxError(f"{e} (the refit with the unidentifiable keys frozen)") from None
+        u_final[free] = out2.u
+        unc2 = uncertainty.from_information(loss2.fisher(np.asarray(out2.u)))
+        std[free] = unc2.std
+        new = [free[i] for i in unc2.unidentifiable]
+        unident += [i for i in new if i not in unident]
+        reasons.update(reasons_of(unc2, free))
+        hessian_pd = unc2.hessian_pd
+        rounds = (refit or {}).get("rounds", 0) + 1
+        refit = {"optimizer": "fisher", "fitted": [names[i] for i in free], "rounds": rounds,
+                 "iterations": out2.iterations + (refit or {}).get("iterations", 0),
+                 "converged": out2.converged, "stop_reason": out2.reason,
+                 "loss": (refit or {}).get("loss", []) + list(out2.history.loss)}
     fitted = tp.from_unconstrained(u_final, init, spec)
     ll, rows = loss.loglik(u_final)
     final_loss = out.final_loss if refit is None and not frozen else float(loss.value(u_final))
@@ -347,7 +355,8 @@ def verdict_lines(report: dict) -> list:
                      f"(the fit had {had}). To fit it: {_HOW_TO_FIT}; --keep-unidentifiable writes the fitted value")
     if refit:
         lines.append(f"  the other {len(refit['fitted'])} keys refitted with those at their start values: "
-                     f"{refit['iterations']} Fisher step{'' if refit['iterations'] == 1 else 's'} ({refit['stop_reason']})")
+                     f"{refit['iterations']} Fisher step{'' if refit['iterations'] == 1 else 's'}"
+                     + (f" in {refit['rounds']} rounds" if refit["rounds"] > 1 else "") + f" ({refit['stop_reason']})")
     rest = [k for k in report["unidentifiable"] if k not in frozen]
     if rest:
         lines.append("  not identifiable from these drives: " + ", ".join(rest))
