@@ -10,8 +10,9 @@ same arguments a user would type (they are printed):
    (the barometer of the `full` rows is synthesized from the reference height; labelled so);
 2. `navjax fit WORK/drive --span :FIT --config C --optimizer fisher [--states ...]` for each model
    variant (VARIANTS: the seed's white GNSS noise, `fitted`; with the Gauss-Markov GNSS error,
-   `fitted-gm`; with the IMU scale factors too, `fitted-gm-scale`) and each fitted configuration
-   (`gnss_ins_odo`, whose file also serves the `full` rows, and `gnss_ins`);
+   `fitted-gm`; with the IMU scale factors too, `fitted-gm-scale`; the Gauss-Markov model fitted
+   with the outage objective, `fitted-gm-outage`, or both objectives, `fitted-gm-both`) and each
+   fitted configuration (`gnss_ins_odo`, whose file also serves the `full` rows, and `gnss_ins`);
 3. `navjax run ... --span FIT: --outage-protocol kfgins` for each parameter set (the fits, hand-set
    `examples/kingston_handset.toml`, `paper`) and configuration (`gnss_ins`, `gnss_ins_odo` on the
    drive, `full` on the synthesized-barometer drive);
@@ -42,6 +43,10 @@ VARIANTS = {
     "fitted": ((), BOTH),  # the seed's model: white GNSS noise
     "fitted-gm": (("--states", "gnss_gm"), BOTH),  # + Gauss-Markov GNSS error with jumps
     "fitted-gm-scale": (("--states", "gnss_gm,imu_scale"), ("gnss_ins_odo",)),  # + IMU scale factors
+    # the objective (issue 12 item 5): the Gauss-Markov model fitted on the KF-GINS outage copies of
+    # the fit span alone, or on the drive and the copies summed
+    "fitted-gm-outage": (("--states", "gnss_gm", "--objective", "outage"), ("gnss_ins_odo",)),
+    "fitted-gm-both": (("--states", "gnss_gm", "--objective", "both"), ("gnss_ins_odo",)),
 }
 FIXED_SETS = ("hand-set", "paper")
 RUNS = (("gnss_ins", "drive"), ("gnss_ins_odo", "drive"), ("full", "drive_baro"))

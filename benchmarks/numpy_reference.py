@@ -424,13 +424,22 @@ def _chol(S):
     return L if np.all(np.isfinite(L)) else None
 
 
-def _nis(P, z, H, R):
+def _density(P, z, H, R, m):
+    """(NIS, log N(z; 0, S)) of one masked block with m active rows; NaN, NaN if S is not PD."""
     S = H @ P @ H.T + R
     L = _chol(0.5 * (S + S.T))
     if L is None:
-        return math.nan
+        return math.nan, math.nan
     w = _forward(L, z)
-    return float(w @ w)
+    q = float(w @ w)
+    return q, -0.5 * (q + 2.0 * float(np.sum(np.log(np.diagonal(L)))) + m * LOG_2PI)
+
+
+def _log_mixture(ll_0, ll_1, p):
+    """log((1 - p) e^ll_0 + p e^ll_1); ll_0 at p = 0 (navjax.kalman.log_mixture)."""
+    if p <= 0:
+        return ll_0
+    return float(np.logaddexp(math.log1p(-p) + ll_0, math.log(p) + ll_1))
 
 
 def kalman_update(P, z, H, R, active):
@@ -516,6 +525,7 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
     gm_sigma = float(np.asarray(noise.gnss_gm_sigma)) if lay.gnss_gm else 0.0
     gm_tau = float(np.asarray(noise.gnss_gm_tau)) if lay.gnss_gm else 1.0
     gm_jump = float(np.asarray(getattr(noise, "gnss_jump", 0.0))) if lay.gnss_gm else 0.0
+    p_jump = float(np.asarray(getattr(noise, "gnss_jump_prob", 0.0))) if lay.gnss_gm else 0.0
     P0_diag[19] += float(np.asarray(start.h0_sigma)) ** 2
     flags = {name: bool(np.asarray(getattr(aiding, name))) for name in ("gnss_pos", "gnss_vel", "odo", "nhc", "baro")}
     st_outer = np.outer(st, st)
@@ -603,6 +613,7 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
         baro = bi >= 0 and flags["baro"]
         rows = np.array([pos] * 3 + [vel] * 3 + [odo, nhc, nhc, baro])
         nis, use, present = np.zeros(4), np.zeros(4, bool), np.zeros(4, bool)
+        dens, dens_jump, dof = np.zeros(4), np.zeros(4), np.zeros(4, int)
         # stage A (odometer, at its sample) then stage B (GNSS and barometer, at the epoch end):
         # propagate, gate on the prior NIS of the innovation z - H dx, update
         dx_prior = np.zeros(n_x)
@@ -623,7 +634,13 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
                     continue
                 present[s] = True
                 zs, Hs, Rs = _mask(innov[a:b], H[a:b], R[a:b, a:b], rows[a:b])
-                nis[s] = _nis(P, zs, Hs, Rs)
+                nis[s], dens[s] = _density(P, zs, Hs, Rs, n)
+                dof[s] = n
+                if s == 0 and lay.gnss_gm:  # the jump hypothesis: J added to the fix's covariance
+                    J = np.diag(gm_jump**2 * np.asarray(ep["gnss_scale"][k]) ** 2)
+                    dens_jump[s] = _density(P, zs, Hs, Rs + J, n)[1]
+                else:
+                    dens_jump[s] = dens[s]
                 use[s] = nis[s] <= gate[n] or streak[s] >= 5  # nan (S not PD) is rejected
                 streak[s] = 0 if use[s] else streak[s] + 1
                 stage_rows[a:b] = rows[a:b] & use[s]
@@ -632,6 +649,14 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
             ll += ll_s
             fault = fault or fault_s
             n_rows += 0 if fault_s else int(np.sum(stage_rows))
+        # a gated block still scores its density; the fix's is the jump mixture (navjax.filter)
+        gated = present & ~use
+        ll += float(np.sum(dens[gated]))
+        n_rows += int(np.sum(dof[gated]))
+        if present[0]:
+            ll += _log_mixture(dens[0], dens_jump[0], p_jump) - dens[0]
+        if math.isnan(ll):
+            ll = -math.inf
         dx = dx_prior * st
         # 4. closed-loop feedback
         lla = lla - _ned_to_dlla(dx[0:3], lla)

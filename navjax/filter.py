@@ -18,7 +18,12 @@ Data flow per epoch (a block of K IMU samples, see :mod:`navjax.epochs`):
    dv_D dt, far below its noise);
 5. each stage gates its sensors by a chi-square test on their prior NIS and applies them in one
    Joseph-form update (:mod:`navjax.kalman`), whose Cholesky also gives the log-likelihood (the
-   two stages' innovations are independent, so their log-likelihoods add);
+   two stages' innovations are independent, so their log-likelihoods add).  A block the gate
+   rejects still scores its density ``log N(z; 0, S)`` at the stage's prior: the likelihood is of
+   every measurement the filter saw, so a fit cannot make data likelier by rejecting it.  With
+   the Gauss-Markov GNSS block and a jump sigma J, a fix is scored by the two hypotheses "no jump"
+   and "the correlated error jumped": ``(1 - p) N(z; 0, S) + p N(z; 0, S + J)``, p =
+   ``gnss.pos_jump_prob`` (0: the Gaussian alone); a gated fix is taken as a jump (P_e += J);
 6. the summed correction is fed back into the navigation state and the sensor-error estimates,
    and the error state is reset to zero (closed loop).
 
@@ -103,6 +108,7 @@ class Noise(NamedTuple):
     gnss_gm_sigma: jnp.ndarray = 0.0  # m, Gauss-Markov GNSS position error (per axis, at a median fix)
     gnss_gm_tau: jnp.ndarray = 1.0  # s, its correlation time
     gnss_jump: jnp.ndarray = 0.0  # m, jump sigma of that error after a gated fix (at a median fix)
+    gnss_jump_prob: jnp.ndarray = 0.0  # probability of a jump at a fix (the likelihood's mixture weight)
 
 
 class Epochs(NamedTuple):
@@ -143,7 +149,7 @@ class Carry(NamedTuple):
     k_zb: jnp.ndarray  # () barometer scale-factor estimate
     P: jnp.ndarray  # (20, 20)
     loglik: jnp.ndarray  # ()
-    n_rows: jnp.ndarray  # () measurement rows used
+    n_rows: jnp.ndarray  # () measurement rows scored by the likelihood (applied or gated)
     b_h: jnp.ndarray = 0.0  # () barometer height-offset estimate
     gate_streak: jnp.ndarray = jnp.zeros(4, dtype=jnp.int32)  # (4,) consecutive gated epochs per sensor
     s_a: jnp.ndarray = jnp.zeros(3)  # (3,) accelerometer scale-factor estimate (Layout.imu_scale)
@@ -173,13 +179,19 @@ class EpochOut(NamedTuple):
     used: jnp.ndarray  # (4,) bool, applied
     gated: jnp.ndarray  # (4,) bool, rejected by the chi-square gate
     loglik: jnp.ndarray  # ()
+    loglik_rest: jnp.ndarray  # (4,) the part of loglik outside the applied innovations, per sensor:
+    #                           a gated block's log N(z; 0, S), the jump mixture's correction
+    z_gated: jnp.ndarray  # (10,) the innovation rows the gate rejected (0 elsewhere)
+    S_gated: jnp.ndarray  # (10, 10) each rejected block's own S (identity elsewhere)
+    jump_resp: jnp.ndarray  # () posterior probability of the GNSS jump hypothesis at the fix (0: none)
+    jump_J: jnp.ndarray  # (3, 3) the covariance a jump adds to the fix's S
     fault: jnp.ndarray  # () int bit flags
 
 
 class Result(NamedTuple):
     epochs: EpochOut  # stacked over epochs
     loglik: jnp.ndarray  # () total
-    n_rows: jnp.ndarray  # () measurement rows used
+    n_rows: jnp.ndarray  # () measurement rows scored by the likelihood (applied or gated)
     final: Carry
 
 
@@ -240,6 +252,7 @@ def noise_from_params(p, layout: S.Layout | None = None) -> Noise:
         gnss_gm_sigma=g["gnss__pos_corr_sigma_m"],
         gnss_gm_tau=g["gnss__pos_corr_tau_s"],
         gnss_jump=g["gnss__pos_jump_sigma_m"],
+        gnss_jump_prob=g["gnss__pos_jump_prob"],
     )
 
 
@@ -399,29 +412,56 @@ def stage(names) -> Stage:
     return Stage(jnp.array(idx), blocks)
 
 
-def _gate(P, z, H, R, rows, gate_chi2, streak, st: Stage):
-    """Prior NIS of each sensor of the stage (``z, H, R, rows``: the stage's rows) and the
-    chi-square gate (threshold by dof; inf = off); a sensor gated GATE_MAX_STREAK epochs in a row
-    passes.  Returns (4,) arrays over SENSORS, with 0, 0, True for the sensors not in the stage,
-    and the stage's row flags after the gate."""
-    nis, dof, ok = [], [], []
+class Gate(NamedTuple):
+    """What the gate found for one stage: (4,) arrays over SENSORS (0, 0, True, 0, 0 for the
+    sensors not in the stage) and each sensor's own block of the stage's rows."""
+
+    nis: jnp.ndarray  # (4,) prior NIS
+    dof: jnp.ndarray  # (4,) rows present
+    ok: jnp.ndarray  # (4,) bool, passed (or forced after GATE_MAX_STREAK rejections)
+    ll: jnp.ndarray  # (4,) log N(z; 0, S) of the block at the stage's prior
+    ll_jump: jnp.ndarray  # (4,) the same under the GNSS jump hypothesis, S + J (= ll for the others)
+    z: jnp.ndarray  # (m,) the stage's innovation, masked
+    S: jnp.ndarray  # (m, m) block-diagonal: each sensor's own (marginal) S, identity on masked rows
+
+
+def _gate(P, z, H, R, rows, gate_chi2, streak, st: Stage, J_pos=None):
+    """Prior NIS and log-density of each sensor of the stage (``z, H, R, rows``: the stage's
+    rows) and the chi-square gate (threshold by dof; inf = off); a sensor gated GATE_MAX_STREAK
+    epochs in a row passes.  ``J_pos``: the extra covariance of the GNSS position block under the
+    jump hypothesis.  Returns the :class:`Gate` and the stage's row flags after the gate."""
+    nis, dof, ok, ll, ll_jump, zb, Sb = [], [], [], [], [], [], []
     keep = rows
+    zero = jnp.zeros(())
     for i, name in enumerate(SENSORS):
         if name not in st.blocks:
-            nis.append(jnp.zeros(()))
+            nis.append(zero)
             dof.append(jnp.zeros((), dtype=int))
             ok.append(jnp.asarray(True))
+            ll.append(zero)
+            ll_jump.append(zero)
             continue
         s = st.blocks[name]
         zs, Hs, Rs = kalman.mask_rows(z[s], H[s], R[s][:, s], rows[s])
         n = jnp.sum(rows[s])
-        v = jnp.where(n > 0, kalman.nis(P, zs, Hs, Rs), 0.0)
+        q, l, Ss = kalman.density(P, zs, Hs, Rs, n)
+        v = jnp.where(n > 0, q, 0.0)
         pas = (v <= gate_chi2[n]) | (streak[i] >= GATE_MAX_STREAK)
         keep = keep.at[s].set(rows[s] & pas)
         nis.append(v)
         dof.append(n)
         ok.append(pas)
-    return jnp.stack(nis), jnp.stack(dof), jnp.stack(ok), keep
+        ll.append(l)
+        zb.append(zs)
+        Sb.append(Ss)
+        if name == "gnss_pos" and J_pos is not None:
+            a = rows[s].astype(z.dtype)
+            ll_jump.append(kalman.density(P, zs, Hs, Rs + J_pos * jnp.outer(a, a), n)[1])
+        else:
+            ll_jump.append(l)
+    g = Gate(jnp.stack(nis), jnp.stack(dof), jnp.stack(ok), jnp.stack(ll), jnp.stack(ll_jump),
+             jnp.concatenate(zb), jax.scipy.linalg.block_diag(*Sb))
+    return g, keep
 
 
 def _feedback(m: Mech, c: Carry, dx, layout: S.Layout, e_gnss):
@@ -449,12 +489,32 @@ STAGE_A = stage(("odo",))
 STAGE_B = stage(("gnss_pos", "gnss_vel", "baro"))
 
 
-def _apply(P, z, H, R, rows, gate_chi2, streak, st: Stage):
-    """One update stage: the stage's rows of the stack, gated, in one Kalman update."""
+def _apply(P, z, H, R, rows, gate_chi2, streak, st: Stage, J_pos=None):
+    """One update stage: the stage's rows of the stack, gated, in one Kalman update.  Returns the
+    update, the rows applied and the :class:`Gate`."""
     i = st.idx
     z, H, R, rows = z[i], H[i], R[i][:, i], rows[i]
-    nis, dof, ok, keep = _gate(P, z, H, R, rows, gate_chi2, streak, st)
-    return kalman.update(P, z, H, R, keep), keep, nis, dof, ok
+    g, keep = _gate(P, z, H, R, rows, gate_chi2, streak, st, J_pos)
+    return kalman.update(P, z, H, R, keep), keep, g
+
+
+def _loglik_rest(present, ok, ll, ll_jump, p_jump):
+    """(4,) the epoch's log-likelihood terms that the applied innovations do not hold, and the
+    responsibility of the jump hypothesis at the fix: a gated sensor still scores its density
+    ``log N(z; 0, S)`` (rejecting a fix must not look likely), and the GNSS position block is
+    scored by the jump mixture ``(1 - p) N(z; 0, S) + p N(z; 0, S + J)`` (module docstring): its
+    correction to the Gaussian term, applied or gated."""
+    rest = jnp.where(present & ~ok, ll, 0.0)
+    mix = kalman.log_mixture(ll[0], ll_jump[0], p_jump)
+    p_safe = jnp.where(p_jump > 0, p_jump, 1.0)
+    resp = jnp.where(present[0] & (p_jump > 0), jnp.exp(jnp.log(p_safe) + ll_jump[0] - mix), 0.0)
+    return rest.at[0].add(jnp.where(present[0], mix - ll[0], 0.0)), resp
+
+
+def _masked(S, drop):
+    """S with the rows and columns ``drop`` replaced by unit ones (how an absent row is written)."""
+    a = (~drop).astype(S.dtype)
+    return S * jnp.outer(a, a) + jnp.diag(1.0 - a)
 
 
 def _blocks(S_a, S_b):
@@ -478,12 +538,15 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
     rows = _rows_available(blk, aid, outages)
     # stage A: to the odometer sample, odometer + NHC update (the error state there, prior zero)
     P_a = _propagate(c.P, Phi[0], Qd[0])
-    up_a, rows_a, nis_a, dof_a, ok_a = _apply(P_a, z, H, R, rows, gate_chi2, c.gate_streak, STAGE_A)
+    up_a, rows_a, ga = _apply(P_a, z, H, R, rows, gate_chi2, c.gate_streak, STAGE_A)
     # stage B: the correction carried to the epoch end, GNSS + barometer update there
     dx_b = Phi[1] @ up_a.dx
     P = _propagate(up_a.P, Phi[1], Qd[1])
-    up, rows_b, nis_b, dof_b, ok_b = _apply(P, z - H @ dx_b, H, R, rows, gate_chi2, c.gate_streak, STAGE_B)
-    nis, dof, ok = nis_a + nis_b, dof_a + dof_b, ok_a & ok_b
+    # a jump of the receiver's correlated error (Layout.gnss_gm) adds J to the fix's covariance
+    J_pos = jnp.diag(noise.gnss_jump**2 * blk.gnss_scale**2) if layout.gnss_gm else None
+    up, rows_b, gb = _apply(P, z - H @ dx_b, H, R, rows, gate_chi2, c.gate_streak, STAGE_B, J_pos)
+    nis, dof, ll_s, ll_jump = ga.nis + gb.nis, ga.dof + gb.dof, ga.ll + gb.ll, ga.ll_jump + gb.ll_jump
+    ok = ga.ok & gb.ok
     present = dof > 0
     streak = jnp.where(present, jnp.where(ok, 0, c.gate_streak + 1), c.gate_streak)
     use = present & ok
@@ -492,8 +555,12 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
     fault = jnp.where(any_fault, FAULT_S_NOT_PD, 0)
     fault = fault | jnp.where(jnp.all(jnp.isfinite(up.P)), 0, FAULT_NONFINITE_P)
     fault = fault | jnp.where(jnp.all(jnp.isfinite(mech.nav.lla)) & jnp.all(jnp.isfinite(mech.nav.v_n)), 0, FAULT_NONFINITE_STATE)
-    n_used = jnp.sum(rows_a) * (~up_a.fault) + jnp.sum(rows_b) * (~up.fault)
-    loglik = up_a.loglik + up.loglik
+    # scored rows: applied (unless the update faulted) and gated
+    n_used = jnp.sum(rows_a) * (~up_a.fault) + jnp.sum(rows_b) * (~up.fault) + jnp.sum(jnp.where(present & ~ok, dof, 0))
+    p_jump = noise.gnss_jump_prob if layout.gnss_gm else 0.0
+    rest, resp = _loglik_rest(present, ok, ll_s, ll_jump, p_jump)
+    loglik = up_a.loglik + up.loglik + jnp.sum(rest)
+    loglik = jnp.where(jnp.isnan(loglik), -jnp.inf, loglik)  # a block whose S is not PD: nothing likely
     P_new = up.P
     if layout.gnss_gm:  # a gated fix: the receiver's correlated error may have jumped
         jump = jnp.where(present[0] & ~ok[0], noise.gnss_jump**2, 0.0) * blk.gnss_scale**2
@@ -521,6 +588,11 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
         used=use & present,
         gated=present & ~ok,
         loglik=loglik,
+        loglik_rest=rest,
+        z_gated=jnp.zeros(N_ROWS).at[STAGE_A.idx].set(ga.z * ~rows_a).at[STAGE_B.idx].set(gb.z * ~rows_b),
+        S_gated=_blocks(_masked(ga.S, rows_a), _masked(gb.S, rows_b)),
+        jump_resp=resp,
+        jump_J=J_pos if layout.gnss_gm else jnp.zeros((3, 3)),
         fault=fault,
     )
     return c_new, out

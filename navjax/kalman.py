@@ -75,7 +75,24 @@ def update(P, z, H, R, active=None):
 
 def nis(P, z, H, R):
     """Normalized innovation squared z^T S^-1 z of one (unmasked) measurement block."""
+    return density(P, z, H, R, z.shape[0])[0]
+
+
+def density(P, z, H, R, m):
+    """NIS ``z^T S^-1 z``, log-density ``log N(z; 0, S)`` and S = H P H^T + R of one block with
+    ``m`` active rows (masked rows, :func:`mask_rows`, add nothing); a factor that is not finite
+    gives NaN for the first two."""
     S = H @ P @ H.T + R
-    L = jnp.linalg.cholesky(0.5 * (S + S.T))
+    S = 0.5 * (S + S.T)
+    L = jnp.linalg.cholesky(S)
     w = solve_triangular(L, z, lower=True)
-    return w @ w
+    q = w @ w
+    return q, -0.5 * (q + 2.0 * jnp.sum(jnp.log(jnp.diagonal(L))) + m * LOG_2PI), S
+
+
+def log_mixture(ll_0, ll_1, p):
+    """``log((1 - p) exp(ll_0) + p exp(ll_1))``: a two-hypothesis density, weight p on the second;
+    exactly ``ll_0`` at p = 0 (and a zero derivative in p there is not needed: p = 0 is a switch)."""
+    p_safe = jnp.where(p > 0, p, 0.5)
+    mix = jnp.logaddexp(jnp.log1p(-p_safe) + ll_0, jnp.log(p_safe) + ll_1)
+    return jnp.where(p > 0, mix, ll_0)

@@ -97,6 +97,9 @@ TABLE = (
     _S("gnss", "pos_jump_sigma_m", 0.0, _ident, _ident, False,
        "filter, with pos_corr_sigma_m: a gated fix is taken as a possible jump of the correlated error "
        "(a satellite change, multipath), whose variance grows by this sigma squared (at a median fix)"),
+    _S("gnss", "pos_jump_prob", 0.0, _ident, _ident, False,
+       "filter likelihood, with pos_jump_sigma_m: the probability that a fix's correlated error has "
+       "jumped, the weight of the jump hypothesis N(0, S + J) beside N(0, S) in each fix's likelihood"),
     # --- odometer (seed Table 2, eq. 1-7) -------------------------------------------------------
     _S("odometer", "speed_sigma_m_per_s", 0.1, _ident, _ident, True, "OBD speed noise"),
     _S("odometer", "nhc_sigma_m_per_s", 0.02, _ident, _ident, True,
@@ -194,7 +197,7 @@ BLOCK_SWITCHES = {
     "imu_scale": ("imu__gyro_scale_factor_ppm", "imu__accel_scale_factor_ppm"),
 }
 OPTIONAL_STATES = {
-    "gnss_gm": {"gnss__pos_corr_sigma_m": 1.0, "gnss__pos_jump_sigma_m": 3.0},
+    "gnss_gm": {"gnss__pos_corr_sigma_m": 1.0, "gnss__pos_jump_sigma_m": 3.0, "gnss__pos_jump_prob": 0.02},
     "imu_scale": {"imu__gyro_scale_factor_ppm": 1000.0, "imu__accel_scale_factor_ppm": 1000.0},
 }
 
@@ -291,6 +294,7 @@ BOUNDS = {
     "gnss__pos_corr_sigma_m": (1e-2, 100.0),
     "gnss__pos_corr_tau_s": (1.0, 3600.0),
     "gnss__pos_jump_sigma_m": (1e-2, 100.0),
+    "gnss__pos_jump_prob": (1e-4, 0.5),
     "odometer__speed_sigma_m_per_s": (1e-3, 5.0),
     "odometer__nhc_sigma_m_per_s": (1e-3, 2.0),
     "odometer__scale_factor_error": (1e-4, 0.5),

@@ -20,16 +20,20 @@ from tuning.cli import fit_drives
 
 def test_sensor_marginals_rebuild_the_filters_likelihood(simulated_folder):
     """The odometer is stage A of each epoch alone and GNSS position + velocity + barometer are
-    stage B, so block_loglik over those two row sets adds up to the filter's own log-likelihood
-    (its Cholesky per stage), and the rows found applied add up to its row count."""
+    stage B, so block_loglik over those two row sets plus the gated blocks' terms adds up to the
+    filter's own log-likelihood (its Cholesky per stage), and the rows found applied plus the gated
+    rows add up to its row count."""
     folder = crop(simulated_folder(300.0, seed=5), None, 150.0)
     prep = runner.prepare(folder)
     res = runner.run(prep, prm.paper(), "full")
     z, S = np.asarray(res.epochs.z_used), np.asarray(res.epochs.S_used)
     a = val.block_loglik(z, S, np.arange(6, 9))
     b = val.block_loglik(z, S, np.r_[0:6, 9])
-    assert a[0] + b[0] == pytest.approx(float(res.loglik), rel=1e-10)
-    assert a[1] + b[1] == int(res.n_rows)
+    rest = np.asarray(res.epochs.loglik_rest)
+    gated = np.asarray(res.epochs.gated)
+    n_gated = int(np.sum(np.asarray(res.epochs.nis_dof)[gated]))
+    assert a[0] + b[0] + rest.sum() == pytest.approx(float(res.loglik), rel=1e-10)
+    assert a[1] + b[1] + n_gated == int(res.n_rows)
     rep = val.evaluate(folder, prm.paper(), "full", gating=runner.GATE_PROB, prep=prep)
     by = rep["by_sensor"]
     assert by["odo"]["log_likelihood"] == pytest.approx(a[0], rel=1e-12)

@@ -49,6 +49,7 @@ ODO_OUTLIER = 89  # odometer reading (t = 90 s)
 POS_TOL_M = 1e-6
 VEL_TOL = 1e-8
 LL_RTOL = 1e-6
+LL_EPOCH_TOL = 1e-6  # nats, the largest difference of one epoch's log-likelihood
 
 # the optional state blocks, switched on by their priors (datasheet units)
 SCALE_PPM = 3000.0
@@ -62,7 +63,7 @@ def _layout_params(layout):
     if layout.imu_scale:
         sections["imu"] = {"accel_scale_factor_ppm": SCALE_PPM, "gyro_scale_factor_ppm": SCALE_PPM}
     if layout.gnss_gm:
-        sections["gnss"] = {"pos_corr_sigma_m": GM_SIGMA_M, "pos_corr_tau_s": GM_TAU_S, "pos_jump_sigma_m": 2.0}
+        sections["gnss"] = {"pos_corr_sigma_m": GM_SIGMA_M, "pos_corr_tau_s": GM_TAU_S, "pos_jump_sigma_m": 2.0, "pos_jump_prob": 0.05}
     return params.from_datasheet(sections)
 
 
@@ -187,7 +188,7 @@ def _assert_agree(jx, e, rf, elapsed, label):
           f"sigma rel {sig_rel:.3e}, reference {elapsed:.2f} s")
     assert pos < POS_TOL_M and pos_prior < POS_TOL_M
     assert vel < VEL_TOL
-    assert ll_rel < LL_RTOL
+    assert ll_rel < LL_RTOL and ll_epoch < LL_EPOCH_TOL
     assert int(jx.n_rows) == rf.n_rows
     assert sig_rel < 1e-6
     assert np.max(np.abs(e.sensor_est - rf.sensor_est)) < 1e-8
@@ -266,7 +267,8 @@ def test_perturbed_layout_is_detected(prep, layout_runs, name):
     bad = _reference(prep, p, "full")
     assert _pos_diff_m(e.lla, bad.lla) > 1e3 * POS_TOL_M
     assert float(np.max(np.abs(e.v_n - bad.v_n))) > 1e3 * VEL_TOL
-    assert abs(float(jx.loglik) - bad.loglik_total) / abs(bad.loglik_total) > 1e3 * LL_RTOL
+    # per epoch: the total also holds the gated outliers' large terms, which the block barely moves
+    assert float(np.max(np.abs(e.loglik - bad.loglik))) > 1e3 * LL_EPOCH_TOL
 
 
 def test_timing_helper_follows_the_layout(prep, layout_runs):
@@ -288,6 +290,7 @@ def test_perturbed_noise_is_detected(prep, full):
     assert _pos_diff_m(e.lla, bad.lla) > 1e3 * POS_TOL_M
     assert float(np.max(np.abs(e.v_n - bad.v_n))) > 1e3 * VEL_TOL
     assert abs(float(jx.loglik) - bad.loglik_total) / abs(bad.loglik_total) > 1e3 * LL_RTOL
+    assert float(np.max(np.abs(e.loglik - bad.loglik))) > 1e3 * LL_EPOCH_TOL
 
 
 def test_gradient_of_gravity_matches_finite_difference():

@@ -52,31 +52,68 @@ def drive_loglik(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE
     return r.loglik, r.n_rows
 
 
-def _innovations(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE):
-    """The applied innovations z_k (nb, 10) and their covariances S_k (nb, 10, 10) of one drive."""
+class _Scored(NamedTuple):
+    """What the Fisher information of one drive needs from its filter run (per epoch k)."""
+
+    z_used: jnp.ndarray  # (nb, 10) applied innovations, S_used their covariance (nb, 10, 10)
+    S_used: jnp.ndarray
+    z_gated: jnp.ndarray  # (nb, 10) the blocks the gate rejected, S_gated their own covariances
+    S_gated: jnp.ndarray
+    jump_J: jnp.ndarray  # (nb, 3, 3) the GNSS jump covariance
+    log_p: jnp.ndarray  # () log of the jump probability (0 where it is 0)
+    loglik: jnp.ndarray  # () the filter's total log-likelihood
+
+
+def _scored(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE):
+    """The filter run of one drive, reduced to :class:`_Scored`, and its epochs' constant parts
+    (the GNSS jump responsibilities and which epochs had a fix: not differentiated)."""
     epochs, start, outages = drive
-    out = flt.run(epochs, start, _noise(u, base, spec, layout), flt.aiding(config, layout), outages,
-                  runner.gate_thresholds(gating), checkpoint=False).epochs
-    return out.z_used, out.S_used
+    noise = _noise(u, base, spec, layout)
+    r = flt.run(epochs, start, noise, flt.aiding(config, layout), outages, runner.gate_thresholds(gating),
+                checkpoint=False)
+    e = r.epochs
+    p = jnp.asarray(noise.gnss_jump_prob if layout.gnss_gm else 0.0)
+    log_p = jnp.log(jnp.where(p > 0, p, 1.0))
+    fix = e.used[:, 0] | e.gated[:, 0]
+    return _Scored(e.z_used, e.S_used, e.z_gated, e.S_gated, e.jump_J, log_p, r.loglik), (e.jump_resp, fix, p)
+
+
+def _gauss_info(S, dz, dS, w=None):
+    """Expected information of Gaussian innovations z_k ~ N(0, S_k), weighted by w_k:
+    sum_k w_k (1/2 tr(S^-1 dS_i S^-1 dS_j) + dz_i^T S^-1 dz_j)."""
+    Sinv = jnp.linalg.inv(S)
+    A = jnp.einsum("kab,kbci->kaci", Sinv, dS)  # S^-1 dS/du_i
+    per = 0.5 * jnp.einsum("kabi,kbaj->kij", A, A) + jnp.einsum("kai,kab,kbj->kij", dz, Sinv, dz)
+    return jnp.sum(per if w is None else w[:, None, None] * per, axis=0)
 
 
 def drive_score_and_fisher(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE):
-    """Score (gradient of the log-likelihood) and expected Fisher information of u on one drive,
-    from one forward-mode pass through the filter (Gaussian innovations z_k ~ N(0, S_k)):
+    """Score (gradient of the log-likelihood) and Fisher information of u on one drive, from one
+    forward-mode pass through the filter.  The score is the exact derivative of the filter's
+    log-likelihood.  The information is the expected one of Gaussian innovations z ~ N(0, S),
 
-        s_i  = sum_k -1/2 tr(S^-1 dS_i) + 1/2 z^T S^-1 dS_i S^-1 z - dz_i^T S^-1 z
-        I_ij = sum_k 1/2 tr(S^-1 dS_i S^-1 dS_j) + dz_i^T S^-1 dz_j
+        I_ij = sum_k 1/2 tr(S^-1 dS_i S^-1 dS_j) + dz_i^T S^-1 dz_j,
+
+    over the applied innovations and the blocks the gate rejected (each its own Gaussian).  With
+    the GNSS jump mixture (navjax.filter), each fix's position block counts as the hypotheses
+    weighted by the posterior probability r_k of a jump (the complete-data information):
+    ``+ r_k (I(S_pos + J) - I(S_pos))``, and the jump probability p gets the Bernoulli
+    information of one draw per fix, ``p / (1 - p)`` in log p.
     """
-    f = lambda v: _innovations(v, drive, base, spec, config=config, gating=gating, layout=layout)  # noqa: E731
-    z, S = f(u)
-    dz, dS = jax.jacfwd(f)(u)
-    Sinv = jnp.linalg.inv(S)  # (nb, m, m)
-    A = jnp.einsum("kab,kbci->kaci", Sinv, dS)  # S^-1 dS/du_i
-    w = jnp.einsum("kab,kb->ka", Sinv, z)  # S^-1 z
-    info = 0.5 * jnp.einsum("kabi,kbaj->ij", A, A) + jnp.einsum("kai,kab,kbj->ij", dz, Sinv, dz)
-    score = (-0.5 * jnp.einsum("kaai->i", A) + 0.5 * jnp.einsum("ka,kabi,kb->i", w, dS, w)
-             - jnp.einsum("kai,ka->i", dz, w))
-    return score, info
+    f = lambda v: _scored(v, drive, base, spec, config=config, gating=gating, layout=layout)[0]  # noqa: E731
+    val, (resp, fix, p) = _scored(u, drive, base, spec, config=config, gating=gating, layout=layout)
+    d = jax.jacfwd(f)(u)
+    info = _gauss_info(val.S_used, d.z_used, d.S_used) + _gauss_info(val.S_gated, d.z_gated, d.S_gated)
+    if layout.gnss_gm:  # the position block of each fix: applied (S_used) or gated (S_gated)
+        eye = jnp.eye(3)
+        S_pos = val.S_used[:, :3, :3] + val.S_gated[:, :3, :3] - eye
+        dS_pos = d.S_used[:, :3, :3] + d.S_gated[:, :3, :3]
+        dz_pos = d.z_used[:, :3] + d.z_gated[:, :3]
+        info = info + (_gauss_info(S_pos + val.jump_J, dz_pos, dS_pos + d.jump_J, resp)
+                       - _gauss_info(S_pos, dz_pos, dS_pos, resp))
+        n_fix = jnp.sum(fix)
+        info = info + n_fix * jnp.where(p > 0, p / (1.0 - jnp.where(p > 0, p, 0.0)), 0.0) * jnp.outer(d.log_p, d.log_p)
+    return d.loglik, info
 
 
 class Loss(NamedTuple):

@@ -39,6 +39,7 @@ NOISE = (
     "gnss__pos_corr_sigma_m",
     "gnss__pos_corr_tau_s",
     "gnss__pos_jump_sigma_m",
+    "gnss__pos_jump_prob",
 )
 PRIORS = (
     "odometer__scale_factor_error",
@@ -61,7 +62,9 @@ _USES = {
 
 
 # a key that means something only while another is on (nonzero): fitted only then
-_NEEDS = {"gnss__pos_corr_tau_s": "gnss__pos_corr_sigma_m", "gnss__pos_jump_sigma_m": "gnss__pos_corr_sigma_m"}
+_NEEDS = {"gnss__pos_corr_tau_s": ("gnss__pos_corr_sigma_m",),
+          "gnss__pos_jump_sigma_m": ("gnss__pos_corr_sigma_m",),
+          "gnss__pos_jump_prob": ("gnss__pos_corr_sigma_m", "gnss__pos_jump_sigma_m")}
 
 
 class FitSpec(NamedTuple):
@@ -94,7 +97,7 @@ def make_spec(config: str, init: Params, *, keys=DEFAULT, freeze=(), prior_sigma
     frozen = {parse_key(k) for k in freeze}
     uses = _USES[config]
     ks = tuple(k for k in keys if k not in frozen and k.startswith(uses) and float(init[k]) > 0
-               and float(init[_NEEDS.get(k, k)]) > 0)
+               and all(float(init[n]) > 0 for n in _NEEDS.get(k, ())))
     if not ks:
         raise NavjaxError("nothing left to fit (every parameter is frozen or unused by this configuration)", field="--freeze")
     center = prior_center if prior_center is not None else init

@@ -8,15 +8,17 @@ validation drive, and reports for each parameter set
   and per row used;
 - per sensor (gnss_pos, gnss_vel, odo, baro) the log-likelihood of that sensor's innovations
   alone: the marginal of its block of each epoch's applied innovations ``z_used ~ N(0, S_used)``
-  (:class:`navjax.filter.EpochOut`), with the rows it used and the updates the gate rejected.  A
+  (:class:`navjax.filter.EpochOut`) plus its terms outside them (``loglik_rest``: the density of
+  each block the gate rejected, the GNSS jump mixture), with the rows it scored and the updates
+  the gate rejected.  A
   sensor's marginal is not a part of the total: the rows of one update stage are correlated
   through the state (GNSS position, velocity and barometer share stage B), so the marginals do
   not add up to it;
 - where the drive has a reference (``truth.nav``), the KF-GINS outage errors
   (:func:`navjax.protocols.evaluate_kfgins`, the figures of ``navjax run --outage-protocol kfgins``).
 
-The rows a parameter set uses differ when the chi-square gate rejects different updates, so the
-sets are compared per row.  The update writes an applied row's innovation and covariance and a
+The filter scores every row it saw, applied or gated, so two parameter sets score the same rows
+of a drive; the per-row figures are the totals over those rows.  The update writes an applied row's innovation and covariance and a
 switched-off row as ``z = 0`` with a unit row and column of ``S`` (navjax/kalman.py,
 ``mask_rows``); that is how :func:`applied_rows` tells them apart.
 """
@@ -61,6 +63,9 @@ def evaluate(folder, params, config: str, *, gating, settle: float = 180.0, prep
     for j, name in enumerate(flt.SENSORS):
         r = flt.ROWS[name]
         ll, m = block_loglik(out.z_used, out.S_used, np.arange(r.start, r.stop))
+        gated = out.gated[:, j]
+        ll += float(np.sum(out.loglik_rest[:, j]))  # its gated blocks, the GNSS jump mixture
+        m += int(np.sum(out.nis_dof[gated, j]))
         by[name] = {"log_likelihood": ll if m else None, "rows": m,
                     "per_row": ll / m if m else None, "gated": int(out.gated[:, j].sum())}
     rows = int(res.n_rows)

@@ -1,0 +1,104 @@
+"""The likelihood scores every fix the filter saw, gated or not (navjax/filter.py, step 5 of the
+module docstring), and a GNSS position fix by the jump mixture when the Gauss-Markov block has a
+jump sigma and probability.  Before, a rejected fix added 0, so a fit could raise its likelihood
+by making the gate reject more."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import navjax  # noqa: F401
+from navjax import kalman
+from navjax import params as prm
+from navjax import runner
+from tuning.loss import Problem, make_loss
+from tuning.parameters import make_spec, to_unconstrained
+
+K = 90  # the epoch of the outlier
+LOG_2PI = kalman.LOG_2PI
+
+
+@pytest.fixture(scope="module")
+def preps(simulated_folder):
+    clean = runner.prepare(simulated_folder(180.0, seed=1))
+    lla = np.asarray(clean.epochs.gnss_lla).copy()
+    lla[K, 0] += 40.0 / 6.4e6  # a 40-m north outlier
+    return clean, clean._replace(epochs=clean.epochs._replace(gnss_lla=jnp.asarray(lla)))
+
+
+def _gm(p_jump=0.0, jump=0.0):
+    return prm.paper().replace(gnss__pos_corr_sigma_m=jnp.asarray(1.0), gnss__pos_corr_tau_s=jnp.asarray(30.0),
+                               gnss__pos_jump_sigma_m=jnp.asarray(jump), gnss__pos_jump_prob=jnp.asarray(p_jump))
+
+
+def _pos_block(res):
+    """The clean run's GNSS position block at K: the same prior as the outlier run's gated block
+    (the two runs are identical before K; GNSS velocity and barometer rows come after it in S)."""
+    return np.asarray(res.epochs.S_used[K, :3, :3])
+
+
+@pytest.mark.parametrize("params", [prm.paper(), _gm()], ids=["base", "gnss_gm"])
+def test_a_gated_fix_scores_its_density(preps, params):
+    clean, bad = preps
+    rc, rb = runner.run(clean, params, "gnss_ins"), runner.run(bad, params, "gnss_ins")
+    assert bool(rb.epochs.gated[K, 0]) and not bool(rc.epochs.gated[K, 0])
+    assert not np.any(np.asarray(rc.epochs.gated[:, 0]))
+    nis = float(rb.epochs.nis[K, 0])
+    S_pos = _pos_block(rc)
+    want = -0.5 * (nis + np.linalg.slogdet(S_pos)[1] + 3 * LOG_2PI)
+    rest = np.asarray(rb.epochs.loglik_rest)
+    assert rest[K, 0] == pytest.approx(want, rel=1e-9)
+    assert rest[K, 0] < -0.5 * nis < -200.0  # a 40-m outlier is unlikely, not free
+    # the only nonzero remaining term; the clean run has none
+    assert np.count_nonzero(rest) == 1 and not np.any(np.asarray(rc.epochs.loglik_rest))
+    # the scored rows count the gated block; the total holds the term
+    assert int(rb.n_rows) == int(rc.n_rows)
+    np.testing.assert_allclose(float(rb.loglik), float(np.sum(np.asarray(rb.epochs.loglik))), rtol=1e-12)
+    assert float(rb.loglik) < float(rc.loglik) - 200.0
+
+
+def test_the_jump_mixture_scores_every_fix(preps):
+    """With jump sigma J and probability p, each fix scores log((1-p) N(z; 0, S) + p N(z; 0, S+J)):
+    at the outlier the jump hypothesis carries it; at a clean fix the mixture is near the
+    Gaussian (never below it by more than log(1 - p))."""
+    clean, bad = preps
+    p, jump = 0.05, 20.0
+    rc_gauss = runner.run(clean, _gm(), "gnss_ins")
+    rb_mix = runner.run(bad, _gm(p, jump), "gnss_ins")
+    assert bool(rb_mix.epochs.gated[K, 0])
+    S_pos = _pos_block(rc_gauss)
+    z = np.asarray(rb_mix.epochs.innovation[K, :3])
+    scale = np.asarray(bad.epochs.gnss_scale[K])
+
+    def logn(z, S):
+        return -0.5 * (z @ np.linalg.solve(S, z) + np.linalg.slogdet(S)[1] + 3 * LOG_2PI)
+
+    want = np.logaddexp(np.log1p(-p) + logn(z, S_pos), np.log(p) + logn(z, S_pos + np.diag((jump * scale) ** 2)))
+    rest = np.asarray(rb_mix.epochs.loglik_rest)
+    assert rest[K, 0] == pytest.approx(want, rel=1e-9)
+    assert want > logn(z, S_pos) + 100.0  # the jump hypothesis explains the outlier
+    # clean fixes: a correction above log(1 - p), mostly small and negative (a fix that the
+    # Gaussian explains less well than the jump raises it)
+    fixes = np.array(rb_mix.epochs.used[:, 0])
+    fixes[K] = False
+    corr = rest[fixes, 0]
+    assert fixes.sum() > 100 and np.all(corr > np.log1p(-p) - 1e-12) and np.median(corr) < 0
+
+
+def test_the_score_is_the_gradient_and_the_information_is_psd(preps):
+    """The Fisher-scoring score is the exact gradient of the log-likelihood with a gated fix and
+    the mixture on (the information adds the outer product of the remaining terms' gradients)."""
+    _, bad = preps
+    init = _gm(0.05, 10.0)
+    spec = make_spec("gnss_ins", init, keys=("gnss__pos_sigma_h_m", "gnss__pos_corr_sigma_m",
+                                             "gnss__pos_jump_sigma_m", "gnss__pos_jump_prob"))
+    loss = make_loss(Problem((bad,), init, spec, "gnss_ins", 0.9999), to_unconstrained(init, spec))
+    u = np.asarray(to_unconstrained(init, spec))
+    score, info = (np.asarray(x) for x in loss.score_and_fisher(u))
+    grad = -np.asarray(jax.grad(loss.neg_log_posterior)(jnp.asarray(u)))
+    np.testing.assert_allclose(score, grad, rtol=1e-7, atol=1e-9)
+    assert np.all(np.abs(score) > 0)
+    np.testing.assert_allclose(info, info.T, rtol=1e-10, atol=1e-12)
+    eig = np.linalg.eigvalsh(info)
+    assert eig[0] > 0 and info[3, 3] > 0  # the jump probability has information
