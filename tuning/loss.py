@@ -100,9 +100,12 @@ def drive_score_and_fisher(u, drive, base, spec: FitSpec, *, config, gating, lay
     ``+ r_k (I(S_pos + J) - I(S_pos))``, and the jump probability p gets the Bernoulli
     information of one draw per fix, ``p / (1 - p)`` in log p.
     """
-    f = lambda v: _scored(v, drive, base, spec, config=config, gating=gating, layout=layout)[0]  # noqa: E731
-    val, (resp, fix, p) = _scored(u, drive, base, spec, config=config, gating=gating, layout=layout)
-    d = jax.jacfwd(f)(u)
+    def f(v):  # one filter pass gives the tangents and (as aux) the values: a program holding two
+        # independent filter scans can hang in the XLA CPU runtime (module docstring)
+        val, aux = _scored(v, drive, base, spec, config=config, gating=gating, layout=layout)
+        return val, (val, *aux)
+
+    d, (val, resp, fix, p) = jax.jacfwd(f, has_aux=True)(u)
     info = _gauss_info(val.S_used, d.z_used, d.S_used) + _gauss_info(val.S_gated, d.z_gated, d.S_gated)
     if layout.gnss_gm:  # the position block of each fix: applied (S_used) or gated (S_gated)
         eye = jnp.eye(3)
