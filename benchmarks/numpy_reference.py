@@ -641,7 +641,7 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
                     dens_jump[s] = _density(P, zs, Hs, Rs + J, n)[1]
                 else:
                     dens_jump[s] = dens[s]
-                use[s] = nis[s] <= gate[n] or streak[s] >= 5  # nan (S not PD) is rejected
+                use[s] = nis[s] <= gate[n]  # nan (S not PD) is rejected
                 streak[s] = 0 if use[s] else streak[s] + 1
                 stage_rows[a:b] = rows[a:b] & use[s]
             d, P, ll_s, fault_s = kalman_update(P, innov, H, R, stage_rows)
@@ -688,6 +688,14 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
         out["fault"].append(fault)
         if lay.gnss_gm and present[0] and not use[0]:  # a gated fix: the GNSS error may have jumped
             P[lay.GM, lay.GM] += np.diag(gm_jump**2 * np.asarray(ep["gnss_scale"][k]) ** 2)
+        # five or more rejections in a row: the sigma of what the sensor measures doubles
+        # (navjax.filter.INFLATED_STATES: GNSS position -> position and velocity, GNSS velocity -> velocity,
+        # barometer -> its height offset; the odometer inflates nothing)
+        d = np.ones(n_x)
+        for s, states in ((0, slice(0, 6)), (1, slice(3, 6)), (3, slice(19, 20))):
+            if present[s] and not use[s] and streak[s] >= 5:
+                d[states] *= 2.0
+        P = d[:, None] * P * d[None, :]
     arrays = {name: np.asarray(vals) for name, vals in out.items()}
     return Reference(**arrays, loglik_total=float(total), n_rows=int(n_rows))
 

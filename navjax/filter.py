@@ -55,9 +55,25 @@ N_ROWS = 10
 ROWS = {"gnss_pos": slice(0, 3), "gnss_vel": slice(3, 6), "odo": slice(6, 9), "baro": slice(9, 10)}
 SENSORS = ("gnss_pos", "gnss_vel", "odo", "baro")
 
-# A sensor rejected by the gate this many epochs in a row is accepted again: a filter that has
-# drifted away (a bad start, a long outage) would otherwise gate every later fix and never recover.
+# A sensor rejected by the gate this many epochs in a row is not forced in (that took a 300-m GNSS
+# jump, a dead odometer or a barometer step into the navigation state); instead each further
+# rejection multiplies the sigma of the states it measures (INFLATED_STATES: the GNSS position
+# inflates position and velocity, since a filter that drifted that far has a velocity error too)
+# by INFLATE_SIGMA, so:
+# - a filter that has drifted away (a bad start, a long outage) takes the sensor back after about
+#   log2(discrepancy / sigma) more epochs, with a sigma that has grown honestly to cover the error;
+# - a short fault of the sensor itself stays rejected (a 300-m GNSS jump for 10 s: sigma 1 m grows
+#   to 32 m by its last fix, NIS ~ 90);
+# - a sensor that another one contradicts stays rejected: the GNSS velocity update shrinks the
+#   velocity sigma back every epoch against a dead odometer;
+# - a barometer step is taken up by the height offset b_h, whose sigma grows while the height is
+#   held by the GNSS.
+# The odometer inflates nothing: in an outage, an odometer that disagrees with the INS for five
+# epochs (stuck, dead, slipping) is not let in; the GNSS brings the INS back when it returns.
 GATE_MAX_STREAK = 5
+INFLATE_SIGMA = 2.0
+INFLATED_STATES = {"gnss_pos": slice(S.POS.start, S.VEL.stop), "gnss_vel": S.VEL, "odo": None,
+                   "baro": slice(S.B_H, S.B_H + 1)}
 
 FAULT_S_NOT_PD = 1
 FAULT_NONFINITE_P = 2
@@ -178,6 +194,7 @@ class EpochOut(NamedTuple):
     nis_dof: jnp.ndarray  # (4,) its degrees of freedom (0 where absent)
     used: jnp.ndarray  # (4,) bool, applied
     gated: jnp.ndarray  # (4,) bool, rejected by the chi-square gate
+    inflated: jnp.ndarray  # (4,) bool, a long run of rejections inflated the states it measures
     loglik: jnp.ndarray  # ()
     loglik_rest: jnp.ndarray  # (4,) the part of loglik outside the applied innovations, per sensor:
     #                           a gated block's log N(z; 0, S), the jump mixture's correction
@@ -418,17 +435,16 @@ class Gate(NamedTuple):
 
     nis: jnp.ndarray  # (4,) prior NIS
     dof: jnp.ndarray  # (4,) rows present
-    ok: jnp.ndarray  # (4,) bool, passed (or forced after GATE_MAX_STREAK rejections)
+    ok: jnp.ndarray  # (4,) bool, passed
     ll: jnp.ndarray  # (4,) log N(z; 0, S) of the block at the stage's prior
     ll_jump: jnp.ndarray  # (4,) the same under the GNSS jump hypothesis, S + J (= ll for the others)
     z: jnp.ndarray  # (m,) the stage's innovation, masked
     S: jnp.ndarray  # (m, m) block-diagonal: each sensor's own (marginal) S, identity on masked rows
 
 
-def _gate(P, z, H, R, rows, gate_chi2, streak, st: Stage, J_pos=None):
+def _gate(P, z, H, R, rows, gate_chi2, st: Stage, J_pos=None):
     """Prior NIS and log-density of each sensor of the stage (``z, H, R, rows``: the stage's
-    rows) and the chi-square gate (threshold by dof; inf = off); a sensor gated GATE_MAX_STREAK
-    epochs in a row passes.  ``J_pos``: the extra covariance of the GNSS position block under the
+    rows) and the chi-square gate (threshold by dof; inf = off).  ``J_pos``: the extra covariance of the GNSS position block under the
     jump hypothesis.  Returns the :class:`Gate` and the stage's row flags after the gate."""
     nis, dof, ok, ll, ll_jump, zb, Sb = [], [], [], [], [], [], []
     keep = rows
@@ -446,7 +462,7 @@ def _gate(P, z, H, R, rows, gate_chi2, streak, st: Stage, J_pos=None):
         n = jnp.sum(rows[s])
         q, l, Ss = kalman.density(P, zs, Hs, Rs, n)
         v = jnp.where(n > 0, q, 0.0)
-        pas = (v <= gate_chi2[n]) | (streak[i] >= GATE_MAX_STREAK)
+        pas = v <= gate_chi2[n]  # NaN (S not PD) is rejected
         keep = keep.at[s].set(rows[s] & pas)
         nis.append(v)
         dof.append(n)
@@ -489,12 +505,12 @@ STAGE_A = stage(("odo",))
 STAGE_B = stage(("gnss_pos", "gnss_vel", "baro"))
 
 
-def _apply(P, z, H, R, rows, gate_chi2, streak, st: Stage, J_pos=None):
+def _apply(P, z, H, R, rows, gate_chi2, st: Stage, J_pos=None):
     """One update stage: the stage's rows of the stack, gated, in one Kalman update.  Returns the
     update, the rows applied and the :class:`Gate`."""
     i = st.idx
     z, H, R, rows = z[i], H[i], R[i][:, i], rows[i]
-    g, keep = _gate(P, z, H, R, rows, gate_chi2, streak, st, J_pos)
+    g, keep = _gate(P, z, H, R, rows, gate_chi2, st, J_pos)
     return kalman.update(P, z, H, R, keep), keep, g
 
 
@@ -515,6 +531,18 @@ def _masked(S, drop):
     """S with the rows and columns ``drop`` replaced by unit ones (how an absent row is written)."""
     a = (~drop).astype(S.dtype)
     return S * jnp.outer(a, a) + jnp.diag(1.0 - a)
+
+
+def _inflate(P, inflate, n):
+    """P with the sigma of the states each sensor in ``inflate`` (4,) measures multiplied by
+    INFLATE_SIGMA (D P D: the correlations are kept, P stays positive definite)."""
+    d = jnp.ones(n)
+    for i, name in enumerate(SENSORS):
+        sl = INFLATED_STATES[name]
+        if sl is None:
+            continue
+        d = d.at[sl].set(jnp.where(inflate[i], INFLATE_SIGMA, 1.0) * d[sl])
+    return d[:, None] * P * d[None, :]
 
 
 def _blocks(S_a, S_b):
@@ -538,13 +566,13 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
     rows = _rows_available(blk, aid, outages)
     # stage A: to the odometer sample, odometer + NHC update (the error state there, prior zero)
     P_a = _propagate(c.P, Phi[0], Qd[0])
-    up_a, rows_a, ga = _apply(P_a, z, H, R, rows, gate_chi2, c.gate_streak, STAGE_A)
+    up_a, rows_a, ga = _apply(P_a, z, H, R, rows, gate_chi2, STAGE_A)
     # stage B: the correction carried to the epoch end, GNSS + barometer update there
     dx_b = Phi[1] @ up_a.dx
     P = _propagate(up_a.P, Phi[1], Qd[1])
     # a jump of the receiver's correlated error (Layout.gnss_gm) adds J to the fix's covariance
     J_pos = jnp.diag(noise.gnss_jump**2 * blk.gnss_scale**2) if layout.gnss_gm else None
-    up, rows_b, gb = _apply(P, z - H @ dx_b, H, R, rows, gate_chi2, c.gate_streak, STAGE_B, J_pos)
+    up, rows_b, gb = _apply(P, z - H @ dx_b, H, R, rows, gate_chi2, STAGE_B, J_pos)
     nis, dof, ll_s, ll_jump = ga.nis + gb.nis, ga.dof + gb.dof, ga.ll + gb.ll, ga.ll_jump + gb.ll_jump
     ok = ga.ok & gb.ok
     present = dof > 0
@@ -565,6 +593,9 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
     if layout.gnss_gm:  # a gated fix: the receiver's correlated error may have jumped
         jump = jnp.where(present[0] & ~ok[0], noise.gnss_jump**2, 0.0) * blk.gnss_scale**2
         P_new = P_new.at[layout.GM, layout.GM].add(jnp.diag(jump))
+    inflates = jnp.array([INFLATED_STATES[name] is not None for name in SENSORS])
+    inflate = present & ~ok & (streak >= GATE_MAX_STREAK) & inflates  # (4,) a long run of rejections
+    P_new = _inflate(P_new, inflate, layout.n)
     c_new = Carry(mech, b_a, b_g, odo, k_zb, P_new, c.loglik + loglik, c.n_rows + n_used, b_h, streak,
                   c.s_a, c.s_g, c.e_gnss)._replace(**extra)
     out = EpochOut(
@@ -587,6 +618,7 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
         nis_dof=dof,
         used=use & present,
         gated=present & ~ok,
+        inflated=inflate,
         loglik=loglik,
         loglik_rest=rest,
         z_gated=jnp.zeros(N_ROWS).at[STAGE_A.idx].set(ga.z * ~rows_a).at[STAGE_B.idx].set(gb.z * ~rows_b),

@@ -58,6 +58,7 @@ def summarize(res, prep, folder, windows):
         "nis_by_sensor": nis,
         "updates_gated": sum(gated.values()),
         "updates_gated_by_sensor": gated,
+        "sensor_events": sensor_events(out),
         "epochs": int(len(out.t)),
         "epoch_samples": prep.K,
         "start": {
@@ -81,6 +82,28 @@ def summarize(res, prep, folder, windows):
             "covariance); a faulted update is skipped and makes the log-likelihood -inf (null in this JSON), "
             "so the total is not a likelihood of these parameters")
     return report, out
+
+
+MAX_EVENTS = 20  # listed per sensor in a report (all are counted)
+
+
+def sensor_events(out) -> dict:
+    """Per sensor, the runs of rejected updates that reached navjax.filter.GATE_MAX_STREAK (a fault
+    of the sensor or a filter that had drifted away): how many, how many epochs inflated the
+    sigma of what the sensor measures, and the first MAX_EVENTS runs as [first, last] rejected
+    epoch times.  Detected and handled, so not failures (``faults`` counts those)."""
+    from navjax import filter as flt
+
+    rep = {}
+    for j, name in enumerate(flt.SENSORS):
+        g = out.gated[:, j].astype(int)
+        edges = np.diff(np.r_[0, g, 0])
+        starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+        long = [(a, b) for a, b in zip(starts, ends) if b - a + 1 >= flt.GATE_MAX_STREAK]
+        rep[name] = {"long_rejection_runs": len(long),
+                     "inflated_epochs": int(out.inflated[:, j].sum()),
+                     "runs": [[float(out.t[a]), float(out.t[b])] for a, b in long[:MAX_EVENTS]]}
+    return rep
 
 
 def _optional_states(out) -> dict:
