@@ -28,8 +28,11 @@ Names
     indices live in one table, :mod:`navjax.states`.
 """
 
-import jax
+from navjax import timing  # first: it notes when the import of navjax began (timings_s)
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+timing.listen()  # count JAX's compile time from the first program on
 
 __version__ = "0.1.0"

@@ -31,11 +31,45 @@ def enable_compilation_cache():
         pass
 
 
-def write_report(path, report: dict) -> None:
-    """Write ``report`` as strict JSON (RFC 8259), atomically: see :func:`strict_json`."""
-    from navjax.io.atomic import atomic_write_text
+def write_report(path, report: dict, timings=None, **kw) -> None:
+    """Write ``report`` as strict JSON (RFC 8259), atomically: see :func:`strict_json`.
 
-    atomic_write_text(path, strict_json(report) + "\n")
+    With ``timings`` (a :class:`navjax.timing.Stopwatch`, normally ``navjax.timing.current()``)
+    the report gets ``timings_s`` and ``compiled_programs``, and the write itself is the stage
+    ``write``.  The stage covers serializing the whole report and writing it to the temporary
+    file; the timings are known only once that is done, so the file is written with a blank slot
+    of fixed width where they go, the stage ends, and the timings (taken at that moment, which
+    is also the end of ``total``) are written into the slot.  Left out of the figures: that
+    overwrite of a few hundred bytes and the final rename.  ``kw`` goes to ``json.dumps``.
+    """
+    from navjax.io.atomic import atomic_path, atomic_write_text
+
+    if timings is None:
+        atomic_write_text(path, strict_json(report, **kw) + "\n")
+        return
+    slot = json.dumps("@@navjax-timings-slot@@")
+    timings.add("write", 0.0)  # the key set of timings_s is fixed from here on
+    with atomic_path(path) as tmp:
+        with timings.stage("write"):
+            keys = list(timings.timings())
+            body = {k: v for k, v in report.items() if k not in ("timings_s", "compiled_programs")}
+            body.update(timings_s="@@navjax-timings-slot@@", compiled_programs=timings.programs())
+            pre, _, post = (strict_json(body, **kw) + "\n").partition(slot)
+            width = len(_timings_block(dict.fromkeys(keys, 0.0)))
+            data = pre.encode() + b" " * width + post.encode()
+            with open(tmp, "wb") as f:
+                f.write(data)
+        timings.stop()
+        block = _timings_block({k: timings.timings()[k] for k in keys}).encode()
+        assert len(block) == width
+        with open(tmp, "r+b") as f:
+            f.seek(len(pre.encode()))
+            f.write(block)
+
+
+def _timings_block(t: dict) -> str:
+    """``timings_s`` as one line of fixed width (numbers padded with spaces, valid JSON)."""
+    return "{" + ", ".join(f"{json.dumps(k)}: {min(max(v, 0.0), 9.99e8):15.6f}" for k, v in t.items()) + "}"
 
 
 def strict_json(report: dict, **kw) -> str:
@@ -190,15 +224,20 @@ def cmd_simulate(args) -> int:
 
     check_out(args.out)  # replaced whole: only a drive folder may be there
     check_outputs(args, folders=("out",))
-    p = prm.load(args.sensors)
-    profile = sim.profiles.get(args.profile)
+    from navjax import timing
+
+    with timing.stage("read"):
+        p = prm.load(args.sensors)
+        profile = sim.profiles.get(args.profile)
     t = time.perf_counter()
-    drive = sim.simulate(profile, p, jax.random.PRNGKey(args.seed), duration_s=args.duration,
-                         imu_rate_hz=args.imu_rate)
-    arrays = sim.to_folder_arrays(drive, profile=args.profile, seed=args.seed, sensors_name=str(args.sensors))
+    with timing.stage("simulate"):
+        drive = sim.simulate(profile, p, jax.random.PRNGKey(args.seed), duration_s=args.duration,
+                             imu_rate_hz=args.imu_rate)
+        arrays = sim.to_folder_arrays(drive, profile=args.profile, seed=args.seed, sensors_name=str(args.sensors))
     cfg = arrays.pop("config")
     cfg.setdefault("source", {}).update({"seed": args.seed, "sensors": str(args.sensors)})
-    write_drive(args.out, config=cfg, **arrays)
+    with timing.stage("write"):
+        write_drive(args.out, config=cfg, **arrays)
     report = {
         "out": str(args.out),
         "profile": args.profile,
@@ -210,7 +249,7 @@ def cmd_simulate(args) -> int:
         "params": prm.to_datasheet(p),
     }
     if args.report:
-        write_report(args.report, report)
+        write_report(args.report, report, timing.current())
     print(f"wrote {args.out} ({report['samples']} IMU samples, {args.duration:g} s) in {report['wall_s']:.1f} s")
     return 0
 
@@ -244,13 +283,42 @@ def build_parser() -> argparse.ArgumentParser:
     _add_simulate(sub)
     for name in SUBCOMMANDS:
         importlib.import_module(name).add_parser(sub)
+    for p in sub.choices.values():
+        add_verbose(p)
     return parser
 
 
+def add_verbose(p) -> None:
+    """``--verbose`` on a subcommand (on the leaves: ``convert FORMAT ... --verbose``)."""
+    subs = [a for a in p._actions if isinstance(a, argparse._SubParsersAction)]
+    for a in subs:
+        for q in a.choices.values():
+            add_verbose(q)
+    if not subs and not any("--verbose" in a.option_strings for a in p._actions):
+        p.add_argument("--verbose", action="store_true",
+                       help="print where the time went (the report's timings_s) on stderr at the end")
+
+
 def main(argv=None) -> int:
+    """The command line; ``argv`` None: ``sys.argv`` (the ``navjax`` program), whose ``import``
+    timing then starts at the process start (navjax.timing)."""
+    from navjax import timing
+
+    start = timing.PROCESS_T0 if argv is None else time.perf_counter()
+    with timing.command(start) as watch:
+        rc = _main(argv, watch, start)
+    if getattr(watch, "verbose", False):
+        print(f"navjax {watch.command_name}: where the time went", file=sys.stderr)
+        print(watch.table(), file=sys.stderr)
+    return rc
+
+
+def _main(argv, watch, start) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     enable_compilation_cache()
+    watch.verbose, watch.command_name = bool(getattr(args, "verbose", False)), args.command
+    watch.add("import", time.perf_counter() - start)
     try:
         return int(args.func(args) or 0)
     except NavjaxError as e:

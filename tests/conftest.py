@@ -43,3 +43,25 @@ def simulated_folder(tmp_path_factory):
     through the drive-folder reader (cached for the session)."""
     root = str(tmp_path_factory.mktemp("drives"))
     return lambda duration_s, seed=0, sensors="paper": _simulated_folder(root, float(duration_s), int(seed), str(sensors))
+
+
+def _check_timings(report: dict, stages=()) -> dict:
+    """A report's ``timings_s`` (navjax.timing): the standard keys and ``stages``, every value
+    finite and >= 0, and the parts adding up to ``total``."""
+    import math
+
+    t = report["timings_s"]
+    for k in ("import", "compile", "other", "total", *stages):
+        assert k in t, (k, t)
+    for k, v in t.items():
+        assert isinstance(v, float) and math.isfinite(v) and v >= 0.0, (k, v)
+    parts = sum(v for k, v in t.items() if k != "total")
+    assert parts == pytest.approx(t["total"], abs=2e-5 * len(t) + 1e-3 * t["total"]), t
+    assert isinstance(report["compiled_programs"], int) and report["compiled_programs"] >= 0
+    return t
+
+
+@pytest.fixture
+def check_timings():
+    """``check_timings(report, stages)``: see :func:`_check_timings`."""
+    return _check_timings

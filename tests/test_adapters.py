@@ -133,12 +133,13 @@ def test_kingston_truth_odo_baro_and_standstill(kingston_drive):
 
 
 @needs_kingston
-def test_kingston_cli_report_and_trapezoid(tmp_path):
+def test_kingston_cli_report_and_trapezoid(tmp_path, check_timings):
     out, report = tmp_path / "k", tmp_path / "r.json"
     assert cli(["convert", "kingston", str(KINGSTON), "--out", str(out), "--report", str(report),
                 "--integration", "trapezoid", "--msl-offset", "34.0"]) == 0
     r = json.loads(report.read_text())
     assert r["format"] == "kingston2008" and r["msl_to_ellipsoid_offset_m"] == 34.0
+    check_timings(r, ("convert", "write"))
     assert r["drive_counts"]["baro"] == 0 and not (out / "baro.txt").exists()
     src = tomllib.loads((out / "drive.toml").read_text())["source"]
     assert src["imu_increments"].startswith("(x[i-1] + x[i]) / 2") and src["msl_offset_method"] == "given"

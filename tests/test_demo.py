@@ -2,12 +2,21 @@
 
 import json
 
+import pytest
+
 from navjax.cli import main
 
 
-def test_demo_quick_writes_the_report_and_plots(tmp_path):
+def test_demo_quick_writes_the_report_and_plots(tmp_path, check_timings):
     out = tmp_path / "demo"
-    assert main(["demo", "--out", str(out), "--quick"]) == 0
+    assert main(["demo", "--out", str(out), "--quick", "--report", str(tmp_path / "demo.json")]) == 0
+    rep = json.loads((tmp_path / "demo.json").read_text())
+    t = check_timings(rep, ("simulate", "read", "prepare", "fit", "filter", "montecarlo", "plot", "write"))
+    assert [s["command"].split()[1] for s in rep["steps"]] == ["simulate", "fit", "run", "run", "montecarlo"]
+    for s in rep["steps"]:
+        check_timings({**s, "compiled_programs": 0}, ())
+    # the demo's stages are its steps' stages added up
+    assert t["fit"] == pytest.approx(sum(s["timings_s"].get("fit", 0.0) for s in rep["steps"]), rel=0.05, abs=0.05)
     for name in ("report.md", "commands.sh", "params.toml", "fit.json", "run.json", "mc.json", "mc.md",
                  "fit.png", "run.png", "mc.png"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name

@@ -249,6 +249,7 @@ def test_montecarlo_with_a_faulted_run_exits_3(tmp_path, capsys, monkeypatch):
     _one_line(capsys, rc, 3, "2 epochs with a numerical fault", "in 1 runs", "window 1 (gnss_ins", progress=True)
     r = _strict(rep.read_text())
     assert r["faults"] == 2 and r["faulted_runs"] == 1 and r["first_faulted_run"]["window"] == 1
+    assert r["timings_s"]["montecarlo"] >= 0 and r["timings_s"]["total"] > 0  # written with exit 3 too
 
 
 # ------------------------------------------------------------------------------- checkpoints

@@ -67,9 +67,12 @@ def studies(tmp_path_factory):
 # --------------------------------------------------------------------------------- the command
 
 
-def test_report_keys(studies):
+def test_report_keys(studies, check_timings):
     d, stdout, stderr = studies[1]
     r = json.loads((d / "mc.json").read_text())
+    # a fresh process (python -m navjax.cli): import counts from the process start
+    t = check_timings(r, ("read", "prepare", "montecarlo", "summary", "plot", "write"))
+    assert t["import"] > 0.05 and t["montecarlo"] > 0
     assert r["runs"] == RUNS and r["windows"] == 2 * RUNS
     assert "seed" in r["run_definition"] and r["wall_s"] > 0 and r["runs_per_minute"] > 0
     assert r["outage_length_s"] == 20

@@ -232,7 +232,7 @@ def test_fast_recovery_of_measurement_noise(simulated_folder, fast_truth):
     assert rep["final_loss"] < rep["initial_loss"]
 
 
-def test_fit_cli_writes_a_file_that_run_and_simulate_read(simulated_folder, fast_truth, tmp_path):
+def test_fit_cli_writes_a_file_that_run_and_simulate_read(simulated_folder, fast_truth, tmp_path, check_timings):
     path, _ = fast_truth
     folder = simulated_folder(300.0, seed=5, sensors=path)
     out, rep = tmp_path / "fitted.toml", tmp_path / "fit.json"
@@ -245,6 +245,8 @@ def test_fit_cli_writes_a_file_that_run_and_simulate_read(simulated_folder, fast
                 "wall_s", "unidentifiable"):
         assert key in r
     assert r["iterations"] == 3
+    t = check_timings(r, ("read", "prepare", "fit", "write"))
+    assert t["fit"] > 0 and t["compile"] > 0
     fitted = prm.load(out)
     # the file means the same parameters to every command
     ds = prm.to_datasheet(fitted)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from navjax import timing
 from navjax.errors import NavjaxError
 
 
@@ -63,12 +64,13 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
         else:
             folders, outages = list(folders) + copies, [[] for _ in folders] + windows
     prepared = {}  # a folder given several times (protocol_copies) is prepared once
-    for f in folders:
-        if id(f) not in prepared:
-            prepared[id(f)] = runner.prepare(f, K=K)
-    preps = tuple(prepared[id(f)] for f in folders)
-    validate = list(validate or [])
-    val_preps = [runner.prepare(f, K=K) for f in validate]  # before the fit: a drive that cannot start fails now
+    with timing.stage("prepare"):
+        for f in folders:
+            if id(f) not in prepared:
+                prepared[id(f)] = runner.prepare(f, K=K)
+        preps = tuple(prepared[id(f)] for f in folders)
+        validate = list(validate or [])
+        val_preps = [runner.prepare(f, K=K) for f in validate]  # before the fit: a drive that cannot start fails now
     outages_t = tuple(outages) if outages is not None else ()
     spec = tp.make_spec(config, init, keys=keys or tp.DEFAULT, freeze=freeze, prior_sigma=prior_sigma,
                         bounded=bounded)
@@ -240,7 +242,8 @@ def protocol_copies(folders, settle: float = 180.0):
 
     out_f, out_w = [], []
     for f in folders:
-        start = float(runner.prepare(f).epochs.t_end[0])
+        with timing.stage("prepare"):
+            start = float(runner.prepare(f).epochs.t_end[0])
         for windows in protocols.kfgins(start, float(f.drive.t[-1]), settle=settle):
             out_f.append(f)
             out_w.append(windows)
@@ -276,24 +279,27 @@ def cmd_fit(args) -> int:
             raise NavjaxError(f"--outage-protocol is --objective outage; it contradicts --objective {args.objective}",
                               field="--outage-protocol")
         objective = "outage"
-    drives = [read_drive(d) for d in args.drives]
-    folders = [apply_span(f, args.span) for f in drives] if getattr(args, "span", None) else drives
-    # the held-out drives are checked before the fit starts, so bad input costs no fit
-    validate = [apply_span(f, args.validate, field="--validate") for f in drives] if args.validate else []
-    validate += [read_drive(d) for d in (args.validate_drives or [])]
-    init = prm.load(args.init)
-    if args.states:
-        init = prm.with_states(init, [n.strip() for n in args.states.split(",") if n.strip()])
+    with timing.stage("read"):
+        drives = [read_drive(d) for d in args.drives]
+        folders = [apply_span(f, args.span) for f in drives] if getattr(args, "span", None) else drives
+        # the held-out drives are checked before the fit starts, so bad input costs no fit
+        validate = [apply_span(f, args.validate, field="--validate") for f in drives] if args.validate else []
+        validate += [read_drive(d) for d in (args.validate_drives or [])]
+        init = prm.load(args.init)
+        if args.states:
+            init = prm.with_states(init, [n.strip() for n in args.states.split(",") if n.strip()])
     options = fitmod.Options(optimizer=args.optimizer, steps=args.steps, learning_rate=args.lr,
                              checkpoint=str(args.checkpoint) if args.checkpoint else None)
     freeze = [k for k in (args.freeze or "").split(",") if k.strip()]
     bar = _progress_bar(args.steps)
     try:
-        fitted, report, hist = fit_drives(folders, init, args.config, freeze=freeze, prior_sigma=args.prior_sigma,
-                                          options=options, gating=None if args.no_gating else 0.9999,
-                                          resume=resume, progress=bar.update if bar else None,
-                                          objective=objective, settle=args.settle, validate=validate or None,
-                                          freeze_unidentifiable=not args.keep_unidentifiable)
+        with timing.stage("fit"):
+            fitted, report, hist = fit_drives(folders, init, args.config, freeze=freeze,
+                                              prior_sigma=args.prior_sigma,
+                                              options=options, gating=None if args.no_gating else 0.9999,
+                                              resume=resume, progress=bar.update if bar else None,
+                                              objective=objective, settle=args.settle, validate=validate or None,
+                                              freeze_unidentifiable=not args.keep_unidentifiable)
     finally:
         if bar:
             bar.close()
@@ -303,9 +309,10 @@ def cmd_fit(args) -> int:
               f"unidentifiable: {', '.join(report['unidentifiable']) or 'none'}")
     if report["frozen_unidentifiable"]:
         header += f"\nkept at the start value (unidentifiable): {', '.join(report['frozen_unidentifiable'])}"
-    prm.dump(fitted, args.out, header=header)
+    with timing.stage("write"):
+        prm.dump(fitted, args.out, header=header)
     if args.report:
-        write_report(args.report, report)
+        write_report(args.report, report, timing.current())
     print(f"fit {args.config}: loss {report['initial_loss']:.4f} -> {report['final_loss']:.4f} in "
           f"{report['iterations']} steps ({report['stop_reason']}), {report['wall_s']:.1f} s; wrote {args.out}")
     if report["stop_reason"] == "no_descent":

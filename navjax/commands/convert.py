@@ -116,14 +116,17 @@ def cmd_convert(args) -> int:
 
     check_outputs(args, files=("report",), folders=("out",))
     check_out(args.out)  # replaced whole: only a drive folder may be there
+    from navjax import timing
+
     start = time.perf_counter()
-    summary = {"kingston": _kingston, "nmea": _nmea, "csv": _csv, "obgins": _obgins}[args.format](args)
+    with timing.stage("convert"):  # reading the sources, checking and writing the drive folder
+        summary = {"kingston": _kingston, "nmea": _nmea, "csv": _csv, "obgins": _obgins}[args.format](args)
     report = {"command": "convert", **summary, "sources": [str(p) for p in args.src],
               "wall_s": time.perf_counter() - start}
     if getattr(args, "report", None):
         from navjax.cli import write_report
 
-        write_report(args.report, report)
+        write_report(args.report, report, timing.current())
     print(_summary_line(report))
     return 0
 

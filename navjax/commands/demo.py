@@ -49,17 +49,28 @@ DEMO_FILES = ("true_sensors.toml", "commands.sh", "drive", "simulate.json", "par
 
 
 def cmd_demo(args) -> int:
+    from navjax import timing
+    from navjax.cli import check_outputs, write_report
     from navjax.io.atomic import atomic_dir, check_output_folder
 
     final = Path(args.out).absolute()
     check_output_folder(final, "--out", DEMO_FILES)
+    check_outputs(args, files=("report",))
+    report_path = None if args.report is None else Path(args.report).absolute()
     cwd = os.getcwd()
+    t0 = time.perf_counter()
     with atomic_dir(final) as tmp:
         os.chdir(tmp)
         try:
-            _demo(Path(), args)
+            steps = _demo(Path(), args)
         finally:
             os.chdir(cwd)
+    if report_path is not None:
+        # the steps' own reports, as written (their timings_s each); this report's timings_s adds
+        # up the stages of all steps (navjax.timing: a command run inside a command)
+        report = {"command": "demo", "out": str(args.out), "quick": bool(args.quick),
+                  "wall_s": time.perf_counter() - t0, "steps": steps}
+        write_report(report_path, report, timing.current())
     print(f"wrote {args.out} ({args.out / 'report.md'})")
     return 0
 
@@ -95,6 +106,7 @@ def _demo(out: Path, args) -> None:
     atomic_write_text(out / "commands.sh", "# run from inside this folder (the paths are relative to it)\n"
                       + "".join("navjax " + shlex.join(s) + "\n" for s in steps))
     t0 = time.perf_counter()
+    done = []
     for i, s in enumerate(steps, 1):
         print(f"[{i}/{len(steps)}] navjax {shlex.join(s)}", flush=True)
         rc = navjax_main(s)
@@ -103,9 +115,17 @@ def _demo(out: Path, args) -> None:
                              "(--allow-faults goes on)")
         if rc:
             raise NavjaxError(f"demo step {i} (navjax {s[0]}) failed with exit code {rc}; nothing was written to --out")
+        rep = Path(s[s.index("--report") + 1])
+        step_timings = json.loads(rep.read_text()).get("timings_s")
+        done.append({"command": "navjax " + shlex.join(s), "exit": rc, "report": rep.name, "timings_s": step_timings})
     fit = json.loads((out / "fit.json").read_text())
-    plots.save(plots.fit_convergence(fit["history"]["loss"], fit["param_path"]), out / "fit.png")
-    _write_report(out, changed, fit, time.perf_counter() - t0)
+    from navjax import timing
+
+    with timing.stage("plot"):
+        plots.save(plots.fit_convergence(fit["history"]["loss"], fit["param_path"]), out / "fit.png")
+    with timing.stage("write"):
+        _write_report(out, changed, fit, time.perf_counter() - t0)
+    return done
 
 
 class DemoFaults(NavjaxError):
@@ -156,6 +176,7 @@ def add_parser(sub):
     p = sub.add_parser("demo", help="the main job on the bundled demo drive: simulate, fit, outage study, report")
     p.add_argument("--out", type=Path, default=Path("demo"), help="output folder")
     p.add_argument("--quick", action="store_true", help="a smaller drive and study (a few minutes)")
+    p.add_argument("--report", type=Path, help="JSON report: each step's command and timings_s, and their sum")
     from navjax.cli import add_allow_faults
 
     add_allow_faults(p)

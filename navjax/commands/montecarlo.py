@@ -157,16 +157,19 @@ def run(args):
     from navjax import montecarlo as mc
     from navjax import runner
     from navjax.sim import trajectory
+    from navjax.timing import stage
 
     t_all = time.perf_counter()
-    setup = Setup(args)
-    base = jax.random.PRNGKey(args.seed)
-    run_keys = np.asarray(jax.random.split(jax.random.fold_in(base, 0), args.runs))
-    t = time.perf_counter()
-    vehicle = jax.block_until_ready(trajectory.ideal_imu(setup.profile, duration_s=setup.duration,
-                                                         imu_rate_hz=setup.win.imu_rate_hz))
-    vehicle_s = time.perf_counter() - t
-    starts = placements(setup, args, vehicle, jax.random.fold_in(base, 1))
+    with stage("read"):
+        setup = Setup(args)
+    with stage("prepare"):  # the vehicle's ideal trajectory and the outage placements
+        base = jax.random.PRNGKey(args.seed)
+        run_keys = np.asarray(jax.random.split(jax.random.fold_in(base, 0), args.runs))
+        t = time.perf_counter()
+        vehicle = jax.block_until_ready(trajectory.ideal_imu(setup.profile, duration_s=setup.duration,
+                                                             imu_rate_hz=setup.win.imu_rate_hz))
+        vehicle_s = time.perf_counter() - t
+        starts = placements(setup, args, vehicle, jax.random.fold_in(base, 1))
     run_starts = starts[np.arange(args.runs) % len(starts)]
     nL = len(setup.lengths)
     keys = np.tile(run_keys, (nL, 1))
@@ -175,7 +178,8 @@ def run(args):
     total = len(lens)
     marks = []
     t = time.perf_counter()
-    with tqdm(total=total, unit="run", desc="montecarlo", file=sys.stderr, dynamic_ncols=True) as bar:
+    with stage("montecarlo"), tqdm(total=total, unit="run", desc="montecarlo", file=sys.stderr,
+                                   dynamic_ncols=True) as bar:
         def progress(n):
             marks.append((time.perf_counter(), n))
             bar.update(n)
@@ -193,7 +197,8 @@ def run(args):
         timing["steady_runs_per_minute"] = done_after_first / (marks[-1][0] - marks[0][0]) * 60.0
     else:
         timing["steady_runs_per_minute"] = None
-    report = build_report(args, setup, study, starts, timing)
+    with stage("summary"):
+        report = build_report(args, setup, study, starts, timing)
     report["wall_s"] = time.perf_counter() - t_all
     return report, study, setup
 
@@ -405,25 +410,29 @@ def fault_report(study) -> dict:
 
 
 def cmd_montecarlo(args) -> int:
+    from navjax import timing
     from navjax.cli import check_outputs, fault_exit, write_report
     from navjax.io.atomic import atomic_write_text
 
     check_outputs(args, files=("report", "plot", "table", "save_runs"))
     report, study, setup = run(args)
-    report.update(fault_report(study))
-    text = tables(report)
-    if args.report:
-        write_report(args.report, report)
-    if args.table:
-        atomic_write_text(args.table, text)
-    if args.save_runs:
-        save_runs(args.save_runs, study)
+    with timing.stage("summary"):
+        report.update(fault_report(study))
+        text = tables(report)
+    with timing.stage("write"):
+        if args.table:
+            atomic_write_text(args.table, text)
+        if args.save_runs:
+            save_runs(args.save_runs, study)
     if args.plot:
-        from navjax import plots
+        with timing.stage("plot"):
+            from navjax import plots
 
-        title = (f"{args.runs} runs, {args.placement} placement, {setup.main_length}-s outage "
-                 f"(growth: {setup.win.length} s); filter {args.params}, sensors {args.sensors or args.params}")
-        plots.save(plots.mc_overview(study, setup.configs, length=setup.main_length, title=title), args.plot)
+            title = (f"{args.runs} runs, {args.placement} placement, {setup.main_length}-s outage "
+                     f"(growth: {setup.win.length} s); filter {args.params}, sensors {args.sensors or args.params}")
+            plots.save(plots.mc_overview(study, setup.configs, length=setup.main_length, title=title), args.plot)
+    if args.report:  # last, so that its timings_s covers the other outputs
+        write_report(args.report, report, timing.current())
     print(text, end="")
     c = report["consistency"]
     ratios = ", ".join(f"{k} {v['horizontal']['ratio']:.2f}/{v['vertical']['ratio']:.2f}"

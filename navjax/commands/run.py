@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from navjax import timing
 from navjax.errors import NavjaxError
 
 TRAJECTORY_HEADER = (
@@ -158,40 +159,48 @@ def cmd_run(args) -> int:
     from navjax.io import read_drive
     from navjax.io.atomic import check_output_folder
 
+    watch = timing.current()
     if args.config not in CONFIGS:
         raise NavjaxError(f"unknown configuration {args.config!r} (choose {', '.join(CONFIGS)})", field="--config")
     check_outputs(args, files=("report", "plot"))
     if args.out:
         check_output_folder(args.out, "--out", RUN_FILES)
-    folder = read_drive(args.drive)
-    if getattr(args, "span", None):
-        from navjax.io.crop import apply_span
+    with timing.stage("read"):
+        folder = read_drive(args.drive)
+        if getattr(args, "span", None):
+            from navjax.io.crop import apply_span
 
-        folder = apply_span(folder, args.span)
-    p = prm.load(args.params)
+            folder = apply_span(folder, args.span)
+        p = prm.load(args.params)
     windows = [parse_outage(o, float(folder.drive.t[0])) for o in (args.outage or [])]
     gating = None if args.no_gating else runner.GATE_PROB
     t = time.perf_counter()
-    prep = runner.prepare(folder)
-    check_windows(windows, args.outage or [], prep, folder)
-    res = runner.run(prep, p, args.config, windows, gating=gating)
-    res.loglik.block_until_ready()
+    with timing.stage("prepare"):
+        prep = runner.prepare(folder)
+        check_windows(windows, args.outage or [], prep, folder)
+    with timing.stage("filter"):
+        res = runner.run(prep, p, args.config, windows, gating=gating)
+        res.loglik.block_until_ready()
     wall = time.perf_counter() - t
-    report, out = summarize(res, prep, folder, windows)
+    with timing.stage("summary"):
+        report, out = summarize(res, prep, folder, windows)
     if args.outage_protocol:
-        report["protocol"] = run_protocol(prep, p, args, folder, gating)
+        with timing.stage("filter"):
+            report["protocol"] = run_protocol(prep, p, args, folder, gating)
     report = {"drive": str(args.drive), "config": args.config, "gating": not args.no_gating, **report,
               "wall_s": wall, "params": prm.to_datasheet(p)}
     if args.out:
-        write_trajectory(args.out, out)
+        with timing.stage("write"):
+            write_trajectory(args.out, out)
     if args.plot:
-        from navjax import plots
+        with timing.stage("plot"):
+            from navjax import plots
 
-        fig = plots.run_overview(out, truth=folder.truth, gnss=plots.gnss_fixes(folder.drive),
-                                 baro_height=plots.baro_height(prep, out), outages=windows)
-        plots.save(fig, args.plot)
+            fig = plots.run_overview(out, truth=folder.truth, gnss=plots.gnss_fixes(folder.drive),
+                                     baro_height=plots.baro_height(prep, out), outages=windows)
+            plots.save(fig, args.plot)
     if args.report:
-        write_report(args.report, report)
+        write_report(args.report, report, watch)
     rms = report["position_rms_m"]
     msg = f"{args.config}: {len(out.t)} epochs, log-likelihood {report['log_likelihood']:.1f}"
     if rms:

@@ -1,0 +1,78 @@
+"""Stage timings (navjax.timing): every command's report has ``timings_s``, the stages are
+exclusive, JAX compilation is counted apart, and ``--verbose`` prints the table."""
+
+import json
+import math
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from navjax import timing
+from navjax.cli import main, write_report
+
+
+def test_stages_are_exclusive_and_compile_is_apart(tmp_path, check_timings):
+    with timing.command() as w:
+        with timing.stage("read"):
+            time.sleep(0.05)
+            with timing.stage("prepare"):  # inside read: counts only in prepare
+                time.sleep(0.05)
+        with timing.stage("filter"):
+            k = float(np.random.default_rng().uniform())  # a program never compiled before
+            f = jax.jit(lambda x: jnp.sin(x) * k + jnp.cumsum(x) ** 2)
+            f(jnp.arange(7.0)).block_until_ready()
+        with timing.stage("read"):  # a stage accumulates
+            time.sleep(0.02)
+        write_report(tmp_path / "r.json", {"x": 1.0, "nested": {"y": [1, 2]}}, w)
+    r = json.loads((tmp_path / "r.json").read_text())
+    t = check_timings(r, ("read", "prepare", "filter", "write"))
+    assert r["x"] == 1.0 and r["nested"] == {"y": [1, 2]}
+    assert 0.065 <= t["read"] < 0.2 and 0.045 <= t["prepare"] < 0.15
+    assert t["compile"] > 0.0 and r["compiled_programs"] >= 1
+    assert list(t)[:4] == ["import", "read", "prepare", "compile"] and list(t)[-2:] == ["other", "total"]
+    # the file's numbers are the stopwatch's, frozen at the end of the report's write
+    assert t == pytest.approx(w.timings(), abs=1e-6)
+
+
+def test_nested_command_adds_its_stages_to_the_outer_one():
+    with timing.command() as outer:
+        with timing.stage("read"):
+            time.sleep(0.02)
+        with timing.command() as inner:
+            with timing.stage("fit"):
+                time.sleep(0.03)
+    assert inner.timings()["fit"] >= 0.03
+    t = outer.timings()
+    assert t["fit"] >= 0.03 and t["read"] >= 0.02
+    assert math.isclose(sum(v for k, v in t.items() if k != "total"), t["total"], abs_tol=1e-3)
+
+
+def test_stage_outside_a_command_does_nothing():
+    assert timing.current() is None
+    with timing.stage("read"):
+        pass
+
+
+def test_process_start_is_before_the_import():
+    assert timing.PROCESS_T0 <= timing.IMPORT_T0 <= time.perf_counter()
+
+
+def test_simulate_and_run_reports_have_timings(tmp_path, check_timings, capsys):
+    drive, sim_rep = tmp_path / "drive", tmp_path / "sim.json"
+    assert main(["simulate", "--duration", "130", "--out", str(drive), "--report", str(sim_rep), "--verbose"]) == 0
+    err = capsys.readouterr().err
+    assert "navjax simulate: where the time went" in err and "compile" in err and "XLA programs" in err
+    check_timings(json.loads(sim_rep.read_text()), ("read", "simulate", "write"))
+    rep = tmp_path / "run.json"
+    assert main(["run", str(drive), "--config", "gnss_ins_odo", "--outage", "+100:110", "--out", str(tmp_path / "out"),
+                 "--report", str(rep), "--verbose"]) == 0
+    r = json.loads(rep.read_text())
+    t = check_timings(r, ("read", "prepare", "filter", "summary", "write"))
+    assert t["total"] > 0 and r["log_likelihood"] is not None
+    table = capsys.readouterr().err
+    assert "navjax run: where the time went" in table
+    for k in t:
+        assert k in table
