@@ -23,6 +23,7 @@ import json
 import math
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -46,10 +47,12 @@ TARGETS = {
     "montecarlo_runs_per_minute": (">=", 5000.0),
     "fit_s_10min": ("<=", 60.0),
     "fit_s_10min_fisher": None,
+    "run_1h_cold_s": ("<=", 10.0),
+    "run_1h_warm_s": ("<=", 3.0),
 }
 KEYS = tuple(TARGETS)
 # the sections of the suite, in the order they run; "profile" only on request
-SECTIONS = ("filter", "grad", "numpy", "peak_rss", "montecarlo", "fit", "pyins", "profile")
+SECTIONS = ("filter", "grad", "numpy", "peak_rss", "montecarlo", "fit", "pyins", "end_to_end", "profile")
 DEFAULT_SECTIONS = SECTIONS[:-1]
 CONFIG = "full"
 PROFILE = "campus"
@@ -424,6 +427,42 @@ def bench_peak_rss(drive: Drive, config: str = CONFIG, timeout_s: float = 1800.0
     return out
 
 
+def navjax_command() -> list:
+    """The ``navjax`` program of this environment (beside ``sys.executable``), else ``python -m navjax.cli``."""
+    exe = Path(sys.executable).parent / "navjax"
+    return [str(exe)] if exe.is_file() else [sys.executable, "-m", "navjax.cli"]
+
+
+def bench_end_to_end(drive: Drive, root: Path, config: str = CONFIG, timeout_s: float = 1800.0) -> dict:
+    """What a user waits for: ``navjax run DRIVE --config full --report R`` as a fresh process on
+    the bench drive, twice with one new, empty JAX compilation cache (``XDG_CACHE_HOME`` pointed
+    at a temporary folder): ``cold`` compiles everything, ``warm`` finds it in the cache.  The
+    wall time is the child's whole life as seen from here (interpreter start to exit); the
+    child's own ``timings_s`` (navjax.timing) say where it went."""
+    cache = Path(tempfile.mkdtemp(prefix="navjax-bench-cache-", dir=root))
+    env = dict(os.environ)
+    env["XDG_CACHE_HOME"] = str(cache)
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    out = {"command": None, "drive_s": drive.description["duration_s"], "cache": "a new empty folder for cold, "
+           "the same folder again for warm"}
+    for name in ("cold", "warm"):
+        rep = root / f"end_to_end_{name}.json"
+        cmd = navjax_command() + ["run", drive.description["path"], "--config", config, "--report", str(rep)]
+        out["command"] = " ".join(["navjax"] + cmd[len(navjax_command()):])
+        t = time.perf_counter()
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, env=env)
+        wall = time.perf_counter() - t
+        if p.returncode not in (0, 3):  # 3: numerical faults, the timing still counts
+            tail = (p.stderr or p.stdout).strip().splitlines()[-3:]
+            raise RuntimeError(f"navjax run exited {p.returncode}: {' | '.join(tail)}")
+        r = json.loads(rep.read_text())
+        out[name] = {"wall_s": wall, "exit": p.returncode, "timings_s": r["timings_s"],
+                     "compiled_programs": r["compiled_programs"], "log_likelihood": r["log_likelihood"]}
+    out["run_cold_s"], out["run_warm_s"] = out["cold"]["wall_s"], out["warm"]["wall_s"]
+    shutil.rmtree(cache, ignore_errors=True)
+    return out
+
+
 def curve_starts(vehicle, win, vehicle_s: float):
     """Outage starts on curves (navjax.protocols.on_curves) that leave room for the window."""
     import numpy as np
@@ -707,7 +746,7 @@ def run_suite(sizes: Sizes | None = None, *, peers: bool = True, profile: bool =
     tmp = tempfile.TemporaryDirectory(prefix="navjax-bench-") if workdir is None else None
     root = Path(workdir) if workdir is not None else Path(tmp.name)
     try:
-        needs_drive = run & {"filter", "grad", "numpy", "peak_rss", "pyins", "profile"}
+        needs_drive = run & {"filter", "grad", "numpy", "peak_rss", "pyins", "end_to_end", "profile"}
         drive = _section(report, "drive", make_drive, sizes.drive_s, root, seed=sizes.seed) if needs_drive else None
         f = g = None
         if drive is not None:
@@ -752,6 +791,11 @@ def run_suite(sizes: Sizes | None = None, *, peers: bool = True, profile: bool =
         if ff:
             details["fit_fisher"] = ff
             report["fit_s_10min_fisher"] = ff["wall_s"]
+        if "end_to_end" in run and drive is not None:
+            e = _section(report, "end_to_end", bench_end_to_end, drive, root)
+            if e:
+                details["end_to_end"] = e
+                report["run_1h_cold_s"], report["run_1h_warm_s"] = e["run_cold_s"], e["run_warm_s"]
         if "pyins" in run and drive is not None:
             pr = _section(report, "pyins", bench_pyins, drive, sizes.repeats)
             report["peers"]["pyins"] = pr if pr is not None else {"error": report["errors"]["pyins"]}
@@ -779,12 +823,12 @@ def run_suite(sizes: Sizes | None = None, *, peers: bool = True, profile: bool =
     return {k: report[k] for k in order if k in report} | {k: v for k, v in report.items() if k not in order}
 
 
-def write_report(path, report: dict) -> None:
-    """Atomically (navjax.io.atomic)."""
-    from navjax.cli import strict_json
-    from navjax.io.atomic import atomic_write_text
+def write_report(path, report: dict, timings=None) -> None:
+    """Atomically, strict JSON (navjax.cli.write_report; ``timings``: a navjax.timing.Stopwatch
+    whose ``timings_s`` the report gets)."""
+    from navjax.cli import write_report as write
 
-    atomic_write_text(path, strict_json(report, default=_json_default) + "\n")
+    write(path, report, timings, default=_json_default)
 
 
 def _json_default(x):

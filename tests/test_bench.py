@@ -44,6 +44,7 @@ def _check(report, sections):
         "peak_rss": ["peak_rss_mb"],
         "montecarlo": ["montecarlo_runs_per_minute", "montecarlo_config_runs_per_minute"],
         "fit": ["fit_s_10min", "fit_s_10min_fisher"],
+        "end_to_end": ["run_1h_cold_s", "run_1h_warm_s"],
     }
     for s, keys in ran.items():
         for k in keys:
@@ -112,3 +113,26 @@ def test_importable_without_pyins():
                        cwd=Path(__file__).resolve().parents[1])
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip().endswith("ok")
+
+
+def test_cli_end_to_end_section_and_timings(tmp_path, check_timings):
+    """``navjax bench --sections end_to_end``: ``navjax run`` twice as a fresh process on the bench
+    drive (here 120 s), with an empty compilation cache and then with the same cache; the
+    bench's own report has timings_s too."""
+    from navjax import cli
+
+    rep = tmp_path / "b.json"
+    assert cli.main(["bench", "--report", str(rep), "--quick", "--hours", "0.01", "--no-peers",
+                     "--sections", "end_to_end", "--workdir", str(tmp_path / "w")]) == 0
+    r = json.loads(rep.read_text())
+    check_timings(r, ("bench", "write"))
+    assert not r.get("errors"), r.get("errors")
+    e = r["details"]["end_to_end"]
+    assert r["run_1h_cold_s"] == e["cold"]["wall_s"] and r["run_1h_warm_s"] == e["warm"]["wall_s"]
+    for name in ("cold", "warm"):
+        t = check_timings(e[name], ("read", "prepare", "filter", "write"))
+        assert t["total"] <= e[name]["wall_s"] and e[name]["exit"] == 0
+    # the warm run loads what the cold one compiled: less compile time, the same answer
+    assert e["warm"]["timings_s"]["compile"] < e["cold"]["timings_s"]["compile"]
+    assert e["warm"]["log_likelihood"] == e["cold"]["log_likelihood"]
+    assert r["targets"]["run_1h_cold_s"]["target"] == "<= 10" and r["targets"]["run_1h_warm_s"]["target"] == "<= 3"

@@ -48,10 +48,13 @@ def cmd_bench(args) -> int:
     suite = load_suite()
     check_args(args, suite)
     check_outputs(args, files=("report",))
+    from navjax import timing
+
     sizes = suite.Sizes.for_run(args.hours, args.quick)
-    report = suite.run_suite(sizes, peers=not args.no_peers, profile=args.profile, workdir=args.workdir,
-                             quick=args.quick, compile_cache=args.compile_cache, sections=args.sections)
-    suite.write_report(args.report, report)
+    with timing.stage("bench"):
+        report = suite.run_suite(sizes, peers=not args.no_peers, profile=args.profile, workdir=args.workdir,
+                                 quick=args.quick, compile_cache=args.compile_cache, sections=args.sections)
+    suite.write_report(args.report, report, timing.current())
     for line in suite.summary_lines(report):
         print(line)
     print(f"wrote {args.report}")
@@ -69,7 +72,8 @@ def add_arguments(p) -> None:
     p.add_argument("--compile-cache", type=Path, metavar="DIR",
                    help="use JAX's persistent compilation cache in DIR (default: off, so compile_s is a real compile)")
     p.add_argument("--sections", metavar="A,B", type=_sections,
-                   help="run only these sections (filter, grad, numpy, peak_rss, montecarlo, fit, pyins, profile)")
+                   help="run only these sections (filter, grad, numpy, peak_rss, montecarlo, fit, pyins, end_to_end, "
+                        "profile)")
 
 
 def add_parser(sub):
