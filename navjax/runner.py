@@ -1,6 +1,7 @@
 """Glue between a drive folder and the pure filter: prepare the inputs once, run them jitted.
 
-``prepare`` does the NumPy work (start-up, epochs) once per drive; ``run`` maps parameters to
+``prepare`` does the NumPy work (start-up, epochs) once per drive, in NumPy only (navjax.eager):
+an eager ``jax.numpy`` call compiles a small XLA program; ``run`` maps parameters to
 noise and calls the single compiled program :func:`navjax.filter.run`.  Outage windows are padded
 to a fixed number of rows, so a different outage schedule reuses the compiled program.
 """
@@ -8,6 +9,7 @@ to a fixed number of rows, so a different outage schedule reuses the compiled pr
 from __future__ import annotations
 
 import functools
+import math
 from typing import NamedTuple
 
 import jax
@@ -30,28 +32,47 @@ class Prepared(NamedTuple):
     K: int
 
 
-@functools.lru_cache(maxsize=None)
-def chi2_quantile(p: float, dof: int) -> float:
-    """Chi-square quantile by bisection on the regularized lower incomplete gamma function
-    (evaluated eagerly, also when called while tracing)."""
-    from jax.scipy.special import gammainc
+def _chi2_cdf_small(x: float, dof: int) -> float:
+    """The chi-square CDF for 1, 2 or 3 degrees of freedom in closed form, P(dof/2, x/2):
+    erf(sqrt(x/2)); 1 - exp(-x/2); erf(sqrt(x/2)) - sqrt(2x/pi) exp(-x/2)."""
+    if dof == 2:
+        return -math.expm1(-0.5 * x)
+    e = math.erf(math.sqrt(0.5 * x))
+    return e if dof == 1 else e - math.sqrt(2.0 * x / math.pi) * math.exp(-0.5 * x)
 
+
+@functools.lru_cache(maxsize=None)
+def chi2_quantile(p: float, dof: float) -> float:
+    """Chi-square quantile by bisection on the regularized lower incomplete gamma function.
+
+    For 1, 2 or 3 degrees of freedom (the gate's) the CDF is the closed form of
+    :func:`_chi2_cdf_small` in plain Python: an eager ``jax.scipy.special.gammainc`` compiles
+    XLA programs (0.4 s of every process's start).  The two agree to rounding (tests/test_startup_numpy.py).
+    Other (also fractional) degrees of freedom use ``gammainc``, evaluated eagerly, also when
+    called while tracing."""
     lo, hi = 0.0, 10.0 * dof + 100.0
-    with jax.ensure_compile_time_eval():
-        for _ in range(100):
-            mid = 0.5 * (lo + hi)
-            if float(gammainc(dof / 2.0, mid / 2.0)) < p:
-                lo = mid
-            else:
-                hi = mid
+    if dof in (1, 2, 3):
+        cdf = functools.partial(_chi2_cdf_small, dof=int(dof))
+    else:
+        from jax.scipy.special import gammainc
+
+        def cdf(x):
+            with jax.ensure_compile_time_eval():
+                return float(gammainc(dof / 2.0, x / 2.0))
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        if cdf(mid) < p:
+            lo = mid
+        else:
+            hi = mid
     return 0.5 * (lo + hi)
 
 
 def gate_thresholds(prob: float | None = GATE_PROB) -> jnp.ndarray:
     """Thresholds by degrees of freedom 0..3; ``None`` turns gating off."""
     if prob is None:
-        return jnp.full(4, jnp.inf)
-    return jnp.array([jnp.inf] + [chi2_quantile(prob, m) for m in (1, 2, 3)])
+        return jax.device_put(np.full(4, np.inf))
+    return jax.device_put(np.array([np.inf] + [chi2_quantile(prob, m) for m in (1, 2, 3)]))
 
 
 def outage_array(windows=()) -> jnp.ndarray:
@@ -64,7 +85,7 @@ def outage_array(windows=()) -> jnp.ndarray:
         if not b > a:
             raise NavjaxError(f"outage end must follow its start, got {a}:{b}", field="outage")
         w[i] = (a, b)
-    return jnp.asarray(w)
+    return jax.device_put(w)
 
 
 def prepare(folder, K: int | None = None) -> Prepared:
@@ -75,18 +96,18 @@ def prepare(folder, K: int | None = None) -> Prepared:
     if i0 != info.start_index:  # mechanize the few samples up to the aligned start first
         info = _advance(folder.drive, info, i0)
     epochs = ep.make_epochs(folder.drive, info.start_index, K, info.baro_ref, folder.gnss_sigma_ref)
-    return Prepared(jax.tree_util.tree_map(jnp.asarray, epochs), info.start, info, K)
+    return Prepared(jax.device_put(epochs), info.start, info, K)
 
 
 def _advance(drive, info, i0):
     """Free-mechanize from the start state up to sample i0 (less than one epoch, at rest)."""
-    from navjax import ins
+    from navjax import eager
 
     sl = slice(info.start_index, i0)
     dt = ep.sample_dt(drive.t)[sl]
-    navs = ins.mechanize(info.start.nav, jnp.asarray(drive.dtheta[sl]), jnp.asarray(drive.dvel[sl]), jnp.asarray(dt))
-    nav = jax.tree_util.tree_map(lambda a: a[-1], navs)
-    start = info.start._replace(nav=nav)
+    s = jax.device_get(info.start)
+    lla, v, q = eager.mechanize(s.nav.lla, s.nav.v_n, s.nav.q_nb, drive.dtheta[sl], drive.dvel[sl], dt)
+    start = startup.device_start(lla, v, q, s.h0, s.lever_b, s.h0_sigma)
     return info._replace(start=start, start_index=i0)
 
 

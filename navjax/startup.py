@@ -23,14 +23,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import NamedTuple
 
-import jax.numpy as jnp
+import jax
 import numpy as np
 
-from navjax import alignment, ins
+from navjax import alignment, eager, ins
 from navjax.epochs import sample_dt
 from navjax.errors import NavjaxError
 from navjax.filter import Start
-from navjax.rotations import euler_from_quat, quat_from_euler
 
 STATIC_SPEED = 0.3  # m/s
 HEADING_SPEED = 5.0  # m/s
@@ -120,9 +119,7 @@ def _course(drive, i_from):
     if drive.gnss_vel_mask[g].all() and g.size:
         v = drive.gnss_vel[g]
     else:  # course from successive fixes
-        from navjax.earth import dlla_to_ned
-
-        d = np.asarray(dlla_to_ned(np.diff(drive.gnss_lla[g], axis=0), drive.gnss_lla[g[1:]]))
+        d = eager.dlla_to_ned(np.diff(drive.gnss_lla[g], axis=0), drive.gnss_lla[g[1:]])
         v = d / np.diff(drive.t[g] - drive.gnss_dt[g])[:, None]
         g = g[1:]
     fast = np.linalg.norm(v[:, :2], axis=1) >= HEADING_SPEED
@@ -131,7 +128,7 @@ def _course(drive, i_from):
             w = v[k : k + HEADING_EPOCHS]
             yaws = np.arctan2(w[:, 1], w[:, 0])
             if np.ptp(np.unwrap(yaws)) < np.deg2rad(10.0):  # a straight stretch
-                yaw = float(alignment.heading_from_velocity(jnp.asarray(w)))
+                yaw = float(alignment.heading_from_velocity(w))
                 return yaw, int(g[k + HEADING_EPOCHS // 2])
     raise NavjaxError("no 5 GNSS epochs at >= 5 m/s on a straight stretch to take the heading from", path=None)
 
@@ -168,14 +165,22 @@ def initialize(folder) -> StartInfo:
     else:
         yaw0 = _carry_back(drive, roll, pitch, lla0, i_end, i_h, yaw_gnss)
         v0 = np.zeros(3)
-    q0 = quat_from_euler(jnp.array([roll, pitch, yaw0]))
-    nav = ins.NavState(jnp.asarray(lla0), jnp.asarray(v0), q0)
-    lever = jnp.asarray((config.get("gnss") or {}).get("lever_arm_m", [0.0, 0.0, 0.0]), dtype=jnp.float64)
+    q0 = eager.quat_from_euler([roll, pitch, yaw0])
+    lever = np.asarray((config.get("gnss") or {}).get("lever_arm_m", [0.0, 0.0, 0.0]), dtype=np.float64)
 
     baro_ref, h0, h0_sigma = _baro_reference(drive, win, gwin, float(lla0[2]))
-    start = Start(nav=nav, h0=jnp.asarray(h0), lever_b=lever, h0_sigma=jnp.asarray(h0_sigma))
+    start = device_start(np.asarray(lla0, dtype=np.float64), np.asarray(v0, dtype=np.float64), q0, h0, lever,
+                         h0_sigma)
     static_s = 0.0 if moving else float(t[i_end] - t[0] + dt[0])
     return StartInfo(start, i_end + 1, baro_ref, static_s, np.array([roll, pitch, yaw0]), moving)
+
+
+def device_start(lla, v_n, q_nb, h0, lever_b, h0_sigma) -> Start:
+    """The filter's Start from NumPy values, as jax arrays (``jax.device_put`` copies; nothing is
+    compiled, unlike ``jnp.asarray``)."""
+    f64 = lambda x: np.asarray(x, dtype=np.float64)  # noqa: E731
+    return jax.device_put(Start(nav=ins.NavState(f64(lla), f64(v_n), f64(q_nb)), h0=f64(h0), lever_b=f64(lever_b),
+                                h0_sigma=f64(h0_sigma)))
 
 
 def _baro_reference(drive, win, gwin, h_gnss0):
@@ -206,7 +211,7 @@ def _carry_back(drive, roll, pitch, lla0, i_end, i_h, yaw_gnss):
         return yaw_gnss
     sl = slice(i_end + 1, i_h + 1)
     dt = sample_dt(drive.t)[sl]
-    nav0 = ins.NavState(jnp.asarray(lla0), jnp.zeros(3), quat_from_euler(jnp.array([roll, pitch, 0.0])))
-    navs = ins.mechanize(nav0, jnp.asarray(drive.dtheta[sl]), jnp.asarray(drive.dvel[sl]), jnp.asarray(dt))
-    dyaw = float(euler_from_quat(navs.q_nb[-1])[2])
+    q0 = eager.quat_from_euler([roll, pitch, 0.0])
+    _, _, q = eager.mechanize(lla0, np.zeros(3), q0, drive.dtheta[sl], drive.dvel[sl], dt)
+    dyaw = eager.yaw_from_quat(q)
     return float(np.arctan2(np.sin(yaw_gnss - dyaw), np.cos(yaw_gnss - dyaw)))
