@@ -7,7 +7,7 @@ other), so every first ``prepare`` is cold: nothing compiled in the process and 
 compilation cache off.  In each process ``prepare`` then runs a second time (warm: whatever it
 compiled is in the in-process cache).  The report gives, per drive, the best and the median of
 the cold and warm times, the XLA programs the first ``prepare`` compiled (counted with
-``navjax.timing``'s listener on JAX's compile events) and the seconds per hour of IMU data.
+a listener on JAX's compile events) and the seconds per hour of IMU data.
 
 Make a 1-hour 50-Hz drive with
 ``navjax simulate --profile campus --sensors paper --duration 3600 --imu-rate 50 --seed 0 --out sim1h``.
@@ -57,22 +57,18 @@ def child(folder_path: str) -> dict:
 
 
 def _compile_counter():
-    """A function returning the number of XLA compiles (backend compile events) so far."""
-    try:
-        from navjax import timing
+    """A function returning the number of XLA programs compiled so far (JAX's backend compile
+    events; its own listener, so that it also counts with the code before navjax.timing)."""
+    import jax
 
-        return timing.programs_compiled
-    except ImportError:  # the code before navjax.timing existed
-        import jax
+    n = [0]
 
-        n = [0]
+    def listen(event, duration, **kw):
+        if event == "/jax/core/compile/backend_compile_duration":
+            n[0] += 1
 
-        def listen(event, duration, **kw):
-            if event == "/jax/core/compile/backend_compile_duration":
-                n[0] += 1
-
-        jax.monitoring.register_event_duration_secs_listener(listen)
-        return lambda: n[0]
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    return lambda: n[0]
 
 
 def main(argv=None) -> int:
