@@ -69,7 +69,7 @@ def write_report(path, report: dict, timings=None, **kw) -> None:
 
 def _timings_block(t: dict) -> str:
     """``timings_s`` as one line of fixed width (numbers padded with spaces, valid JSON)."""
-    return "{" + ", ".join(f"{json.dumps(k)}: {min(max(v, 0.0), 9.99e8):15.6f}" for k, v in t.items()) + "}"
+    return "{" + ", ".join(f"{json.dumps(k)}: {min(max(v, 0.0), 9.9e7):15.6f}" for k, v in t.items()) + "}"
 
 
 def strict_json(report: dict, **kw) -> str:

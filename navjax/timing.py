@@ -147,6 +147,7 @@ class Stopwatch:
         self.compile0 = compile_seconds()
         self.programs0 = programs_compiled()
         self.t_end: float | None = None
+        self.compile_end: float | None = None
 
     def add(self, name: str, seconds: float) -> None:
         self.stages[name] = self.stages.get(name, 0.0) + seconds
@@ -177,7 +178,8 @@ class Stopwatch:
         """The ``timings_s`` dict (module docstring) at ``end`` (default: now, or :meth:`stop`'s time)."""
         end = end if end is not None else (self.t_end if self.t_end is not None else time.perf_counter())
         total = end - self.t0
-        comp = self.stages.get("compile", 0.0) + compile_seconds() - self.compile0
+        now_c = self.compile_end if self.compile_end is not None and end == self.t_end else compile_seconds()
+        comp = self.stages.get("compile", 0.0) + now_c - self.compile0
         st = {k: max(v, 0.0) for k, v in self.stages.items() if k != "compile"}
         other = max(total - sum(st.values()) - comp, 0.0)
         named = [k for k in ORDER if k in st or k in ("import", "compile")]
@@ -192,7 +194,9 @@ class Stopwatch:
         return programs_compiled() - self.programs0
 
     def stop(self) -> None:
+        """Freeze the figures (the end of ``total``) at this moment."""
         self.t_end = time.perf_counter()
+        self.compile_end = compile_seconds()
 
     def table(self, end: float | None = None) -> str:
         """The timings as one short table (``--verbose`` prints it on stderr)."""

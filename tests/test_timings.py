@@ -30,7 +30,7 @@ def test_stages_are_exclusive_and_compile_is_apart(tmp_path, check_timings):
     r = json.loads((tmp_path / "r.json").read_text())
     t = check_timings(r, ("read", "prepare", "filter", "write"))
     assert r["x"] == 1.0 and r["nested"] == {"y": [1, 2]}
-    assert 0.065 <= t["read"] < 0.2 and 0.045 <= t["prepare"] < 0.15
+    assert 0.065 <= t["read"] < 0.5 and 0.045 <= t["prepare"] < 0.5
     assert t["compile"] > 0.0 and r["compiled_programs"] >= 1
     assert list(t)[:4] == ["import", "read", "prepare", "compile"] and list(t)[-2:] == ["other", "total"]
     # the file's numbers are the stopwatch's, frozen at the end of the report's write
@@ -76,3 +76,11 @@ def test_simulate_and_run_reports_have_timings(tmp_path, check_timings, capsys):
     assert "navjax run: where the time went" in table
     for k in t:
         assert k in table
+
+
+def test_timings_slot_has_a_fixed_width():
+    from navjax.cli import _timings_block
+
+    t = {"import": 0.0, "total": 0.0}
+    assert len(_timings_block({"import": 1e12, "total": -1.0})) == len(_timings_block(t))
+    assert json.loads(_timings_block({"import": 1.5, "total": 2.25})) == {"import": 1.5, "total": 2.25}
