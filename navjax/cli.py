@@ -307,7 +307,7 @@ def main(argv=None) -> int:
     start = timing.PROCESS_T0 if argv is None else time.perf_counter()
     with timing.command(start) as watch:
         rc = _main(argv, watch, start)
-    if getattr(watch, "verbose", False):
+    if getattr(watch, "verbose", False) and rc in (0, EXIT_FAULTS):  # bad input stays one line
         print(f"navjax {watch.command_name}: where the time went", file=sys.stderr)
         print(watch.table(), file=sys.stderr)
     return rc

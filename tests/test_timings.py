@@ -84,3 +84,9 @@ def test_timings_slot_has_a_fixed_width():
     t = {"import": 0.0, "total": 0.0}
     assert len(_timings_block({"import": 1e12, "total": -1.0})) == len(_timings_block(t))
     assert json.loads(_timings_block({"import": 1.5, "total": 2.25})) == {"import": 1.5, "total": 2.25}
+
+
+def test_verbose_bad_input_stays_one_line(tmp_path, capsys):
+    assert main(["run", str(tmp_path / "no_such_drive"), "--verbose"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("navjax: error:") and err.count("\n") == 1, err
