@@ -180,7 +180,7 @@ def faulting_drive(drive, tmp_path_factory):
     rows = [i for i, line in enumerate(lines) if line.strip() and not line.startswith("#")]
     i = rows[100]
     cols = lines[i].split()
-    cols[4:7] = ["1e200"] * 3
+    cols[7:10] = ["1e200"] * 3  # the position sigma of a 13-column row (KF-GINS's order)
     lines[i] = " ".join(cols)
     (d / "gnss.txt").write_text("\n".join(lines))
     return d, float(cols[0])

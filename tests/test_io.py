@@ -25,14 +25,24 @@ def _imu(n=N):
     return np.column_stack([t, dtheta, dvel])
 
 
+POS_SIGMA = [1.5, 1.6, 3.0]
+VEL = [10.0, 1.0, -0.1]
+
+
 def _gnss():
-    """13-column fixes: one exactly on t[10], one between t[20] and t[21], then every 0.5 s + 3 ms."""
+    """13-column fixes in KF-GINS's order (t lat lon h vN vE vD σN σE σD σvN σvE σvD): one exactly
+    on t[10], one between t[20] and t[21], then every 0.5 s + 3 ms."""
     t = np.concatenate([[T0 + 10 * DT, T0 + 20 * DT + 0.004], T0 + 0.303 + 0.5 * np.arange(3)])
     m = len(t)
     lat, lon = 30.123456789012 + 1e-6 * np.arange(m), 114.987654321098 + 1e-6 * np.arange(m)
-    pos = np.column_stack([lat, lon, 25.0 + np.arange(m), np.full((m, 3), [1.5, 1.6, 3.0])])
-    vel = np.column_stack([np.full((m, 3), [10.0, 1.0, -0.1]), np.full((m, 3), 0.1)])
-    return np.column_stack([t, pos, vel])
+    return np.column_stack([t, lat, lon, 25.0 + np.arange(m), np.full((m, 3), VEL), np.full((m, 3), POS_SIGMA),
+                            np.full((m, 3), 0.1)])
+
+
+def _gnss7():
+    """The same fixes as 7 columns: t lat lon h σN σE σD."""
+    g = _gnss()
+    return np.column_stack([g[:, :4], g[:, 7:10]])
 
 
 def _odo():
@@ -93,9 +103,9 @@ def test_round_trip_is_lossless(tmp_path):
     fixes = got.drive.gnss_lla[got.drive.gnss_mask]
     np.testing.assert_allclose(np.degrees(fixes[:, :2]), _gnss()[:, 1:3], rtol=1e-14)
     np.testing.assert_array_equal(fixes[:, 2], _gnss()[:, 3])
-    np.testing.assert_array_equal(got.drive.gnss_vel[got.drive.gnss_vel_mask], _gnss()[:, 7:10])
-    np.testing.assert_array_equal(got.drive.gnss_vel_sigma[got.drive.gnss_mask], _gnss()[:, 10:13])
-    np.testing.assert_array_equal(got.drive.gnss_pos_sigma[got.drive.gnss_mask], _gnss()[:, 4:7])
+    np.testing.assert_array_equal(got.drive.gnss_vel[got.drive.gnss_vel_mask], np.tile(VEL, (5, 1)))
+    np.testing.assert_array_equal(got.drive.gnss_vel_sigma[got.drive.gnss_mask], 0.1)
+    np.testing.assert_array_equal(got.drive.gnss_pos_sigma[got.drive.gnss_mask], np.tile(POS_SIGMA, (5, 1)))
     assert got.truth.t.shape == (21,)
     np.testing.assert_allclose(got.truth.rpy[0], np.radians([1.0, -2.0, 95.0]), rtol=1e-15)
     np.testing.assert_array_equal(got.truth.week, 2100.0)
@@ -122,7 +132,7 @@ def test_config_written_back_round_trips(tmp_path):
 
 def test_minimal_folder_defaults(tmp_path):
     folder = tmp_path / "drive"
-    write_drive(folder, imu=_imu(), gnss=_gnss()[:, :7])
+    write_drive(folder, imu=_imu(), gnss=_gnss7())
     got = read_drive(folder)
     assert got.truth is None
     assert got.config["imu"]["rate_hz"] == pytest.approx(100.0)
@@ -227,11 +237,11 @@ LINE_CASES = [
     ("imu.txt", 3, "1e11 0 0 0 0 0 0", ["implausible"]),
     ("gnss.txt", 2, "1000.1 30 114 10 1 1 1 0", ["expected 7 or 13", "got 8"]),
     ("gnss.txt", 2, "1000.1 30 114 10 1 1 1", ["expected 7 columns (as on line 2)", "got 13"]),
-    ("gnss.txt", 3, "1000.3 91 114 10 1 1 1 0 0 0 1 1 1", ["latitude"]),
-    ("gnss.txt", 3, "1000.3 30 361 10 1 1 1 0 0 0 1 1 1", ["longitude"]),
-    ("gnss.txt", 4, "1000.4 30 114 100001 1 1 1 0 0 0 1 1 1", ["height"]),
-    ("gnss.txt", 4, "1000.4 30 114 10 1 0 1 0 0 0 1 1 1", ["sigma"]),
-    ("gnss.txt", 5, "1000.9 30 114 10 1 1 1 0 0 0 1 -1 1", ["velocity sigma"]),
+    ("gnss.txt", 3, "1000.3 91 114 10 0 0 0 1 1 1 1 1 1", ["latitude"]),
+    ("gnss.txt", 3, "1000.3 30 361 10 0 0 0 1 1 1 1 1 1", ["longitude"]),
+    ("gnss.txt", 4, "1000.4 30 114 100001 0 0 0 1 1 1 1 1 1", ["height"]),
+    ("gnss.txt", 4, "1000.4 30 114 10 0 0 0 1 0 1 1 1 1", ["position sigma", "columns 8-10"]),
+    ("gnss.txt", 5, "1000.9 30 114 10 0 0 0 1 1 1 1 -1 1", ["velocity sigma", "columns 11-13"]),
     ("odo.txt", 4, "1000.255 101", ["odometer speed"]),
     ("baro.txt", 3, "1000.25 5000 288", ["pressure"]),
     ("baro.txt", 4, "1000.5 100000 100", ["temperature"]),
@@ -406,3 +416,122 @@ def test_hour_of_50hz_imu_round_trips_exactly(tmp_path):
     got = read_table(tmp_path / "drive" / "imu.txt", 7, name="imu.txt")
     np.testing.assert_array_equal(got, imu)
     assert math.isclose(read_drive(tmp_path / "drive").config["imu"]["rate_hz"], 50.0)
+
+
+# ------------------------------------------------------------------ gnss.txt in KF-GINS's column order
+
+
+def _kfgins_reader(path):
+    """A gnss.txt reader written to KF-GINS's column order (src/fileio/gnssfileloader.h; docs/formats.md):
+    ``t lat lon h`` then, in a 13-value row, ``vN vE vD`` (5-7), the position σ (8-10) and the
+    velocity σ (11-13); in a 7-value row the position σ is 5-7.  Comment lines skipped."""
+    rows = []
+    for line in path.read_text().splitlines():
+        if line.strip() and not line.startswith("#"):
+            rows.append([float(x) for x in line.replace(",", " ").split()])
+    out = []
+    for r in rows:
+        if len(r) == 7:
+            out.append({"t": r[0], "blh": r[1:4], "std": r[4:7], "vel": None, "vstd": None})
+        else:
+            out.append({"t": r[0], "blh": r[1:4], "vel": r[4:7], "std": r[7:10], "vstd": r[10:13]})
+    return out
+
+
+def _moving_fixes(m=20, v=(8.0, 3.0, -0.4), dt=1.0):
+    """13-column KF-GINS-order fixes of a car moving at constant NED velocity ``v``: positions that agree
+    with the velocity, and position, velocity and σ values all different, so a swap shows."""
+    t = T0 + 0.5 + dt * np.arange(m)
+    lat0, lon0, R = 30.0, 114.0, 6.371e6
+    n, e, d = (np.outer(np.arange(m) * dt, v)).T
+    lat = lat0 + np.degrees(n / R)
+    lon = lon0 + np.degrees(e / (R * np.cos(np.radians(lat0))))
+    vel = np.tile(v, (m, 1)) + 0.01 * np.arange(m)[:, None]
+    sig = np.tile([1.2, 1.3, 2.5], (m, 1))
+    vsig = np.tile([0.05, 0.06, 0.09], (m, 1))
+    return np.column_stack([t, lat, lon, 50.0 - d, vel, sig, vsig])
+
+
+def _slow_imu(seconds=25.0):
+    n = int(seconds / DT) + 1
+    return np.column_stack([T0 + DT * np.arange(n), np.zeros((n, 3)), np.tile([0.0, 0.0, -9.81 * DT], (n, 1))])
+
+
+def test_kfgins_order_file_gives_navjax_the_right_velocity_and_sigma(tmp_path):
+    """A file written by hand in KF-GINS's order (not through navjax's writer) with known velocities."""
+    folder = tmp_path / "drive"
+    folder.mkdir()
+    g = _moving_fixes()
+    (folder / "gnss.txt").write_text("\n".join(" ".join(repr(x) for x in row) for row in g.tolist()) + "\n")
+    np.savetxt(folder / "imu.txt", _slow_imu(), fmt="%.6f")
+    d = read_drive(folder).drive
+    assert d.gnss_mask.sum() == len(g) and d.gnss_vel_mask.sum() == len(g)
+    np.testing.assert_array_equal(d.gnss_vel[d.gnss_mask], g[:, 4:7])
+    np.testing.assert_array_equal(d.gnss_pos_sigma[d.gnss_mask], g[:, 7:10])
+    np.testing.assert_array_equal(d.gnss_vel_sigma[d.gnss_mask], g[:, 10:13])
+    assert d.gnss_vel[d.gnss_mask][0].tolist() == [8.0, 3.0, -0.4]
+
+
+def test_navjax_13_column_file_reads_back_in_kfgins_order(tmp_path):
+    """Round trip: navjax writes, a KF-GINS-order reader reads the same velocities and sigmas."""
+    t = T0 + 0.5 + np.arange(10.0)
+    vel = np.column_stack([np.linspace(-3, 9, 10), np.linspace(4, -2, 10), np.full(10, 0.25)])
+    sig = np.column_stack([np.full(10, 1.1), np.full(10, 1.7), np.linspace(2.0, 3.0, 10)])
+    vsig = np.column_stack([np.full(10, 0.04), np.full(10, 0.05), np.full(10, 0.11)])
+    table = drive_module.gnss_table(t, np.full(10, 30.0), np.full(10, 114.0), np.full(10, 20.0), sig, vel, vsig)
+    write_drive(tmp_path / "d", imu=_slow_imu(12.0), gnss=table)
+    fixes = _kfgins_reader(tmp_path / "d" / "gnss.txt")
+    np.testing.assert_array_equal([f["vel"] for f in fixes], vel)
+    np.testing.assert_array_equal([f["std"] for f in fixes], sig)
+    np.testing.assert_array_equal([f["vstd"] for f in fixes], vsig)
+    header = (tmp_path / "d" / "gnss.txt").read_text().splitlines()[0]
+    assert header.index("vN") < header.index("sN") < header.index("sVN")
+
+
+def test_seven_column_layout_is_unchanged(tmp_path):
+    """7 columns: t lat lon h σN σE σD, the same in KF-GINS and navjax (no velocity)."""
+    table = drive_module.gnss_table(T0 + 0.5 + np.arange(5.0), np.full(5, 30.0), np.full(5, 114.0), np.full(5, 20.0),
+                                    np.tile([1.1, 1.7, 2.9], (5, 1)))
+    assert table.shape == (5, 7) and table[0, 4:7].tolist() == [1.1, 1.7, 2.9]
+    write_drive(tmp_path / "d", imu=_slow_imu(6.0), gnss=table)
+    assert [f["std"] for f in _kfgins_reader(tmp_path / "d" / "gnss.txt")] == [[1.1, 1.7, 2.9]] * 5
+    d = read_drive(tmp_path / "d").drive
+    np.testing.assert_array_equal(d.gnss_pos_sigma[d.gnss_mask], table[:, 4:7])
+    assert not d.gnss_vel_mask.any()
+
+
+def test_old_navjax_order_with_its_header_is_refused_with_the_fix(tmp_path):
+    folder = tmp_path / "drive"
+    write_drive(folder, imu=_slow_imu(), gnss=_moving_fixes())
+    g = _moving_fixes()
+    old = np.column_stack([g[:, :4], g[:, 7:10], g[:, 4:7], g[:, 10:13]])
+    text = "# " + drive_module.OLD_GNSS_HEADER_13 + "\n" + "\n".join(" ".join(map(repr, r)) for r in old.tolist())
+    (folder / "gnss.txt").write_text(text + "\n")
+    message = _expect(folder, "gnss.txt", 1, "old order", "KF-GINS", "awk")
+    # the awk command in the message turns the old file into the right one
+    import shutil
+    import subprocess
+
+    awk = shutil.which("awk")
+    if awk:
+        prog = message.split("awk '")[1].split("'")[0]
+        fixed = subprocess.run([awk, prog, str(folder / "gnss.txt")], capture_output=True, text=True, check=True)
+        (folder / "gnss.txt").write_text(fixed.stdout)
+        d = read_drive(folder).drive
+        np.testing.assert_array_equal(d.gnss_vel[d.gnss_mask], g[:, 4:7])
+        np.testing.assert_array_equal(d.gnss_pos_sigma[d.gnss_mask], g[:, 7:10])
+
+
+@pytest.mark.parametrize("dt", [1.0, 0.1])
+def test_swapped_velocity_and_sigma_without_header_are_refused(tmp_path, dt):
+    """No header to tell: the velocity columns disagree with the positions, the sigma columns agree."""
+    folder = tmp_path / "drive"
+    g = _moving_fixes(m=200 if dt < 1 else 20, dt=dt)
+    g[:, 6] = 0.4  # vN, vE, vD all > 0 (like sigmas): the case where only the positions can tell
+    old = np.column_stack([g[:, :4], g[:, 7:10], g[:, 4:7], g[:, 10:13]])
+    write_drive(folder, imu=_slow_imu(), gnss=g)
+    np.savetxt(folder / "gnss.txt", old, fmt="%.12f")
+    _expect(folder, "gnss.txt", None, "look swapped", "columns 5-6")
+    np.savetxt(folder / "gnss.txt", g, fmt="%.12f")  # the right order, velocity all > 0 too: accepted
+    d = read_drive(folder).drive
+    np.testing.assert_allclose(d.gnss_vel[d.gnss_mask], g[:, 4:7], rtol=1e-12)

@@ -77,8 +77,8 @@ def _folder(root: Path) -> Path:
     t = 50.0 + 0.02 * np.arange(60)
     imu = np.column_stack([t, np.full((60, 3), 1e-4), np.tile([0.0, 0.0, -0.196], (60, 1))])
     tg = 50.0 + 0.2 * np.arange(6) + 0.001
-    gnss = np.column_stack([tg, np.full((6, 3), [45.0, 7.0, 300.0]), np.ones((6, 3)),
-                            np.full((6, 3), 2.0), np.full((6, 3), 0.1)])
+    gnss = np.column_stack([tg, np.full((6, 3), [45.0, 7.0, 300.0]), np.full((6, 3), 2.0),  # KF-GINS's order:
+                            np.ones((6, 3)), np.full((6, 3), 0.1)])  # velocity, then the sigmas
     odo = np.column_stack([50.0 + 0.1 * np.arange(12), np.full(12, 2.0)])
     baro = np.column_stack([50.0 + 0.3 * np.arange(4), np.full(4, 95000.0), np.full(4, 280.0)])
     truth = np.column_stack([np.full(6, 2000.0), tg, np.full((6, 3), [45.0, 7.0, 300.0]), np.zeros((6, 3)),

@@ -343,7 +343,12 @@ def test_to_folder_arrays_round_trip(campus_drive, tmp_path):
     np.testing.assert_allclose(a["gnss"][:, 1], np.rad2deg(np.asarray(campus_drive.gnss.lla[:, 0])))
     io.write_drive(tmp_path / "d", **a)
     folder = io.read_drive(tmp_path / "d")
-    assert folder is not None
+    g = folder.drive
+    assert g.gnss_mask.sum() == 600 and g.gnss_vel_mask.sum() == 600
+    # the velocity and both sigmas come back from the columns KF-GINS reads them from
+    np.testing.assert_array_equal(g.gnss_vel[g.gnss_mask], np.asarray(campus_drive.gnss.vel))
+    np.testing.assert_array_equal(g.gnss_pos_sigma[g.gnss_mask], np.asarray(campus_drive.gnss.sigma_pos))
+    np.testing.assert_array_equal(g.gnss_vel_sigma[g.gnss_mask], np.asarray(campus_drive.gnss.sigma_vel))
     assert (tmp_path / "d" / "imu.txt").is_file() and (tmp_path / "d" / "drive.toml").is_file()
 
 

@@ -224,7 +224,8 @@ def add_parser(sub) -> None:
 
     o = fmt.add_parser("obgins", help="an OB_GINS IMU file (8th column: odometer speed) and its GNSS file")
     _common(o)
-    o.add_argument("--gnss", type=Path, help="GNSS file (t lat lon h sN sE sD [vN vE vD sVN sVE sVD])")
+    o.add_argument("--gnss", type=Path, help="GNSS file: t lat lon h sN sE sD, or 13 columns in KF-GINS's order "
+                   "t lat lon h vN vE vD sN sE sD sVN sVE sVD")
     o.add_argument("--truth", type=Path, help="reference .nav file (11 columns)")
     o.add_argument("--odo-average", type=int, default=1, help="average the odometer speed over N IMU samples")
     o.add_argument("--no-odo", action="store_true", help="ignore the 8th column")

@@ -6,7 +6,7 @@
 :class:`navjax.errors.NavjaxError` naming the file and line (or drive.toml field).
 """
 
-from navjax.io.drive import Drive, DriveFolder, Truth, align, read_drive, write_drive
+from navjax.io.drive import Drive, DriveFolder, Truth, align, gnss_table, read_drive, write_drive
 from navjax.io.textfiles import read_table
 
-__all__ = ["Drive", "DriveFolder", "Truth", "align", "read_drive", "read_table", "write_drive"]
+__all__ = ["Drive", "DriveFolder", "Truth", "align", "gnss_table", "read_drive", "read_table", "write_drive"]

@@ -57,7 +57,7 @@ import numpy as np
 from navjax.errors import NavjaxError
 from navjax.io.adapters import (check_increasing, drop_outside, imu_span, increments, parse_vector, quiet_numpy,
                                 write_converted)
-from navjax.io.drive import G0
+from navjax.io.drive import G0, gnss_table
 from navjax.io.textfiles import read_text
 
 SENSORS = ("imu", "gnss", "odo", "baro")
@@ -315,7 +315,7 @@ def _gnss_table(t, cols, opts, path, lines) -> np.ndarray:
     bad = np.flatnonzero(~(sig > 0).all(axis=1))
     if bad.size:
         raise NavjaxError("position sigma must be > 0", path=path, line=int(lines[bad[0]]), field="sn se sd")
-    parts = [t, lat, lon, cols["h"], sig]
+    vel = vsig = None
     if "vn" in cols:
         vel = np.column_stack([cols["vn"], cols["ve"], cols["vd"]])
         if "svn" in cols:
@@ -328,8 +328,7 @@ def _gnss_table(t, cols, opts, path, lines) -> np.ndarray:
         bad = np.flatnonzero(~(vsig > 0).all(axis=1))
         if bad.size:
             raise NavjaxError("velocity sigma must be > 0", path=path, line=int(lines[bad[0]]), field="svn sve svd")
-        parts += [vel, vsig]
-    table = np.column_stack(parts)
+    table = gnss_table(t, lat, lon, cols["h"], sig, vel, vsig)
     for col, lim, name in ((1, 90.0, "lat"), (2, 360.0, "lon")):
         bad = np.flatnonzero(np.abs(table[:, col]) > lim)
         if bad.size:

@@ -3,8 +3,8 @@
 Files (whitespace- or comma-separated text, ``#`` comments; see :mod:`navjax.io.textfiles`)::
 
     imu.txt    t dθx dθy dθz [rad] dvx dvy dvz [m/s]          required, FRD increments ending at t
-    gnss.txt   t lat lon [deg] h [m] σN σE σD [m]             required; 13 columns adds
-               ... vN vE vD [m/s] σvN σvE σvD [m/s]
+    gnss.txt   t lat lon [deg] h [m] σN σE σD [m]             required, 7 columns, or 13 in KF-GINS's
+               t lat lon h vN vE vD [m/s] σN σE σD σvN σvE σvD  order (velocity before the sigmas)
     odo.txt    t v [m/s]  (or t pulses, with [odometer] kind = "pulses")
     baro.txt   t pressure [Pa] temperature [K]
     truth.nav  week sow lat lon [deg] h [m] vN vE vD [m/s] roll pitch yaw [deg]
@@ -41,11 +41,43 @@ DT_RANGE = (0.5, 2.0)  # times the median IMU dt
 
 FILES = {  # file name: (allowed column counts, header line)
     "imu.txt": ((7,), "t dthx dthy dthz [rad] dvx dvy dvz [m/s]  (FRD increments ending at t, GPS s)"),
-    "gnss.txt": ((7, 13), "t lat lon [deg] h [m] sN sE sD [m] (vN vE vD sVN sVE sVD [m/s])"),
+    "gnss.txt": ((7, 13), "t lat lon [deg] h [m] sN sE sD [m]"),  # the 13-column header: GNSS_HEADER_13
     "odo.txt": ((2,), "t v [m/s] (or pulse count since the previous row)"),
     "baro.txt": ((3,), "t pressure [Pa] temperature [K]"),
     "truth.nav": ((11,), "week sow lat lon [deg] h [m] vN vE vD [m/s] roll pitch yaw [deg]"),
 }
+
+
+# gnss.txt columns in KF-GINS's order (docs/formats.md; KF-GINS src/fileio/gnssfileloader.h): 7 columns
+# t lat lon h σN σE σD, 13 columns t lat lon h vN vE vD σN σE σD σvN σvE σvD, so the position sigma is
+# columns 5-7 of a 7-column row and 8-10 of a 13-column one.  0-based slices:
+GNSS_POS_SIGMA = {7: slice(4, 7), 13: slice(7, 10)}
+GNSS_VEL = slice(4, 7)
+GNSS_VEL_SIGMA = slice(10, 13)
+GNSS_HEADER_13 = "t lat lon [deg] h [m] vN vE vD [m/s] sN sE sD [m] sVN sVE sVD [m/s]  (KF-GINS order)"
+# the header navjax wrote before it took KF-GINS's order (velocity after the position sigma)
+OLD_GNSS_HEADER_13 = "t lat lon [deg] h [m] sN sE sD [m] (vN vE vD sVN sVE sVD [m/s])"
+_OLD_ORDER_FIX = "awk '/^#/{next}{print $1,$2,$3,$4,$8,$9,$10,$5,$6,$7,$11,$12,$13}'"
+
+
+def gnss_table(t, lat_deg, lon_deg, h, pos_sigma, vel=None, vel_sigma=None) -> np.ndarray:
+    """Rows of ``gnss.txt`` in KF-GINS's column order: ``(M, 7)``, or ``(M, 13)`` with velocity.
+
+    Every writer (the simulator, the converters) builds its table here, so the order is in one place.
+
+    Args:
+        t: ``(M,)`` GPS s; lat_deg, lon_deg: ``(M,)`` deg; h: ``(M,)`` ellipsoidal height [m].
+        pos_sigma: ``(M, 3)`` σN σE σD [m].
+        vel, vel_sigma: ``(M, 3)`` vN vE vD and their σ [m/s], both or neither.
+    """
+    parts = [np.asarray(t, np.float64), np.asarray(lat_deg, np.float64), np.asarray(lon_deg, np.float64),
+             np.asarray(h, np.float64)]
+    sigma = np.asarray(pos_sigma, np.float64)
+    if (vel is None) != (vel_sigma is None):
+        raise NavjaxError("GNSS velocity and its sigma go together", field="gnss")
+    if vel is None:
+        return np.column_stack(parts + [sigma])
+    return np.column_stack(parts + [np.asarray(vel, np.float64), sigma, np.asarray(vel_sigma, np.float64)])
 
 
 class Drive(NamedTuple):
@@ -225,20 +257,69 @@ def _with_rate(config: dict, median_dt: float, path: Path) -> dict:
     """The config with ``imu.rate_hz`` from the timestamps if absent; a given one must agree."""
     rate = config["imu"].get("rate_hz")
     if rate is not None and not DT_RANGE[0] <= rate * median_dt <= DT_RANGE[1]:
-        raise NavjaxError(f"{rate!r} Hz disagrees with the imu.txt timestamps ({1.0 / median_dt:.6g} Hz)",
+        raise NavjaxError(f"{rate!r} Hz disagrees with the IMU timestamps ({1.0 / median_dt:.6g} Hz)",
                           path=path, field="imu.rate_hz")
     return {**config, "imu": {**config["imu"], "rate_hz": rate if rate is not None else 1.0 / median_dt}}
 
 
 def _read_gnss(folder: Path) -> _Table:
-    """gnss.txt: times, geodetic ranges, positive standard deviations."""
+    """gnss.txt (KF-GINS's column order): times, geodetic ranges, positive standard deviations, and
+    a 13-column file in navjax's old order (velocity after the position sigma) refused by name."""
     table = _load(folder, "gnss.txt", required=True)
+    width = table.data.shape[1]
+    if width == 13:
+        _refuse_old_order(table)
     _check_time(table)
     _check_geodetic(table, 1)
-    _check_positive(table, [4, 5, 6], "position sigma [m]")
-    if table.data.shape[1] == 13:
-        _check_positive(table, [10, 11, 12], "velocity sigma [m/s]")
+    sig = GNSS_POS_SIGMA[width]
+    _check_positive(table, list(range(sig.start, sig.stop)), "position sigma [m]")
+    if width == 13:
+        _check_positive(table, list(range(GNSS_VEL_SIGMA.start, GNSS_VEL_SIGMA.stop)), "velocity sigma [m/s]")
+        _check_velocity_columns(table)
     return table
+
+
+def _refuse_old_order(table: _Table) -> None:
+    """A 13-column gnss.txt whose header says it is in navjax's old order (velocity after sigma)."""
+    with open(table.path, "rb") as f:
+        first = f.readline(4096).decode("utf-8", "replace").lstrip("\ufeff").strip()
+    if first.lstrip("#").strip() == OLD_GNSS_HEADER_13:
+        raise NavjaxError(
+            "13 columns in navjax's old order (t lat lon h sN sE sD vN vE vD ...; its header says so); gnss.txt "
+            "now takes KF-GINS's order t lat lon h vN vE vD sN sE sD sVN sVE sVD: reorder it with "
+            f"{_OLD_ORDER_FIX} (docs/formats.md)", path=table.path, line=1)
+
+
+def _check_velocity_columns(table: _Table) -> None:
+    """Refuse a 13-column file whose velocity and position sigma are swapped (navjax's old order, or
+    a file written the other way): columns 5-7 are all > 0, as sigmas are and the velocity of a car
+    that turns and climbs never is, and they disagree with the positions' own speed while columns
+    8-9 agree with it.  The speed from the differences of successive fixes (about 1 s, at most 2 s
+    apart) is compared with the mean velocity of the two: a right file differs by the fix noise
+    over dt, a swapped one by the speed itself (docs/formats.md)."""
+    d = table.data
+    if len(d) < 3 or not (d[:, GNSS_VEL] > 0).all():
+        return
+    step = float(np.median(np.diff(d[:, 0])))
+    if step > 0:  # fixes about 1 s apart: at 10 Hz the noise over 0.1 s would hide the speed
+        d = d[:: max(1, int(round(1.0 / step)))]
+    dt = np.diff(d[:, 0])
+    lat = np.radians(d[:, 1])
+    dn = np.diff(lat) * 6.371e6
+    de = np.diff(np.radians(d[:, 2])) * 6.371e6 * np.cos(lat[1:])
+    ok = (dt > 0) & (dt <= 2.0)
+    if np.count_nonzero(ok) < 2:
+        return
+    ds = np.column_stack([dn, de])[ok] / dt[ok, None]
+    mid = lambda c: 0.5 * (d[1:, c] + d[:-1, c])[ok]  # noqa: E731
+    resid = lambda cols: float(np.median(np.hypot(mid(cols[0]) - ds[:, 0], mid(cols[1]) - ds[:, 1])))  # noqa: E731
+    as_read, swapped = resid((4, 5)), resid((7, 8))
+    if as_read > 1.0 and swapped < 0.3 * as_read:
+        raise NavjaxError(
+            f"columns 5-6 (vN vE in KF-GINS's order) disagree with the positions' own speed by {as_read:.3g} m/s "
+            f"(median), columns 8-9 agree to {swapped:.3g} m/s: the velocity and the position sigma look swapped "
+            f"(navjax's old order t lat lon h sN sE sD vN vE vD ...?); reorder with {_OLD_ORDER_FIX} "
+            "(docs/formats.md)", path=table.path)
 
 
 def _read_odo(folder: Path, config: dict) -> tuple[np.ndarray, np.ndarray, int] | None:
@@ -328,10 +409,10 @@ def _align_gnss(t: np.ndarray, table: _Table) -> tuple[dict, dict]:
         "gnss_mask": _mask(n, idx),
         "gnss_dt": _scatter(n, idx, t[idx] - k[:, 0]),
         "gnss_lla": _scatter(n, idx, lla),
-        "gnss_pos_sigma": _scatter(n, idx, k[:, 4:7]),
+        "gnss_pos_sigma": _scatter(n, idx, k[:, GNSS_POS_SIGMA[d.shape[1]]]),
         "gnss_vel_mask": _mask(n, idx if has_vel else idx[:0]),
-        "gnss_vel": _scatter(n, idx, k[:, 7:10]) if has_vel else np.zeros((n, 3)),
-        "gnss_vel_sigma": _scatter(n, idx, k[:, 10:13]) if has_vel else np.zeros((n, 3)),
+        "gnss_vel": _scatter(n, idx, k[:, GNSS_VEL]) if has_vel else np.zeros((n, 3)),
+        "gnss_vel_sigma": _scatter(n, idx, k[:, GNSS_VEL_SIGMA]) if has_vel else np.zeros((n, 3)),
     }
     before = int(np.count_nonzero(d[:, 0] <= t[0] - (t[1] - t[0])))
     counts = {"gnss": len(idx), "gnss_rows": len(d), "gnss_vel": len(idx) if has_vel else 0,
@@ -369,7 +450,7 @@ def write_drive(path, *, imu, gnss, odo=None, baro=None, truth=None, config=None
 
     Args:
         path: the folder; replaced whole on success, untouched if the write is interrupted.
-        imu: ``(N, 7)``; gnss: ``(M, 7)`` or ``(M, 13)``; odo: ``(K, 2)``; baro: ``(L, 3)``;
+        imu: ``(N, 7)``; gnss: ``(M, 7)`` or ``(M, 13)`` in KF-GINS's order (:func:`gnss_table`); odo: ``(K, 2)``; baro: ``(L, 3)``;
             truth: ``(T, 11)`` -- the file columns (degrees for lat/lon/angles).  Optional
             tables that are None or have no rows are not written.
         config: a dict written as drive.toml (None values dropped), or None for no drive.toml.
@@ -381,7 +462,8 @@ def write_drive(path, *, imu, gnss, odo=None, baro=None, truth=None, config=None
     for name, data in given.items():
         array = _as_table(data, name, required=name in ("imu.txt", "gnss.txt"))
         if array is not None:
-            texts[name] = format_table(array, FILES[name][1])
+            header = GNSS_HEADER_13 if name == "gnss.txt" and array.shape[1] == 13 else FILES[name][1]
+            texts[name] = format_table(array, header)
     if config is not None:
         texts[CONFIG_FILE] = config_toml(config)
     with atomic_dir(path) as tmp:

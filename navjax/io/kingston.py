@@ -13,7 +13,7 @@ licence; see ``data/kingston2008/PROVENANCE.md``).  Files and conversions:
     (src) 0.92 with the reference acceleration.  Increments over ``(t[i-1], t[i]]`` ending at
     ``t[i]``: ``x[i] (t[i] - t[i-1])`` (``rect``, the default) or the trapezoid rule; the
     first sample uses the second interval (all intervals are 0.1 s).
-``rover/Mat/BESTGPSPOS.mat`` + ``BESTGPSVEL.mat`` -> ``gnss.txt`` (13 columns)
+``rover/Mat/BESTGPSPOS.mat`` + ``BESTGPSVEL.mat`` -> ``gnss.txt`` (13 columns, KF-GINS's order)
     The GPS-only fix (never ``BESTPOS``/``BESTVEL``, which are INS-aided).  ``BGP_Alt`` is above
     mean sea level: ``h = BGP_Alt - offset`` with ``offset`` = median(``BGP_Alt - INS_Alt``) over
     the epochs with ``no_of_GPS >= 4`` (34.09 m on this drive; the PROVENANCE's 35.2 m is the
@@ -51,6 +51,7 @@ import numpy as np
 
 from navjax.errors import NavjaxError
 from navjax.io.adapters import check_increasing, drop_outside, imu_span, increments, write_converted
+from navjax.io.drive import GNSS_POS_SIGMA, gnss_table
 
 REPOSITORY = "hanymragab/Full_IMU_Mechanization"
 COMMIT = "6c344ea9e1e5dae583d8141481c4cfbd6494da85"
@@ -146,7 +147,7 @@ def _match(t_from: np.ndarray, t_to: np.ndarray) -> np.ndarray:
 
 
 def _gnss(d: dict, span, msl_offset, vel_sigma, min_sats, folder: Path):
-    """gnss.txt rows (13 columns), the offset used and the counts."""
+    """gnss.txt rows (13 columns, KF-GINS's order), the offset used and the counts."""
     pos, vel, sats, ref = d["pos"], d["vel"], d["sats"], d["ref"]
     t = pos["BGP_second"]
     n_sats = np.full(len(t), -1.0)
@@ -178,14 +179,15 @@ def _gnss(d: dict, span, msl_offset, vel_sigma, min_sats, folder: Path):
         "gnss_written": int(np.count_nonzero(keep)),
     }
     kk = kv[keep]
-    rows = np.column_stack([
+    rows = gnss_table(
         t[keep], pos["BGP_Lat"][keep], pos["BGP_Long"][keep], pos["BGP_Alt"][keep] - msl_offset,
-        pos["BGP_Lat_std"][keep], pos["BGP_Long_std"][keep], pos["BGP_Alt_std"][keep],
-        vel["BGV_vn"][kk], vel["BGV_ve"][kk], -vel["BGV_vu"][kk], np.tile(vel_sigma, (len(kk), 1)),
-    ])
-    bad = np.flatnonzero(~(rows[:, 4:7] > 0).all(axis=1))
+        np.column_stack([pos["BGP_Lat_std"][keep], pos["BGP_Long_std"][keep], pos["BGP_Alt_std"][keep]]),
+        np.column_stack([vel["BGV_vn"][kk], vel["BGV_ve"][kk], -vel["BGV_vu"][kk]]), np.tile(vel_sigma, (len(kk), 1)),
+    )
+    sig = rows[:, GNSS_POS_SIGMA[13]]
+    bad = np.flatnonzero(~(sig > 0).all(axis=1))
     if bad.size:
-        raise NavjaxError(f"position std must be > 0, got {rows[bad[0], 4:7].tolist()} at {rows[bad[0], 0]!r} s",
+        raise NavjaxError(f"position std must be > 0, got {sig[bad[0]].tolist()} at {rows[bad[0], 0]!r} s",
                           path=folder / FILES["pos"], field="BGP_Lat_std")
     if not len(rows):
         raise NavjaxError("no GPS-only fix left inside the IMU span", path=folder / FILES["pos"])

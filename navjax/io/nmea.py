@@ -21,7 +21,8 @@ counted), at least ``min_sats`` satellites (if given), and an HDOP (GSA's, else 
 HDOP * ``uere_h``, σD = VDOP * ``uere_v`` (GSA's VDOP; without one, ``vdop_ratio`` * HDOP, counted).
 Velocity: RMC (status A) speed over ground and true course, else VTG: ``vN = s cos(course), vE =
 s sin(course), vD = 0`` with σ ``vel_sigma`` horizontally and the larger ``vel_sigma_down``
-vertically (NMEA has no vertical velocity).  ``gnss.txt`` gets 13 columns when every kept epoch has
+vertically (NMEA has no vertical velocity).  ``gnss.txt`` (KF-GINS's column order, docs/formats.md)
+gets 13 columns when every kept epoch has
 a velocity; when most (>= half) do, the others are dropped and counted; otherwise it gets 7.
 """
 
@@ -36,6 +37,7 @@ import numpy as np
 
 from navjax.errors import NavjaxError
 from navjax.io.adapters import drop_outside, imu_span, quiet_numpy, write_converted
+from navjax.io.drive import GNSS_POS_SIGMA, GNSS_VEL, gnss_table
 from navjax.io.obgins import odo_table, read_imu_file
 
 KNOT = 1852.0 / 3600.0  # m/s
@@ -341,7 +343,9 @@ def read_nmea(path, *, date: dt.date | None = None, leap: int | None = None, **o
         raise NavjaxError(f"no usable GNSS fix in the NMEA log ({_describe(summary)})", path=path)
     rows.sort(key=lambda r: r[0])
     week0 = math.floor(rows[0][0] / WEEK)
-    table = np.array([r[:7] + (r[7] if r[7] is not None else [math.nan] * 6) for r in rows])
+    raw = np.array([r[:7] + (r[7] if r[7] is not None else [math.nan] * 6) for r in rows])
+    # KF-GINS's order: velocity (raw columns 7-9) before the position sigma (raw 4-6)
+    table = gnss_table(raw[:, 0], raw[:, 1], raw[:, 2], raw[:, 3], raw[:, 4:7], raw[:, 7:10], raw[:, 10:13])
     if o["time_base"] == "sow":
         table[:, 0] -= week0 * WEEK
     table, summary = _velocity_columns(table, o["velocity"], summary)
@@ -419,10 +423,11 @@ def _row(e: _Epoch, day: dt.date, o: dict, leap, drops: dict, notes: dict):
 
 
 def _velocity_columns(table: np.ndarray, mode: str, summary: dict) -> tuple[np.ndarray, dict]:
-    has = np.isfinite(table[:, 7])
+    """The 13-column table (NaN velocity where an epoch has none) as 13 or 7 columns (module doc)."""
+    has = np.isfinite(table[:, GNSS_VEL.start])
     summary = {**summary, "dropped_no_velocity": 0, "velocity_written": False}
     if mode == "none" or not has.any() or 2 * np.count_nonzero(has) < len(has):
-        return table[:, :7], summary
+        return gnss_table(table[:, 0], table[:, 1], table[:, 2], table[:, 3], table[:, GNSS_POS_SIGMA[13]]), summary
     summary.update(dropped_no_velocity=int(np.count_nonzero(~has)), velocity_written=True)
     return table[has], summary
 

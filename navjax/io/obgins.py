@@ -10,7 +10,8 @@ increments over the sample ending at ``t`` in the FRD body frame, and the 8th co
 the distance increment.  This adapter splits such a file into ``imu.txt`` (the first 7 columns,
 unchanged) and ``odo.txt`` (``t v``, optionally the mean over blocks of ``odo_average`` samples,
 time-tagged at the block's last sample).  The GNSS file (``t lat lon h σN σE σD``, 7 columns, or
-13 with velocity, as in the i2Nav datasets) and an optional reference ``.nav`` (11 columns) are the
+13 with velocity in KF-GINS's order ``t lat lon h vN vE vD σN σE σD σvN σvE σvD``, as in the i2Nav
+datasets) and an optional reference ``.nav`` (11 columns) are the
 drive-folder formats already and are copied after validation.
 
 :func:`read_imu_file` is also used by the NMEA adapter for its ``--imu`` file.

@@ -29,6 +29,7 @@ import numpy as np
 from navjax import params as _params
 from navjax import units
 from navjax.errors import NavjaxError
+from navjax.io.drive import gnss_table
 from navjax import barometer  # eq. 8 lives beside the other physical models; re-exported here
 from navjax.sim import profiles, sensors, trajectory
 from navjax.sim.profiles import Profile, Route, Segment
@@ -140,7 +141,7 @@ def to_folder_arrays(sim_drive: SimDrive, *, profile: str | None = None, seed=No
         profile, seed: recorded under ``[source]`` when given (a SimDrive holds arrays only).
         sensors_name: the ``[drive] sensors`` entry (the parameter profile name or file).
     Returns:
-        ``{"imu": (N,7), "gnss": (K,13), "odo": (K,2), "baro": (K,3), "truth": (N,11), "config": {...}}``;
+        ``{"imu": (N,7), "gnss": (K,13) in KF-GINS's column order, "odo": (K,2), "baro": (K,3), "truth": (N,11), "config": {...}}``;
         ``navjax.io.write_drive(path, **arrays)`` writes the folder.
     """
     d = jax.tree_util.tree_map(np.asarray, sim_drive)
@@ -149,7 +150,7 @@ def to_folder_arrays(sim_drive: SimDrive, *, profile: str | None = None, seed=No
     deg = np.degrees
     imu = np.column_stack([d.imu.t, d.imu.dtheta, d.imu.dvel])
     g = d.gnss
-    gnss = np.column_stack([g.t, deg(g.lla[:, 0]), deg(g.lla[:, 1]), g.lla[:, 2], g.sigma_pos, g.vel, g.sigma_vel])
+    gnss = gnss_table(g.t, deg(g.lla[:, 0]), deg(g.lla[:, 1]), g.lla[:, 2], g.sigma_pos, g.vel, g.sigma_vel)
     odo = np.column_stack([d.odo.t, d.odo.speed])
     baro = np.column_stack([d.baro.t, d.baro.pressure, d.baro.temperature])
     tr = d.truth
