@@ -237,12 +237,13 @@ def cmd_simulate(args) -> int:
     cfg = arrays.pop("config")
     cfg.setdefault("source", {}).update({"seed": args.seed, "sensors": str(args.sensors)})
     with timing.stage("write"):
-        write_drive(args.out, config=cfg, **arrays)
+        write_drive(args.out, config=cfg, imu_binary=args.imu_format == "bin", **arrays)
     report = {
         "out": str(args.out),
         "profile": args.profile,
         "duration_s": args.duration,
         "imu_rate_hz": args.imu_rate,
+        "imu_file": "imu.bin" if args.imu_format == "bin" else "imu.txt",
         "seed": args.seed,
         "samples": int(arrays["imu"].shape[0]),
         "wall_s": time.perf_counter() - t,
@@ -261,6 +262,8 @@ def _add_simulate(sub):
     p.add_argument("--duration", type=_positive_float, default=600.0, help="seconds")
     p.add_argument("--imu-rate", type=_positive_float, default=50.0, help="IMU rate [Hz]")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--imu-format", choices=("txt", "bin"), default="txt",
+                   help="imu.txt (text) or imu.bin (i2Nav binary: 7 little-endian float64 per sample)")
     p.add_argument("--out", type=Path, required=True, help="drive folder to write")
     p.add_argument("--report", type=Path, help="JSON report")
     p.set_defaults(func=cmd_simulate)

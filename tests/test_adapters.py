@@ -502,3 +502,19 @@ def test_conversion_that_does_not_validate_writes_nothing(tmp_path):
     with pytest.raises(NavjaxError, match="does not validate.*gap"):
         obgins.convert_obgins(imu, tmp_path / "d", gnss_path=gnss)
     assert not (tmp_path / "d").exists()
+
+
+def test_obgins_binary_imu_file_converts_losslessly(tmp_path):
+    """An i2Nav .bin IMU (seven little-endian float64 per sample) converts like its text twin."""
+    rows = _imu_rows(t0=456000.0, n=600, rate=200.0)[:, :7]
+    np.ascontiguousarray(rows, "<f8").tofile(tmp_path / "ADIS16465.bin")
+    gnss = _write_rows(tmp_path / "GNSS_RTK.pos", _gnss_rows(456000.0 + np.arange(1, 4)))
+    out = tmp_path / "drive"
+    assert cli(["convert", "obgins", str(tmp_path / "ADIS16465.bin"), "--gnss", str(gnss), "--out", str(out)]) == 0
+    d = read_drive(out).drive
+    assert np.array_equal(np.column_stack([d.t, d.dtheta, d.dvel]), rows)
+    assert "binary" in (out / "drive.toml").read_text()
+    with open(tmp_path / "ADIS16465.bin", "ab") as f:
+        f.write(b"\x01" * 8)
+    with pytest.raises(NavjaxError, match="not a multiple of 56"):
+        obgins.convert_obgins(tmp_path / "ADIS16465.bin", tmp_path / "d2", gnss_path=gnss)

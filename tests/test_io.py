@@ -283,8 +283,14 @@ def test_undecodable_bytes(tmp_path):
 
 def test_binary_garbage(tmp_path):
     folder = _write(tmp_path / "drive")
-    (folder / "imu.txt").write_bytes(b"1 2 3\n" + bytes(range(256)) * 4)
-    _expect(folder, "imu.txt", 2, "binary")
+    (folder / "gnss.txt").write_bytes(b"1 2 3\n" + bytes(range(256)) * 4)
+    _expect(folder, "gnss.txt", 2, "binary")
+
+
+def test_binary_garbage_in_imu_txt_is_taken_as_binary_imu_and_refused_by_size(tmp_path):
+    folder = _write(tmp_path / "drive")
+    (folder / "imu.txt").write_bytes(b"1 2 3\n" + bytes(range(256)) * 4)  # 1030 bytes
+    _expect(folder, "imu.txt", None, "binary", "1030 bytes", "not a multiple of 56")
 
 
 @pytest.mark.parametrize("jump,words", [(0.05, "gap before this sample"), (-0.006, "too close")])
@@ -535,3 +541,94 @@ def test_swapped_velocity_and_sigma_without_header_are_refused(tmp_path, dt):
     np.savetxt(folder / "gnss.txt", g, fmt="%.12f")  # the right order, velocity all > 0 too: accepted
     d = read_drive(folder).drive
     np.testing.assert_allclose(d.gnss_vel[d.gnss_mask], g[:, 4:7], rtol=1e-12)
+
+
+# ------------------------------------------------------------------------- i2Nav binary IMU files
+
+
+def _bin_folder(tmp_path, imu=None, name="imu.bin"):
+    """A valid folder whose IMU is binary, under ``name``."""
+    folder = _write(tmp_path / "drive")
+    (folder / "imu.txt").unlink()
+    np.ascontiguousarray(_imu() if imu is None else imu, dtype="<f8").tofile(folder / name)
+    return folder
+
+
+@pytest.mark.parametrize("name", ["imu.bin", "imu.txt"])
+def test_binary_imu_reads_bit_identical_to_its_text_twin(tmp_path, name):
+    text = read_drive(_write(tmp_path / "text"))
+    got = read_drive(_bin_folder(tmp_path, name=name))
+    for field, value in text.drive._asdict().items():
+        np.testing.assert_array_equal(getattr(got.drive, field), value, err_msg=field)
+    assert got.counts["imu_format"] == "binary" and got.counts["imu_file"] == name
+    assert text.counts["imu_format"] == "text"
+    assert got.config["imu"]["rate_hz"] == text.config["imu"]["rate_hz"]
+
+
+def test_write_drive_imu_binary_is_56_bytes_a_sample(tmp_path):
+    write_drive(tmp_path / "d", imu=_imu(), gnss=_gnss(), imu_binary=True)
+    assert sorted(p.name for p in (tmp_path / "d").iterdir()) == ["gnss.txt", "imu.bin"]
+    raw = (tmp_path / "d" / "imu.bin").read_bytes()
+    assert len(raw) == 56 * N
+    np.testing.assert_array_equal(np.frombuffer(raw, "<f8").reshape(N, 7), _imu())
+
+
+def test_binary_imu_size_not_a_multiple_of_56(tmp_path):
+    folder = _bin_folder(tmp_path)
+    with open(folder / "imu.bin", "ab") as f:
+        f.write(b"\x00" * 20)
+    _expect(folder, "imu.bin", None, f"{56 * N + 20} bytes", "not a multiple of 56", f"{N} whole samples", "20 bytes")
+
+
+def test_binary_imu_of_8_columns_gets_a_hint(tmp_path):
+    folder = _bin_folder(tmp_path)
+    # 9 samples of 8 float64 (an odometer column): 576 bytes, a multiple of 64 and not of 56
+    np.ascontiguousarray(np.column_stack([_imu(), np.ones(N)])[:9], "<f8").tofile(folder / "imu.bin")
+    _expect(folder, "imu.bin", None, "not a multiple of 56", "8 columns")
+
+
+def test_binary_imu_nan_names_the_sample_and_column(tmp_path):
+    imu = _imu()
+    imu[42, 2] = np.nan
+    _expect(_bin_folder(tmp_path, imu), "imu.bin", None, "sample 43", f"byte {42 * 56}", "column 3", "dthy", "nan")
+
+
+@pytest.mark.parametrize("jump,words", [(-0.01, "duplicate"), (-0.5, "backwards")])
+def test_binary_imu_non_increasing_time_names_the_sample(tmp_path, jump, words):
+    imu = _imu()
+    imu[100:, 0] += jump
+    _expect(_bin_folder(tmp_path, imu), "imu.bin", None, "sample 101", f"byte {100 * 56}", words)
+
+
+def test_binary_imu_implausible_increment_names_the_sample(tmp_path):
+    imu = _imu()
+    imu[7, 6] = 10.0
+    _expect(_bin_folder(tmp_path, imu), "imu.bin", None, "sample 8", "100 g")
+
+
+def test_big_endian_binary_imu_says_so(tmp_path):
+    folder = _bin_folder(tmp_path)
+    np.ascontiguousarray(_imu(), dtype=">f8").tofile(folder / "imu.bin")
+    _expect(folder, "imu.bin", None, "big-endian", "little-endian")
+
+
+def test_both_imu_txt_and_imu_bin_is_refused(tmp_path):
+    folder = _bin_folder(tmp_path)
+    write_drive(tmp_path / "twin", imu=_imu(), gnss=_gnss())
+    (folder / "imu.txt").write_bytes((tmp_path / "twin" / "imu.txt").read_bytes())
+    with pytest.raises(NavjaxError, match="both imu.txt and imu.bin"):
+        read_drive(folder)
+
+
+def test_empty_binary_imu(tmp_path):
+    folder = _bin_folder(tmp_path)
+    (folder / "imu.bin").write_bytes(b"")
+    _expect(folder, "imu.bin", None, "empty")
+
+
+def test_text_imu_with_one_stray_byte_keeps_the_text_error(tmp_path):
+    folder = _write(tmp_path / "drive")
+    raw = (folder / "imu.txt").read_bytes().split(b"\n")
+    raw[5] = b"1000.04 0 0 0 0 0 \x00"
+    (folder / "imu.txt").write_bytes(b"\n".join(raw))
+    _expect(folder, "imu.txt", 6, "binary", "NUL")

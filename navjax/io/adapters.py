@@ -20,10 +20,10 @@ import numpy as np
 
 from navjax.errors import NavjaxError
 from navjax.io.atomic import atomic_dir, clean_stale
-from navjax.io.drive import FILES, read_drive, write_drive
+from navjax.io.drive import FILES, IMU_BINARY, read_drive, write_drive
 from navjax.io.driveconfig import CONFIG_FILE
 
-DRIVE_FILES = frozenset(FILES) | {CONFIG_FILE}
+DRIVE_FILES = frozenset(FILES) | {CONFIG_FILE, IMU_BINARY}
 
 
 def quiet_numpy(fn):

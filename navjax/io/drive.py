@@ -3,6 +3,8 @@
 Files (whitespace- or comma-separated text, ``#`` comments; see :mod:`navjax.io.textfiles`)::
 
     imu.txt    t dθx dθy dθz [rad] dvx dvy dvz [m/s]          required, FRD increments ending at t
+    imu.bin    the same 7 columns as little-endian float64, 56 bytes a sample (i2Nav's binary
+               IMU files, :mod:`navjax.io.binary`); instead of imu.txt, or as an imu.txt that is binary
     gnss.txt   t lat lon [deg] h [m] σN σE σD [m]             required, 7 columns, or 13 in KF-GINS's
                t lat lon h vN vE vD [m/s] σN σE σD σvN σvE σvD  order (velocity before the sigmas)
     odo.txt    t v [m/s]  (or t pulses, with [odometer] kind = "pulses")
@@ -25,6 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from navjax.errors import NavjaxError
+from navjax.io import binary
 from navjax.io.atomic import atomic_dir
 from navjax.io.driveconfig import CONFIG_FILE, config_toml, read_config
 from navjax.io.textfiles import format_table, read_table_lines
@@ -39,6 +42,7 @@ PRESSURE_RANGE = (1e4, 2e5)  # Pa
 TEMPERATURE_RANGE = (150.0, 400.0)  # K
 DT_RANGE = (0.5, 2.0)  # times the median IMU dt
 
+IMU_BINARY = "imu.bin"
 FILES = {  # file name: (allowed column counts, header line)
     "imu.txt": ((7,), "t dthx dthy dthz [rad] dvx dvy dvz [m/s]  (FRD increments ending at t, GPS s)"),
     "gnss.txt": ((7, 13), "t lat lon [deg] h [m] sN sE sD [m]"),  # the 13-column header: GNSS_HEADER_13
@@ -137,11 +141,13 @@ def gnss_sigma_reference(drive: Drive) -> tuple[np.ndarray, np.ndarray]:
 
 
 class _Table(NamedTuple):
-    """A validated table with the 1-based line number of each row, for messages."""
+    """A validated table with the 1-based line number of each row, for messages; a binary file
+    (``binary``) is named by sample and byte offset instead."""
 
     data: np.ndarray
     lines: np.ndarray
     path: Path
+    binary: bool = False
 
 
 # ----------------------------------------------------------------------------------------- reading
@@ -173,7 +179,8 @@ def read_drive(path) -> DriveFolder:
         baro, counts_b = _align_scalar(t, _read_baro(folder), "baro", ("baro_pressure", "baro_temperature"))
         truth = _read_truth(folder)
     drive = Drive(t=t.copy(), dtheta=imu.data[:, 1:4].copy(), dvel=imu.data[:, 4:7].copy(), **gnss, **odo, **baro)
-    counts = {"imu": len(t), **counts_g, **counts_o, **counts_b, "truth": 0 if truth is None else len(truth.t)}
+    counts = {"imu": len(t), "imu_file": imu.path.name, "imu_format": "binary" if imu.binary else "text",
+              **counts_g, **counts_o, **counts_b, "truth": 0 if truth is None else len(truth.t)}
     return DriveFolder(path=folder, drive=drive, truth=truth, config=config, counts=counts)
 
 
@@ -193,6 +200,8 @@ def _require(table: _Table, ok: np.ndarray, message) -> None:
     bad = np.flatnonzero(~np.asarray(ok))
     if bad.size:
         k = int(bad[0])
+        if table.binary:
+            raise NavjaxError(f"{binary.where(k)}: {message(k)}{binary.endian_hint(table.data)}", path=table.path)
         raise NavjaxError(message(k), path=table.path, line=int(table.lines[k]))
 
 
@@ -229,11 +238,27 @@ def _check_geodetic(table: _Table, col: int) -> None:
     _check_range(table, col + 2, -MAX_ABS_HEIGHT, MAX_ABS_HEIGHT, "height [m]")
 
 
+def _load_imu(folder: Path) -> _Table:
+    """imu.txt (text, or binary as i2Nav ships it) or imu.bin, read but not yet checked."""
+    text, raw = folder / "imu.txt", folder / IMU_BINARY
+    if text.exists() and raw.exists():
+        raise NavjaxError(f"both imu.txt and {IMU_BINARY}: a drive has one IMU file, remove the other", path=folder)
+    path = raw if raw.exists() else text
+    if raw.exists() or binary.looks_binary(text):
+        data = binary.read_imu_binary(path)
+        return _Table(data, np.arange(1, len(data) + 1), path, binary=True)
+    if not text.exists():
+        raise NavjaxError(f"missing required file imu.txt (or {IMU_BINARY})", path=text)
+    return _load(folder, "imu.txt", required=True)
+
+
 def _read_imu(folder: Path) -> tuple[_Table, float]:
-    """imu.txt and its median dt: times, sample spacing, increments below 100 g and 10000 deg/s."""
-    table = _load(folder, "imu.txt", required=True)
+    """imu.txt or imu.bin and its median dt: times, sample spacing, increments below 100 g and
+    10000 deg/s."""
+    table = _load_imu(folder)
     if len(table.data) < 2:
-        raise NavjaxError("need at least 2 IMU samples", path=table.path, line=int(table.lines[0]))
+        raise NavjaxError("need at least 2 IMU samples", path=table.path,
+                          line=None if table.binary else int(table.lines[0]))
     t = _check_time(table)
     dt = np.diff(t)
     med = float(np.median(dt))
@@ -445,7 +470,7 @@ def _align_scalar(t: np.ndarray, read, prefix: str, names: tuple[str, ...]) -> t
 # ----------------------------------------------------------------------------------------- writing
 
 
-def write_drive(path, *, imu, gnss, odo=None, baro=None, truth=None, config=None) -> None:
+def write_drive(path, *, imu, gnss, odo=None, baro=None, truth=None, config=None, imu_binary: bool = False) -> None:
     """Write a drive folder atomically from raw per-sensor arrays in file units.
 
     Args:
@@ -454,8 +479,11 @@ def write_drive(path, *, imu, gnss, odo=None, baro=None, truth=None, config=None
             truth: ``(T, 11)`` -- the file columns (degrees for lat/lon/angles).  Optional
             tables that are None or have no rows are not written.
         config: a dict written as drive.toml (None values dropped), or None for no drive.toml.
+        imu_binary: write the IMU as ``imu.bin`` (seven little-endian float64 per sample,
+            :mod:`navjax.io.binary`) instead of ``imu.txt``.
 
-    Numbers are written with ``repr`` (shortest exact), so a round trip is lossless.
+    Numbers are written with ``repr`` (shortest exact) or as their float64 bits, so a round trip
+    is lossless.
     """
     given = {"imu.txt": imu, "gnss.txt": gnss, "odo.txt": odo, "baro.txt": baro, "truth.nav": truth}
     texts = {}
@@ -466,7 +494,13 @@ def write_drive(path, *, imu, gnss, odo=None, baro=None, truth=None, config=None
             texts[name] = format_table(array, header)
     if config is not None:
         texts[CONFIG_FILE] = config_toml(config)
+    raw = {}
+    if imu_binary:
+        del texts["imu.txt"]
+        raw[IMU_BINARY] = _as_table(imu, "imu.txt", required=True)
     with atomic_dir(path) as tmp:
+        for name, table in raw.items():
+            binary.write_imu_binary(tmp / name, table)
         for name, text in texts.items():
             _write_file(tmp / name, text)
 

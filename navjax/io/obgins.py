@@ -1,4 +1,4 @@
-"""The i2Nav OB_GINS IMU file (with the odometer as an 8th column) into a drive folder.
+"""The i2Nav OB_GINS IMU file (with the odometer as an 8th column, or binary) into a drive folder.
 
 OB_GINS (Tang et al., i2Nav group, Wuhan University) reads IMU text files of 7 columns, the
 KF-GINS ``imu.txt`` format, or 8 columns::
@@ -7,7 +7,8 @@ KF-GINS ``imu.txt`` format, or 8 columns::
 
 increments over the sample ending at ``t`` in the FRD body frame, and the 8th column the wheel
 (odometer) *speed* in m/s: OB_GINS's ``ImuFileLoader`` multiplies it by the sample interval to get
-the distance increment.  This adapter splits such a file into ``imu.txt`` (the first 7 columns,
+the distance increment.  A binary IMU file (``.bin``, seven little-endian float64 per sample, as
+i2Nav's awesome-gins-datasets ship them; :mod:`navjax.io.binary`) is read too.  This adapter splits such a file into ``imu.txt`` (the first 7 columns,
 unchanged) and ``odo.txt`` (``t v``, optionally the mean over blocks of ``odo_average`` samples,
 time-tagged at the block's last sample).  The GNSS file (``t lat lon h σN σE σD``, 7 columns, or
 13 with velocity in KF-GINS's order ``t lat lon h vN vE vD σN σE σD σvN σvE σvD``, as in the i2Nav
@@ -24,17 +25,26 @@ from pathlib import Path
 import numpy as np
 
 from navjax.errors import NavjaxError
+from navjax.io import binary
 from navjax.io.adapters import check_increasing, drop_outside, imu_span, quiet_numpy, write_converted
 from navjax.io.textfiles import read_table_lines
 
 
 def read_imu_file(path) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
-    """An ``imu.txt``-format (7 columns) or OB_GINS (8 columns) IMU file.
+    """An ``imu.txt``-format (7 columns) or OB_GINS (8 columns) IMU file, or an i2Nav binary IMU
+    file (7 little-endian float64 per sample, :mod:`navjax.io.binary`).
 
     Returns:
-        ``(imu (n, 7), odo_speed (n,) or None, lines (n,))``, times checked strictly increasing.
+        ``(imu (n, 7), odo_speed (n,) or None, lines (n,))``, times checked strictly increasing
+        (``lines``: the sample numbers of a binary file).
     """
     path = Path(path)
+    if path.suffix == ".bin" or binary.looks_binary(path):
+        data = binary.read_imu_binary(path)
+        if len(data) < 2:
+            raise NavjaxError("need at least 2 IMU samples", path=path)
+        check_increasing(data[:, 0], path, field="t")
+        return data, None, np.arange(1, len(data) + 1)
     data, lines = read_table_lines(path, (7, 8), name=path.name)
     if len(data) < 2:
         raise NavjaxError("need at least 2 IMU rows", path=path, line=int(lines[0]))
@@ -81,6 +91,7 @@ def convert_obgins(imu_path, out, *, gnss_path, truth_path=None, odo_average: in
     Returns:
         a summary dict with the counts and the drive reader's counts.
     """
+    imu_path = Path(imu_path)
     imu, speed, _ = read_imu_file(imu_path)
     gnss = _read_table(gnss_path, (7, 13), "gnss")
     truth = _read_table(truth_path, 11, "truth") if truth_path is not None else None
@@ -97,7 +108,9 @@ def convert_obgins(imu_path, out, *, gnss_path, truth_path=None, odo_average: in
         "imu_file": str(imu_path),
         "gnss_file": str(gnss_path),
         "truth_file": None if truth_path is None else str(truth_path),
-        "imu": "OB_GINS IMU text file, FRD increments, copied unchanged (first 7 columns)",
+        "imu": ("i2Nav binary IMU file (7 little-endian float64 per sample), FRD increments, copied unchanged"
+                if imu_path.suffix == ".bin" or binary.looks_binary(imu_path) else
+                "OB_GINS IMU text file, FRD increments, copied unchanged (first 7 columns)"),
         "odometer": ("none (7-column IMU file)" if speed is None else
                      "8th IMU column, wheel speed [m/s] (OB_GINS multiplies it by dt)"
                      + (f", mean of every {odo_average} samples" if odo_average > 1 else ", every sample")
