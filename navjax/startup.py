@@ -1,7 +1,9 @@
 """Start-up: the filter initializes itself from the drive (coarse alignment of navjax.alignment).
 
 1. Standstill window at the start: ``[alignment] static_s`` of drive.toml, or detected as the
-   first stretch where the GNSS speed stays below 0.3 m/s (and the odometer reads zero).
+   first stretch where the GNSS speed stays below 0.3 m/s, or, when the fixes have no velocity
+   (7-column gnss.txt), from the IMU's specific force and its variance and from the odometer
+   (:mod:`navjax.standstill`, docs/standstill.md).  ``StartInfo.standstill`` says which.
 2. Roll and pitch by leveling on the mean specific force of the window; the height is the mean
    GNSS height over the window (the seed's initial height), lat/lon the mean fix.
 3. Heading: from the course of the GNSS velocity once the vehicle moves (>= 5 m/s, mean of the
@@ -26,7 +28,7 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
-from navjax import alignment, eager, ins
+from navjax import alignment, eager, ins, standstill
 from navjax.epochs import sample_dt
 from navjax.errors import NavjaxError
 from navjax.filter import Start
@@ -47,6 +49,7 @@ class StartInfo(NamedTuple):
     static_s: float  # standstill used for leveling [s] (0: moving start)
     rpy0: np.ndarray  # initial roll, pitch, yaw [rad]
     moving_start: bool
+    standstill: dict | None = None  # how the standstill was found: {"source": ..., ...}
 
 
 def first_motion(drive, t_limit: float):
@@ -71,6 +74,11 @@ def first_motion(drive, t_limit: float):
 
 def _static_end(drive, config, path=None) -> int:
     """Index of the last IMU sample of the initial standstill (-1 if the drive starts moving)."""
+    return static_end(drive, config, path)[0]
+
+
+def static_end(drive, config, path=None) -> tuple[int, dict]:
+    """:func:`_static_end` and how it was found (``{"source": ...}``, see StartInfo.standstill)."""
     t = drive.t
     static_s = (config.get("alignment") or {}).get("static_s")
     if static_s is not None:
@@ -82,16 +90,18 @@ def _static_end(drive, config, path=None) -> int:
                 f"{t_move - t[0]:.1f} s ({what} >= {MOVING_SPEED:g} m/s); give at most "
                 f"{max(np.floor(t_move - t[0] - 1.0), 0.0):g} s, or leave it out and the standstill is detected",
                 path=None if path is None else Path(path) / "drive.toml", field="alignment.static_s")
-        return int(np.searchsorted(t, t[0] + float(static_s), side="right")) - 1
+        return (int(np.searchsorted(t, t[0] + float(static_s), side="right")) - 1,
+                {"source": "drive.toml [alignment] static_s", "static_s": float(static_s)})
     g = np.flatnonzero(drive.gnss_mask & drive.gnss_vel_mask)
     if g.size == 0:
-        return -1
+        return standstill.detect(drive)
     speed = np.linalg.norm(drive.gnss_vel[g, :2], axis=1)
     moving = np.flatnonzero(speed > STATIC_SPEED)
     last_static = g[moving[0] - 1] if moving.size and moving[0] > 0 else (g[-1] if not moving.size else -1)
+    info = {"source": f"GNSS velocity (speed <= {STATIC_SPEED:g} m/s)"}
     if last_static < 0 or t[last_static] - t[0] < 2.0:
-        return -1
-    return int(last_static)
+        return -1, {**info, "source": info["source"] + ": no standstill at the start", "static_s": 0.0}
+    return int(last_static), {**info, "static_s": float(t[last_static] - t[0] + (t[1] - t[0]))}
 
 
 def _no_fix_overlap(folder) -> str:
@@ -140,7 +150,7 @@ def initialize(folder) -> StartInfo:
     dt = sample_dt(t)
     if not drive.gnss_mask.any():
         raise NavjaxError(_no_fix_overlap(folder), path=folder.path)
-    i_end = _static_end(drive, config, folder.path)
+    i_end, how = static_end(drive, config, folder.path)
     moving = i_end < 0
     if moving:
         g0 = int(np.flatnonzero(drive.gnss_mask)[0]) if drive.gnss_mask.any() else 0
@@ -172,7 +182,7 @@ def initialize(folder) -> StartInfo:
     start = device_start(np.asarray(lla0, dtype=np.float64), np.asarray(v0, dtype=np.float64), q0, h0, lever,
                          h0_sigma)
     static_s = 0.0 if moving else float(t[i_end] - t[0] + dt[0])
-    return StartInfo(start, i_end + 1, baro_ref, static_s, np.array([roll, pitch, yaw0]), moving)
+    return StartInfo(start, i_end + 1, baro_ref, static_s, np.array([roll, pitch, yaw0]), moving, how)
 
 
 def device_start(lla, v_n, q_nb, h0, lever_b, h0_sigma) -> Start:

@@ -30,3 +30,6 @@ def test_simulated_drive_in_imu_bin_runs_like_its_text_twin(tmp_path):
     reports = {fmt: json.loads((tmp_path / f"{fmt}.json").read_text()) for fmt in ("txt", "bin")}
     assert abs(reports["bin"]["log_likelihood"] - reports["txt"]["log_likelihood"]) <= 1e-12 * abs(
         reports["txt"]["log_likelihood"])
+    # the report says how the start was found (the simulator writes [alignment] static_s)
+    assert reports["bin"]["start"]["standstill_from"] == "drive.toml [alignment] static_s"
+    assert reports["bin"]["start"]["standstill"]["static_s"] == 60.0

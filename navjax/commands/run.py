@@ -66,6 +66,8 @@ def summarize(res, prep, folder, windows):
             "t": float(out.t[0] - prep.K * float(np.median(np.diff(folder.drive.t)))),
             "static_s": prep.info.static_s,
             "moving_start": prep.info.moving_start,
+            "standstill_from": (prep.info.standstill or {}).get("source"),
+            "standstill": prep.info.standstill,
             "rpy_deg": np.rad2deg(prep.info.rpy0).tolist(),
         },
     }
