@@ -344,6 +344,27 @@ def test_csv_round_trip_rates_to_increments(tmp_path):
     assert summary["drive_counts"]["odo"] == 3
 
 
+def test_csv_gnss_velocity_lands_in_kfgins_columns(tmp_path):
+    """A CSV with velocity and both sigmas, in its own column order, becomes a 13-column gnss.txt in
+    KF-GINS's order (t lat lon h vN vE vD sN sE sD sVN sVE sVD)."""
+    rows = _imu_rows(t0=10.0, n=100)
+    imu_csv = _write_rows(tmp_path / "imu.txt", rows, header="")
+    gnss_csv = tmp_path / "g.csv"
+    gnss_csv.write_text("time,svn,sve,svd,vn,ve,vd,lat,lon,alt,sn,se,sd\n"
+                        "10.5,0.05,0.06,0.07,2.5,-1.5,0.25,30.5,114.3,20.0,1.1,1.2,1.3\n"
+                        "10.8,0.05,0.06,0.07,2.6,-1.4,0.2,30.5,114.3,20.0,1.1,1.2,1.3\n")
+    entries = [(imu_csv, "imu", csvmap.parse_map("t=1,gx=2,gy=3,gz=4,ax=5,ay=6,az=7", "imu"),
+                {"header": False, "kind": "increment"}),
+               (gnss_csv, "gnss", csvmap.parse_map("t=time,lat=lat,lon=lon,h=alt,sn=sn,se=se,sd=sd,vn=vn,ve=ve,vd=vd,"
+                                                   "svn=svn,sve=sve,svd=svd", "gnss"), {})]
+    csvmap.convert_csv(entries, tmp_path / "d")
+    written = np.loadtxt(tmp_path / "d" / "gnss.txt")
+    np.testing.assert_array_equal(written[0, 4:], [2.5, -1.5, 0.25, 1.1, 1.2, 1.3, 0.05, 0.06, 0.07])
+    d = read_drive(tmp_path / "d").drive
+    np.testing.assert_array_equal(d.gnss_vel[d.gnss_mask], [[2.5, -1.5, 0.25], [2.6, -1.4, 0.2]])
+    np.testing.assert_array_equal(d.gnss_pos_sigma[d.gnss_mask], [[1.1, 1.2, 1.3]] * 2)
+
+
 def test_csv_increments_baro_and_headerless(tmp_path):
     rows = _imu_rows(t0=10.0, n=100)
     imu_csv = _write_rows(tmp_path / "imu.txt", rows, header="")
