@@ -211,7 +211,8 @@ def _check_time(table: _Table, col: int = 0) -> np.ndarray:
     _require(table, np.abs(t) <= MAX_ABS_TIME,
              lambda k: f"time {float(t[k])!r} s is implausible (|t| > 1e10 s)")
     ok = np.concatenate([[True], np.diff(t) > 0])
-    _require(table, ok, lambda k: f"time {float(t[k])!r} is not after the previous row's {float(t[k - 1])!r} "
+    row = "sample" if table.binary else "row"
+    _require(table, ok, lambda k: f"time {float(t[k])!r} is not after the previous {row}'s {float(t[k - 1])!r} "
              + ("(duplicate time)" if t[k] == t[k - 1] else "(time goes backwards)"))
     return t
 
