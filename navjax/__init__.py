@@ -30,6 +30,16 @@ Names
 
 from navjax import timing  # first: it notes when the import of navjax began (timings_s)
 
+import os  # noqa: E402
+
+# XLA's CPU runtime can wedge its multi-threaded Eigen pool for good on vmapped programs (the
+# forward-mode Fisher information of a Kingston fit hung at np.asarray, idle, three times; the
+# same symptom and workaround are reported in PyAutoLabs/PyAutoFit#1530).  navjax's matrices are
+# 20 x 20, too small for Eigen's threads to pay, so they are switched off unless the user's
+# XLA_FLAGS say otherwise.  It must be set before JAX starts its CPU backend.
+if "xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
+
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
