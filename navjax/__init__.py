@@ -30,19 +30,15 @@ Names
 
 from navjax import timing  # first: it notes when the import of navjax began (timings_s)
 
-import os  # noqa: E402
-
-# XLA's CPU runtime can wedge its multi-threaded Eigen pool for good on vmapped programs (the
-# forward-mode Fisher information of a Kingston fit hung at np.asarray, idle, three times; the
-# same symptom and workaround are reported in PyAutoLabs/PyAutoFit#1530).  navjax's matrices are
-# 20 x 20, too small for Eigen's threads to pay, so they are switched off unless the user's
-# XLA_FLAGS say otherwise.  It must be set before JAX starts its CPU backend.
-if "xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
-
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+# Synchronous CPU dispatch: with the default asynchronous dispatch, the forward-mode Fisher
+# information of a Kingston fit hung for good at np.asarray, every XLA worker idle and the main
+# thread waiting on the result (tuning/loss.py), four times in one afternoon on a loaded 2-core
+# machine; switching XLA's multi-threaded Eigen off did not help.  navjax's programs are a few
+# large scans, so nothing is lost by running each in the calling thread.
+jax.config.update("jax_cpu_enable_async_dispatch", False)
 timing.listen()  # count JAX's compile time from the first program on
 
 __version__ = "0.1.0"
