@@ -104,7 +104,7 @@ def test_the_score_is_the_gradient_and_the_information_is_psd(preps):
     assert eig[0] > 0 and info[3, 3] > 0  # the jump probability has information
 
 
-def test_forward_mode_programs_have_no_ynn_fusion():
+def test_forward_mode_programs_use_plain_dot_emitters():
     """navjax/__init__.py keeps XLA's YNNPACK fusions off: in the vmapped program of the Fisher
     information they deadlocked (batched matrix products inside the filter's scan)."""
     import os
