@@ -30,17 +30,6 @@ Names
 
 from navjax import timing  # first: it notes when the import of navjax began (timings_s)
 
-import os  # noqa: E402
-
-# XLA's CPU backend hands batched matrix products to YNNPACK fusions, which run on the intra-op
-# thread pool.  In the vmapped (jacfwd) program of the Fisher information, inside the filter's
-# scan, that deadlocked for good on Kingston fits five times: the main thread in BlockUntilReady
-# inside Execute, every worker idle in WaitForWork (gdb); neither synchronous dispatch nor Eigen
-# single-threaded helped.  The matrices here are 20 x 20, so the plain XLA emitters are kept
-# instead, unless the user's XLA_FLAGS choose.  Set before JAX starts its CPU backend.
-if "xla_cpu_experimental_ynn_fusion_type" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_experimental_ynn_fusion_type=").strip()
-
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)

@@ -103,20 +103,3 @@ def test_the_score_is_the_gradient_and_the_information_is_psd(preps):
     eig = np.linalg.eigvalsh(info)
     assert eig[0] > 0 and info[3, 3] > 0  # the jump probability has information
 
-
-def test_forward_mode_programs_use_plain_dot_emitters():
-    """navjax/__init__.py keeps XLA's YNNPACK fusions off: in the vmapped program of the Fisher
-    information they deadlocked (batched matrix products inside the filter's scan)."""
-    import os
-
-    assert "--xla_cpu_experimental_ynn_fusion_type=" in os.environ.get("XLA_FLAGS", "")
-
-    def f(u):
-        def body(P, x):
-            A = jnp.eye(20) * (1 + 0.01 * u.sum()) + x
-            return A @ P @ A.T + jnp.eye(20) * u[0], jnp.trace(P)
-
-        return jax.lax.scan(body, jnp.eye(20), jnp.zeros((10, 20, 20)))[1].sum()
-
-    text = jax.jit(jax.jacfwd(f)).lower(jnp.ones(8)).compile().as_text()
-    assert "dot" in text and "ynn_fusion" not in text

@@ -80,11 +80,28 @@ def _scored(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE):
 
 def _gauss_info(S, dz, dS, w=None):
     """Expected information of Gaussian innovations z_k ~ N(0, S_k), weighted by w_k:
-    sum_k w_k (1/2 tr(S^-1 dS_i S^-1 dS_j) + dz_i^T S^-1 dz_j)."""
-    Sinv = jnp.linalg.inv(S)
-    A = jnp.einsum("kab,kbci->kaci", Sinv, dS)  # S^-1 dS/du_i
-    per = 0.5 * jnp.einsum("kabi,kbaj->kij", A, A) + jnp.einsum("kai,kab,kbj->kij", dz, Sinv, dz)
-    return jnp.sum(per if w is None else w[:, None, None] * per, axis=0)
+    sum_k w_k (1/2 tr(S^-1 dS_i S^-1 dS_j) + dz_i^T S^-1 dz_j), for a list of such sets (S, dz,
+    dS, w) of the same row count.  All the inverses are one batched call: jaxlib 0.10's LAPACK
+    kernels fan a batch out over XLA's intra-op thread pool and wait on it, so two batched
+    inverses that XLA runs at the same time on a 2-thread pool wait on each other for good (the
+    Fisher information of a Kingston fit hung five times that way: gdb showed both workers in
+    ParallelBatchMap)."""
+    sets = list(zip(S, dz, dS, w))
+    n = [s[0].shape[0] for s in sets]
+    Sinv_all = jnp.linalg.inv(jnp.concatenate([s[0] for s in sets]))
+    info, k0 = 0.0, 0
+    for (S_k, dz_k, dS_k, w_k), nk in zip(sets, n):
+        Sinv = Sinv_all[k0:k0 + nk]
+        k0 += nk
+        A = jnp.einsum("kab,kbci->kaci", Sinv, dS_k)  # S^-1 dS/du_i
+        per = 0.5 * jnp.einsum("kabi,kbaj->kij", A, A) + jnp.einsum("kai,kab,kbj->kij", dz_k, Sinv, dz_k)
+        info = info + jnp.sum(per if w_k is None else w_k[:, None, None] * per, axis=0)
+    return info
+
+
+def _pad10(M, eye):
+    """(nb, 3, 3) -> (nb, 10, 10), identity outside the GNSS position block."""
+    return jnp.broadcast_to(eye, M.shape[:1] + eye.shape).at[:, :3, :3].set(M)
 
 
 def drive_score_and_fisher(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE):
@@ -106,14 +123,21 @@ def drive_score_and_fisher(u, drive, base, spec: FitSpec, *, config, gating, lay
         return val, (val, *aux)
 
     d, (val, resp, fix, p) = jax.jacfwd(f, has_aux=True)(u)
-    info = _gauss_info(val.S_used, d.z_used, d.S_used) + _gauss_info(val.S_gated, d.z_gated, d.S_gated)
+    S, dz, dS, w = [val.S_used, val.S_gated], [d.z_used, d.z_gated], [d.S_used, d.S_gated], [None, None]
     if layout.gnss_gm:  # the position block of each fix: applied (S_used) or gated (S_gated)
-        eye = jnp.eye(3)
-        S_pos = val.S_used[:, :3, :3] + val.S_gated[:, :3, :3] - eye
+        eye = jnp.eye(flt.N_ROWS)
+        S_pos = val.S_used[:, :3, :3] + val.S_gated[:, :3, :3] - jnp.eye(3)
         dS_pos = d.S_used[:, :3, :3] + d.S_gated[:, :3, :3]
         dz_pos = d.z_used[:, :3] + d.z_gated[:, :3]
-        info = info + (_gauss_info(S_pos + val.jump_J, dz_pos, dS_pos + d.jump_J, resp)
-                       - _gauss_info(S_pos, dz_pos, dS_pos, resp))
+        # padded to 10 rows (identity, zero derivative elsewhere) to share the one batched inverse
+        pad_d = lambda M: jnp.zeros(M.shape[:1] + (flt.N_ROWS, flt.N_ROWS) + M.shape[3:]).at[:, :3, :3].set(M)  # noqa: E731
+        dz10 = jnp.zeros(dz_pos.shape[:1] + (flt.N_ROWS,) + dz_pos.shape[2:]).at[:, :3].set(dz_pos)
+        S += [_pad10(S_pos + val.jump_J, eye), _pad10(S_pos, eye)]
+        dz += [dz10, dz10]
+        dS += [pad_d(dS_pos + d.jump_J), pad_d(dS_pos)]
+        w += [resp, -resp]
+    info = _gauss_info(S, dz, dS, w)
+    if layout.gnss_gm:
         n_fix = jnp.sum(fix)
         info = info + n_fix * jnp.where(p > 0, p / (1.0 - jnp.where(p > 0, p, 0.0)), 0.0) * jnp.outer(d.log_p, d.log_p)
     return d.loglik, info
