@@ -102,3 +102,4 @@ def test_the_score_is_the_gradient_and_the_information_is_psd(preps):
     np.testing.assert_allclose(info, info.T, rtol=1e-10, atol=1e-12)
     eig = np.linalg.eigvalsh(info)
     assert eig[0] > 0 and info[3, 3] > 0  # the jump probability has information
+
