@@ -73,11 +73,6 @@ def update(P, z, H, R, active=None):
     )
 
 
-def nis(P, z, H, R):
-    """Normalized innovation squared z^T S^-1 z of one (unmasked) measurement block."""
-    return density(P, z, H, R, z.shape[0])[0]
-
-
 def density(P, z, H, R, m):
     """NIS ``z^T S^-1 z``, log-density ``log N(z; 0, S)`` and S = H P H^T + R of one block with
     ``m`` active rows (masked rows, :func:`mask_rows`, add nothing); a factor that is not finite

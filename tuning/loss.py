@@ -99,9 +99,10 @@ def _gauss_info(S, dz, dS, w=None):
     return info
 
 
-def _pad10(M, eye):
-    """(nb, 3, 3) -> (nb, 10, 10), identity outside the GNSS position block."""
-    return jnp.broadcast_to(eye, M.shape[:1] + eye.shape).at[:, :3, :3].set(M)
+def _pad_pos(M, fill, square=True):
+    """The GNSS position block M (nb, 3, 3, ...), or (nb, 3, ...) with ``square=False``, of each
+    epoch in the 10 rows (and columns) of the stack, ``fill`` elsewhere."""
+    return fill.at[:, :3, :3].set(M) if square else fill.at[:, :3].set(M)
 
 
 def drive_score_and_fisher(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE):
@@ -125,21 +126,19 @@ def drive_score_and_fisher(u, drive, base, spec: FitSpec, *, config, gating, lay
     d, (val, resp, fix, p) = jax.jacfwd(f, has_aux=True)(u)
     S, dz, dS, w = [val.S_used, val.S_gated], [d.z_used, d.z_gated], [d.S_used, d.S_gated], [None, None]
     if layout.gnss_gm:  # the position block of each fix: applied (S_used) or gated (S_gated)
-        eye = jnp.eye(flt.N_ROWS)
         S_pos = val.S_used[:, :3, :3] + val.S_gated[:, :3, :3] - jnp.eye(3)
         dS_pos = d.S_used[:, :3, :3] + d.S_gated[:, :3, :3]
-        dz_pos = d.z_used[:, :3] + d.z_gated[:, :3]
-        # padded to 10 rows (identity, zero derivative elsewhere) to share the one batched inverse
-        pad_d = lambda M: jnp.zeros(M.shape[:1] + (flt.N_ROWS, flt.N_ROWS) + M.shape[3:]).at[:, :3, :3].set(M)  # noqa: E731
-        dz10 = jnp.zeros(dz_pos.shape[:1] + (flt.N_ROWS,) + dz_pos.shape[2:]).at[:, :3].set(dz_pos)
-        S += [_pad10(S_pos + val.jump_J, eye), _pad10(S_pos, eye)]
+        # padded to the 10 rows (identity, zero derivative elsewhere) to share the one batched inverse
+        eye = jnp.broadcast_to(jnp.eye(flt.N_ROWS), val.S_used.shape)
+        dz10 = _pad_pos(d.z_used[:, :3] + d.z_gated[:, :3], jnp.zeros_like(d.z_used), square=False)
+        S += [_pad_pos(S_pos + val.jump_J, eye), _pad_pos(S_pos, eye)]
         dz += [dz10, dz10]
-        dS += [pad_d(dS_pos + d.jump_J), pad_d(dS_pos)]
+        dS += [_pad_pos(dS_pos + d.jump_J, jnp.zeros_like(d.S_used)), _pad_pos(dS_pos, jnp.zeros_like(d.S_used))]
         w += [resp, -resp]
     info = _gauss_info(S, dz, dS, w)
     if layout.gnss_gm:
         n_fix = jnp.sum(fix)
-        info = info + n_fix * jnp.where(p > 0, p / (1.0 - jnp.where(p > 0, p, 0.0)), 0.0) * jnp.outer(d.log_p, d.log_p)
+        info = info + n_fix * p / (1.0 - p) * jnp.outer(d.log_p, d.log_p)  # p < 0.5 (its bound); 0 at p = 0
     return d.loglik, info
 
 
