@@ -205,11 +205,23 @@ class EpochOut(NamedTuple):
     fault: jnp.ndarray  # () int bit flags
 
 
+class Tape(NamedTuple):
+    """What the backward (RTS) pass needs of each epoch (``run(..., tape=True)``,
+    navjax.smoother; docs/smoother.md): the epoch's two nodes, a = the odometer sample after stage
+    A, b = the epoch end after stage B and feedback."""
+
+    Phi: jnp.ndarray  # (2, n, n) Phi of segment A (epoch start -> a) and of segment B (a -> b)
+    P_prior: jnp.ndarray  # (2, n, n) P before stage A's update (at a), before stage B's (at b)
+    P_post: jnp.ndarray  # (2, n, n) P after stage A (at a); after stage B, as the next epoch starts from it (at b)
+    dx: jnp.ndarray  # (2, n) the updates' increments: stage A's dx at a, stage B's (fed back with Phi_B dx_a) at b
+
+
 class Result(NamedTuple):
     epochs: EpochOut  # stacked over epochs
     loglik: jnp.ndarray  # () total
     n_rows: jnp.ndarray  # () measurement rows scored by the likelihood (applied or gated)
     final: Carry
+    tape: Tape | None = None  # stacked over epochs, with run(..., tape=True) (navjax.smoother)
 
 
 def layout_for(p) -> S.Layout:
@@ -552,7 +564,7 @@ def _blocks(S_a, S_b):
     return S.at[STAGE_B.idx[:, None], STAGE_B.idx[None, :]].set(S_b)
 
 
-def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layout):
+def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layout, tape=False):
     K = blk.dt.shape[0]
     m, navs, dth_c, dv_c = _mechanize_epoch(c, blk, layout)
     latches = _latches(navs, dth_c, blk.dt, blk)
@@ -627,6 +639,10 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
         jump_J=J_pos if layout.gnss_gm else jnp.zeros((3, 3)),
         fault=fault,
     )
+    if tape:
+        st = aid.states
+        return c_new, (out, Tape(Phi, jnp.stack([P_a, P]), jnp.stack([up_a.P, P_new]),
+                                 jnp.stack([up_a.dx * st, up.dx * st])))
     return c_new, out
 
 
@@ -639,7 +655,7 @@ def initial_carry(start: Start, noise: Noise, aid: Aiding) -> Carry:
 
 
 def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_chi2, *, checkpoint=True,
-        layout: S.Layout | None = None) -> Result:
+        layout: S.Layout | None = None, tape: bool = False) -> Result:
     """Run the filter over all epochs (pure; jit it, vmap it, differentiate it).
 
     Args:
@@ -653,6 +669,8 @@ def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_c
         one carry per epoch instead of one per IMU sample.
       layout: the state layout (navjax.states.Layout); default: the one of the arrays' size
         (``aid.states``), which must match ``noise.P0_diag``.
+      tape: also return each epoch's :class:`Tape` (``Result.tape``), what the RTS smoother
+        needs (navjax.smoother.smooth); static.
     """
     n = aid.states.shape[-1]
     if noise.P0_diag.shape[-1] != n:
@@ -660,8 +678,11 @@ def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_c
                          "build both for one layout (noise_from_params, aiding)")
     layout = S.layout_of_size(n) if layout is None else layout
     body = lambda c, blk: _epoch(c, blk, start=start, noise=noise, aid=aid, outages=outages, gate_chi2=gate_chi2,  # noqa: E731
-                                 layout=layout)
+                                 layout=layout, tape=tape)
     if checkpoint:
         body = jax.checkpoint(body)
     final, outs = jax.lax.scan(body, initial_carry(start, noise, aid), epochs)
+    if tape:
+        outs, tp = outs
+        return Result(outs, final.loglik, final.n_rows, final, tp)
     return Result(outs, final.loglik, final.n_rows, final)

@@ -1,0 +1,197 @@
+"""Closed-loop error-state Rauch-Tung-Striebel smoother over the filter (docs/smoother.md).
+
+The forward filter (navjax.filter, ``run(..., tape=True)``) keeps per epoch the two segments'
+Phi, the covariance before and after each of the epoch's two updates and the updates'
+increments (:class:`navjax.filter.Tape`).  Every epoch has two *nodes*: ``a``, the odometer
+sample (stage A's update), and ``b``, the epoch end (stage B's update, feedback, reset).  The
+backward pass runs over that chain of nodes, j = ..., b_{k-1}, a_k, b_k, ...
+
+RTS in correction form (Rauch, Tung & Striebel 1965; Groves 2013, *Principles of GNSS, Inertial,
+and Multisensor Integrated Navigation Systems*, 2nd ed., sec. 3.4.2).  With ``x+_j`` the filtered
+estimate at node j, ``x-_{j+1} = Phi_{j+1} x+_j`` the prediction and ``u_{j+1} = x+_{j+1} -
+x-_{j+1}`` the update's increment at node j+1, the smoothed estimate ``x^s_j = x+_j + d_j`` has
+the correction
+
+    C_j   = P+_j Phi_{j+1}^T (P-_{j+1})^-1                         (smoother gain)
+    d_j   = C_j (d_{j+1} + u_{j+1}),          d_N = 0              (x^s_{j+1} - x-_{j+1} = d_{j+1} + u_{j+1})
+    P^s_j = P+_j + C_j (P^s_{j+1} - P-_{j+1}) C_j^T,   P^s_N = P+_N
+
+This form holds for the closed-loop error-state filter unchanged: the nominal trajectory already
+holds x+ (the filter fed it back), so d is the smoothed error state *relative to the forward
+posterior solution*.  At node b the error state was reset: x+_b = 0 relative to the corrected
+nominal, the next node's prediction is x-_a = Phi_A 0 = 0 and u_a = dx_a (stage A's correction,
+which the filter carries to the epoch end instead of feeding it back); at b,
+x-_b = Phi_B dx_a and x+_b = Phi_B dx_a + dx_B, so u_b = dx_B, stage B's own increment.  The
+shift of the coordinates at each reset (the error relative to the corrected nominal is the error
+of the mechanized one minus the fed-back correction, a known constant) does not change a
+covariance, so P^s is the covariance of d.
+
+The smoothed navigation solution applies d_b to the forward one with the filter's feedback
+convention (navjax.filter._feedback, navjax.states: dr = INS - truth): lla - dr, v - dv,
+C_nb = exp([phi x]) C_nb_ins, the sensor-error estimates + their rows of d.
+
+States a configuration switches off have zero rows and columns in P (and zero coupling in Phi):
+the gain's solve runs on P- scaled to unit diagonal, with a unit diagonal put on the states whose
+variance is zero, so those rows of C are exactly zero (Phi P+ has zero rows there) and no
+pseudo-inverse is needed.  Both gains of an epoch are one stacked solve (one LAPACK call per
+backward step).
+
+Memory: the tape is 6 n x n matrices and 2 n-vectors per epoch (n = 20: 19.5 kB), a 3-h drive at
+1-s epochs 211 MB; nothing is kept per IMU sample.  The backward scan indexes the tape in place.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from navjax import earth
+from navjax import filter as flt
+from navjax import states as S
+from navjax.rotations import euler_from_quat, quat_from_euler, quat_from_rotvec, quat_mul
+
+
+class Smoothed(NamedTuple):
+    """The smoothed solution at every epoch end (the filter's epochs, after the update)."""
+
+    t: jnp.ndarray  # (nb,)
+    lla: jnp.ndarray  # (nb, 3)
+    v_n: jnp.ndarray  # (nb, 3)
+    rpy: jnp.ndarray  # (nb, 3)
+    sigma: jnp.ndarray  # (nb, n) smoothed state standard deviations
+    P_nav: jnp.ndarray  # (nb, 9, 9) smoothed covariance of position, velocity, attitude
+    sensor_est: jnp.ndarray  # (nb, n - 9) smoothed sensor-error estimates (the order of EpochOut.sensor_est)
+    dx: jnp.ndarray  # (nb, n) the smoothed correction d of the forward posterior solution
+
+
+def gains(P_post, Phi, P_prior):
+    """RTS gains ``C = P+ Phi^T (P-)^-1`` of a stack (leading axes) in one solve: ``C^T = D^-1
+    A^-1 D^-1 Phi P+`` with ``A = D^-1 P- D^-1`` (unit diagonal; a state of zero variance gets a
+    unit diagonal, so its rows of C are zero)."""
+    d = jnp.diagonal(P_prior, axis1=-2, axis2=-1)
+    zero = ~(d > 0)
+    s = jnp.where(zero, 1.0, jnp.sqrt(jnp.where(zero, 1.0, d)))
+    A = P_prior / (s[..., :, None] * s[..., None, :]) + zero[..., :, None] * jnp.eye(d.shape[-1], dtype=d.dtype)
+    B = jnp.matmul(Phi, P_post) / s[..., :, None]
+    Ct = jnp.linalg.solve(A, B) / s[..., :, None]
+    return jnp.swapaxes(Ct, -1, -2)
+
+
+def rts_step(d_next, Ps_next, P_post, C, P_prior_next, u_next):
+    """One backward step: ``d_j = C (d_{j+1} + u_{j+1})``, ``P^s_j = P+_j + C (P^s_{j+1} -
+    P-_{j+1}) C^T`` (module docstring)."""
+    d = C @ (d_next + u_next)
+    Ps = P_post + C @ (Ps_next - P_prior_next) @ C.T
+    return d, 0.5 * (Ps + Ps.T)
+
+
+def rts(P_post, Phi, P_prior, u):
+    """The RTS correction form over a chain of N nodes (any linear-Gaussian filter).
+
+    Args:
+      P_post: (N, n, n) filtered covariance at each node.
+      Phi: (N, n, n) ``Phi[j]`` the transition from node j-1 into node j (``Phi[0]`` unused).
+      P_prior: (N, n, n) predicted covariance at node j (``P_prior[0]`` unused).
+      u: (N, n) the update's increment at node j, ``x+_j - Phi_j x+_{j-1}`` (``u[0]`` unused).
+    Returns:
+      d (N, n), the smoothed minus the filtered estimate, and the smoothed covariance (N, n, n).
+    """
+    N = P_post.shape[0]
+
+    def body(carry, j):
+        d_next, Ps_next = carry
+        C = gains(P_post[j][None], Phi[j + 1][None], P_prior[j + 1][None])[0]
+        d, Ps = rts_step(d_next, Ps_next, P_post[j], C, P_prior[j + 1], u[j + 1])
+        return (d, Ps), (d, Ps)
+
+    init = (jnp.zeros_like(u[-1]), P_post[-1])
+    _, (d, Ps) = jax.lax.scan(body, init, jnp.arange(N - 1), reverse=True)
+    return jnp.concatenate([d, init[0][None]]), jnp.concatenate([Ps, init[1][None]])
+
+
+def smooth_tape(tape: flt.Tape):
+    """The backward pass over the filter's epochs (two nodes each, module docstring): the
+    smoothed correction d (nb, n) at every epoch end, its sigma (nb, n) and its position,
+    velocity and attitude covariance (nb, 9, 9)."""
+    nb = tape.dx.shape[0]
+
+    def body(carry, k):
+        d_b, Ps_b = carry  # at node b_k
+        Pa_post, Pa_prior, Pb_prior = tape.P_post[k, 0], tape.P_prior[k, 0], tape.P_prior[k, 1]
+        P_prev = tape.P_post[k - 1, 1]
+        C = gains(jnp.stack([Pa_post, P_prev]), tape.Phi[k, ::-1], jnp.stack([Pb_prior, Pa_prior]))
+        d_a, Ps_a = rts_step(d_b, Ps_b, Pa_post, C[0], Pb_prior, tape.dx[k, 1])  # node a_k
+        d, Ps = rts_step(d_a, Ps_a, P_prev, C[1], Pa_prior, tape.dx[k, 0])  # node b_{k-1}
+        return (d, Ps), _emit(d, Ps)
+
+    P_last = tape.P_post[nb - 1, 1]
+    init = (jnp.zeros_like(tape.dx[nb - 1, 1]), P_last)
+    _, outs = jax.lax.scan(body, init, jnp.arange(1, nb), reverse=True)
+    last = _emit(*init)
+    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[None]]), outs, last)
+
+
+def _emit(d, Ps):
+    return d, jnp.sqrt(jnp.maximum(jnp.diagonal(Ps), 0.0)), Ps[:9, :9]
+
+
+def apply_correction(lla, v_n, rpy, sensor_est, d):
+    """The forward solution corrected by the smoothed error state d, with the filter's feedback
+    convention (navjax.filter._feedback): lla - dr, v - dv, exp([phi x]) C_nb, estimates + d."""
+    lla_s = lla - jax.vmap(earth.ned_to_dlla)(d[:, S.POS], lla)
+    v_s = v_n - d[:, S.VEL]
+
+    def att(r, phi):
+        q = quat_mul(quat_from_rotvec(phi), quat_from_euler(r))
+        return euler_from_quat(q / jnp.linalg.norm(q))
+
+    rpy_s = jax.vmap(att)(rpy, d[:, S.ATT])
+    return lla_s, v_s, rpy_s, sensor_est + d[:, S.BA.start:]
+
+
+def smooth(result: flt.Result) -> Smoothed:
+    """The smoothed solution of a filter run made with ``tape=True`` (pure, jit- and
+    differentiable: a backward ``lax.scan``; no second filter pass)."""
+    if result.tape is None:
+        raise ValueError("the filter Result has no tape: run the filter with tape=True "
+                         "(navjax.filter.run, navjax.smoother.run_with_tape)")
+    out = result.epochs
+    d, sigma, P_nav = smooth_tape(result.tape)
+    lla, v, rpy, est = apply_correction(out.lla, out.v_n, out.rpy, out.sensor_est, d)
+    return Smoothed(out.t, lla, v, rpy, sigma, P_nav, est, d)
+
+
+def as_epochs(sm: Smoothed, out: flt.EpochOut) -> flt.EpochOut:
+    """The filter's EpochOut with its solution replaced by the smoothed one (position, velocity,
+    attitude, sigma, covariance, sensor estimates; the "prior" fields too, so the outage metrics
+    of navjax.metrics read the smoothed error at the outage end)."""
+    return out._replace(lla=sm.lla, lla_prior=sm.lla, v_n=sm.v_n, rpy=sm.rpy, sigma=sm.sigma,
+                        sigma_pos_prior=sm.sigma[..., :3], P_pos_prior=sm.P_nav[..., :3, :3],
+                        P_nav=sm.P_nav, sensor_est=sm.sensor_est)
+
+
+_run_tape = jax.jit(partial(flt.run, tape=True, checkpoint=False))
+_smooth_jit = jax.jit(smooth)
+
+
+def run_with_tape(prep, params, config: str = "full", outages=(), gating="default") -> flt.Result:
+    """navjax.runner.run with the tape (``gating``: the gate probability, None off, default the runner's)."""
+    from navjax import runner
+
+    gating = runner.GATE_PROB if gating == "default" else gating
+    layout = flt.layout_for(params)
+    noise = flt.noise_from_params(params, layout)
+    return _run_tape(prep.epochs, prep.start, noise, flt.aiding(config, layout), runner.outage_array(outages),
+                     runner.gate_thresholds(gating))
+
+
+def run_and_smooth(prep, params, config: str = "full", outages=(), gating="default"):
+    """The filter with its tape, then the smoother: ``(Result without the tape, Smoothed)``
+    (the tape is dropped once used: it is the large part)."""
+    res = run_with_tape(prep, params, config, outages, gating)
+    sm = _smooth_jit(res)
+    jax.block_until_ready(sm)
+    return res._replace(tape=None), sm
