@@ -188,3 +188,251 @@ def test_smoother_is_differentiable():
     h = 1e-5
     fd = (f(1.0 + h) - f(1.0 - h)) / (2 * h)
     assert np.isfinite(g) and abs(g - fd) <= 1e-5 * max(1.0, abs(fd)), (g, fd)
+
+
+# --- simulated drives: Monte Carlo consistency and the outage bridge ------------------------------
+
+from scipy.stats import chi2  # noqa: E402
+
+from navjax import montecarlo as mc  # noqa: E402
+from navjax import params as prm  # noqa: E402
+from navjax import protocols, runner  # noqa: E402
+from navjax import smoother_mc as smc  # noqa: E402
+from navjax.sim import profiles, trajectory  # noqa: E402
+
+PRE, LENGTH = 60, 20
+WIN = mc.Window(pre=PRE, length=LENGTH, post=30)
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    return trajectory.ideal_imu(profiles.get("campus"), duration_s=900.0)
+
+
+def _study(vehicle, runs, config, p_filter=None, seed=0):
+    """``runs`` windows with a 20-s outage on a curve after 60 s aided, 30 s aided after it."""
+    windows = protocols.on_curves(np.asarray(vehicle.t), np.asarray(vehicle.w_nb_b[:, 2]), LENGTH, 100,
+                                  t_min=60.0 + PRE + 1.0, min_gap=10.0)
+    windows = [w for w in windows if w[1] + WIN.post + 2 < float(vehicle.t[-1])]
+    starts = np.array([windows[i % len(windows)][0] for i in range(runs)])
+    keys = jax.random.split(jax.random.PRNGKey(seed), runs)
+    p = prm.paper()
+    return smc.run_smoothed(vehicle, p, p_filter or p, keys, starts, config, WIN, gate=runner.gate_thresholds(),
+                            chunk=min(runs, 20))
+
+
+def _bounds(runs, dof=3):
+    """95 % two-sided interval of the mean of ``runs`` chi-square(dof) values."""
+    return chi2.ppf(0.025, runs * dof) / runs, chi2.ppf(0.975, runs * dof) / runs
+
+
+EPOCHS = {"aided": PRE - 10, "mid_outage": PRE + LENGTH // 2, "after": PRE + LENGTH + 10}
+
+
+def _check_nees(r, runs):
+    lo, hi = _bounds(runs)
+    assert np.all(r.faults == 0)
+    bad = []
+    for where, k in EPOCHS.items():
+        for i, name in enumerate(("position", "velocity", "attitude")):
+            v = r.nees[:, k, i].mean()
+            if not lo <= v <= hi:
+                bad.append((where, name, round(float(v), 2)))
+    return bad, (lo, hi)
+
+
+def test_smoothed_nees_within_bounds(vehicle):
+    """full, the true parameters, 20 runs: the smoothed NEES of position, velocity and attitude
+    (3 dof each) before, in the middle of and after a 20-s outage, inside the 95 % bounds of the
+    mean of 20 chi-square(3) values (the 100-run version is slow)."""
+    runs = 20
+    bad, b = _check_nees(_study(vehicle, runs, "full"), runs)
+    assert not bad, (bad, b)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("config", ["gnss_ins", "full"])
+def test_smoothed_nees_within_bounds_100_runs(vehicle, config):
+    runs = 100
+    bad, b = _check_nees(_study(vehicle, runs, config, seed=1), runs)
+    assert not bad, (bad, b)
+
+
+@pytest.mark.slow
+def test_smoothed_nees_check_can_fail(vehicle):
+    """With the GNSS sigma halved in the filter the smoothed position NEES leaves the bounds."""
+    runs = 20
+    p = prm.paper()
+    bad_p = p.replace(gnss__pos_sigma_h_m=p["gnss__pos_sigma_h_m"] * 0.5, gnss__pos_sigma_v_m=p["gnss__pos_sigma_v_m"] * 0.5)
+    bad, _ = _check_nees(_study(vehicle, runs, "full", p_filter=bad_p), runs)
+    assert any(name == "position" for _, name, _ in bad), bad
+
+
+def _bridge(r):
+    """Per run: the smoothed RMS horizontal error over the outage's epochs and the filtered
+    horizontal error at its end (before the first fix after it), and the smoothed RMS over the
+    aided epochs before it."""
+    inside = np.arange(PRE, PRE + LENGTH)
+    rms_in = np.sqrt(np.mean(np.sum(r.e_smooth[:, inside, :2] ** 2, -1), axis=1))
+    end = np.hypot(*r.e_prior[:, PRE + LENGTH - 1, :2].T)
+    aided = np.arange(10, PRE - 1)
+    rms_aided = np.sqrt(np.mean(np.sum(r.e_smooth[:, aided, :2] ** 2, -1), axis=1))
+    return rms_in, end, rms_aided
+
+
+def test_outage_bridge(vehicle):
+    """A 20-s outage on a curve, 20 runs: the smoothed RMS horizontal error inside the outage is
+    >= 5x below the filtered error at the outage end for gnss_ins (median over the runs); for
+    full, whose filtered drift is already near the aided accuracy, the smoothed error inside the
+    outage stays within 2x of the smoothed aided error (the bridge is tied at both ends) and below
+    the filtered end error."""
+    for config in ("gnss_ins", "full"):
+        rms_in, end, rms_aided = _bridge(_study(vehicle, 20, config, seed=2))
+        ratio = np.median(end) / np.median(rms_in)
+        if config == "gnss_ins":
+            assert ratio >= 5.0, (config, ratio, np.median(end), np.median(rms_in))
+        else:
+            assert np.median(rms_in) <= 2.0 * np.median(rms_aided), (np.median(rms_in), np.median(rms_aided))
+            assert ratio > 1.0, ratio
+
+
+# --- the library on a drive folder, and the command ----------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory):
+    from navjax import sim
+    from navjax.io import read_drive, write_drive
+
+    p = prm.load("paper")
+    d = sim.simulate(sim.profiles.get("campus"), p, jax.random.PRNGKey(4), duration_s=330.0)
+    arrays = sim.to_folder_arrays(d)
+    config = arrays.pop("config")
+    path = tmp_path_factory.mktemp("smooth") / "drive"
+    write_drive(path, config=config, **arrays)
+    return read_drive(path)
+
+
+def test_tape_does_not_change_the_filter(drive):
+    """run(tape=True) gives the same epochs as the plain run (the tape is an extra output), and
+    the tape's nodes chain: P_prior_b = Phi_B P_post_a Phi_B^T + Qd_B >= Phi_B P_post_a Phi_B^T."""
+    prep = runner.prepare(drive)
+    p = prm.paper()
+    a = runner.run(prep, p, "full")
+    b = sm.run_with_tape(prep, p, "full")
+    np.testing.assert_array_equal(np.asarray(a.epochs.lla), np.asarray(b.epochs.lla))
+    assert a.tape is None and b.tape.Phi.shape == (len(a.epochs.t), 2, 20, 20)
+    T = jax.tree_util.tree_map(np.asarray, b.tape)
+    k = 100
+    Q = T.P_prior[k, 1] - T.Phi[k, 1] @ T.P_post[k, 0] @ T.Phi[k, 1].T
+    assert np.min(np.linalg.eigvalsh(0.5 * (Q + Q.T))) > -1e-12
+
+
+def test_smooth_library_on_a_drive(drive):
+    """smooth(run_result) on a simulated drive: smaller RMS error than the filter against the
+    truth, smoothed sigma <= filtered sigma (a smoother only adds information), the last epoch
+    unchanged, and the gradient of the smoothed error with respect to a noise parameter finite."""
+    from navjax import metrics
+
+    prep = runner.prepare(drive)
+    p = prm.paper()
+    t0 = float(drive.drive.t[0])
+    res, s = sm.run_and_smooth(prep, p, "gnss_ins", [(t0 + 200, t0 + 220)])
+    out = jax.tree_util.tree_map(np.asarray, res.epochs)
+    rf = metrics.position_rms(out.t, out.lla, drive.truth)
+    rs = metrics.position_rms(out.t, np.asarray(s.lla), drive.truth)
+    assert rs["horizontal"] < rf["horizontal"] and rs["vertical"] < rf["vertical"], (rf, rs)
+    assert np.all(np.asarray(s.sigma) <= out.sigma + 1e-9)
+    np.testing.assert_allclose(np.asarray(s.lla)[-1], out.lla[-1], rtol=0, atol=1e-12)
+
+    layout = flt.layout_for(p)
+    noise = flt.noise_from_params(p, layout)
+    aid = flt.aiding("gnss_ins", layout)
+    ow, gate = runner.outage_array([(t0 + 200, t0 + 220)]), runner.gate_thresholds()
+    truth = metrics.interp_truth(drive.truth, out.t)
+
+    def loss(scale):
+        n = noise._replace(gnss_pos_h=noise.gnss_pos_h * scale)
+        r = flt.run(prep.epochs, prep.start, n, aid, ow, gate, tape=True)
+        return jnp.mean((sm.smooth(r).lla[:, 0] - truth[:, 0]) ** 2) * 1e12
+
+    g = jax.jit(jax.grad(loss))(1.0)
+    assert np.isfinite(g)
+
+
+def _smooth_cli(args):
+    from navjax.cli import main
+
+    return main(["smooth", *map(str, args)])
+
+
+def test_smooth_command_outputs(drive, tmp_path, check_timings, capsys):
+    """navjax smooth: the smoothed trajectory (CSV columns of navjax run, NPZ with the filtered
+    solution), the report with both solutions' outage metrics and timings_s, the plot."""
+    out, rep, png = tmp_path / "out", tmp_path / "r.json", tmp_path / "p.png"
+    rc = _smooth_cli([drive.path, "--config", "gnss_ins", "--outage", "+200:220", "--out", out, "--report", rep,
+                      "--plot", png])
+    assert rc == 0
+    import json
+
+    r = json.loads(rep.read_text())
+    check_timings(r, ("read", "prepare", "filter_smooth", "summary", "plot", "write"))
+    assert r["reference"]["source"] == "truth.nav"
+    o = r["outages_compared"][0]
+    assert o["valid"] and o["smoothed_max_horizontal_error_m"] < o["filtered_max_horizontal_error_m"]
+    assert r["smoothed"]["outages"][0]["valid"] and r["outages"][0]["valid"]
+    cols = np.loadtxt(out / "trajectory.csv")
+    assert cols.shape == (r["epochs"], 19)
+    z = np.load(out / "trajectory.npz")
+    assert {"lla", "sigma", "filtered_lla", "filtered_sigma", "smoothed_dx"} <= set(z.files)
+    np.testing.assert_allclose(np.rad2deg(z["lla"][:, 0]), cols[:, 1], atol=1e-9)
+    assert np.all(z["sigma"] <= z["filtered_sigma"] + 1e-9)
+    assert png.stat().st_size > 10_000
+    assert "smoothed" in capsys.readouterr().out
+
+
+def test_truth_free_reference(drive, tmp_path):
+    """Without truth.nav (or --reference smoothed) the outage metrics are against the smoothed
+    full drive, the report says so with its sigma, and on this drive they are close to the ones
+    against the truth (within 20 % for the filtered errors of the KF-GINS protocol)."""
+    import json
+    import shutil
+
+    rep = tmp_path / "r.json"
+    assert _smooth_cli([drive.path, "--config", "gnss_ins", "--outage-protocol", "kfgins", "--settle", "30",
+                        "--reference", "smoothed", "--report", rep]) == 0
+    r = json.loads(rep.read_text())
+    assert r["reference"]["source"] == "smoothed_full_drive"
+    assert r["reference"]["sigma_in_protocol_windows"]["horizontal_m"]["max"] > 0
+    pr = r["protocol"]
+    f_ref = np.array([w["filtered_max_horizontal_error_m"] for w in pr["windows"]])
+    f_truth = np.array([w["filtered_max_horizontal_error_m"] for w in pr["against_truth"]["windows"]])
+    assert len(f_ref) == len(f_truth) >= 3
+    np.testing.assert_allclose(f_ref, f_truth, rtol=0.2)
+    # the same drive without truth.nav: the smoothed reference is used by default
+    bare = tmp_path / "bare"
+    shutil.copytree(drive.path, bare)
+    (bare / "truth.nav").unlink()
+    rep2 = tmp_path / "r2.json"
+    assert _smooth_cli([bare, "--config", "gnss_ins", "--outage", "+200:220", "--report", rep2]) == 0
+    r2 = json.loads(rep2.read_text())
+    assert r2["reference"]["source"] == "smoothed_full_drive" and r2["outages_compared"][0]["valid"]
+    assert r2["smoothed"].get("position_rms_m") is None and r2["reference"]["sigma_in_windows"]["epochs"] > 0
+
+
+def test_smooth_bad_input(drive, tmp_path, capsys):
+    """Bad input: one line naming the field, exit 2, nothing written."""
+    rep, out = tmp_path / "r.json", tmp_path / "out"
+    assert _smooth_cli([drive.path, "--config", "nope", "--report", rep, "--out", out]) == 2
+    assert _smooth_cli([drive.path, "--outage", "+200:900", "--report", rep, "--out", out]) == 2
+    import shutil
+
+    bare = tmp_path / "bare"
+    shutil.copytree(drive.path, bare)
+    (bare / "truth.nav").unlink()
+    assert _smooth_cli([bare, "--reference", "truth", "--report", rep, "--out", out]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 3 and all(e.startswith("navjax: error:") for e in err), err
+    assert "--config" in err[0] and "--outage" in err[1] and "truth.nav" in err[2]
+    assert not rep.exists() and not out.exists()
+    assert not [p for p in tmp_path.iterdir() if p.name not in ("bare",)]

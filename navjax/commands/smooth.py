@@ -221,7 +221,7 @@ def cmd_smooth(args) -> int:
             report["outages"] = f_rows
         smoothed["outages"] = s_rows
         report["outages_compared"] = compare_outages(f_rows, s_rows)
-        if sm_full is not None:
+        if sm_full is not None and windows:
             ref_info["sigma_in_windows"] = _ref_sigma(sm_full, windows)
             if folder.truth is not None and windows:
                 report["against_truth"] = compare_outages(metrics.outage_metrics(out, windows, folder.truth, None),
