@@ -436,3 +436,22 @@ def test_smooth_bad_input(drive, tmp_path, capsys):
     assert "--config" in err[0] and "--outage" in err[1] and "truth.nav" in err[2]
     assert not rep.exists() and not out.exists()
     assert not [p for p in tmp_path.iterdir() if p.name not in ("bare",)]
+
+
+@pytest.mark.slow
+def test_three_hour_drive_smooths_in_under_2_gb(tmp_path):
+    """navjax smooth on a 3-h simulated drive (540 000 IMU samples, 10 800 epochs): the smoothing
+    process's peak RSS (reading the text files included) stays under 2 GB."""
+    import subprocess
+    import sys
+
+    drive = tmp_path / "drive3h"
+    subprocess.run([sys.executable, "-m", "navjax.cli", "simulate", "--duration", "10800", "--seed", "1",
+                    "--out", str(drive)], check=True, capture_output=True)
+    code = ("import resource, sys; from navjax.cli import main; "
+            f"rc = main(['smooth', {str(drive)!r}, '--config', 'full', '--outage', '+5000:5020', "
+            f"'--out', {str(tmp_path / 'out')!r}]); "
+            "print('maxrss_kb', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(rc)")
+    r = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
+    kb = int(r.stdout.split("maxrss_kb")[-1])
+    assert kb < 2 * 1024 * 1024, kb
