@@ -483,3 +483,32 @@ def test_three_hour_drive_smooths_in_under_2_gb(tmp_path):
     r = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
     kb = int(r.stdout.split("maxrss_kb")[-1])
     assert kb < 2 * 1024 * 1024, kb
+
+
+def test_optional_layouts(drive):
+    """The optional state blocks: switched on with zero variance the smoothed solution is the
+    20-state one (1e-9: the zero-variance states decouple in the gain's solve, d = 0 there);
+    the Gauss-Markov GNSS block switched on smooths to finite values with sigma <= filtered."""
+    from navjax import states as S
+
+    prep = runner.prepare(drive)
+    p = prm.paper()
+    ow, gate = runner.outage_array([(float(drive.drive.t[0]) + 200, float(drive.drive.t[0]) + 220)]), runner.gate_thresholds()
+
+    def go(p, layout):
+        noise = flt.noise_from_params(p, layout)
+        r = sm._run_tape(prep.epochs, prep.start, noise, flt.aiding("full", layout), ow, gate)
+        return r, jax.tree_util.tree_map(np.asarray, sm._smooth_jit(r))
+
+    _, base = go(p, S.BASE)
+    for layout in (S.Layout(gnss_gm=True), S.Layout(True, True)):
+        _, ext = go(p, layout)
+        assert np.max(np.abs(ext.lla - base.lla)[:, :2]) * 6.4e6 < 1e-9
+        np.testing.assert_allclose(ext.sigma[:, :S.N], base.sigma, rtol=0, atol=1e-9)
+        assert np.all(ext.dx[:, S.N:] == 0.0) and np.all(ext.sigma[:, S.N:] == 0.0)
+    pg = p.replace(gnss__pos_corr_sigma_m=jnp.asarray(0.5), gnss__pos_corr_tau_s=jnp.asarray(60.0))
+    lay = flt.layout_for(pg)
+    assert lay.gnss_gm
+    r, s = go(pg, lay)
+    assert np.all(np.isfinite(s.lla)) and np.all(s.sigma <= np.asarray(r.epochs.sigma) + 1e-9)
+    assert s.sensor_est.shape[1] == lay.n - 9
