@@ -37,7 +37,10 @@ pseudo-inverse is needed.  Both gains of an epoch are one stacked solve (one LAP
 backward step).
 
 Memory: the tape is 6 n x n matrices and 2 n-vectors per epoch (n = 20: 19.5 kB), a 3-h drive at
-1-s epochs 211 MB; nothing is kept per IMU sample.  The backward scan indexes the tape in place.
+1-s epochs 211 MB, at 0.1-s epochs 2.1 GB; nothing is kept per IMU sample.  The backward scan
+indexes the tape in place.  :func:`smooth_blocked` (what :func:`run_and_smooth` and ``navjax
+smooth`` use beyond :data:`BLOCK` epochs) keeps only one block's tape: the forward pass stores the
+filter's carry at each block start, the backward pass reruns each block's filter from it.
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from navjax import earth
 from navjax import filter as flt
@@ -188,10 +192,120 @@ def run_with_tape(prep, params, config: str = "full", outages=(), gating="defaul
                      runner.gate_thresholds(gating))
 
 
-def run_and_smooth(prep, params, config: str = "full", outages=(), gating="default"):
+def run_and_smooth(prep, params, config: str = "full", outages=(), gating="default", block: int | None = None):
     """The filter with its tape, then the smoother: ``(Result without the tape, Smoothed)``
-    (the tape is dropped once used: it is the large part)."""
+    (the tape is dropped once used: it is the large part).  A drive of more than ``block``
+    epochs (default :data:`BLOCK`) is done in blocks (:func:`smooth_blocked`, the same numbers
+    in bounded memory, NumPy results)."""
+    block = BLOCK if block is None else block
+    if int(prep.epochs.t_end.shape[0]) > block:
+        return smooth_blocked(prep, params, config, outages, gating, block=block)
     res = run_with_tape(prep, params, config, outages, gating)
     sm = _smooth_jit(res)
     jax.block_until_ready(sm)
     return res._replace(tape=None), sm
+
+
+# --- blocked: the same smoother in bounded memory (a long drive, short epochs) -------------------
+
+BLOCK = 2048  # epochs per block: a tape of 40 MB (n = 20)
+
+
+def pad_epochs(epochs: flt.Epochs, nb: int) -> flt.Epochs:
+    """``epochs`` padded to ``nb`` epochs with empty ones (no samples: dt = 0, no measurement):
+    Phi = I, Qd = 0, nothing updated, so the filter's state passes through them unchanged and the
+    smoother's gain there is I (P- = P+)."""
+    n = epochs.t_end.shape[0]
+    if nb == n:
+        return epochs
+
+    def pad(name, x):
+        x = np.asarray(x)
+        width = [(0, nb - n)] + [(0, 0)] * (x.ndim - 1)
+        if name in ("gnss_idx", "odo_idx", "baro_idx"):
+            return np.pad(x, width, constant_values=-1)
+        if name == "t_end":
+            return np.pad(x, width, mode="edge")
+        if name == "gnss_t":
+            return np.pad(x, width, constant_values=np.inf)
+        if name in ("gnss_scale", "gnss_vel_scale"):
+            return np.pad(x, width, constant_values=1.0)
+        return np.pad(x, width)
+
+    return flt.Epochs(**{k: pad(k, v) for k, v in epochs._asdict().items()})
+
+
+@partial(jax.jit, static_argnames=("layout",))
+def _block_forward(carry, blk, start, noise, aid, outages, gate, *, layout):
+    """The filter over one block of epochs from ``carry``, with the tape (navjax.filter's epoch)."""
+    body = partial(flt._epoch, start=start, noise=noise, aid=aid, outages=outages, gate_chi2=gate,  # noqa: SLF001
+                   layout=layout, tape=True)
+    return jax.lax.scan(body, carry, blk)
+
+
+@jax.jit
+def _block_backward(tape: flt.Tape, P_before, init):
+    """The backward pass over one block (:func:`smooth_tape`'s step), ``P_before`` the posterior
+    P of the epoch before the block, ``init`` (d, P^s) at the block's last epoch end.  Returns
+    (d, P^s) at the epoch end before the block and the outputs for the epochs ``[-1, B - 1)`` of
+    the block (the step into epoch k emits epoch k - 1)."""
+    B = tape.dx.shape[0]
+
+    def body(carry, k):
+        d_b, Ps_b = carry
+        Pa_post, Pa_prior, Pb_prior = tape.P_post[k, 0], tape.P_prior[k, 0], tape.P_prior[k, 1]
+        P_prev = jnp.where(k > 0, tape.P_post[jnp.maximum(k - 1, 0), 1], P_before)
+        C = gains(jnp.stack([Pa_post, P_prev]), tape.Phi[k, ::-1], jnp.stack([Pb_prior, Pa_prior]))
+        d_a, Ps_a = rts_step(d_b, Ps_b, Pa_post, C[0], Pb_prior, tape.dx[k, 1])
+        d, Ps = rts_step(d_a, Ps_a, P_prev, C[1], Pa_prior, tape.dx[k, 0])
+        return (d, Ps), _emit(d, Ps)
+
+    return jax.lax.scan(body, init, jnp.arange(B), reverse=True)
+
+
+def smooth_blocked(prep, params, config: str = "full", outages=(), gating="default", block: int = BLOCK):
+    """Filter and smoother in blocks of ``block`` epochs, the same numbers as
+    :func:`run_and_smooth` in bounded memory: the forward pass keeps the filter's outputs and the
+    carry at each block start; the backward pass reruns each block's filter from its carry to
+    get its tape (the filter runs twice) and smooths it.  Returns ``(Result without the tape,
+    Smoothed)``, NumPy.  Not for differentiation (a Python loop over blocks; use :func:`smooth`)."""
+    from navjax import runner
+
+    g = runner.GATE_PROB if gating == "default" else gating
+    layout = flt.layout_for(params)
+    noise = flt.noise_from_params(params, layout)
+    aid = flt.aiding(config, layout)
+    ow, gate = runner.outage_array(outages), runner.gate_thresholds(g)
+    n = int(prep.epochs.t_end.shape[0])
+    nblk = -(-n // block)
+    ep = pad_epochs(jax.device_get(prep.epochs), nblk * block)
+    blk = lambda b: jax.tree_util.tree_map(lambda x: x[b * block:(b + 1) * block], ep)  # noqa: E731
+    carry = flt.initial_carry(prep.start, noise, aid)
+    carries, outs = [], []
+    for b in range(nblk):
+        carries.append(carry)
+        carry, (out, _) = _block_forward(carry, blk(b), prep.start, noise, aid, ow, gate, layout=layout)
+        outs.append(jax.tree_util.tree_map(np.asarray, out))
+    final = carry
+    out = jax.tree_util.tree_map(lambda *x: np.concatenate(x)[:n], *outs)
+    del outs
+    nn = layout.n
+    d, sigma, P_nav = np.zeros((nblk * block, nn)), np.zeros((nblk * block, nn)), np.zeros((nblk * block, 9, 9))
+    state = (jnp.zeros(nn), final.P)  # the padded epochs pass the last real epoch's values through
+    for b in reversed(range(nblk)):
+        _, (_, tape) = _block_forward(carries[b], blk(b), prep.start, noise, aid, ow, gate, layout=layout)
+        state, (d_b, s_b, P_b) = _block_backward(tape, carries[b].P, state)
+        del tape
+        lo = b * block
+        sl = slice(lo - 1, lo + block - 1) if b > 0 else slice(0, block - 1)
+        cut = 0 if b > 0 else 1  # epoch -1, the start, is not an output
+        d[sl], sigma[sl], P_nav[sl] = (np.asarray(x)[cut:] for x in (d_b, s_b, P_b))
+    d[nblk * block - 1], sigma[nblk * block - 1] = 0.0, np.sqrt(np.maximum(np.diagonal(np.asarray(final.P)), 0.0))
+    P_nav[nblk * block - 1] = np.asarray(final.P)[:9, :9]
+    d, sigma, P_nav = d[:n], sigma[:n], P_nav[:n]
+    lla, v, rpy, est = (np.asarray(x) for x in _apply_jit(out.lla, out.v_n, out.rpy, out.sensor_est, jnp.asarray(d)))
+    res = flt.Result(out, np.asarray(final.loglik), np.asarray(final.n_rows), jax.device_get(final))
+    return res, Smoothed(out.t, lla, v, rpy, sigma, P_nav, est, d)
+
+
+_apply_jit = jax.jit(apply_correction)

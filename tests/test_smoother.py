@@ -512,3 +512,21 @@ def test_optional_layouts(drive):
     r, s = go(pg, lay)
     assert np.all(np.isfinite(s.lla)) and np.all(s.sigma <= np.asarray(r.epochs.sigma) + 1e-9)
     assert s.sensor_est.shape[1] == lay.n - 9
+
+
+def test_blocked_smoother_matches_the_whole_run(drive):
+    """smooth_blocked (bounded memory: blocks of 64 epochs, the tape recomputed per block, the
+    tail padded with empty epochs) gives the numbers of run_and_smooth (1e-9 m, 1e-9 of sigma)."""
+    prep = runner.prepare(drive)
+    p = prm.paper()
+    t0 = float(drive.drive.t[0])
+    w = [(t0 + 200, t0 + 220)]
+    res, s = sm.run_and_smooth(prep, p, "full", w)
+    rb, sb = sm.smooth_blocked(prep, p, "full", w, block=64)
+    assert len(prep.epochs.t_end) % 64 != 0  # the padding is exercised
+    np.testing.assert_allclose(rb.epochs.lla[:, :2] * 6.4e6, np.asarray(res.epochs.lla)[:, :2] * 6.4e6, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(sb.lla[:, :2] * 6.4e6, np.asarray(s.lla)[:, :2] * 6.4e6, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(sb.lla[:, 2], np.asarray(s.lla)[:, 2], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(sb.sigma, np.asarray(s.sigma), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(sb.P_nav, np.asarray(s.P_nav), rtol=0, atol=1e-9)
+    assert float(rb.loglik) == pytest.approx(float(res.loglik), abs=1e-6)

@@ -15,7 +15,6 @@ the same metrics against the truth (``against_truth``), to judge the truth-free 
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from pathlib import Path
 
