@@ -281,14 +281,18 @@ def smooth_blocked(prep, params, config: str = "full", outages=(), gating="defau
     ep = pad_epochs(jax.device_get(prep.epochs), nblk * block)
     blk = lambda b: jax.tree_util.tree_map(lambda x: x[b * block:(b + 1) * block], ep)  # noqa: E731
     carry = flt.initial_carry(prep.start, noise, aid)
-    carries, outs = [], []
+    carries, out = [], None
     for b in range(nblk):
         carries.append(carry)
-        carry, (out, _) = _block_forward(carry, blk(b), prep.start, noise, aid, ow, gate, layout=layout)
-        outs.append(jax.tree_util.tree_map(np.asarray, out))
+        carry, (o, _) = _block_forward(carry, blk(b), prep.start, noise, aid, ow, gate, layout=layout)
+        o = jax.tree_util.tree_map(np.asarray, o)
+        if out is None:  # the filter's outputs, filled block by block (no second copy)
+            out = jax.tree_util.tree_map(lambda x: np.empty((nblk * block,) + x.shape[1:], x.dtype), o)
+        for dst, src in zip(out, o):
+            dst[b * block:(b + 1) * block] = src
+        del o
     final = carry
-    out = jax.tree_util.tree_map(lambda *x: np.concatenate(x)[:n], *outs)
-    del outs
+    out = jax.tree_util.tree_map(lambda x: x[:n], out)
     nn = layout.n
     d, sigma, P_nav = np.zeros((nblk * block, nn)), np.zeros((nblk * block, nn)), np.zeros((nblk * block, 9, 9))
     state = (jnp.zeros(nn), final.P)  # the padded epochs pass the last real epoch's values through
