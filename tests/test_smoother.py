@@ -467,15 +467,20 @@ def test_smooth_bad_input(drive, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_three_hour_drive_smooths_in_under_2_gb(tmp_path):
-    """navjax smooth on a 3-h simulated drive (540 000 IMU samples, 10 800 epochs): the smoothing
-    process's peak RSS (reading the text files included) stays under 2 GB."""
+@pytest.mark.parametrize("odo_rate_hz", [1.0, 10.0])
+def test_three_hour_drive_smooths_in_under_2_gb(tmp_path, odo_rate_hz):
+    """navjax smooth on a 3-h simulated drive (540 000 IMU samples; 10 800 epochs, or 108 000 with
+    a 10-Hz odometer, smoothed in blocks): the smoothing process's peak RSS (reading the text
+    files included) stays under 2 GB."""
     import subprocess
     import sys
 
     drive = tmp_path / "drive3h"
-    subprocess.run([sys.executable, "-m", "navjax.cli", "simulate", "--duration", "10800", "--seed", "1",
-                    "--out", str(drive)], check=True, capture_output=True)
+    sim_code = ("import sys, jax, navjax; from navjax import params, sim; from navjax.io import write_drive; "
+                "d = sim.simulate(sim.profiles.get('campus'), params.load('paper'), jax.random.PRNGKey(1), "
+                f"duration_s=10800.0, odo_rate_hz={odo_rate_hz}); a = sim.to_folder_arrays(d); "
+                f"c = a.pop('config'); write_drive({str(drive)!r}, config=c, **a)")
+    subprocess.run([sys.executable, "-c", sim_code], check=True, capture_output=True)
     code = ("import resource, sys; from navjax.cli import main; "
             f"rc = main(['smooth', {str(drive)!r}, '--config', 'full', '--outage', '+5000:5020', "
             f"'--out', {str(tmp_path / 'out')!r}]); "
