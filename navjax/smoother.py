@@ -7,7 +7,7 @@ sample (stage A's update), and ``b``, the epoch end (stage B's update, feedback,
 backward pass runs over that chain of nodes, j = ..., b_{k-1}, a_k, b_k, ...
 
 RTS in correction form (Rauch, Tung & Striebel 1965; Groves 2013, *Principles of GNSS, Inertial,
-and Multisensor Integrated Navigation Systems*, 2nd ed., sec. 3.4.2).  With ``x+_j`` the filtered
+and Multisensor Integrated Navigation Systems*, 2nd ed., ch. 3, Kalman smoothing).  With ``x+_j`` the filtered
 estimate at node j, ``x-_{j+1} = Phi_{j+1} x+_j`` the prediction and ``u_{j+1} = x+_{j+1} -
 x-_{j+1}`` the update's increment at node j+1, the smoothed estimate ``x^s_j = x+_j + d_j`` has
 the correction
