@@ -11,7 +11,9 @@ same arguments a user would type (they are printed):
 2. `navjax fit WORK/drive --span :FIT --config C --optimizer fisher [--states ...]` for each model
    variant (VARIANTS: the seed's white GNSS noise, `fitted`; with the Gauss-Markov GNSS error,
    `fitted-gm`; with the IMU scale factors too, `fitted-gm-scale`; the Gauss-Markov model fitted
-   with the outage objective, `fitted-gm-outage`, or both objectives, `fitted-gm-both`) and each
+   with the outage objective, `fitted-gm-outage`, or both objectives, `fitted-gm-both`; with the
+   GNSS velocity's outlier hypothesis, `fitted-vout`, and with the Gauss-Markov error too,
+   `fitted-gm-vout`) and each
    fitted configuration (`gnss_ins_odo`, whose file also serves the `full` rows, and `gnss_ins`);
 3. `navjax run ... --span FIT: --outage-protocol kfgins` for each parameter set (the fits, hand-set
    `examples/kingston_handset.toml`, `paper`) and configuration (`gnss_ins`, `gnss_ins_odo` on the
@@ -47,6 +49,10 @@ VARIANTS = {
     # the fit span alone, or on the drive and the copies summed
     "fitted-gm-outage": (("--states", "gnss_gm", "--objective", "outage"), ("gnss_ins_odo",)),
     "fitted-gm-both": (("--states", "gnss_gm", "--objective", "both"), ("gnss_ins_odo",)),
+    # the GNSS velocity's outlier hypothesis (its heavy tail: docs/kingston.md), without and with
+    # the Gauss-Markov position error
+    "fitted-vout": (("--states", "gnss_vel_outliers"), BOTH),
+    "fitted-gm-vout": (("--states", "gnss_gm,gnss_vel_outliers"), BOTH),
 }
 FIXED_SETS = ("hand-set", "paper")
 RUNS = (("gnss_ins", "drive"), ("gnss_ins_odo", "drive"), ("full", "drive_baro"))

@@ -48,7 +48,9 @@ the segments ``[0, s]`` and ``(s, K)``:
 4. closed-loop feedback of the summed correction into the navigation state and the sensor
    estimates (``s_a += dx[s_a]``, ``s_g += dx[s_g]``, ``e_hat = e_prior + dx[e]``); with
    ``gnss_gm``, an epoch whose GNSS position was gated adds ``jump^2 gnss_scale^2`` to the
-   variance of e (after the epoch's outputs are recorded).
+   variance of e (after the epoch's outputs are recorded).  A block's log-density counts where
+   it is gated; the GNSS position (with ``gnss_gm``) and the GNSS velocity (with a nonzero
+   outlier sigma) count by their two-hypothesis mixture instead of the Gaussian.
 """
 
 from __future__ import annotations
@@ -526,6 +528,9 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
     gm_tau = float(np.asarray(noise.gnss_gm_tau)) if lay.gnss_gm else 1.0
     gm_jump = float(np.asarray(getattr(noise, "gnss_jump", 0.0))) if lay.gnss_gm else 0.0
     p_jump = float(np.asarray(getattr(noise, "gnss_jump_prob", 0.0))) if lay.gnss_gm else 0.0
+    # the GNSS velocity's outlier hypothesis (on with a nonzero outlier sigma)
+    vel_out = float(np.asarray(getattr(noise, "gnss_vel_out", 0.0)))
+    p_vel_out = float(np.asarray(getattr(noise, "gnss_vel_out_prob", 0.0))) if vel_out > 0 else 0.0
     P0_diag[19] += float(np.asarray(start.h0_sigma)) ** 2
     flags = {name: bool(np.asarray(getattr(aiding, name))) for name in ("gnss_pos", "gnss_vel", "odo", "nhc", "baro")}
     st_outer = np.outer(st, st)
@@ -639,6 +644,9 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
                 if s == 0 and lay.gnss_gm:  # the jump hypothesis: J added to the fix's covariance
                     J = np.diag(gm_jump**2 * np.asarray(ep["gnss_scale"][k]) ** 2)
                     dens_jump[s] = _density(P, zs, Hs, Rs + J, n)[1]
+                elif s == 1 and vel_out > 0:  # the outlier hypothesis: J_v added to the velocity's
+                    J = np.diag(vel_out**2 * np.asarray(ep["gnss_vel_scale"][k]) ** 2)
+                    dens_jump[s] = _density(P, zs, Hs, Rs + J, n)[1]
                 else:
                     dens_jump[s] = dens[s]
                 use[s] = nis[s] <= gate[n]  # nan (S not PD) is rejected
@@ -655,6 +663,8 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
         n_rows += int(np.sum(dof[gated]))
         if present[0]:
             ll += _log_mixture(dens[0], dens_jump[0], p_jump) - dens[0]
+        if present[1]:
+            ll += _log_mixture(dens[1], dens_jump[1], p_vel_out) - dens[1]
         if math.isnan(ll):
             ll = -math.inf
         dx = dx_prior * st

@@ -23,7 +23,13 @@ Data flow per epoch (a block of K IMU samples, see :mod:`navjax.epochs`):
    every measurement the filter saw, so a fit cannot make data likelier by rejecting it.  With
    the Gauss-Markov GNSS block and a jump sigma J, a fix is scored by the two hypotheses "no jump"
    and "the correlated error jumped": ``(1 - p) N(z; 0, S) + p N(z; 0, S + J)``, p =
-   ``gnss.pos_jump_prob`` (0: the Gaussian alone); a gated fix is taken as a jump (P_e += J);
+   ``gnss.pos_jump_prob`` (0: the Gaussian alone); a gated fix is taken as a jump (P_e += J).
+   With ``gnss.vel_outlier_sigma_m_per_s`` (Layout.gnss_vel_outliers), each GNSS velocity is
+   scored the same way by "clean" and "outlier" (multipath on the Doppler, a real receiver's
+   heavy tail): ``(1 - q) N(z; 0, S) + q N(z; 0, S + J_v)``, ``J_v = sigma_o^2 diag(vel_scale^2)``,
+   q = ``gnss.vel_outlier_prob``.  The outlier is white: it changes no state, only which values
+   of the velocity sigma the data make likely (a fit can then keep a small sigma for the clean
+   velocities and let the gate reject the outliers, instead of one white sigma for both);
 6. the summed correction is fed back into the navigation state and the sensor-error estimates,
    and the error state is reset to zero (closed loop).
 
@@ -125,6 +131,8 @@ class Noise(NamedTuple):
     gnss_gm_tau: jnp.ndarray = 1.0  # s, its correlation time
     gnss_jump: jnp.ndarray = 0.0  # m, jump sigma of that error after a gated fix (at a median fix)
     gnss_jump_prob: jnp.ndarray = 0.0  # probability of a jump at a fix (the likelihood's mixture weight)
+    gnss_vel_out: jnp.ndarray = 0.0  # m/s, sigma of a GNSS velocity outlier (at a median fix)
+    gnss_vel_out_prob: jnp.ndarray = 0.0  # probability that a GNSS velocity is an outlier
 
 
 class Epochs(NamedTuple):
@@ -200,8 +208,9 @@ class EpochOut(NamedTuple):
     #                           a gated block's log N(z; 0, S), the jump mixture's correction
     z_gated: jnp.ndarray  # (10,) the innovation rows the gate rejected (0 elsewhere)
     S_gated: jnp.ndarray  # (10, 10) each rejected block's own S (identity elsewhere)
-    jump_resp: jnp.ndarray  # () posterior probability of the GNSS jump hypothesis at the fix (0: none)
-    jump_J: jnp.ndarray  # (3, 3) the covariance a jump adds to the fix's S
+    jump_resp: jnp.ndarray  # (2,) posterior probability of the GNSS position jump and of the GNSS
+    #                          velocity outlier hypothesis (0: none or off)
+    jump_J: jnp.ndarray  # (2, 3, 3) the covariance each adds to its block's S
     fault: jnp.ndarray  # () int bit flags
 
 
@@ -270,6 +279,8 @@ def noise_from_params(p, layout: S.Layout | None = None) -> Noise:
         gnss_gm_tau=g["gnss__pos_corr_tau_s"],
         gnss_jump=g["gnss__pos_jump_sigma_m"],
         gnss_jump_prob=g["gnss__pos_jump_prob"],
+        gnss_vel_out=g["gnss__vel_outlier_sigma_m_per_s"],
+        gnss_vel_out_prob=g["gnss__vel_outlier_prob"],
     )
 
 
@@ -437,15 +448,18 @@ class Gate(NamedTuple):
     dof: jnp.ndarray  # (4,) rows present
     ok: jnp.ndarray  # (4,) bool, passed
     ll: jnp.ndarray  # (4,) log N(z; 0, S) of the block at the stage's prior
-    ll_jump: jnp.ndarray  # (4,) the same under the GNSS jump hypothesis, S + J (= ll for the others)
+    ll_jump: jnp.ndarray  # (4,) the same under the sensor's second hypothesis, S + J (the GNSS
+    #                       position jump, the GNSS velocity outlier; = ll for the others)
     z: jnp.ndarray  # (m,) the stage's innovation, masked
     S: jnp.ndarray  # (m, m) block-diagonal: each sensor's own (marginal) S, identity on masked rows
 
 
-def _gate(P, z, H, R, rows, gate_chi2, st: Stage, J_pos=None):
+def _gate(P, z, H, R, rows, gate_chi2, st: Stage, J=None):
     """Prior NIS and log-density of each sensor of the stage (``z, H, R, rows``: the stage's
-    rows) and the chi-square gate (threshold by dof; inf = off).  ``J_pos``: the extra covariance of the GNSS position block under the
-    jump hypothesis.  Returns the :class:`Gate` and the stage's row flags after the gate."""
+    rows) and the chi-square gate (threshold by dof; inf = off).  ``J``: {sensor: the extra
+    covariance of its block under its second hypothesis} (the GNSS position jump, the GNSS
+    velocity outlier).  Returns the :class:`Gate` and the stage's row flags after the gate."""
+    J = J or {}
     nis, dof, ok, ll, ll_jump, zb, Sb = [], [], [], [], [], [], []
     keep = rows
     zero = jnp.zeros(())
@@ -470,9 +484,9 @@ def _gate(P, z, H, R, rows, gate_chi2, st: Stage, J_pos=None):
         ll.append(l)
         zb.append(zs)
         Sb.append(Ss)
-        if name == "gnss_pos" and J_pos is not None:
+        if name in J:
             a = rows[s].astype(z.dtype)
-            ll_jump.append(kalman.density(P, zs, Hs, Rs + J_pos * jnp.outer(a, a), n)[1])
+            ll_jump.append(kalman.density(P, zs, Hs, Rs + J[name] * jnp.outer(a, a), n)[1])
         else:
             ll_jump.append(l)
     g = Gate(jnp.stack(nis), jnp.stack(dof), jnp.stack(ok), jnp.stack(ll), jnp.stack(ll_jump),
@@ -505,26 +519,26 @@ STAGE_A = stage(("odo",))
 STAGE_B = stage(("gnss_pos", "gnss_vel", "baro"))
 
 
-def _apply(P, z, H, R, rows, gate_chi2, st: Stage, J_pos=None):
+def _apply(P, z, H, R, rows, gate_chi2, st: Stage, J=None):
     """One update stage: the stage's rows of the stack, gated, in one Kalman update.  Returns the
     update, the rows applied and the :class:`Gate`."""
     i = st.idx
     z, H, R, rows = z[i], H[i], R[i][:, i], rows[i]
-    g, keep = _gate(P, z, H, R, rows, gate_chi2, st, J_pos)
+    g, keep = _gate(P, z, H, R, rows, gate_chi2, st, J)
     return kalman.update(P, z, H, R, keep), keep, g
 
 
-def _loglik_rest(present, ok, ll, ll_jump, p_jump):
-    """(4,) the epoch's log-likelihood terms that the applied innovations do not hold, and the
-    responsibility of the jump hypothesis at the fix: a gated sensor still scores its density
-    ``log N(z; 0, S)`` (rejecting a fix must not look likely), and the GNSS position block is
-    scored by the jump mixture ``(1 - p) N(z; 0, S) + p N(z; 0, S + J)`` (module docstring): its
-    correction to the Gaussian term, applied or gated."""
-    rest = jnp.where(present & ~ok, ll, 0.0)
-    mix = kalman.log_mixture(ll[0], ll_jump[0], p_jump)
-    p_safe = jnp.where(p_jump > 0, p_jump, 1.0)
-    resp = jnp.where(present[0] & (p_jump > 0), jnp.exp(jnp.log(p_safe) + ll_jump[0] - mix), 0.0)
-    return rest.at[0].add(jnp.where(present[0], mix - ll[0], 0.0)), resp
+def _loglik_rest(present, ok, ll, ll_jump, p):
+    """(4,) the epoch's log-likelihood terms that the applied innovations do not hold, and (4,)
+    the responsibility of each sensor's second hypothesis: a gated sensor still scores its
+    density ``log N(z; 0, S)`` (rejecting a fix must not look likely), and a sensor with a second
+    hypothesis of probability ``p`` (4,) (the GNSS position jump, the GNSS velocity outlier) is
+    scored by the mixture ``(1 - p) N(z; 0, S) + p N(z; 0, S + J)`` (module docstring): its
+    correction to the Gaussian term, applied or gated (exactly 0 where p = 0)."""
+    mix = kalman.log_mixture(ll, ll_jump, p)
+    p_safe = jnp.where(p > 0, p, 1.0)
+    resp = jnp.where(present & (p > 0), jnp.exp(jnp.log(p_safe) + ll_jump - mix), 0.0)
+    return jnp.where(present & ~ok, ll, 0.0) + jnp.where(present, mix - ll, 0.0), resp
 
 
 def _masked(S, drop):
@@ -570,9 +584,14 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
     # stage B: the correction carried to the epoch end, GNSS + barometer update there
     dx_b = Phi[1] @ up_a.dx
     P = _propagate(up_a.P, Phi[1], Qd[1])
-    # a jump of the receiver's correlated error (Layout.gnss_gm) adds J to the fix's covariance
-    J_pos = jnp.diag(noise.gnss_jump**2 * blk.gnss_scale**2) if layout.gnss_gm else None
-    up, rows_b, gb = _apply(P, z - H @ dx_b, H, R, rows, gate_chi2, STAGE_B, J_pos)
+    # the second hypotheses: a jump of the receiver's correlated error (Layout.gnss_gm) adds J to
+    # the fix's covariance, a velocity outlier (Layout.gnss_vel_outliers) J_v to the velocity's
+    J = {}
+    if layout.gnss_gm:
+        J["gnss_pos"] = jnp.diag(noise.gnss_jump**2 * blk.gnss_scale**2)
+    if layout.gnss_vel_outliers:
+        J["gnss_vel"] = jnp.diag(noise.gnss_vel_out**2 * blk.gnss_vel_scale**2)
+    up, rows_b, gb = _apply(P, z - H @ dx_b, H, R, rows, gate_chi2, STAGE_B, J)
     nis, dof, ll_s, ll_jump = ga.nis + gb.nis, ga.dof + gb.dof, ga.ll + gb.ll, ga.ll_jump + gb.ll_jump
     ok = ga.ok & gb.ok
     present = dof > 0
@@ -585,8 +604,10 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
     fault = fault | jnp.where(jnp.all(jnp.isfinite(mech.nav.lla)) & jnp.all(jnp.isfinite(mech.nav.v_n)), 0, FAULT_NONFINITE_STATE)
     # scored rows: applied (unless the update faulted) and gated
     n_used = jnp.sum(rows_a) * (~up_a.fault) + jnp.sum(rows_b) * (~up.fault) + jnp.sum(jnp.where(present & ~ok, dof, 0))
-    p_jump = noise.gnss_jump_prob if layout.gnss_gm else 0.0
-    rest, resp = _loglik_rest(present, ok, ll_s, ll_jump, p_jump)
+    zero = jnp.zeros(())
+    p_second = jnp.stack([noise.gnss_jump_prob if layout.gnss_gm else zero,
+                          noise.gnss_vel_out_prob if layout.gnss_vel_outliers else zero, zero, zero])
+    rest, resp = _loglik_rest(present, ok, ll_s, ll_jump, p_second)
     loglik = up_a.loglik + up.loglik + jnp.sum(rest)
     loglik = jnp.where(jnp.isnan(loglik), -jnp.inf, loglik)  # a block whose S is not PD: nothing likely
     P_new = up.P
@@ -623,8 +644,8 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
         loglik_rest=rest,
         z_gated=jnp.zeros(N_ROWS).at[STAGE_A.idx].set(ga.z * ~rows_a).at[STAGE_B.idx].set(gb.z * ~rows_b),
         S_gated=_blocks(_masked(ga.S, rows_a), _masked(gb.S, rows_b)),
-        jump_resp=resp,
-        jump_J=J_pos if layout.gnss_gm else jnp.zeros((3, 3)),
+        jump_resp=resp[:2],
+        jump_J=jnp.stack([J.get("gnss_pos", jnp.zeros((3, 3))), J.get("gnss_vel", jnp.zeros((3, 3)))]),
         fault=fault,
     )
     return c_new, out
@@ -652,13 +673,17 @@ def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_c
       checkpoint: rematerialize each epoch's inner scan in reverse mode, so the gradient stores
         one carry per epoch instead of one per IMU sample.
       layout: the state layout (navjax.states.Layout); default: the one of the arrays' size
-        (``aid.states``), which must match ``noise.P0_diag``.
+        (``aid.states``), which must match ``noise.P0_diag``.  The size cannot tell
+        ``gnss_vel_outliers`` (no states): name the layout (:func:`layout_for`) for a likelihood
+        with the velocity's outlier hypothesis; the trajectory is the same either way.
     """
     n = aid.states.shape[-1]
     if noise.P0_diag.shape[-1] != n:
         raise ValueError(f"noise has {noise.P0_diag.shape[-1]} states, the aiding flags {n}: "
                          "build both for one layout (noise_from_params, aiding)")
     layout = S.layout_of_size(n) if layout is None else layout
+    if layout.n != n:
+        raise ValueError(f"layout {layout} has {layout.n} states, the aiding flags {n}")
     body = lambda c, blk: _epoch(c, blk, start=start, noise=noise, aid=aid, outages=outages, gate_chi2=gate_chi2,  # noqa: E731
                                  layout=layout)
     if checkpoint:

@@ -100,6 +100,12 @@ TABLE = (
     _S("gnss", "pos_jump_prob", 0.0, _ident, _ident, False,
        "filter likelihood, with pos_jump_sigma_m: the probability that a fix's correlated error has "
        "jumped, the weight of the jump hypothesis N(0, S + J) beside N(0, S) in each fix's likelihood"),
+    _S("gnss", "vel_outlier_sigma_m_per_s", 0.0, _ident, _ident, False,
+       "filter likelihood: the sigma of a GNSS velocity outlier (multipath on the Doppler), per axis, "
+       "at a median fix; nonzero, each velocity is scored by (1 - p) N(0, S) + p N(0, S + J_v); off by default"),
+    _S("gnss", "vel_outlier_prob", 0.0, _ident, _ident, False,
+       "filter likelihood, with vel_outlier_sigma_m_per_s: the probability that a GNSS velocity is an "
+       "outlier, the weight of N(0, S + J_v)"),
     # --- odometer (seed Table 2, eq. 1-7) -------------------------------------------------------
     _S("odometer", "speed_sigma_m_per_s", 0.1, _ident, _ident, True, "OBD speed noise"),
     _S("odometer", "nhc_sigma_m_per_s", 0.02, _ident, _ident, True,
@@ -194,10 +200,13 @@ def from_datasheet(sections: dict, *, source="parameters") -> Params:
 # the keys whose nonzero value switches each block on (navjax.filter.layout_for)
 BLOCK_SWITCHES = {
     "gnss_gm": ("gnss__pos_corr_sigma_m",),
+    "gnss_vel_outliers": ("gnss__vel_outlier_sigma_m_per_s",),
     "imu_scale": ("imu__gyro_scale_factor_ppm", "imu__accel_scale_factor_ppm"),
 }
 OPTIONAL_STATES = {
     "gnss_gm": {"gnss__pos_corr_sigma_m": 1.0, "gnss__pos_jump_sigma_m": 3.0, "gnss__pos_jump_prob": 0.02},
+    # not a state: the outlier hypothesis of the GNSS velocity in the likelihood (no states added)
+    "gnss_vel_outliers": {"gnss__vel_outlier_sigma_m_per_s": 1.0, "gnss__vel_outlier_prob": 0.05},
     "imu_scale": {"imu__gyro_scale_factor_ppm": 1000.0, "imu__accel_scale_factor_ppm": 1000.0},
 }
 
@@ -295,6 +304,8 @@ BOUNDS = {
     "gnss__pos_corr_tau_s": (1.0, 3600.0),
     "gnss__pos_jump_sigma_m": (1e-2, 100.0),
     "gnss__pos_jump_prob": (1e-4, 0.5),
+    "gnss__vel_outlier_sigma_m_per_s": (1e-2, 20.0),
+    "gnss__vel_outlier_prob": (1e-4, 0.5),
     "odometer__speed_sigma_m_per_s": (1e-3, 5.0),
     "odometer__nhc_sigma_m_per_s": (1e-3, 2.0),
     "odometer__scale_factor_error": (1e-4, 0.5),

@@ -111,7 +111,7 @@ def _advance(drive, info, i0):
     return info._replace(start=start, start_index=i0)
 
 
-_run_jit = jax.jit(flt.run, static_argnames=("checkpoint",))
+_run_jit = jax.jit(flt.run, static_argnames=("checkpoint", "layout"))
 
 
 def run(prep: Prepared, params, config: str = "full", outages=(), gating: float | None = GATE_PROB) -> flt.Result:
@@ -119,4 +119,4 @@ def run(prep: Prepared, params, config: str = "full", outages=(), gating: float 
     layout = flt.layout_for(params)
     noise = flt.noise_from_params(params, layout)
     return _run_jit(prep.epochs, prep.start, noise, flt.aiding(config, layout), outage_array(outages),
-                    gate_thresholds(gating))
+                    gate_thresholds(gating), layout=layout)

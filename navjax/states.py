@@ -60,11 +60,15 @@ class Layout(NamedTuple):
     The blocks follow the 20 states above in this order: s_a, s_g (if ``imu_scale``), then
     e_gnss (if ``gnss_gm``).  The first ``n_core`` states are discretized together (the scale
     factors couple into the INS errors); the Gauss-Markov block couples to nothing in F and is
-    discretized exactly on its own (navjax.error_model.gauss_markov).
+    discretized exactly on its own (navjax.error_model.gauss_markov).  ``gnss_vel_outliers``
+    adds no state: it switches the GNSS velocity's outlier hypothesis on in the likelihood
+    (navjax.filter), so the state count cannot tell it (:func:`layout_of_size` leaves it off).
     """
 
     imu_scale: bool = False
     gnss_gm: bool = False
+    # not a state block: the GNSS velocity's outlier hypothesis in the likelihood (navjax.filter)
+    gnss_vel_outliers: bool = False
 
     @property
     def n_core(self) -> int:

@@ -103,3 +103,98 @@ def test_the_score_is_the_gradient_and_the_information_is_psd(preps):
     eig = np.linalg.eigvalsh(info)
     assert eig[0] > 0 and info[3, 3] > 0  # the jump probability has information
 
+
+
+# --- the GNSS velocity's outlier hypothesis (gnss.vel_outlier_sigma_m_per_s, _prob) -----------------
+
+VEL_OUT_SIGMA, VEL_OUT_PROB = 1.5, 0.06  # m/s, the simulated Doppler outliers
+
+
+@pytest.fixture(scope="module")
+def vel_outliers(preps):
+    """The clean drive with heavy-tailed GNSS velocity errors: a share VEL_OUT_PROB of the
+    velocities moved by N(0, VEL_OUT_SIGMA^2) per axis (the white 0.1 m/s of the rest stays)."""
+    clean, _ = preps
+    rng = np.random.default_rng(3)
+    ok = np.flatnonzero(np.asarray(clean.epochs.gnss_vel_ok))
+    hit = ok[rng.random(ok.size) < VEL_OUT_PROB]
+    v = np.asarray(clean.epochs.gnss_vel).copy()
+    v[hit] += VEL_OUT_SIGMA * rng.standard_normal((hit.size, 3))
+    return clean._replace(epochs=clean.epochs._replace(gnss_vel=jnp.asarray(v))), hit
+
+
+def _vel_out(sigma=VEL_OUT_SIGMA, prob=VEL_OUT_PROB):
+    return prm.paper().replace(gnss__vel_outlier_sigma_m_per_s=jnp.asarray(sigma),
+                               gnss__vel_outlier_prob=jnp.asarray(prob))
+
+
+def test_the_velocity_outlier_mixture_scores_each_velocity(vel_outliers):
+    """Each GNSS velocity scores log((1-q) N(z; 0, S) + q N(z; 0, S + J_v)); the trajectory is
+    the one without the hypothesis (it is the likelihood's only), the outliers get a high
+    responsibility and the clean velocities a low one."""
+    prep, hit = vel_outliers
+    r0, r1 = runner.run(prep, prm.paper(), "gnss_ins"), runner.run(prep, _vel_out(), "gnss_ins")
+    np.testing.assert_array_equal(np.asarray(r0.epochs.lla), np.asarray(r1.epochs.lla))
+    e = r1.epochs
+    vel = np.asarray(e.used[:, 1] | e.gated[:, 1])
+    assert int(np.sum(vel)) > 100 and hit.size >= 5
+    ll = np.asarray(e.loglik_rest[:, 1]) - np.asarray(r0.epochs.loglik_rest[:, 1])  # the mixture's correction
+    S_v = np.asarray(e.S_used[:, 3:6, 3:6]) + np.asarray(e.S_gated[:, 3:6, 3:6]) - np.eye(3)
+    z_v = np.asarray(e.z_used[:, 3:6]) + np.asarray(e.z_gated[:, 3:6])
+    scale = np.asarray(prep.epochs.gnss_vel_scale)
+
+    def logn(z, S):
+        return -0.5 * (z @ np.linalg.solve(S, z) + np.linalg.slogdet(S)[1] + 3 * LOG_2PI)
+
+    for k in np.flatnonzero(vel)[::7]:
+        g = logn(z_v[k], S_v[k])
+        mix = np.logaddexp(np.log1p(-VEL_OUT_PROB) + g,
+                           np.log(VEL_OUT_PROB) + logn(z_v[k], S_v[k] + np.diag((VEL_OUT_SIGMA * scale[k]) ** 2)))
+        assert ll[k] == pytest.approx(mix - g, abs=1e-9)
+    resp = np.asarray(e.jump_resp[:, 1])
+    big = hit[np.asarray(e.nis[hit, 1]) > 30.0]  # the outliers well outside the clean noise
+    assert big.size >= 3 and np.all(resp[big] > 0.9)
+    clean = np.setdiff1d(np.flatnonzero(vel), hit)
+    assert np.median(resp[clean]) < 0.05
+    assert float(r1.loglik) > float(r0.loglik) + 50.0  # the outliers are far likelier as outliers
+
+
+def test_velocity_outlier_score_is_the_gradient_and_the_information_is_psd(vel_outliers):
+    prep, _ = vel_outliers
+    init = _vel_out()
+    spec = make_spec("gnss_ins", init, keys=("gnss__vel_sigma_m_per_s", "gnss__vel_outlier_sigma_m_per_s",
+                                             "gnss__vel_outlier_prob"))
+    assert spec.keys == ("gnss__vel_sigma_m_per_s", "gnss__vel_outlier_sigma_m_per_s", "gnss__vel_outlier_prob")
+    loss = make_loss(Problem((prep,), init, spec, "gnss_ins", 0.9999), to_unconstrained(init, spec))
+    u = np.asarray(to_unconstrained(init, spec))
+    score, info = (np.asarray(x) for x in loss.score_and_fisher(u))
+    grad = -np.asarray(jax.grad(loss.neg_log_posterior)(jnp.asarray(u)))
+    np.testing.assert_allclose(score, grad, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(info, info.T, rtol=1e-10, atol=1e-12)
+    assert np.linalg.eigvalsh(info)[0] > 0 and info[2, 2] > 0
+
+
+def test_a_fit_with_the_outlier_hypothesis_finds_the_clean_velocity_sigma(vel_outliers):
+    """Fitted on velocities with 6 % outliers, the white model takes a velocity sigma well above
+    the clean 0.1 m/s; with the outlier hypothesis the fit finds the clean sigma, the outliers'
+    share and their sigma (a 180-s drive: within a factor the data can tell)."""
+    from tuning import fit as fm
+    from tuning.parameters import bounds, from_unconstrained
+
+    prep, _ = vel_outliers
+    keys = ("gnss__vel_sigma_m_per_s", "gnss__vel_outlier_sigma_m_per_s", "gnss__vel_outlier_prob")
+
+    def fit(init, keys):
+        spec = make_spec("gnss_ins", init, keys=keys)
+        u0 = to_unconstrained(init, spec)
+        loss = make_loss(Problem((prep,), init, spec, "gnss_ins", 0.9999), u0)
+        out = fm.minimize_fisher(loss.value, loss.score_and_fisher, u0, fm.Options(optimizer="fisher", steps=40),
+                                 bounds=bounds(spec))
+        return from_unconstrained(jnp.asarray(out.u), init, spec)
+
+    white, mixed = fit(prm.paper(), keys[:1]), fit(_vel_out(1.0, 0.02), keys)
+    true_sigma = float(prm.paper()["gnss__vel_sigma_m_per_s"])
+    assert float(white["gnss__vel_sigma_m_per_s"]) > 1.5 * true_sigma
+    assert abs(float(mixed["gnss__vel_sigma_m_per_s"]) / true_sigma - 1.0) < 0.15
+    assert 0.3 * VEL_OUT_PROB < float(mixed["gnss__vel_outlier_prob"]) < 3.0 * VEL_OUT_PROB
+    assert 0.5 * VEL_OUT_SIGMA < float(mixed["gnss__vel_outlier_sigma_m_per_s"]) < 2.0 * VEL_OUT_SIGMA

@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -45,6 +46,7 @@ OUTAGE = (125.0, 155.0)
 FIX_AGE = 0.004  # s between the fix and the IMU sample it is aligned to
 GNSS_OUTLIER = 99  # fix index (t = 100 s)
 ODO_OUTLIER = 89  # odometer reading (t = 90 s)
+GNSS_VEL_OUTLIER = 109  # GNSS velocity (t = 110 s)
 
 POS_TOL_M = 1e-6
 VEL_TOL = 1e-8
@@ -96,6 +98,7 @@ def _drive(seed=7):
     r_fix[GNSS_OUTLIER] += [40.0, -30.0, 0.0]  # a multipath jump for the chi-square gate
     gnss_lla = lla + np.asarray(earth.ned_to_dlla(r_fix, lla))
     gnss_vel = v_ant + sig_vel * rng.standard_normal((m, 3))
+    gnss_vel[GNSS_VEL_OUTLIER] += [2.0, -1.5, 0.0]  # a Doppler multipath outlier
     speed = np.maximum(tr.speed[idx] + 0.1 * rng.standard_normal(m), 0.0)
     speed = np.where(tr.speed[idx] > 0, speed, 0.0)
     speed[ODO_OUTLIER] += 3.0  # a wheel slip
@@ -170,6 +173,7 @@ def test_drive_exercises_every_branch(prep, full):
     assert e.used[:, 2].sum() > 100 and e.used[:, 3].sum() > 100
     t_gated = e.t[e.gated.any(axis=1)]
     assert 100.0 in t_gated and 90.0 in t_gated  # the outliers were rejected by the gate
+    assert e.gated[e.t == 110.0, 1].all()
     np.testing.assert_array_equal(rf.used, e.used)
     np.testing.assert_array_equal(rf.gated, e.gated)
     assert not e.fault.any() and not rf.fault.any()
@@ -219,8 +223,9 @@ def test_layout_of_the_reference():
     one, and refuses inputs built for different layouts."""
     for layout in list(LAYOUTS.values()) + [S.BASE]:
         assert flt.layout_for(_layout_params(layout)) == layout
-        assert tuple(ref.layout_of_size(layout.n)) == tuple(S.layout_of_size(layout.n))
-        assert ref.Layout(*layout).n == layout.n and ref.Layout(*layout).n_core == layout.n_core
+        assert tuple(ref.layout_of_size(layout.n)) == tuple(S.layout_of_size(layout.n))[:2]
+        lay_ref = ref.Layout(layout.imu_scale, layout.gnss_gm)
+        assert lay_ref.n == layout.n and lay_ref.n_core == layout.n_core
     with pytest.raises(ValueError):
         ref.layout_of_size(21)
     p = _layout_params(LAYOUTS["both"])
@@ -302,3 +307,21 @@ def test_gradient_of_gravity_matches_finite_difference():
         fd_h = (ref._gamma(lat, h + e_h) - ref._gamma(lat, h - e_h)) / (2 * e_h)
         assert abs(dlat - fd_lat) < 1e-7 * max(1.0, abs(fd_lat))
         assert abs(dh - fd_h) < 1e-9
+
+
+def test_velocity_outlier_mixture_matches_numpy_reference(prep, full):
+    """With the GNSS velocity's outlier hypothesis on (no states added), the filter's answer is
+    the same as without it and its likelihood scores each velocity by the mixture, as the
+    reference does; the outlier at 110 s costs far less than under the Gaussian alone."""
+    p = params.paper().replace(gnss__vel_outlier_sigma_m_per_s=jnp.asarray(2.0),
+                               gnss__vel_outlier_prob=jnp.asarray(0.05))
+    assert flt.layout_for(p) == S.Layout(gnss_vel_outliers=True)
+    jx, e, rf, elapsed = _compare(prep, "full", p)
+    _assert_agree(jx, e, rf, elapsed, "velocity outliers, full")
+    _, e0, _, _ = full
+    np.testing.assert_array_equal(e.lla, e0.lla)  # the likelihood only: the same trajectory
+    k = int(np.flatnonzero(e.t == 110.0)[0])
+    assert e.gated[k, 1] and e.jump_resp[k, 1] > 0.99  # the outlier hypothesis carries it
+    assert e.loglik[k] > e0.loglik[k] + 20.0
+    clean = e.used[:, 1]
+    assert np.median(e.jump_resp[clean, 1]) < 0.05

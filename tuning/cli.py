@@ -438,8 +438,10 @@ def add_parser(sub):
     p.add_argument("--span", metavar="START:END",
                    help="fit only this time span of every drive, seconds from its start (e.g. :1500)")
     p.add_argument("--states", metavar="BLOCKS",
-                   help="optional filter states to add and fit, comma-separated: gnss_gm (time-correlated "
-                        "GNSS position error: sigma and tau), imu_scale (gyro and accelerometer scale factors)")
+                   help="optional model blocks to add and fit, comma-separated: gnss_gm (time-correlated "
+                        "GNSS position error: sigma, tau and its jumps), imu_scale (gyro and accelerometer "
+                        "scale factors), gnss_vel_outliers (an outlier hypothesis for the GNSS velocity in "
+                        "the likelihood: its sigma and probability; no states)")
     p.add_argument("--steps", type=int, default=200)
     p.add_argument("--optimizer", choices=["adam", "lbfgs", "fisher"], default="adam",
                    help="adam (default: decaying step, clipping), lbfgs, or fisher (Fisher scoring: "

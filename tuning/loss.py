@@ -48,7 +48,7 @@ def drive_loglik(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE
     """(log-likelihood, rows used) of one drive."""
     epochs, start, outages = drive
     r = flt.run(epochs, start, _noise(u, base, spec, layout), flt.aiding(config, layout), outages,
-                runner.gate_thresholds(gating))
+                runner.gate_thresholds(gating), layout=layout)
     return r.loglik, r.n_rows
 
 
@@ -59,22 +59,25 @@ class _Scored(NamedTuple):
     S_used: jnp.ndarray
     z_gated: jnp.ndarray  # (nb, 10) the blocks the gate rejected, S_gated their own covariances
     S_gated: jnp.ndarray
-    jump_J: jnp.ndarray  # (nb, 3, 3) the GNSS jump covariance
-    log_p: jnp.ndarray  # () log of the jump probability (0 where it is 0)
+    jump_J: jnp.ndarray  # (nb, 2, 3, 3) the GNSS position jump and velocity outlier covariances
+    log_p: jnp.ndarray  # (2,) log of their probabilities (0 where it is 0)
     loglik: jnp.ndarray  # () the filter's total log-likelihood
 
 
 def _scored(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE):
     """The filter run of one drive, reduced to :class:`_Scored`, and its epochs' constant parts
-    (the GNSS jump responsibilities and which epochs had a fix: not differentiated)."""
+    (the responsibilities of the GNSS second hypotheses and which epochs had a GNSS position and
+    velocity: not differentiated)."""
     epochs, start, outages = drive
     noise = _noise(u, base, spec, layout)
     r = flt.run(epochs, start, noise, flt.aiding(config, layout), outages, runner.gate_thresholds(gating),
-                checkpoint=False)
+                checkpoint=False, layout=layout)
     e = r.epochs
-    p = jnp.asarray(noise.gnss_jump_prob if layout.gnss_gm else 0.0)
+    zero = jnp.zeros(())
+    p = jnp.stack([noise.gnss_jump_prob if layout.gnss_gm else zero,
+                   noise.gnss_vel_out_prob if layout.gnss_vel_outliers else zero])
     log_p = jnp.log(jnp.where(p > 0, p, 1.0))
-    fix = e.used[:, 0] | e.gated[:, 0]
+    fix = e.used[:, :2] | e.gated[:, :2]
     return _Scored(e.z_used, e.S_used, e.z_gated, e.S_gated, e.jump_J, log_p, r.loglik), (e.jump_resp, fix, p)
 
 
@@ -99,10 +102,14 @@ def _gauss_info(S, dz, dS, w=None):
     return info
 
 
-def _pad_pos(M, fill, square=True):
-    """The GNSS position block M (nb, 3, 3, ...), or (nb, 3, ...) with ``square=False``, of each
-    epoch in the 10 rows (and columns) of the stack, ``fill`` elsewhere."""
-    return fill.at[:, :3, :3].set(M) if square else fill.at[:, :3].set(M)
+def _pad(M, r, fill, square=True):
+    """A sensor's block M (nb, 3, 3, ...), or (nb, 3, ...) with ``square=False``, of each epoch
+    in its rows ``r`` (and columns) of the 10-row stack, ``fill`` elsewhere."""
+    return fill.at[:, r, r].set(M) if square else fill.at[:, r].set(M)
+
+
+# the sensors with a second hypothesis (navjax.filter._loglik_rest): index in jump_J / log_p
+_SECOND = (("gnss_pos", "gnss_gm"), ("gnss_vel", "gnss_vel_outliers"))
 
 
 def drive_score_and_fisher(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE):
@@ -113,10 +120,10 @@ def drive_score_and_fisher(u, drive, base, spec: FitSpec, *, config, gating, lay
         I_ij = sum_k 1/2 tr(S^-1 dS_i S^-1 dS_j) + dz_i^T S^-1 dz_j,
 
     over the applied innovations and the blocks the gate rejected (each its own Gaussian).  With
-    the GNSS jump mixture (navjax.filter), each fix's position block counts as the hypotheses
-    weighted by the posterior probability r_k of a jump (the complete-data information):
-    ``+ r_k (I(S_pos + J) - I(S_pos))``, and the jump probability p gets the Bernoulli
-    information of one draw per fix, ``p / (1 - p)`` in log p.
+    a mixture (navjax.filter: the GNSS position jump, the GNSS velocity outlier), each such block
+    counts as the hypotheses weighted by the posterior probability r_k of the second one (the
+    complete-data information): ``+ r_k (I(S_b + J) - I(S_b))``, and the probability p gets the
+    Bernoulli information of one draw per block, ``p / (1 - p)`` in log p.
     """
     def f(v):  # one filter pass gives the tangents and (as aux) the values: a program holding two
         # independent filter scans can hang in the XLA CPU runtime (module docstring)
@@ -125,20 +132,21 @@ def drive_score_and_fisher(u, drive, base, spec: FitSpec, *, config, gating, lay
 
     d, (val, resp, fix, p) = jax.jacfwd(f, has_aux=True)(u)
     S, dz, dS, w = [val.S_used, val.S_gated], [d.z_used, d.z_gated], [d.S_used, d.S_gated], [None, None]
-    if layout.gnss_gm:  # the position block of each fix: applied (S_used) or gated (S_gated)
-        S_pos = val.S_used[:, :3, :3] + val.S_gated[:, :3, :3] - jnp.eye(3)
-        dS_pos = d.S_used[:, :3, :3] + d.S_gated[:, :3, :3]
+    on = [(j, flt.ROWS[name]) for j, (name, block) in enumerate(_SECOND) if getattr(layout, block)]
+    eye = jnp.broadcast_to(jnp.eye(flt.N_ROWS), val.S_used.shape)
+    zero_S = jnp.zeros_like(d.S_used)
+    for j, r in on:  # the sensor's block at each epoch: applied (S_used) or gated (S_gated)
+        S_b = val.S_used[:, r, r] + val.S_gated[:, r, r] - jnp.eye(3)
+        dS_b = d.S_used[:, r, r] + d.S_gated[:, r, r]
         # padded to the 10 rows (identity, zero derivative elsewhere) to share the one batched inverse
-        eye = jnp.broadcast_to(jnp.eye(flt.N_ROWS), val.S_used.shape)
-        dz10 = _pad_pos(d.z_used[:, :3] + d.z_gated[:, :3], jnp.zeros_like(d.z_used), square=False)
-        S += [_pad_pos(S_pos + val.jump_J, eye), _pad_pos(S_pos, eye)]
+        dz10 = _pad(d.z_used[:, r] + d.z_gated[:, r], r, jnp.zeros_like(d.z_used), square=False)
+        S += [_pad(S_b + val.jump_J[:, j], r, eye), _pad(S_b, r, eye)]
         dz += [dz10, dz10]
-        dS += [_pad_pos(dS_pos + d.jump_J, jnp.zeros_like(d.S_used)), _pad_pos(dS_pos, jnp.zeros_like(d.S_used))]
-        w += [resp, -resp]
+        dS += [_pad(dS_b + d.jump_J[:, j], r, zero_S), _pad(dS_b, r, zero_S)]
+        w += [resp[:, j], -resp[:, j]]
     info = _gauss_info(S, dz, dS, w)
-    if layout.gnss_gm:
-        n_fix = jnp.sum(fix)
-        info = info + n_fix * p / (1.0 - p) * jnp.outer(d.log_p, d.log_p)  # p < 0.5 (its bound); 0 at p = 0
+    for j, _ in on:  # p < 0.5 (its bound); 0 at p = 0
+        info = info + jnp.sum(fix[:, j]) * p[j] / (1.0 - p[j]) * jnp.outer(d.log_p[j], d.log_p[j])
     return d.loglik, info
 
 

@@ -40,6 +40,9 @@ NOISE = (
     "gnss__pos_corr_tau_s",
     "gnss__pos_jump_sigma_m",
     "gnss__pos_jump_prob",
+    # the GNSS velocity's outlier hypothesis (Layout.gnss_vel_outliers): fitted when it is on
+    "gnss__vel_outlier_sigma_m_per_s",
+    "gnss__vel_outlier_prob",
 )
 PRIORS = (
     "odometer__scale_factor_error",
@@ -64,7 +67,9 @@ _USES = {
 # a key that means something only while another is on (nonzero): fitted only then
 _NEEDS = {"gnss__pos_corr_tau_s": ("gnss__pos_corr_sigma_m",),
           "gnss__pos_jump_sigma_m": ("gnss__pos_corr_sigma_m",),
-          "gnss__pos_jump_prob": ("gnss__pos_corr_sigma_m", "gnss__pos_jump_sigma_m")}
+          "gnss__pos_jump_prob": ("gnss__pos_corr_sigma_m", "gnss__pos_jump_sigma_m"),
+          "gnss__vel_outlier_sigma_m_per_s": ("gnss__vel_outlier_prob",),
+          "gnss__vel_outlier_prob": ("gnss__vel_outlier_sigma_m_per_s",)}
 
 
 class FitSpec(NamedTuple):
