@@ -46,7 +46,7 @@ TARGETS = {
     "speedup_vs_numpy": (">=", 30.0),
     "montecarlo_runs_per_minute": (">=", 5000.0),
     "fit_s_10min": ("<=", 60.0),
-    "fit_s_10min_fisher": None,
+    "fit_s_10min_adam": None,
     "run_1h_cold_s": ("<=", 10.0),
     "run_1h_warm_s": ("<=", 3.0),
 }
@@ -538,12 +538,14 @@ def fit_drive(duration_s: float, root: Path, seed: int = 1) -> Drive:
                       sensors_name="fit_recovery.true_params()")
 
 
-def bench_fit(duration_s: float, root: Path, steps: int | None = None, seed: int = 1, optimizer: str = "adam") -> dict:
+def bench_fit(duration_s: float, root: Path, steps: int | None = None, seed: int = 1, optimizer: str | None = None) -> dict:
     """A complete tuning.cli.fit_drives (compile included) on :func:`fit_drive`, fitted from the
-    datasheet values with the default options of ``optimizer``."""
+    datasheet values with the default options of ``optimizer`` (None: the default one)."""
     from navjax import params as prm
     from tuning import fit as fitmod
-    from tuning.cli import fit_drives
+    from tuning.cli import DEFAULT_OPTIMIZER, fit_drives
+
+    optimizer = optimizer or DEFAULT_OPTIMIZER
 
     d = fit_drive(duration_s, root, seed)
     options = fitmod.Options(optimizer=optimizer)
@@ -786,11 +788,11 @@ def run_suite(sizes: Sizes | None = None, *, peers: bool = True, profile: bool =
         if ft:
             details["fit"] = ft
             report["fit_s_10min"] = ft["wall_s"]
-        ff = (_section(report, "fit_fisher", bench_fit, sizes.fit_drive_s, root, sizes.fit_steps, optimizer="fisher")
+        fa = (_section(report, "fit_adam", bench_fit, sizes.fit_drive_s, root, sizes.fit_steps, optimizer="adam")
               if "fit" in run else None)
-        if ff:
-            details["fit_fisher"] = ff
-            report["fit_s_10min_fisher"] = ff["wall_s"]
+        if fa:
+            details["fit_adam"] = fa
+            report["fit_s_10min_adam"] = fa["wall_s"]
         if "end_to_end" in run and drive is not None:
             e = _section(report, "end_to_end", bench_end_to_end, drive, root)
             if e:

@@ -43,7 +43,7 @@ def _check(report, sections):
         "numpy": ["numpy_s_per_hour"],
         "peak_rss": ["peak_rss_mb"],
         "montecarlo": ["montecarlo_runs_per_minute", "montecarlo_config_runs_per_minute"],
-        "fit": ["fit_s_10min", "fit_s_10min_fisher"],
+        "fit": ["fit_s_10min", "fit_s_10min_adam"],
         "end_to_end": ["run_1h_cold_s", "run_1h_warm_s"],
     }
     for s, keys in ran.items():

@@ -15,6 +15,11 @@ OBJECTIVES = ("innovation", "outage", "both")
 REFIT_STEPS = 10  # Fisher-scoring steps of the refit after unidentifiable keys are frozen
 
 
+# the optimizer of `navjax fit` and fit_drives when none is given: Fisher scoring converges in a
+# few forward-mode passes where Adam takes ~100 gradient steps (benchmarks/README.md, fit_s_10min)
+DEFAULT_OPTIMIZER = "fisher"
+
+
 def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None, options=None, gating=None,
                resume=None, progress=None, K=None, outages=None, objective="innovation", settle=180.0,
                validate=None, freeze_unidentifiable=False, bounded=True):
@@ -49,7 +54,7 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
     from tuning.loss import Problem, make_loss
 
     t0 = time.perf_counter()
-    options = options or fitmod.Options()
+    options = options or fitmod.Options(optimizer=DEFAULT_OPTIMIZER)
     if objective not in OBJECTIVES:
         raise NavjaxError(f"unknown objective {objective!r} (choose {', '.join(OBJECTIVES)})", field="--objective")
     if objective != "innovation":
@@ -443,9 +448,9 @@ def add_parser(sub):
                         "scale factors), gnss_vel_outliers (an outlier hypothesis for the GNSS velocity in "
                         "the likelihood: its sigma and probability; no states)")
     p.add_argument("--steps", type=int, default=200)
-    p.add_argument("--optimizer", choices=["adam", "lbfgs", "fisher"], default="adam",
-                   help="adam (default: decaying step, clipping), lbfgs, or fisher (Fisher scoring: "
-                        "a few forward-mode iterations, much faster on long drives)")
+    p.add_argument("--optimizer", choices=["fisher", "adam", "lbfgs"], default=DEFAULT_OPTIMIZER,
+                   help="fisher (the default: Fisher scoring, a few forward-mode iterations; 41 s against "
+                        "Adam's 183 s on the 10-minute bench fit), adam (decaying step, clipping) or lbfgs")
     p.add_argument("--lr", type=float, default=0.05, help="Adam learning rate (log-parameter units)")
     p.add_argument("--freeze", help="comma-separated keys not to fit, e.g. gnss.pos_sigma_v_m")
     p.add_argument("--prior-sigma", type=float, default=None,
