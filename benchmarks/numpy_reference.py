@@ -532,6 +532,7 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
     vel_out = float(np.asarray(getattr(noise, "gnss_vel_out", 0.0)))
     p_vel_out = float(np.asarray(getattr(noise, "gnss_vel_out_prob", 0.0))) if vel_out > 0 else 0.0
     P0_diag[19] += float(np.asarray(start.h0_sigma)) ** 2
+    P0_diag[6:8] += float(np.asarray(getattr(start, "att_sigma", 0.0))) ** 2  # roll, pitch of a start in motion
     flags = {name: bool(np.asarray(getattr(aiding, name))) for name in ("gnss_pos", "gnss_vel", "odo", "nhc", "baro")}
     st_outer = np.outer(st, st)
     outages = np.asarray(outages, dtype=np.float64).reshape(-1, 2)

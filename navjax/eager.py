@@ -62,6 +62,15 @@ def quat_from_euler(rpy) -> np.ndarray:
     return -q if q[0] < 0.0 else q
 
 
+def dcm_from_euler(rpy) -> np.ndarray:
+    """navjax.rotations.dcm_from_euler in NumPy: ``C_nb = Rz(yaw) Ry(pitch) Rx(roll)``."""
+    r, p, y = (float(a) for a in rpy)
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    return np.array([[cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy],
+                     [cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy],
+                     [-sp, sr * cp, cr * cp]])
+
+
 def yaw_from_quat(q) -> float:
     """The yaw of navjax.rotations.euler_from_quat: atan2(C[1, 0], C[0, 0]) of C_nb(q)."""
     w, x, y, z = (float(a) for a in q)

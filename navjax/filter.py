@@ -163,6 +163,8 @@ class Start(NamedTuple):
     h0: jnp.ndarray  # () reference height of the barometer [m]
     lever_b: jnp.ndarray  # (3,) GNSS antenna lever arm, body axes [m]
     h0_sigma: jnp.ndarray = 0.0  # () standard error of h0 (the prior of b_h) [m]
+    att_sigma: jnp.ndarray = 0.0  # () standard error of the start-up's roll and pitch [rad] (a start
+    #                               in motion: what the acceleration compensation leaves), added to the prior
 
 
 class Carry(NamedTuple):
@@ -654,6 +656,7 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
 def initial_carry(start: Start, noise: Noise, aid: Aiding) -> Carry:
     z3 = jnp.zeros(3)
     P0_diag = noise.P0_diag.at[S.B_H].add(jnp.asarray(start.h0_sigma) ** 2)
+    P0_diag = P0_diag.at[S.ATT.start:S.ATT.start + 2].add(jnp.asarray(start.att_sigma) ** 2)
     P0 = jnp.diag(P0_diag * aid.states)
     z = jnp.zeros(())
     return Carry(Mech(start.nav, z3, z3), z3, z3, z3, z, P0, z, z, z, jnp.zeros(4, dtype=jnp.int32), z3, z3, z3)

@@ -107,7 +107,7 @@ def _advance(drive, info, i0):
     dt = ep.sample_dt(drive.t)[sl]
     s = jax.device_get(info.start)
     lla, v, q = eager.mechanize(s.nav.lla, s.nav.v_n, s.nav.q_nb, drive.dtheta[sl], drive.dvel[sl], dt)
-    start = startup.device_start(lla, v, q, s.h0, s.lever_b, s.h0_sigma)
+    start = startup.device_start(lla, v, q, s.h0, s.lever_b, s.h0_sigma, s.att_sigma)
     return info._replace(start=start, start_index=i0)
 
 

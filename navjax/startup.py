@@ -15,9 +15,15 @@
    barometric relative height), which is the seed's mean GNSS height at standstill and stays
    right when the vehicle moves; the spread of one fix is the prior of the barometer offset
    b_h (the filter then averages the same fixes itself).
-A drive that starts moving has no standstill: then the filter starts at the first fix, levels on
-the first second of specific force (inaccurate under acceleration, so the prior attitude sigma
-is widened) and takes velocity and heading from GNSS.
+A drive that starts moving has no standstill: then the filter starts at the first fix and takes
+velocity and heading from GNSS.  It levels on the first second of specific force less the
+vehicle's acceleration (``f = a - g``: an uncompensated 1.7 m/s^2 is 10 deg of pitch), ``a_b =
+C_bn a_n``, with the specific force and ``a_n`` both the means over the span of the first GNSS
+velocities (up to MOVING_LEVEL_SPAN: ``a_n = (v_last - v_first) / T``, rotated with the GNSS
+course, iterated three times); without GNSS velocity the odometer gives the forward acceleration
+and the centripetal one, ``a_b = (dv/dt, v w_z, 0)``; without either nothing is compensated.  The standard error of that leveling, ``Start.att_sigma`` (MOVING_LEVEL_FLOOR plus
+what the velocities' noise leaves, MOVING_LEVEL_UNCOMPENSATED without them), adds to the prior
+roll and pitch sigma (:func:`level_in_motion`).
 """
 
 from __future__ import annotations
@@ -40,6 +46,15 @@ HEADING_EPOCHS = 5
 # samples) in a row at >= 1 m/s, ten times the noise of a Doppler velocity
 MOVING_SPEED = 1.0  # m/s
 MOVING_RUN = 3
+# leveling in motion (level_in_motion): what the compensation leaves besides the velocities' noise
+# (the acceleration's change within the window, the lever arm, the Doppler's own lag), and the
+# sigma without any compensation (a car's 0.5 m/s^2 of acceleration)
+MOVING_LEVEL_FLOOR = np.deg2rad(0.5)
+MOVING_LEVEL_UNCOMPENSATED = np.deg2rad(3.0)
+MOVING_LEVEL_SPAN = 3.0  # s, the span of speed measurements the acceleration is taken over
+GNSS_VEL_SIGMA_DEFAULT = 0.1  # m/s, when the fixes report no velocity sigma
+ODO_SPEED_SIGMA_DEFAULT = 0.1  # m/s
+GRAVITY = 9.80665  # m/s^2, for the leveling's sigma only
 
 
 class StartInfo(NamedTuple):
@@ -50,6 +65,7 @@ class StartInfo(NamedTuple):
     rpy0: np.ndarray  # initial roll, pitch, yaw [rad]
     moving_start: bool
     standstill: dict | None = None  # how the standstill was found: {"source": ..., ...}
+    leveling: dict | None = None  # a start in motion: the acceleration compensated and its source
 
 
 def first_motion(drive, t_limit: float):
@@ -160,6 +176,9 @@ def initialize(folder) -> StartInfo:
         win = slice(0, i_end + 1)
     w_mean, f_mean = alignment.static_mean(drive.dtheta[win], drive.dvel[win], float(np.sum(dt[win])))
     roll, pitch = (float(a) for a in alignment.level(f_mean))
+    att_sigma, leveling = 0.0, None
+    if moving:
+        roll, pitch, att_sigma, leveling = level_in_motion(drive, i_end)
 
     gwin = np.flatnonzero(drive.gnss_mask[: i_end + 1]) if not moving else np.array([i_end])
     if gwin.size == 0:
@@ -180,17 +199,81 @@ def initialize(folder) -> StartInfo:
 
     baro_ref, h0, h0_sigma = _baro_reference(drive, win, gwin, float(lla0[2]))
     start = device_start(np.asarray(lla0, dtype=np.float64), np.asarray(v0, dtype=np.float64), q0, h0, lever,
-                         h0_sigma)
+                         h0_sigma, att_sigma)
     static_s = 0.0 if moving else float(t[i_end] - t[0] + dt[0])
-    return StartInfo(start, i_end + 1, baro_ref, static_s, np.array([roll, pitch, yaw0]), moving, how)
+    return StartInfo(start, i_end + 1, baro_ref, static_s, np.array([roll, pitch, yaw0]), moving, how, leveling)
 
 
-def device_start(lla, v_n, q_nb, h0, lever_b, h0_sigma) -> Start:
+def _span_mean(drive, t_a: float, t_b: float):
+    """Mean angular rate and specific force of the IMU samples in (t_a, t_b]."""
+    sl = slice(int(np.searchsorted(drive.t, t_a, side="right")), int(np.searchsorted(drive.t, t_b, side="right")))
+    dt = sample_dt(drive.t)[sl]
+    return alignment.static_mean(drive.dtheta[sl], drive.dvel[sl], float(np.sum(dt)))
+
+
+def _first_span(t_meas, idx, i0):
+    """The measurements (indices into ``idx``) from the first at or after sample i0 to the last
+    within MOVING_LEVEL_SPAN of it, or None when fewer than two lie there."""
+    k = np.flatnonzero(idx >= i0)
+    if k.size < 2:
+        return None
+    k = k[t_meas[k] - t_meas[k[0]] <= MOVING_LEVEL_SPAN]
+    return (int(k[0]), int(k[-1])) if k.size >= 2 else None
+
+
+def level_in_motion(drive, i0: int):
+    """(roll, pitch, sigma [rad], what was compensated) of a start in motion at sample ``i0``:
+    leveling on the mean specific force over the span of the first measurements of speed less
+    the mean acceleration over the same span, ``f_b - a_b`` (module docstring).  Over one span
+    the velocity difference is the mean acceleration exactly; its noise, ``sqrt(2) sigma_v / T``,
+    is what the sigma holds besides MOVING_LEVEL_FLOOR."""
+    t = drive.t
+    g = np.flatnonzero(drive.gnss_mask & drive.gnss_vel_mask)
+    t_fix = t[g] - drive.gnss_dt[g]
+    span = _first_span(t_fix, g, i0)
+    if span is not None:
+        a, b = span
+        T = float(t_fix[b] - t_fix[a])
+        _, f_mean = _span_mean(drive, t_fix[a], t_fix[b])
+        a_n = (drive.gnss_vel[g[b]] - drive.gnss_vel[g[a]]) / T
+        sv = [drive.gnss_vel_sigma[i] if np.all(drive.gnss_vel_sigma[i] > 0) else np.full(3, GNSS_VEL_SIGMA_DEFAULT)
+              for i in (g[a], g[b])]
+        sigma_a = float(np.max(np.hypot(sv[0][:2], sv[1][:2]))) / T
+        v = 0.5 * (drive.gnss_vel[g[a]] + drive.gnss_vel[g[b]])
+        yaw = float(np.arctan2(v[1], v[0]))
+        roll, pitch = (float(x) for x in alignment.level(f_mean))
+        for _ in range(3):  # a_b = C_bn a_n with the attitude of the last pass
+            C_nb = eager.dcm_from_euler([roll, pitch, yaw])
+            roll, pitch = (float(x) for x in alignment.level(f_mean - C_nb.T @ a_n))
+        sigma = float(np.hypot(MOVING_LEVEL_FLOOR, sigma_a / GRAVITY))
+        return roll, pitch, sigma, {"source": "GNSS velocity", "span_s": T, "acceleration_n_m_s2": a_n.tolist(),
+                                    "sigma_deg": float(np.rad2deg(sigma))}
+    o = np.flatnonzero(drive.odo_mask)
+    t_odo = t[o] - drive.odo_dt[o]
+    span = _first_span(t_odo, o, i0)
+    if span is not None:
+        a, b = span
+        T = float(t_odo[b] - t_odo[a])
+        w_mean, f_mean = _span_mean(drive, t_odo[a], t_odo[b])
+        s0, s1 = drive.odo_speed[o[a]], drive.odo_speed[o[b]]
+        a_b = np.array([(s1 - s0) / T, 0.5 * (s0 + s1) * w_mean[2], 0.0])  # forward, centripetal (FRD)
+        roll, pitch = (float(x) for x in alignment.level(f_mean - a_b))
+        sigma = float(np.hypot(MOVING_LEVEL_FLOOR, np.sqrt(2.0) * ODO_SPEED_SIGMA_DEFAULT / T / GRAVITY))
+        return roll, pitch, sigma, {"source": "odometer speed", "span_s": T, "acceleration_b_m_s2": a_b.tolist(),
+                                    "sigma_deg": float(np.rad2deg(sigma))}
+    _, f_mean = _span_mean(drive, t[i0] - 1e-9, t[i0] + 1.0)
+    roll, pitch = (float(x) for x in alignment.level(f_mean))
+    return roll, pitch, float(MOVING_LEVEL_UNCOMPENSATED), {
+        "source": "none (no GNSS velocity or odometer at the start)",
+        "sigma_deg": float(np.rad2deg(MOVING_LEVEL_UNCOMPENSATED))}
+
+
+def device_start(lla, v_n, q_nb, h0, lever_b, h0_sigma, att_sigma=0.0) -> Start:
     """The filter's Start from NumPy values, as jax arrays (``jax.device_put`` copies; nothing is
     compiled, unlike ``jnp.asarray``)."""
     f64 = lambda x: np.asarray(x, dtype=np.float64)  # noqa: E731
     return jax.device_put(Start(nav=ins.NavState(f64(lla), f64(v_n), f64(q_nb)), h0=f64(h0), lever_b=f64(lever_b),
-                                h0_sigma=f64(h0_sigma)))
+                                h0_sigma=f64(h0_sigma), att_sigma=f64(att_sigma)))
 
 
 def _baro_reference(drive, win, gwin, h_gnss0):

@@ -69,6 +69,7 @@ def summarize(res, prep, folder, windows):
             "standstill_from": (prep.info.standstill or {}).get("source"),
             "standstill": prep.info.standstill,
             "rpy_deg": np.rad2deg(prep.info.rpy0).tolist(),
+            "leveling_in_motion": prep.info.leveling,
         },
     }
     report["states"] = _optional_states(out)
