@@ -191,6 +191,12 @@ def cmd_run(args) -> int:
     check_outputs(args, files=("report", "plot"))
     if args.out:
         check_output_folder(args.out, "--out", RUN_FILES)
+    for path in args.export or []:
+        from navjax.io import export
+        from navjax.io.atomic import check_writable
+
+        export.export_format(path)
+        check_writable(path, "--export")
     with timing.stage("read"):
         folder = read_drive(args.drive)
         if getattr(args, "span", None):
@@ -218,6 +224,12 @@ def cmd_run(args) -> int:
     if args.out:
         with timing.stage("write"):
             write_trajectory(args.out, out)
+    if args.export:
+        from navjax.io import export
+
+        with timing.stage("write"):
+            for path in args.export:
+                export.write(path, out.t, out.lla, windows, f"navjax {args.config}: {args.drive}")
     if args.plot:
         with timing.stage("plot"):
             from navjax import plots
@@ -262,6 +274,9 @@ def add_parser(sub):
     p.add_argument("--no-gating", action="store_true", help="turn the chi-square innovation gate off")
     p.add_argument("--out", type=Path, help="folder for trajectory.csv and trajectory.npz (replaced whole)")
     p.add_argument("--report", type=Path, help="JSON report")
+    p.add_argument("--export", type=Path, action="append", metavar="FILE",
+                   help="the trajectory for a map viewer, cut at the --outage windows (marked): .geojson, .kml "
+                        "or .gpx by the suffix; repeatable")
     p.add_argument("--plot", type=Path, help="PNG: map, height profile, error with 3-sigma, NIS")
     from navjax.cli import add_allow_faults
 
