@@ -530,6 +530,14 @@ def _apply(P, z, H, R, rows, gate_chi2, st: Stage, J=None):
     return kalman.update(P, z, H, R, keep), keep, g
 
 
+def second_probs(noise: Noise, layout: S.Layout):
+    """(4,) the probability of each sensor's second hypothesis (the GNSS position jump with
+    Layout.gnss_gm, the GNSS velocity outlier with Layout.gnss_vel_outliers; 0 elsewhere)."""
+    zero = jnp.zeros(())
+    return jnp.stack([noise.gnss_jump_prob if layout.gnss_gm else zero,
+                      noise.gnss_vel_out_prob if layout.gnss_vel_outliers else zero, zero, zero])
+
+
 def _loglik_rest(present, ok, ll, ll_jump, p):
     """(4,) the epoch's log-likelihood terms that the applied innovations do not hold, and (4,)
     the responsibility of each sensor's second hypothesis: a gated sensor still scores its
@@ -606,10 +614,7 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
     fault = fault | jnp.where(jnp.all(jnp.isfinite(mech.nav.lla)) & jnp.all(jnp.isfinite(mech.nav.v_n)), 0, FAULT_NONFINITE_STATE)
     # scored rows: applied (unless the update faulted) and gated
     n_used = jnp.sum(rows_a) * (~up_a.fault) + jnp.sum(rows_b) * (~up.fault) + jnp.sum(jnp.where(present & ~ok, dof, 0))
-    zero = jnp.zeros(())
-    p_second = jnp.stack([noise.gnss_jump_prob if layout.gnss_gm else zero,
-                          noise.gnss_vel_out_prob if layout.gnss_vel_outliers else zero, zero, zero])
-    rest, resp = _loglik_rest(present, ok, ll_s, ll_jump, p_second)
+    rest, resp = _loglik_rest(present, ok, ll_s, ll_jump, second_probs(noise, layout))
     loglik = up_a.loglik + up.loglik + jnp.sum(rest)
     loglik = jnp.where(jnp.isnan(loglik), -jnp.inf, loglik)  # a block whose S is not PD: nothing likely
     P_new = up.P

@@ -16,14 +16,14 @@
    right when the vehicle moves; the spread of one fix is the prior of the barometer offset
    b_h (the filter then averages the same fixes itself).
 A drive that starts moving has no standstill: then the filter starts at the first fix and takes
-velocity and heading from GNSS.  It levels on the first second of specific force less the
-vehicle's acceleration (``f = a - g``: an uncompensated 1.7 m/s^2 is 10 deg of pitch), ``a_b =
-C_bn a_n``, with the specific force and ``a_n`` both the means over the span of the first GNSS
-velocities (up to MOVING_LEVEL_SPAN: ``a_n = (v_last - v_first) / T``, rotated with the GNSS
-course, iterated three times); without GNSS velocity the odometer gives the forward acceleration
-and the centripetal one, ``a_b = (dv/dt, v w_z, 0)``; without either nothing is compensated.  The standard error of that leveling, ``Start.att_sigma`` (MOVING_LEVEL_FLOOR plus
-what the velocities' noise leaves, MOVING_LEVEL_UNCOMPENSATED without them), adds to the prior
-roll and pitch sigma (:func:`level_in_motion`).
+velocity and heading from GNSS.  It levels on the specific force less the vehicle's acceleration
+(``f = a - g``: an uncompensated 1.7 m/s^2 is 10 deg of pitch), ``a_b = C_bn a_n``, both means
+over the span of the first GNSS velocities (up to MOVING_LEVEL_SPAN: ``a_n = (v_last -
+v_first) / T``, rotated with the GNSS course, iterated three times); without GNSS velocity the
+odometer gives the forward and the centripetal acceleration, ``a_b = (dv/dt, v w_z, 0)``;
+without either nothing is compensated.  The standard error of that leveling,
+``Start.att_sigma`` (MOVING_LEVEL_FLOOR and what the speeds' noise leaves, or
+MOVING_LEVEL_UNCOMPENSATED), adds to the prior roll and pitch sigma (:func:`level_in_motion`).
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
-from navjax import alignment, eager, ins, standstill
+from navjax import alignment, earth, eager, ins, standstill
 from navjax.epochs import sample_dt
 from navjax.errors import NavjaxError
 from navjax.filter import Start
@@ -54,7 +54,6 @@ MOVING_LEVEL_UNCOMPENSATED = np.deg2rad(3.0)
 MOVING_LEVEL_SPAN = 3.0  # s, the span of speed measurements the acceleration is taken over
 GNSS_VEL_SIGMA_DEFAULT = 0.1  # m/s, when the fixes report no velocity sigma
 ODO_SPEED_SIGMA_DEFAULT = 0.1  # m/s
-GRAVITY = 9.80665  # m/s^2, for the leveling's sigma only
 
 
 class StartInfo(NamedTuple):
@@ -245,7 +244,7 @@ def level_in_motion(drive, i0: int):
         for _ in range(3):  # a_b = C_bn a_n with the attitude of the last pass
             C_nb = eager.dcm_from_euler([roll, pitch, yaw])
             roll, pitch = (float(x) for x in alignment.level(f_mean - C_nb.T @ a_n))
-        sigma = float(np.hypot(MOVING_LEVEL_FLOOR, sigma_a / GRAVITY))
+        sigma = float(np.hypot(MOVING_LEVEL_FLOOR, sigma_a / earth.G0))
         return roll, pitch, sigma, {"source": "GNSS velocity", "span_s": T, "acceleration_n_m_s2": a_n.tolist(),
                                     "sigma_deg": float(np.rad2deg(sigma))}
     o = np.flatnonzero(drive.odo_mask)
@@ -258,7 +257,7 @@ def level_in_motion(drive, i0: int):
         s0, s1 = drive.odo_speed[o[a]], drive.odo_speed[o[b]]
         a_b = np.array([(s1 - s0) / T, 0.5 * (s0 + s1) * w_mean[2], 0.0])  # forward, centripetal (FRD)
         roll, pitch = (float(x) for x in alignment.level(f_mean - a_b))
-        sigma = float(np.hypot(MOVING_LEVEL_FLOOR, np.sqrt(2.0) * ODO_SPEED_SIGMA_DEFAULT / T / GRAVITY))
+        sigma = float(np.hypot(MOVING_LEVEL_FLOOR, np.sqrt(2.0) * ODO_SPEED_SIGMA_DEFAULT / T / earth.G0))
         return roll, pitch, sigma, {"source": "odometer speed", "span_s": T, "acceleration_b_m_s2": a_b.tolist(),
                                     "sigma_deg": float(np.rad2deg(sigma))}
     _, f_mean = _span_mean(drive, t[i0] - 1e-9, t[i0] + 1.0)

@@ -73,9 +73,7 @@ def _scored(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE):
     r = flt.run(epochs, start, noise, flt.aiding(config, layout), outages, runner.gate_thresholds(gating),
                 checkpoint=False, layout=layout)
     e = r.epochs
-    zero = jnp.zeros(())
-    p = jnp.stack([noise.gnss_jump_prob if layout.gnss_gm else zero,
-                   noise.gnss_vel_out_prob if layout.gnss_vel_outliers else zero])
+    p = flt.second_probs(noise, layout)[:2]
     log_p = jnp.log(jnp.where(p > 0, p, 1.0))
     fix = e.used[:, :2] | e.gated[:, :2]
     return _Scored(e.z_used, e.S_used, e.z_gated, e.S_gated, e.jump_J, log_p, r.loglik), (e.jump_resp, fix, p)
