@@ -107,11 +107,11 @@ def _advance(drive, info, i0):
     dt = ep.sample_dt(drive.t)[sl]
     s = jax.device_get(info.start)
     lla, v, q = eager.mechanize(s.nav.lla, s.nav.v_n, s.nav.q_nb, drive.dtheta[sl], drive.dvel[sl], dt)
-    start = startup.device_start(lla, v, q, s.h0, s.lever_b, s.h0_sigma)
+    start = startup.device_start(lla, v, q, s.h0, s.lever_b, s.h0_sigma, s.att_sigma)
     return info._replace(start=start, start_index=i0)
 
 
-_run_jit = jax.jit(flt.run, static_argnames=("checkpoint",))
+_run_jit = jax.jit(flt.run, static_argnames=("checkpoint", "layout"))
 
 
 def run(prep: Prepared, params, config: str = "full", outages=(), gating: float | None = GATE_PROB) -> flt.Result:
@@ -119,4 +119,4 @@ def run(prep: Prepared, params, config: str = "full", outages=(), gating: float 
     layout = flt.layout_for(params)
     noise = flt.noise_from_params(params, layout)
     return _run_jit(prep.epochs, prep.start, noise, flt.aiding(config, layout), outage_array(outages),
-                    gate_thresholds(gating))
+                    gate_thresholds(gating), layout=layout)

@@ -177,7 +177,7 @@ def as_epochs(sm: Smoothed, out: flt.EpochOut) -> flt.EpochOut:
                         P_nav=sm.P_nav, sensor_est=sm.sensor_est)
 
 
-_run_tape = jax.jit(partial(flt.run, tape=True, checkpoint=False))
+_run_tape = jax.jit(partial(flt.run, tape=True, checkpoint=False), static_argnames=("layout",))
 _smooth_jit = jax.jit(smooth)
 
 
@@ -189,7 +189,7 @@ def run_with_tape(prep, params, config: str = "full", outages=(), gating="defaul
     layout = flt.layout_for(params)
     noise = flt.noise_from_params(params, layout)
     return _run_tape(prep.epochs, prep.start, noise, flt.aiding(config, layout), runner.outage_array(outages),
-                     runner.gate_thresholds(gating))
+                     runner.gate_thresholds(gating), layout=layout)
 
 
 def run_and_smooth(prep, params, config: str = "full", outages=(), gating="default", block: int | None = None):

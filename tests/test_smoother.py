@@ -502,7 +502,7 @@ def test_optional_layouts(drive):
 
     def go(p, layout):
         noise = flt.noise_from_params(p, layout)
-        r = sm._run_tape(prep.epochs, prep.start, noise, flt.aiding("full", layout), ow, gate)
+        r = sm._run_tape(prep.epochs, prep.start, noise, flt.aiding("full", layout), ow, gate, layout=layout)
         return r, jax.tree_util.tree_map(np.asarray, sm._smooth_jit(r))
 
     _, base = go(p, S.BASE)
