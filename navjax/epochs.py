@@ -7,6 +7,13 @@ which the mechanization skips.  The GNSS sigma of each fix enters as a DOP facto
 sigma over its median over the drive as recorded (navjax.io.drive.gnss_sigma_reference; a
 cropped span keeps the whole drive's median), which scales the sigma of the parameters (the
 seed's DOP-scaled measurement noise): the parameter is the sigma of a fix of median quality.
+
+IMU samples are screened here, once per drive (:func:`imu_flags`; the rules are in
+navjax.filter's docstring, "IMU faults"): a run of at least ``IMU_CLIP_RUN`` equal rates at the
+drive's extreme value on an axis is flagged as clipped (``Epochs.imu_flag``), and an isolated
+spike is replaced by the interpolation of its unflagged neighbours and flagged; the range test
+against the parameters' full scale runs inside the filter, so these flags do not depend on the
+parameters.
 """
 
 from __future__ import annotations
@@ -14,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from navjax.barometer import relative_height
+from navjax import filter as flt
 from navjax.filter import Epochs
 from navjax.io.drive import gnss_sigma_reference
 
@@ -58,6 +66,52 @@ def _per_epoch(mask, nb, K, i0, n):
     return idx, sample
 
 
+def imu_flags(dtheta, dvel, dt):
+    """Clip runs and spikes of the IMU (navjax.filter, "IMU faults"): returns the flags (n, 6) int8
+    (gyro xyz, accel xyz; IMU_FLAG_CLIP, IMU_FLAG_SPIKE, 0) and the increments with each spike
+    replaced by the linear interpolation of the rates of the nearest unflagged samples.
+
+    - spike: ``|r_k - (r_{k-1} + r_{k+1}) / 2| > IMU_SPIKE`` for the rate r = x / dt on an axis,
+      the largest such departure of the three samples k - 1, k, k + 1 (its neighbours depart by
+      half of it);
+    - clip: ``IMU_CLIP_RUN`` or more consecutive samples with the same rate (to 1e-9), at the
+      axis's largest |r| over the drive (within 1e-6) and beyond IMU_CLIP_FLOOR.
+    """
+    x = np.concatenate([dtheta, dvel], axis=1)
+    n = len(x)
+    flag = np.zeros((n, 6), dtype=np.int8)
+    if n < 3:
+        return flag, dtheta, dvel
+    d = np.where(dt > 0, dt, 1.0)[:, None]
+    r = x / d
+    lim = np.repeat(np.asarray(flt.IMU_SPIKE), 3)
+    dep = np.zeros_like(r)
+    dep[1:-1] = np.abs(r[1:-1] - 0.5 * (r[:-2] + r[2:]))
+    # a spike's neighbours depart by half of it: only the largest departure of three is the spike
+    peak = (dep >= np.roll(dep, 1, axis=0)) & (dep >= np.roll(dep, -1, axis=0))
+    flag[(dep > lim) & peak] = flt.IMU_FLAG_SPIKE
+    if flag.any():
+        r, x = r.copy(), x.copy()
+        k = np.arange(n)
+        for a in np.flatnonzero(flag.any(axis=0)):
+            bad = flag[:, a] != 0
+            r[bad, a] = np.interp(k[bad], k[~bad], r[~bad, a])
+            x[bad, a] = r[bad, a] * dt[bad]
+    floor = np.repeat(np.asarray(flt.IMU_CLIP_FLOOR), 3)
+    for a in range(6):
+        ra = np.abs(r[:, a])
+        top = ra.max()
+        if top < floor[a]:
+            continue
+        ext = ra >= top * (1.0 - 1e-6)
+        # sample k continues the run of k - 1 if both are at the extreme with the same rate
+        link = np.r_[False, (np.abs(np.diff(r[:, a])) <= 1e-9 * ra[1:]) & ext[1:] & ext[:-1]]
+        run = np.cumsum(~link)
+        clip = ext & (np.bincount(run)[run] >= flt.IMU_CLIP_RUN)
+        flag[clip & (flag[:, a] == 0), a] = flt.IMU_FLAG_CLIP
+    return flag, x[:, :3], x[:, 3:]
+
+
 def make_epochs(drive, start_index: int, K: int, baro_ref=None, gnss_sigma_ref=None) -> Epochs:
     """Cut the drive from ``start_index`` into epochs of K samples (the filter's input).
 
@@ -74,6 +128,7 @@ def make_epochs(drive, start_index: int, K: int, baro_ref=None, gnss_sigma_ref=N
     nb = max(1, int(np.ceil((n - i0) / K)))
     pad = nb * K - (n - i0)
     dt = sample_dt(drive.t)
+    imu_flag, dtheta, dvel = imu_flags(drive.dtheta, drive.dvel, dt)
 
     def blocks(a, fill=0.0):
         a = a[i0:n]
@@ -100,8 +155,8 @@ def make_epochs(drive, start_index: int, K: int, baro_ref=None, gnss_sigma_ref=N
         baro_dh = np.zeros(nb)
 
     return Epochs(
-        dtheta=blocks(drive.dtheta),
-        dvel=blocks(drive.dvel),
+        dtheta=blocks(dtheta),
+        dvel=blocks(dvel),
         dt=blocks(dt),
         t_end=t_pad.reshape(nb, K)[:, -1],
         gnss_idx=gi,
@@ -116,4 +171,5 @@ def make_epochs(drive, start_index: int, K: int, baro_ref=None, gnss_sigma_ref=N
         odo_speed=np.where(oi >= 0, drive.odo_speed[os_], 0.0),
         baro_idx=bi,
         baro_dh=baro_dh,
+        imu_flag=blocks(imu_flag, 0),
     )

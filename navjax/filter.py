@@ -79,6 +79,20 @@ FAULT_S_NOT_PD = 1
 FAULT_NONFINITE_P = 2
 FAULT_NONFINITE_STATE = 4
 
+# IMU samples the filter does not trust (module docstring, "IMU faults"): a sample within
+# IMU_RANGE_FRACTION of the sensor's range (imu.gyro_range_deg_per_s, imu.accel_range_g) is
+# saturated; navjax.epochs also flags runs of IMU_CLIP_RUN equal samples at the drive's extreme
+# value (clipping at a range the parameters do not know) and replaces isolated spikes, a sample
+# that departs from the mean of its two neighbours by more than IMU_SPIKE (gyro rad/s, accel
+# m/s^2: a one-sample jump no car body makes; the 20-cm bumps of tests/test_sensor_faults.py depart
+# by 1 g and 56 deg/s).  IMU_FLAG_* are the codes of Epochs.imu_flag.
+IMU_RANGE_FRACTION = 0.95
+IMU_CLIP_RUN = 3
+IMU_CLIP_FLOOR = (1.7453292519943295, 1.5 * 9.80665)  # (100 deg/s, 1.5 g): below it equal samples are not a clip
+IMU_SPIKE = (8.726646259971648, 10.0 * 9.80665)  # (500 deg/s, 10 g)
+IMU_FLAG_CLIP, IMU_FLAG_SPIKE = 1, 2
+IMU_EVENTS = ("gyro_saturated", "accel_saturated", "gyro_spike", "accel_spike")  # EpochOut.imu_flagged
+
 
 class Aiding(NamedTuple):
     """Which measurements and states a configuration uses (arrays: batchable, no recompiling)."""
@@ -125,6 +139,8 @@ class Noise(NamedTuple):
     gnss_gm_tau: jnp.ndarray = 1.0  # s, its correlation time
     gnss_jump: jnp.ndarray = 0.0  # m, jump sigma of that error after a gated fix (at a median fix)
     gnss_jump_prob: jnp.ndarray = 0.0  # probability of a jump at a fix (the likelihood's mixture weight)
+    gyro_range: jnp.ndarray = jnp.inf  # rad/s, the gyro's full scale (samples near it are saturated)
+    accel_range: jnp.ndarray = jnp.inf  # m/s^2, the accelerometer's full scale
 
 
 class Epochs(NamedTuple):
@@ -146,6 +162,7 @@ class Epochs(NamedTuple):
     odo_speed: jnp.ndarray  # (nb,)
     baro_idx: jnp.ndarray  # (nb,) int
     baro_dh: jnp.ndarray  # (nb,) relative barometric height, seed eq. 8 [m]
+    imu_flag: jnp.ndarray = None  # (nb, K, 6) int8, gyro xyz then accel xyz: IMU_FLAG_CLIP, IMU_FLAG_SPIKE or 0
 
 
 class Start(NamedTuple):
@@ -203,6 +220,7 @@ class EpochOut(NamedTuple):
     jump_resp: jnp.ndarray  # () posterior probability of the GNSS jump hypothesis at the fix (0: none)
     jump_J: jnp.ndarray  # (3, 3) the covariance a jump adds to the fix's S
     fault: jnp.ndarray  # () int bit flags
+    imu_flagged: jnp.ndarray = None  # (4,) int samples of the epoch flagged, by IMU_EVENTS
 
 
 class Result(NamedTuple):
@@ -270,6 +288,8 @@ def noise_from_params(p, layout: S.Layout | None = None) -> Noise:
         gnss_gm_tau=g["gnss__pos_corr_tau_s"],
         gnss_jump=g["gnss__pos_jump_sigma_m"],
         gnss_jump_prob=g["gnss__pos_jump_prob"],
+        gyro_range=g["imu__gyro_range_deg_per_s"],
+        accel_range=g["imu__accel_range_g"],
     )
 
 
@@ -338,6 +358,41 @@ def _segments(nav0: NavState, navs: NavState, dv_c, dth_c, dt, split, layout: S.
     C_fb = jnp.einsum("kab,kb,jk->jab", C_prev, dv_c, seg) / Ts[:, None, None]
     C_wb = jnp.einsum("kab,kb,jk->jab", C_prev, dth_c, seg) / Ts[:, None, None]
     return error_model.Linearization(lla, v_n, C_nb, f_n, C_fb, C_wb), T
+
+
+def _imu_flags(blk: Epochs, noise: Noise):
+    """Which samples and axes (K, 6: gyro xyz, accel xyz) are saturated (within IMU_RANGE_FRACTION
+    of the range, or a clip run that navjax.epochs found) or a replaced spike, and the variance
+    of each one's increment error (module docstring, "IMU faults"): ``x^2`` for a saturated
+    increment x (the truth within twice the range), ``(IMU_SPIKE dt)^2`` for a spike."""
+    dt = blk.dt[:, None]
+    x = jnp.concatenate([blk.dtheta, blk.dvel], axis=1)
+    rng = jnp.concatenate([jnp.full(3, noise.gyro_range), jnp.full(3, noise.accel_range)])
+    sat = (dt > 0) & (jnp.abs(x) >= IMU_RANGE_FRACTION * rng * dt)
+    spike = jnp.zeros_like(sat)
+    if blk.imu_flag is not None:
+        sat = sat | (blk.imu_flag == IMU_FLAG_CLIP)
+        spike = blk.imu_flag == IMU_FLAG_SPIKE
+    lim = jnp.repeat(jnp.asarray(IMU_SPIKE), 3) * dt
+    var = jnp.where(sat, x**2, 0.0) + jnp.where(spike & ~sat, lim**2, 0.0)
+    return sat, spike & ~sat, var
+
+
+def _imu_noise(Phi, Qd, nav0: NavState, navs: NavState, seg, var, flagged):
+    """Qd of each segment with the flagged samples' increment errors: the body-axis variances
+    ``var`` (K, 6) rotated to n at each sample, summed over the segment's samples ``seg`` (2, K)
+    and put at the segment's start, ``Qd + Phi Q_x Phi^T`` with ``Q_x[v, v] = sum C_k diag(var_a)
+    C_k^T``, ``Q_x[phi, phi] = sum C_k diag(var_g) C_k^T`` (conservative: each error is carried over
+    the whole segment).  A segment without flagged samples keeps its Qd exactly."""
+    q_prev = jnp.concatenate([nav0.q_nb[None], navs.q_nb[:-1]])
+    C = jax.vmap(dcm_from_quat)(q_prev)
+    Qg = jnp.einsum("kab,kb,kcb,jk->jac", C, var[:, :3], C, seg)
+    Qa = jnp.einsum("kab,kb,kcb,jk->jac", C, var[:, 3:], C, seg)
+    Qx = jnp.zeros((2, 6, 6)).at[:, :3, :3].set(Qa).at[:, 3:, 3:].set(Qg)
+    G = Phi[:, :, S.VEL.start:S.ATT.stop]
+    Qd_x = Qd + jnp.einsum("jab,jbc,jdc->jad", G, Qx, G)
+    any_j = jnp.any(flagged[None, :] & (seg > 0), axis=1)
+    return jnp.where(any_j[:, None, None], Qd_x, Qd)
 
 
 def _transitions(lin: error_model.Linearization, T, noise: Noise, active, layout: S.Layout, gnss_scale):
@@ -559,6 +614,9 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
     split = jnp.where(blk.odo_idx >= 0, blk.odo_idx, K - 1)
     lin, T = _segments(c.mech.nav, navs, dv_c, dth_c, blk.dt, split, layout)
     Phi, Qd = _transitions(lin, T, noise, aid.states, layout, blk.gnss_scale)
+    sat, spike, imu_var = _imu_flags(blk, noise)
+    seg = jnp.stack([jnp.arange(K) <= split, jnp.arange(K) > split]).astype(blk.dt.dtype)
+    Qd = _imu_noise(Phi, Qd, c.mech.nav, navs, seg, imu_var, jnp.any(sat | spike, axis=1))
     # the GNSS error estimate decays to the epoch end, where the fix is (navjax.epochs)
     e_gnss = c.e_gnss * jnp.exp(-jnp.sum(T) / noise.gnss_gm_tau) if layout.gnss_gm else c.e_gnss
     z, H, R = _stack(c, latches, blk, start, noise, layout, e_gnss)
@@ -626,6 +684,8 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
         jump_resp=resp,
         jump_J=J_pos if layout.gnss_gm else jnp.zeros((3, 3)),
         fault=fault,
+        imu_flagged=jnp.stack([jnp.sum(jnp.any(sat[:, :3], 1)), jnp.sum(jnp.any(sat[:, 3:], 1)),
+                               jnp.sum(jnp.any(spike[:, :3], 1)), jnp.sum(jnp.any(spike[:, 3:], 1))]).astype(jnp.int32),
     )
     return c_new, out
 
