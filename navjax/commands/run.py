@@ -94,7 +94,8 @@ def sensor_events(out) -> dict:
     """Per sensor, the runs of rejected updates that reached navjax.filter.GATE_MAX_STREAK (a fault
     of the sensor or a filter that had drifted away): how many, how many epochs inflated the
     sigma of what the sensor measures, and the first MAX_EVENTS runs as [first, last] rejected
-    epoch times.  Detected and handled, so not failures (``faults`` counts those)."""
+    epoch times; under ``imu`` the flagged IMU samples by kind (:func:`imu_events`).  Detected
+    and handled, so not failures (``faults`` counts those)."""
     from navjax import filter as flt
 
     rep = {}
@@ -106,6 +107,27 @@ def sensor_events(out) -> dict:
         rep[name] = {"long_rejection_runs": len(long),
                      "inflated_epochs": int(out.inflated[:, j].sum()),
                      "runs": [[float(out.t[a]), float(out.t[b])] for a, b in long[:MAX_EVENTS]]}
+    rep["imu"] = imu_events(out)
+    return rep
+
+
+def imu_events(out) -> dict:
+    """Per kind of IMU fault (navjax.filter.IMU_EVENTS: saturated or spiking gyro or accelerometer
+    samples, whose increments got their error's variance in Qd): how many samples, in how many
+    epochs, and the first MAX_EVENTS runs of consecutive epochs with such samples as [first, last]
+    epoch times."""
+    from navjax import filter as flt
+
+    flagged = getattr(out, "imu_flagged", None)
+    n = len(out.t)
+    flagged = np.zeros((n, len(flt.IMU_EVENTS)), dtype=int) if flagged is None else np.asarray(flagged)
+    rep = {}
+    for j, kind in enumerate(flt.IMU_EVENTS):
+        g = (flagged[:, j] > 0).astype(int)
+        edges = np.diff(np.r_[0, g, 0])
+        starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+        rep[kind] = {"samples": int(flagged[:, j].sum()), "epochs": int(g.sum()),
+                     "runs": [[float(out.t[a]), float(out.t[b])] for a, b in list(zip(starts, ends))[:MAX_EVENTS]]}
     return rep
 
 

@@ -21,9 +21,9 @@ from navjax.plots.common import (COLORS, CONFIG_LABELS, LINESTYLES, OUTAGE_COLOR
                                  chi2_bounds, figure, gnss_fixes, save)
 from navjax.plots.fit import fit_convergence
 from navjax.plots.montecarlo import mc_cdfs, mc_error_growth, mc_overview
-from navjax.plots.run import (error_over_time, height_profile, nis_over_time, run_overview,
+from navjax.plots.run import (error_over_time, height_profile, nis_over_time, run_overview, sensor_event_times,
                               trajectory_map)
 
 __all__ = ["figure", "save", "gnss_fixes", "baro_height", "trajectory_map", "error_over_time", "height_profile",
-           "nis_over_time", "run_overview", "fit_convergence", "mc_cdfs", "mc_error_growth", "mc_overview",
+           "nis_over_time", "run_overview", "sensor_event_times", "fit_convergence", "mc_cdfs", "mc_error_growth", "mc_overview",
            "chi2_bounds", "COLORS", "LINESTYLES", "OUTAGE_COLOR", "SENSOR_LABELS", "CONFIG_LABELS"]

@@ -155,15 +155,54 @@ def nis_over_time(out):
     return fig
 
 
+EVENT_STYLE = {"gnss_pos": ("tab:green", "GNSS position rejected"), "gnss_vel": ("tab:olive", "GNSS velocity rejected"),
+               "odo": ("tab:brown", "odometer rejected"), "baro": ("tab:orange", "barometer rejected"),
+               "imu": ("tab:purple", "IMU saturated / spike")}
+
+
+def sensor_event_times(out) -> dict:
+    """The epochs with a sensor event of the run report's ``sensor_events``
+    (navjax.commands.run.sensor_events): per sensor the epochs of its runs of at least
+    GATE_MAX_STREAK rejections, and (``imu``) the epochs with flagged IMU samples."""
+    from navjax import filter as flt
+
+    t = np.asarray(out.t)
+    marks = {}
+    for j, name in enumerate(flt.SENSORS):
+        g = np.asarray(out.gated)[:, j].astype(int)
+        edges = np.diff(np.r_[0, g, 0])
+        starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+        sel = np.zeros(len(t), bool)
+        for a, b in zip(starts, ends):
+            if b - a >= flt.GATE_MAX_STREAK:
+                sel[a:b] = True
+        marks[name] = t[sel]
+    flagged = getattr(out, "imu_flagged", None)
+    marks["imu"] = t[np.asarray(flagged).sum(axis=1) > 0] if flagged is not None else t[:0]
+    return marks
+
+
+def _draw_events(ax, out):
+    """Ticks along the bottom of a time axis at each sensor event's epochs (one row per kind)."""
+    marks = {k: v for k, v in sensor_event_times(out).items() if len(v)}
+    tr = ax.get_xaxis_transform()
+    for i, (name, tm) in enumerate(marks.items()):
+        color, label = EVENT_STYLE[name]
+        ax.plot(tm, np.full(len(tm), 0.03 + 0.04 * i), "|", ms=8, mew=1.5, color=color, transform=tr,
+                label=f"{label} ({len(tm)} epochs)", zorder=6)
+
+
 def run_overview(out, truth=None, gnss=None, baro_height=None, outages=()):
     """One page of a filter run: map, height profile, position error (if ``truth``) and the NIS of
-    GNSS position and of the odometer."""
+    GNSS position and of the odometer; the sensor events of the report (rejection runs, flagged
+    IMU samples: :func:`sensor_event_times`) as ticks along the bottom of each time axis."""
     out = _np(out)
     fig = figure(size=(14.0, 10.0))[0]
     fig.clear()
     gs = fig.add_gridspec(3, 2)
     _draw_map(fig.add_subplot(gs[:2, 0]), out, truth, gnss, outages)
-    _draw_height(fig.add_subplot(gs[2, 0]), out, gnss, baro_height, outages)
+    ax_height = fig.add_subplot(gs[2, 0])
+    _draw_height(ax_height, out, gnss, baro_height, outages)
     if truth is not None:
         ax_h = fig.add_subplot(gs[0, 1])
         ax_v = fig.add_subplot(gs[1, 1], sharex=ax_h)
@@ -177,4 +216,10 @@ def run_overview(out, truth=None, gnss=None, baro_height=None, outages=()):
         _draw_nis(nis_axes, out, sensors=[0])
     else:
         _draw_nis(nis_axes, out)
+    # the sensor events of the report on every time axis, listed in the first one's legend
+    time_axes = ([ax_h, ax_v] if truth is not None else []) + nis_axes
+    for ax in time_axes + [ax_height]:
+        _draw_events(ax, out)
+    if any(len(v) for v in sensor_event_times(out).values()):
+        time_axes[0].legend(loc="upper left", fontsize="small")
     return fig
