@@ -90,7 +90,8 @@ def imu_flags(dtheta, dvel, dt):
     # a spike's neighbours depart by half of it: only the largest departure of three is the spike
     peak = (dep >= np.roll(dep, 1, axis=0)) & (dep >= np.roll(dep, -1, axis=0))
     flag[(dep > lim) & peak] = flt.IMU_FLAG_SPIKE
-    if flag.any():
+    spikes = flag.any()
+    if spikes:
         r, x = r.copy(), x.copy()
         k = np.arange(n)
         for a in np.flatnonzero(flag.any(axis=0)):
@@ -109,7 +110,7 @@ def imu_flags(dtheta, dvel, dt):
         run = np.cumsum(~link)
         clip = ext & (np.bincount(run)[run] >= flt.IMU_CLIP_RUN)
         flag[clip & (flag[:, a] == 0), a] = flt.IMU_FLAG_CLIP
-    return flag, x[:, :3], x[:, 3:]
+    return (flag, x[:, :3], x[:, 3:]) if spikes else (flag, dtheta, dvel)
 
 
 def make_epochs(drive, start_index: int, K: int, baro_ref=None, gnss_sigma_ref=None) -> Epochs:

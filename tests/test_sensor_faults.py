@@ -1,8 +1,12 @@
-"""Faults of real sensors (issue 13 item 1, navjax/filter.py GATE_MAX_STREAK): a run of rejected
-measurements inflates the sigma of what the sensor measures instead of forcing one in.  Each case
-is a 300-s simulated campus drive with one fault written into the filter's inputs; each asserts
-that the filter comes back (horizontal error below 2 m within 30 s of the fault's end) and that
-its sigma covered its error while it lasted (error <= 3 sigma at >= 95 % of the epochs)."""
+"""Faults of real sensors (issue 13 item 1, navjax/filter.py GATE_MAX_STREAK and "IMU faults"): a
+run of rejected measurements inflates the sigma of what the sensor measures instead of forcing one
+in; saturated or spiking IMU samples add their increment error to Qd.  Each case is a 300-s
+simulated drive (the campus drive, or a route with a rough road or a reversing manoeuvre) with one
+fault; each asserts that the filter comes back (horizontal error below 2 m within 30 s of the
+fault's end) and that its sigma covered its error (error <= 3 sigma at >= 95 % of the epochs, over
+the run and, for the IMU and odometer cases, over the fault and the 30 s after it)."""
+
+import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -10,11 +14,14 @@ import numpy as np
 import pytest
 
 import navjax  # noqa: F401
+from navjax import epochs as ep
 from navjax import filter as flt
 from navjax import metrics
 from navjax import params as prm
-from navjax import runner
+from navjax import runner, sim
 from navjax.commands.run import sensor_events
+from navjax.io import read_drive, write_drive
+from navjax.sim.profiles import Route
 
 T0, T1 = 150.0, 160.0  # the fault's window (drive time)
 
@@ -33,7 +40,9 @@ def _errors(res, folder):
     return t, e, s
 
 
-def _assert_recovers(res, folder, t_end=T1, *, vertical=False):
+def _assert_recovers(res, folder, t_end=T1, *, vertical=False, t_start=None):
+    """Back below 2 m from ``t_end + 30 s`` on; error <= 3 sigma at >= 95 % of the epochs, and (with
+    ``t_start``) also of the epochs from the fault's start to 30 s after its end."""
     t, e, s = _errors(res, folder)
     ok = np.all(np.isfinite(e), axis=1)
     h = np.hypot(e[:, 0], e[:, 1])
@@ -42,6 +51,9 @@ def _assert_recovers(res, folder, t_end=T1, *, vertical=False):
     s_h = np.hypot(s[:, 0], s[:, 1])
     covered = h <= 3.0 * s_h
     assert covered[ok].mean() >= 0.95, covered[ok].mean()
+    if t_start is not None:
+        w = ok & (t >= t_start) & (t < t_end + 30.0)
+        assert w.sum() >= 30 and covered[w].mean() >= 0.95, covered[w].mean()
     if vertical:
         assert np.max(np.abs(e[back, 2])) < 2.0, float(np.max(np.abs(e[back, 2])))
         assert (np.abs(e[ok, 2]) <= 3.0 * s[ok, 2]).mean() >= 0.95
@@ -131,3 +143,235 @@ def test_inflation_keeps_p_symmetric_positive_definite():
     d[19] = 2.0  # barometer: its height offset
     np.testing.assert_allclose(out, d[:, None] * P * d[None, :], rtol=1e-15)
     assert np.all(np.linalg.eigvalsh(out) > 0)
+
+
+# ------------------------------------------------------------------------------------------ IMU
+
+G0 = 9.80665
+
+
+def _route_folder(root, name, build):
+    """A 300-s drive of the paper sensors (seed 3) along ``build(Route)``, written and read back;
+    ``build`` returns the (start, end) time of its fault."""
+    r = Route().standstill(60.0)
+    window = build(r)
+    d = sim.simulate(r.profile(name, loop_from=len(r.segs)), prm.paper(), jax.random.PRNGKey(3), duration_s=300.0)
+    arrays = sim.to_folder_arrays(d)
+    config = arrays.pop("config")
+    write_drive(root / name, config=config, **arrays)
+    folder = read_drive(root / name)
+    t0 = float(folder.drive.t[0]) - float(np.median(np.diff(folder.drive.t)))  # profile time 0
+    return folder, (t0 + window[0], t0 + window[1])
+
+
+def _now(r: Route) -> float:
+    return sum(s.duration_s for s in r.segs)
+
+
+@pytest.fixture(scope="module")
+def rough(tmp_path_factory):
+    """At 10 m/s over four 25-cm bumps of 5 m (2 s of rough road): up to 4.9 g vertical and
+    330 deg/s of pitch rate, which the paper's 2-g, 250-deg/s IMU clips (the simulator saturates
+    at the parameters' range); the clipped pitch rate alone leaves a 13-deg pitch error."""
+    def build(r):
+        r.accelerate(10.0).cruise(distance_m=300.0).turn(90.0, rate_deg_s=18.0).cruise(distance_m=300.0)
+        t0 = _now(r)
+        for _ in range(4):
+            r.bump(0.25, 5.0)
+        t1 = _now(r)
+        r.cruise(distance_m=200.0).turn(-90.0, rate_deg_s=15.0).cruise(distance_m=2000.0)
+        return t0, t1
+
+    folder, window = _route_folder(tmp_path_factory.mktemp("rough"), "rough_road", build)
+    return folder, runner.prepare(folder), window
+
+
+def _saturated(folder, prep, p):
+    """(n, 2) bool: the filtered samples whose gyro / accelerometer increment reaches the range."""
+    d = folder.drive
+    dt = ep.sample_dt(d.t)[:, None]
+    rg, ra = (float(p.values[k]) for k in ("imu__gyro_range_deg_per_s", "imu__accel_range_g"))
+    sat = np.stack([np.any(np.abs(d.dtheta) >= flt.IMU_RANGE_FRACTION * rg * dt, axis=1),
+                    np.any(np.abs(d.dvel) >= flt.IMU_RANGE_FRACTION * ra * dt, axis=1)], axis=1)
+    sat[: prep.info.start_index] = False
+    return sat
+
+
+def _unflagged(prep):
+    """The prepared drive with the start-up's IMU flags removed (spikes stay replaced)."""
+    return prep._replace(epochs=prep.epochs._replace(imu_flag=jnp.zeros_like(prep.epochs.imu_flag)))
+
+
+def _fails_criterion(res, folder, t_start, t_end):
+    try:
+        _assert_recovers(res, folder, t_end, t_start=t_start)
+    except AssertionError:
+        return True
+    return False
+
+
+def test_imu_saturation_on_a_rough_road_grows_sigma_and_the_filter_comes_back(rough):
+    folder, prep, (t0, t1) = rough
+    p = prm.paper()
+    sat = _saturated(folder, prep, p)
+    t_sat = folder.drive.t[sat.any(axis=1)]
+    assert sat[:, 0].sum() >= 5 and sat[:, 1].sum() >= 20  # the manoeuvre exceeds both ranges
+    assert t0 - 0.1 <= t_sat.min() and t_sat.max() <= t1 + 0.1 and t_sat.max() - t_sat.min() > 1.5
+    res = runner.run(prep, p, "full")
+    out = jax.tree_util.tree_map(np.asarray, res.epochs)
+    # every saturated sample is flagged, none outside the rough road
+    np.testing.assert_array_equal(out.imu_flagged[:, :2].sum(axis=0), sat.sum(axis=0))
+    assert not out.imu_flagged[(out.t < t0) | (out.t > t1 + 1.0)].any() and not out.imu_flagged[:, 2:].any()
+    assert not out.gated[:, :2].any()  # the GNSS is never rejected
+    _assert_recovers(res, folder, t1, t_start=t0)
+    ev = sensor_events(out)["imu"]
+    assert ev["gyro_saturated"]["samples"] == sat[:, 0].sum() and ev["accel_saturated"]["samples"] == sat[:, 1].sum()
+    for kind in ("gyro_saturated", "accel_saturated"):
+        (a, b), = ev[kind]["runs"]
+        assert t0 <= a <= b <= t1 + 1.0
+    assert ev["gyro_spike"] == {"samples": 0, "epochs": 0, "runs": []}
+    # the start-up's clip runs alone (a parameter file that does not know the range) do as well
+    wide = prm.Params({**p.values, "imu__gyro_range_deg_per_s": np.deg2rad(10000.0), "imu__accel_range_g": 100.0 * G0})
+    res_w = runner.run(prep, wide, "full")
+    assert np.asarray(res_w.epochs.imu_flagged)[:, :2].sum() >= 0.9 * sat.sum()
+    _assert_recovers(res_w, folder, t1, t_start=t0)
+    # and without the flags the clipped samples are trusted: the issue's failure (tens of metres)
+    assert _fails_criterion(runner.run(_unflagged(prep), wide, "full"), folder, t0, t1)
+
+
+def _spiked(folder, t, axis=3, g=50.0):
+    """The folder with one sample at ``t`` [drive time] ``g`` g off on ``axis`` (3..5: accelerometer)."""
+    d = folder.drive
+    k = int(np.searchsorted(d.t, float(d.t[0]) + t))
+    dv, dth = d.dvel.copy(), d.dtheta.copy()
+    x = dv if axis >= 3 else dth
+    x[k, axis % 3] += g * G0 * float(d.t[k] - d.t[k - 1])
+    return dataclasses.replace(folder, drive=d._replace(dvel=dv, dtheta=dth)), k
+
+
+def test_a_50_g_accelerometer_spike_is_replaced_and_its_sigma_covers_it(case):
+    folder, _ = case
+    bad, k = _spiked(folder, T0)
+    prep = runner.prepare(bad)
+    i0, K = prep.info.start_index, prep.K
+    b, j = divmod(k - i0, K)
+    flag = np.asarray(prep.epochs.imu_flag)
+    assert np.argwhere(flag).tolist() == [[b, j, 3]] and flag[b, j, 3] == flt.IMU_FLAG_SPIKE
+    dt = float(folder.drive.t[k] - folder.drive.t[k - 1])
+    # replaced by the interpolation of its neighbours: within 0.05 g of the true sample
+    assert abs(float(prep.epochs.dvel[b, j, 0]) - folder.drive.dvel[k, 0]) < 0.05 * G0 * dt
+    t_k = float(folder.drive.t[k])
+    for p in (prm.paper(), prm.Params({**prm.paper().values, "imu__accel_range_g": 100.0 * G0})):
+        res = runner.run(prep, p, "full")  # a 2-g range (the sample is beyond it) or a 100-g one
+        out = jax.tree_util.tree_map(np.asarray, res.epochs)
+        assert out.imu_flagged.sum(axis=0).tolist() == [0, 0, 0, 1]
+        _assert_recovers(res, folder, t_k, t_start=t_k - 1.0)
+        ev = sensor_events(out)["imu"]["accel_spike"]
+        assert ev["samples"] == 1 and ev["runs"][0][0] == pytest.approx(t_k, abs=1.0)
+    # the spike as recorded, unflagged (a 100-g sensor): 9.6 m/s of velocity error, not covered
+    raw = np.array(prep.epochs.dvel)
+    raw[b, j] = bad.drive.dvel[k]
+    off = _unflagged(prep)._replace(epochs=_unflagged(prep).epochs._replace(dvel=jnp.asarray(raw)))
+    assert _fails_criterion(runner.run(off, p, "full"), folder, t_k - 1.0, t_k)
+
+
+def test_imu_flags_of_clip_runs_and_spikes():
+    n, dt = 400, 0.01
+    rng = np.random.default_rng(0)
+    dth = rng.normal(0.0, 1e-4, (n, 3))
+    dv = np.tile([0.0, 0.0, -G0 * dt], (n, 1)) + rng.normal(0.0, 1e-4, (n, 3))
+    flag, a, b = ep.imu_flags(dth, dv, np.full(n, dt))
+    assert not flag.any() and a is dth and b is dv  # a healthy drive: nothing flagged, nothing copied
+    clip = dv.copy()
+    clip[100:110, 2] = -2.0 * G0 * dt  # a 2-g sensor at its range for 10 samples
+    clip[200:202, 2] = -2.0 * G0 * dt  # 2 samples: not a run (the range test in the filter sees them)
+    clip[300:306, 0] = 1.2 * G0 * dt  # equal samples below IMU_CLIP_FLOOR: not a clip
+    clip[[50, 250], 1] += 50.0 * G0 * dt  # two isolated 50-g spikes; their neighbours are not flagged
+    gyr = dth.copy()
+    gyr[150, 2] += np.deg2rad(2000.0) * dt
+    flag, a, b = ep.imu_flags(gyr, clip, np.full(n, dt))
+    assert np.argwhere(flag == flt.IMU_FLAG_CLIP).tolist() == [[k, 5] for k in range(100, 110)]
+    assert np.argwhere(flag == flt.IMU_FLAG_SPIKE).tolist() == [[50, 4], [150, 2], [250, 4]]
+    np.testing.assert_allclose(b[[50, 250], 1], 0.5 * (clip[[49, 249], 1] + clip[[51, 251], 1]), rtol=1e-12)
+    keep = np.ones(n, bool)
+    keep[[50, 250]] = False
+    assert np.array_equal(b[keep], clip[keep]) and np.array_equal(a[np.arange(n) != 150], gyr[np.arange(n) != 150])
+
+
+def test_a_healthy_drive_flags_no_imu_sample(case):
+    """The campus drive (bumps of 6-8 cm, 90-deg corners): no flag, so Qd is the unflagged one
+    (navjax.filter._imu_noise keeps it bit for bit)."""
+    folder, prep = case
+    assert not np.asarray(prep.epochs.imu_flag).any()
+    np.testing.assert_array_equal(np.asarray(prep.epochs.dvel).reshape(-1, 3)[: len(folder.drive.t) - prep.info.start_index],
+                                  folder.drive.dvel[prep.info.start_index:])
+    res = runner.run(prep, prm.paper(), "full")
+    assert not np.asarray(res.epochs.imu_flagged).any()
+
+
+# ------------------------------------------------------------------------------------ reversing
+
+
+@pytest.fixture(scope="module")
+def reversing(tmp_path_factory):
+    """The car stops, backs up at 3 m/s (20 s of negative speed with the ramps) and drives on."""
+    def build(r):
+        r.accelerate(8.0).cruise(distance_m=200.0).turn(90.0, rate_deg_s=15.0).cruise(distance_m=250.0)
+        r.decelerate(0.0).standstill(3.0)
+        t0 = _now(r)
+        r.reverse(3.0).cruise(duration_s=12.0).decelerate(0.0)
+        t1 = _now(r)
+        r.standstill(3.0).accelerate(8.0).cruise(distance_m=200.0).turn(-90.0, rate_deg_s=15.0)
+        r.cruise(distance_m=2000.0)
+        return t0, t1
+
+    folder, window = _route_folder(tmp_path_factory.mktemp("reverse"), "reversing", build)
+    return folder, runner.prepare(folder), window
+
+
+def test_reversing_with_a_signed_odometer_is_modelled(reversing):
+    """A negative speed is reverse gear (navjax.measurements.odometer is signed): every reversing
+    odometer reading is applied, also through a GNSS outage over the whole manoeuvre, and an
+    odometer that reports the speed unsigned (|v|, as OBD-II does) is rejected instead."""
+    folder, prep, (t0, t1) = reversing
+    t = np.asarray(prep.epochs.t_end)
+    odo = np.asarray(prep.epochs.odo_speed)
+    back = (t >= t0) & (t <= t1 + 1.0) & (odo < -0.5)
+    assert back.sum() >= 15 and np.all(odo[(t < t0) | (t > t1 + 1.0)] >= 0.0)
+    outage = [(t0 - 5.0, t1 + 1.0)]
+    unsigned = prep._replace(epochs=prep.epochs._replace(odo_speed=jnp.asarray(np.abs(odo))))
+    worst = {}
+    for name, pr in (("signed", prep), ("unsigned", unsigned)):
+        for windows in ((), outage):
+            res = runner.run(pr, prm.paper(), "full", outages=windows)
+            out = jax.tree_util.tree_map(np.asarray, res.epochs)
+            gated = out.gated[back, 2]
+            assert gated.all() if name == "unsigned" else not gated.any(), (name, gated.sum())
+            assert not out.gated[:, :2].any()
+            _assert_recovers(res, folder, t1, t_start=t0)
+            if windows:
+                _, e, _ = _errors(res, folder)
+                inside = (out.t >= outage[0][0]) & (out.t <= outage[0][1])
+                worst[name] = float(np.max(np.hypot(e[inside, 0], e[inside, 1])))
+    assert worst["signed"] < 2.0 < worst["unsigned"], worst  # the modelled reverse keeps the odometer's help
+
+
+def test_a_negative_odometer_while_driving_forward_is_rejected(case):
+    """20 s of a wrong sign (the odometer reports -v at 3-10 m/s while the car drives forward):
+    rejected by the gate for the whole 20 s (and never forced in: the odometer inflates nothing),
+    the GNSS is not rejected, and the filter never leaves the truth."""
+    folder, prep = case
+    w = _window(prep, T0, T0 + 20.0)
+    odo = np.array(prep.epochs.odo_speed)
+    moving = w & (odo > 2.0)
+    assert moving.sum() >= 15
+    odo[w] = -odo[w]
+    res = runner.run(_edit(prep, odo_speed=odo), prm.paper(), "full")
+    out = jax.tree_util.tree_map(np.asarray, res.epochs)
+    assert out.gated[moving, 2].all() and not out.gated[:, :2].any() and not out.inflated[:, 2].any()
+    _assert_recovers(res, folder, T0 + 20.0, t_start=T0)
+    ev = sensor_events(out)["odo"]
+    assert ev["long_rejection_runs"] == 1 and T0 <= ev["runs"][0][0] <= ev["runs"][0][1] <= T0 + 20.0
+    # without the gate the wrong sign is taken in: tens of metres
+    assert _fails_criterion(runner.run(_edit(prep, odo_speed=odo), prm.paper(), "full", gating=None),
+                            folder, T0, T0 + 20.0)

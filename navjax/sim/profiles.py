@@ -41,7 +41,7 @@ ORIGIN_CBNU = (36.63, 127.45, 60.0)  # Chungbuk National University, Cheongju: l
 class Segment(NamedTuple):
     """One piece of a profile; every change follows the trapezoidal-rate shape over the segment."""
 
-    kind: str  # standstill | accelerate | cruise | turn | grade | bump (informative)
+    kind: str  # standstill | accelerate | reverse | cruise | turn | grade | bump (a negative speed needs reverse)
     duration_s: float
     d_speed: float = 0.0  # speed change over the segment [m/s]
     speed_ramp_s: float = 0.0  # ramp length r of the acceleration profile [s]
@@ -122,7 +122,7 @@ class Route:
     def accelerate(self, to_mps: float, accel_mps2: float = 1.5, ramp_s: float = 1.5) -> "Route":
         """Change speed to ``to_mps`` with plateau acceleration ``accel_mps2`` (jerk ramps ``ramp_s``)."""
         if to_mps < 0:
-            raise NavjaxError(f"speed must be >= 0, got {to_mps}")
+            raise NavjaxError(f"speed must be >= 0, got {to_mps} (Route.reverse backs up)")
         ds = float(to_mps) - self.speed
         if ds == 0.0:
             return self
@@ -130,6 +130,17 @@ class Route:
         return self._add(Segment("accelerate", T, d_speed=ds, speed_ramp_s=r))
 
     decelerate = accelerate
+
+    def reverse(self, to_mps: float, accel_mps2: float = 1.0, ramp_s: float = 1.0) -> "Route":
+        """Back up: change the speed to ``-to_mps`` (reverse gear, heading kept; the body moves
+        along -x); ``decelerate(0.0)`` stops it.  The odometer reports the negative speed."""
+        if to_mps < 0:
+            raise NavjaxError(f"reverse takes the backing speed as a positive number, got {to_mps}")
+        ds = -float(to_mps) - self.speed
+        if ds == 0.0:
+            return self
+        T, r = _ramped(ds, accel_mps2, ramp_s)
+        return self._add(Segment("reverse", T, d_speed=ds, speed_ramp_s=r))
 
     def cruise(self, *, distance_m: float | None = None, duration_s: float | None = None) -> "Route":
         if (distance_m is None) == (duration_s is None):

@@ -233,7 +233,8 @@ def odometer_measurements(key, traj, p, c: TrueConstants, *, stride: int, dt: fl
     pulses_per_count`` metres in each interval (the fraction is carried to the next one) and
     reports ``N_k pulse / dt`` plus white noise, time-stamped at the middle of the interval (the
     time whose speed a mean speed is, to second order); at standstill (no pulse) it reports
-    exactly 0, and never a negative speed.
+    exactly 0; the speed is signed: negative while reversing (a distance that decreases,
+    :meth:`navjax.sim.profiles.Route.reverse`), never negative while driving forward.
     """
     idx = epoch_index(traj.t.shape[0], stride)
     K = idx.shape[0]
@@ -244,7 +245,7 @@ def odometer_measurements(key, traj, p, c: TrueConstants, *, stride: int, dt: fl
     d = jnp.concatenate([jnp.zeros(1), jnp.cumsum(dd)])
     counts = jnp.diff(jnp.floor(d / pulse))
     speed = counts * pulse / dt + p["odometer__speed_sigma_m_per_s"] * w[:, 1]
-    speed = jnp.where(counts > 0, jnp.maximum(speed, 0.0), 0.0)
+    speed = jnp.where(counts > 0, jnp.maximum(speed, 0.0), jnp.where(counts < 0, jnp.minimum(speed, 0.0), 0.0))
     # the mean speed of an interval is the speed at its middle (to second order): stamp it there
     return OdoData(traj.t[idx] - 0.5 * dt, speed, counts, K_xo)
 

@@ -88,8 +88,8 @@ def compile_profile(profile: Profile, duration_s: float) -> dict:
         out["d_" + ch], out["r_" + ch] = d, r
     out["bump"] = np.array([s.bump for s in segs])
     out["bank"] = np.array([s.bank for s in segs])
-    if np.any(out["speed0"] + out["d_speed"] < -1e-9):
-        raise NavjaxError(f"profile {profile.name} reaches a negative speed")
+    if np.any(out["speed0"] + out["d_speed"] < -1e-9) and not any(sg.kind == "reverse" for sg in segs):
+        raise NavjaxError(f"profile {profile.name} reaches a negative speed (only a reverse segment backs up)")
     return out
 
 
@@ -129,7 +129,7 @@ def channels(prof: dict, tau, roll0: float = 0.0):
     sy, cy = jnp.sin(0.5 * x), jnp.cos(0.5 * x)
     ph = roll0 + g["bank"] * sy**4
     dph = g["bank"] * 4.0 * sy**3 * cy * (jnp.pi / T)
-    s = jnp.maximum(s, 0.0)
+    s = jnp.where(s > -1e-9, jnp.maximum(s, 0.0), s)  # rounding below 0 is 0; reversing (Route.reverse) is negative
     return s, ds, psi, dpsi, th, dth, ph, dph
 
 
