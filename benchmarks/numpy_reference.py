@@ -26,14 +26,19 @@ the segments ``[0, s]`` and ``(s, K)``:
    with the previous compensated increments); per segment the sums ``sum C_nb(k-1) dv_c``,
    ``sum C_nb(k-1) dt`` and ``sum v_k dt`` (with ``imu_scale`` also ``sum C_nb(k-1) diag(dv_c)``
    and ``sum C_nb(k-1) diag(dth_c)``); the navigation state (and ``w_ib = dth_c / dt``)
-   latched at each sensor's sample;
+   latched at each sensor's sample; the IMU faults of navjax/filter.py: a raw increment x with
+   ``|x| >= IMU_RANGE_FRACTION range dt`` on an axis (or flagged ``1``, a clip run, in
+   ``epochs.imu_flag``) has the error variance ``x^2``, a replaced spike (flag ``2``)
+   ``(IMU_SPIKE dt)^2``; per segment ``Q_x = diag(sum C_nb(k-1) diag(var_a) C_nb(k-1)^T,
+   sum C_nb(k-1) diag(var_g) C_nb(k-1)^T)`` over the velocity and attitude errors;
 2. per segment F at its means (``lla`` the segment-end position), masked to the configuration's
    states, with the normal-gravity gradient taken analytically from the Somigliana formula;
    with ``imu_scale`` the columns ``F[dv, s_a] = mean C_nb diag(f_b)`` and
    ``F[phi, s_g] = -mean C_nb diag(w_b)`` (navjax/error_model.py); the core ``Phi, Qd`` by the
    third-order series over ``T / 16`` and four doublings; with ``gnss_gm`` the block
    ``Phi = exp(-T / tau) I``, ``Qd = sigma^2 (1 - exp(-2 T / tau)) diag(gnss_scale^2)`` (the
-   epoch's DOP factors N, E, D) beside it, block-diagonal;
+   epoch's DOP factors N, E, D) beside it, block-diagonal; a segment with flagged IMU samples
+   then adds ``Phi[:, v:phi] Q_x Phi[:, v:phi]^T`` to its Qd (the errors put at its start);
 3. the stacked measurement (GNSS position 3, GNSS velocity 3, odometer + NHC 3, barometer 1
    rows; with ``imu_scale`` the GNSS velocity rows see the gyro scale error through the lever
    arm, ``H[vel, s_g] = -C_nb [l_b x] diag(w_ib)``; with ``gnss_gm`` the GNSS position rows get
@@ -490,6 +495,10 @@ _EPOCH_FIELDS = (
     "gnss_vel_ok", "gnss_vel", "gnss_vel_scale", "odo_idx", "odo_speed", "baro_idx", "baro_dh",
 )
 _NOISE_FIELDS = ("gnss_pos_h", "gnss_pos_v", "gnss_vel", "odo_speed", "odo_nhc", "baro_h")
+# navjax/filter.py's IMU-fault constants, restated: a sample within this fraction of the range is
+# saturated; a replaced spike's sigma is (500 deg/s, 10 g) times dt
+IMU_RANGE_FRACTION = 0.95
+IMU_SPIKE = (math.radians(500.0), 10.0 * 9.80665)
 
 
 def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Reference:
@@ -514,6 +523,11 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
     if lay.n != st.shape[-1]:
         raise ValueError(f"layout {lay} has {lay.n} states, the arrays {st.shape[-1]}")
     ep = {name: np.asarray(getattr(epochs, name)) for name in _EPOCH_FIELDS}
+    flag_ep = getattr(epochs, "imu_flag", None)
+    flag_ep = np.zeros(ep["dvel"].shape[:2] + (6,), dtype=int) if flag_ep is None else np.asarray(flag_ep)
+    imu_range = np.array([float(np.asarray(getattr(noise, "gyro_range", np.inf)))] * 3
+                         + [float(np.asarray(getattr(noise, "accel_range", np.inf)))] * 3)
+    spike_lim = np.array([IMU_SPIKE[0]] * 3 + [IMU_SPIKE[1]] * 3)
     lla = np.asarray(start.nav.lla, dtype=np.float64).copy()
     v = np.asarray(start.nav.v_n, dtype=np.float64).copy()
     q = np.asarray(start.nav.q_nb, dtype=np.float64).copy()
@@ -550,8 +564,8 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
         latch0 = (lla, v, q, np.zeros(3))
         lat_g = lat_o = lat_b = latch0
         # per segment: sum C dv, sum C dt, sum v dt, T, end lla, sum C diag(dv), sum C diag(dth)
-        seg = [[np.zeros(3), np.zeros((3, 3)), np.zeros(3), 0.0, None, np.zeros((3, 3)), np.zeros((3, 3))]
-               for _ in range(2)]
+        seg = [[np.zeros(3), np.zeros((3, 3)), np.zeros(3), 0.0, None, np.zeros((3, 3)), np.zeros((3, 3)),
+                np.zeros((6, 6)), False] for _ in range(2)]  # ... and Q_x of the flagged IMU samples
         for j in range(K):
             dt = float(dt_blk[j])
             dth_c = dth_blk[j] - b_g * dt
@@ -560,6 +574,15 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
                 dth_c = dth_c / (1.0 + s_g)
                 dv_c = dv_c / (1.0 + s_a)
             C_prev = _dcm(q)
+            x_raw = np.concatenate([dth_blk[j], dv_blk[j]])
+            sat = (dt > 0 and np.abs(x_raw) >= IMU_RANGE_FRACTION * imu_range * dt) | (flag_ep[k][j] == 1)
+            spike = (flag_ep[k][j] == 2) & ~sat
+            if sat.any() or spike.any():
+                var = np.where(sat, x_raw**2, 0.0) + np.where(spike, (spike_lim * dt) ** 2, 0.0)
+                acc_x = seg[0 if j <= split else 1]
+                acc_x[7][0:3, 0:3] += C_prev @ np.diag(var[3:]) @ C_prev.T  # velocity: the accelerometer
+                acc_x[7][3:6, 3:6] += C_prev @ np.diag(var[:3]) @ C_prev.T  # attitude: the gyro
+                acc_x[8] = True
             if dt > 0:
                 lla, v, q = mech_step(lla, v, q, dth_prev, dv_prev, dth_c, dv_c, dt)
                 dth_prev, dv_prev = dth_c, dv_c
@@ -584,7 +607,7 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
         # 2. Phi, Qd of each segment, F at its mean
         trans = []
         T_epoch = 0.0
-        for fdt, Cdt, vdt, T, lla_end, Cfdt, Cwdt in seg:
+        for fdt, Cdt, vdt, T, lla_end, Cfdt, Cwdt, Qx, flagged in seg:
             Ts = T if T > 0 else 1.0
             T_epoch += T
             sf = (Cfdt / Ts, Cwdt / Ts) if lay.imu_scale else (None, None)
@@ -599,6 +622,9 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
                     scale = float(ep["gnss_scale"][k][i])
                     Qd[n_c + i, n_c + i] = gm_sigma**2 * (1.0 - math.exp(-2.0 * T / gm_tau)) * scale**2
                 Qd = Qd * st_outer
+            if flagged:  # the flagged samples' increment errors, put at the segment's start
+                G = Phi[:, 3:9]
+                Qd = Qd + G @ Qx @ G.T
             trans.append((Phi, Qd))
         # the GNSS error estimate decayed over the epoch (the fix ends the epoch)
         e_prior = e_gnss * math.exp(-T_epoch / gm_tau) if lay.gnss_gm else e_gnss

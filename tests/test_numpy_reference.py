@@ -302,3 +302,29 @@ def test_gradient_of_gravity_matches_finite_difference():
         fd_h = (ref._gamma(lat, h + e_h) - ref._gamma(lat, h - e_h)) / (2 * e_h)
         assert abs(dlat - fd_lat) < 1e-7 * max(1.0, abs(fd_lat))
         assert abs(dh - fd_h) < 1e-9
+
+
+def test_imu_faults_match_numpy_reference(prep, full):
+    """Saturated and flagged IMU samples (navjax/filter.py "IMU faults"): 1 s of the accelerometer
+    z clipped at the paper's 2 g and the gyro y at 250 deg/s in one epoch (both segments), a clip
+    run flagged by the start-up and a replaced spike elsewhere: the reference's Qd term agrees
+    with the filter's to the same tolerances, and moves the trajectory far beyond them."""
+    ep = jax.tree_util.tree_map(np.array, prep.epochs)
+    p = params.paper()
+    ar, gr = float(p.values["imu__accel_range_g"]), float(p.values["imu__gyro_range_deg_per_s"])
+    b = int(np.argmin(np.abs(ep.t_end - 100.5)))  # a moving epoch before the outage
+    dt = ep.dt[b]
+    ep.dvel[b, 5:45:2, 2] = -ar * dt[5:45:2]  # every other sample: on both sides of the odometer's
+    ep.dtheta[b, 10:40:3, 1] = gr * dt[10:40:3]
+    ep.imu_flag[b + 3, 20:26, 5] = flt.IMU_FLAG_CLIP
+    ep.imu_flag[b + 6, 30, 3] = flt.IMU_FLAG_SPIKE
+    bad = prep._replace(epochs=jax.tree_util.tree_map(jax.numpy.asarray, ep))
+    jx, e, rf, elapsed = _compare(bad, "full")
+    assert e.imu_flagged.sum(axis=0).tolist() == [10, 26, 0, 1]
+    _assert_agree(jx, e, rf, elapsed, "imu faults")
+    assert _pos_diff_m(e.lla, full[1].lla) > 1e3 * POS_TOL_M
+    # the same inputs without the flags' Qd (the reference with unknown ranges and no flags)
+    noise = flt.noise_from_params(p)._replace(gyro_range=np.inf, accel_range=np.inf)
+    plain = ref.run(bad.epochs._replace(imu_flag=None), bad.start, noise, flt.aiding("full"),
+                    runner.outage_array([OUTAGE]), runner.gate_thresholds())
+    assert float(np.max(np.abs(e.sigma[:, 3:9] - plain.sigma[:, 3:9]) / plain.sigma[:, 3:9])) > 0.1
