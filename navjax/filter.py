@@ -38,6 +38,40 @@ The layout is derived from the parameters (:func:`layout_for`): a nonzero
 ``gnss.pos_corr_sigma_m`` switches the Gauss-Markov block on, a nonzero
 ``imu.gyro_scale_factor_ppm`` or ``imu.accel_scale_factor_ppm`` the scale factors (their prior
 sigma).  Without them the program is the 19 + 1-state filter, unchanged.
+
+IMU faults.  A sample the IMU could not measure is not trusted as if it were exact: its
+increment's error enters the process noise of its segment, so sigma grows by what the filter
+does not know, and the aiding sensors take the state back (tests/test_sensor_faults.py).
+
+- saturated: a raw increment x (gyro dtheta or accelerometer dvel, per axis) with
+  ``|x| >= IMU_RANGE_FRACTION * range * dt`` (``imu.gyro_range_deg_per_s``,
+  ``imu.accel_range_g`` of the parameters, :class:`Noise`), or in a clip run of
+  :func:`navjax.epochs.imu_flags` (``IMU_CLIP_RUN`` or more equal samples at the drive's extreme
+  value, beyond ``IMU_CLIP_FLOOR``: a sensor clipped at a range the parameters do not know).
+  The truth is taken to lie within twice the range: the increment's error has the variance
+  ``x^2``, independent from sample to sample;
+- spike: a sample that departs from the mean of its two neighbours by more than ``IMU_SPIKE``
+  (500 deg/s, 10 g: a one-sample jump no car body makes, e.g. one 50-g accelerometer sample) is
+  replaced in the start-up by the interpolation of its neighbours; the replacement's error is
+  bounded by that jump: variance ``(IMU_SPIKE dt)^2``.
+
+Per segment j of the epoch (samples k, attitude C_k = C_nb before sample k, body-axis variances
+``var_g,k`` and ``var_a,k`` of the flagged axes, 0 elsewhere)::
+
+    Q_x,j = blockdiag(Q_v, Q_phi),  Q_v = sum_k C_k diag(var_a,k) C_k^T,  Q_phi = sum_k C_k diag(var_g,k) C_k^T
+    Qd_j <- Qd_j + Phi_j[:, v:phi] Q_x,j Phi_j[:, v:phi]^T
+
+(the errors put at the segment's start and carried over the whole segment, which reaches the
+position and, through the specific force, the velocity: conservative by at most one segment).  A
+segment without a flagged sample keeps its Qd exactly (``jnp.where``), so a drive without
+flags gives the same numbers bit for bit.  ``EpochOut.imu_flagged`` counts the flagged samples
+per epoch (IMU_EVENTS), the run report's ``sensor_events.imu`` lists them.
+
+Reversing.  The odometer speed is signed: a negative speed is reverse gear, and the odometer
+row ``z = C_bn v_n - (1 + K_xo) v_odo [1, dpsi, -dtheta]`` models it as it models driving
+forward.  A speed whose sign is wrong (negative while the car drives forward, or an unsigned
+OBD-II speed while it backs up) disagrees with the INS by twice the speed and is rejected by the
+chi-square gate like any other (the odometer inflates nothing: GATE_MAX_STREAK).
 """
 
 from typing import NamedTuple

@@ -63,7 +63,8 @@ def odometer_body_velocity(v_xo, odo_est):
 
 
 def odometer(v_n, q_nb, v_xo, odo_est, sigma_speed, sigma_nhc):
-    """Odometer speed plus the two non-holonomic constraints, in body axes (3 rows)."""
+    """Odometer speed plus the two non-holonomic constraints, in body axes (3 rows).  The speed
+    ``v_xo`` is signed: negative is reverse gear (navjax.filter docstring, "Reversing")."""
     C_nb = dcm_from_quat(q_nb)
     C_bn = C_nb.T
     z = C_bn @ v_n - odometer_body_velocity(v_xo, odo_est)
