@@ -375,3 +375,27 @@ def test_a_negative_odometer_while_driving_forward_is_rejected(case):
     # without the gate the wrong sign is taken in: tens of metres
     assert _fails_criterion(runner.run(_edit(prep, odo_speed=odo), prm.paper(), "full", gating=None),
                             folder, T0, T0 + 20.0)
+
+
+def test_the_run_plot_marks_every_sensor_event(rough, tmp_path):
+    """The rough road's flagged IMU epochs and a wrong-signed odometer's rejection run are ticked
+    on the run plot's time axes and named in its legend."""
+    from navjax import plots
+
+    folder, prep, (t0, t1) = rough
+    w = _window(prep, 200.0, 220.0)
+    odo = np.array(prep.epochs.odo_speed)
+    odo[w] = -odo[w]
+    res = runner.run(_edit(prep, odo_speed=odo), prm.paper(), "full")
+    out = jax.tree_util.tree_map(np.asarray, res.epochs)
+    marks = plots.sensor_event_times(out)
+    np.testing.assert_array_equal(marks["imu"], out.t[out.imu_flagged.sum(axis=1) > 0])
+    assert len(marks["imu"]) >= 2 and np.all((marks["imu"] >= t0) & (marks["imu"] <= t1 + 1.0))
+    assert len(marks["odo"]) >= 15 and np.all((marks["odo"] >= 200.0) & (marks["odo"] < 220.0))
+    assert not len(marks["gnss_pos"]) and not len(marks["baro"])
+    fig = plots.run_overview(out, folder.truth, plots.gnss_fixes(folder.drive), plots.baro_height(prep, out))
+    labels = [t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()]
+    assert any(lab.startswith("IMU saturated / spike") for lab in labels), labels
+    assert any(lab.startswith("odometer rejected") for lab in labels), labels
+    path = plots.save(fig, tmp_path / "run.png")
+    assert path.stat().st_size > 10_000
