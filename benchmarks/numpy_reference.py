@@ -28,8 +28,10 @@ the segments ``[0, s]`` and ``(s, K)``:
    and ``sum C_nb(k-1) diag(dth_c)``); the navigation state (and ``w_ib = dth_c / dt``)
    latched at each sensor's sample; the IMU faults of navjax/filter.py: a raw increment x with
    ``|x| >= IMU_RANGE_FRACTION range dt`` on an axis (or flagged ``1``, a clip run, in
-   ``epochs.imu_flag``) has the error variance ``x^2``, a replaced spike (flag ``2``)
-   ``(IMU_SPIKE dt)^2``; per segment ``Q_x = diag(sum C_nb(k-1) diag(var_a) C_nb(k-1)^T,
+   ``epochs.imu_flag``) is saturated: the n-th of a run (n = its length in seconds over dt)
+   keeps x with the error variance ``(2n - 1) x^2`` while the run is at most ``IMU_HOLD_S``
+   long, later ones are replaced by the last unsaturated rate times dt with ``x^2``; a replaced
+   spike (flag ``2``) has ``(IMU_SPIKE dt)^2``; per segment ``Q_x = diag(sum C_nb(k-1) diag(var_a) C_nb(k-1)^T,
    sum C_nb(k-1) diag(var_g) C_nb(k-1)^T)`` over the velocity and attitude errors;
 2. per segment F at its means (``lla`` the segment-end position), masked to the configuration's
    states, with the normal-gravity gradient taken analytically from the Somigliana formula;
@@ -498,6 +500,7 @@ _NOISE_FIELDS = ("gnss_pos_h", "gnss_pos_v", "gnss_vel", "odo_speed", "odo_nhc",
 # navjax/filter.py's IMU-fault constants, restated: a sample within this fraction of the range is
 # saturated; a replaced spike's sigma is (500 deg/s, 10 g) times dt
 IMU_RANGE_FRACTION = 0.95
+IMU_HOLD_S = 0.1
 IMU_SPIKE = (math.radians(500.0), 10.0 * 9.80665)
 
 
@@ -528,6 +531,7 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
     imu_range = np.array([float(np.asarray(getattr(noise, "gyro_range", np.inf)))] * 3
                          + [float(np.asarray(getattr(noise, "accel_range", np.inf)))] * 3)
     spike_lim = np.array([IMU_SPIKE[0]] * 3 + [IMU_SPIKE[1]] * 3)
+    hold_rate, run_t = np.zeros(6), np.zeros(6)  # last unsaturated rate per axis, length of the saturated run [s]
     lla = np.asarray(start.nav.lla, dtype=np.float64).copy()
     v = np.asarray(start.nav.v_n, dtype=np.float64).copy()
     q = np.asarray(start.nav.q_nb, dtype=np.float64).copy()
@@ -568,21 +572,35 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
                 np.zeros((6, 6)), False] for _ in range(2)]  # ... and Q_x of the flagged IMU samples
         for j in range(K):
             dt = float(dt_blk[j])
-            dth_c = dth_blk[j] - b_g * dt
-            dv_c = dv_blk[j] - b_a * dt
-            if lay.imu_scale:
-                dth_c = dth_c / (1.0 + s_g)
-                dv_c = dv_c / (1.0 + s_a)
             C_prev = _dcm(q)
             x_raw = np.concatenate([dth_blk[j], dv_blk[j]])
             sat = (dt > 0 and np.abs(x_raw) >= IMU_RANGE_FRACTION * imu_range * dt) | (flag_ep[k][j] == 1)
             spike = (flag_ep[k][j] == 2) & ~sat
+            x_used = x_raw.copy()
             if sat.any() or spike.any():
-                var = np.where(sat, x_raw**2, 0.0) + np.where(spike, (spike_lim * dt) ** 2, 0.0)
+                var = np.zeros(6)
+                for a in range(6):
+                    if sat[a]:  # the n-th sample of a run: (2n - 1) x^2, a hold after IMU_HOLD_S
+                        run_t[a] += dt
+                        if run_t[a] > IMU_HOLD_S + 0.5 * dt:
+                            x_used[a], var[a] = hold_rate[a] * dt, x_raw[a] ** 2
+                        else:
+                            var[a] = (2.0 * run_t[a] / dt - 1.0) * x_raw[a] ** 2
+                    elif spike[a]:
+                        var[a] = (spike_lim[a] * dt) ** 2
                 acc_x = seg[0 if j <= split else 1]
                 acc_x[7][0:3, 0:3] += C_prev @ np.diag(var[3:]) @ C_prev.T  # velocity: the accelerometer
                 acc_x[7][3:6, 3:6] += C_prev @ np.diag(var[:3]) @ C_prev.T  # attitude: the gyro
                 acc_x[8] = True
+            if dt > 0:
+                good = ~sat
+                hold_rate[good] = x_raw[good] / dt
+                run_t[good] = 0.0
+            dth_c = x_used[:3] - b_g * dt
+            dv_c = x_used[3:] - b_a * dt
+            if lay.imu_scale:
+                dth_c = dth_c / (1.0 + s_g)
+                dv_c = dv_c / (1.0 + s_a)
             if dt > 0:
                 lla, v, q = mech_step(lla, v, q, dth_prev, dv_prev, dth_c, dv_c, dt)
                 dth_prev, dv_prev = dth_c, dv_c

@@ -48,8 +48,14 @@ does not know, and the aiding sensors take the state back (tests/test_sensor_fau
   ``imu.accel_range_g`` of the parameters, :class:`Noise`), or in a clip run of
   :func:`navjax.epochs.imu_flags` (``IMU_CLIP_RUN`` or more equal samples at the drive's extreme
   value, beyond ``IMU_CLIP_FLOOR``: a sensor clipped at a range the parameters do not know).
-  The truth is taken to lie within twice the range: the increment's error has the variance
-  ``x^2``, independent from sample to sample;
+  The truth is taken to lie within twice the range, and the excesses of one run of saturated
+  samples to add up (one sign): the n-th sample of a run keeps its value x with the variance
+  ``(2n - 1) x^2``, so that a run of n samples has ``sigma = n |x|`` (the variances add to
+  ``n^2 x^2``).  A run longer than ``IMU_HOLD_S`` (0.1 s) is not a car beyond its IMU's range
+  (bumps, potholes and kerbs are shorter: the 25-cm bumps of tests/test_sensor_faults.py
+  saturate for 3-5 samples at 50 Hz) but a sensor on its rail: its later samples are replaced
+  by the last unsaturated rate of the axis times dt (a hold, carried across epochs), each with
+  the variance ``x^2`` of the recorded x (white: the hold tracks the signal of before);
 - spike: a sample that departs from the mean of its two neighbours by more than ``IMU_SPIKE``
   (500 deg/s, 10 g: a one-sample jump no car body makes, e.g. one 50-g accelerometer sample) is
   replaced in the start-up by the interpolation of its neighbours; the replacement's error is
@@ -121,6 +127,7 @@ FAULT_NONFINITE_STATE = 4
 # m/s^2: a one-sample jump no car body makes; the 20-cm bumps of tests/test_sensor_faults.py depart
 # by 1 g and 56 deg/s).  IMU_FLAG_* are the codes of Epochs.imu_flag.
 IMU_RANGE_FRACTION = 0.95
+IMU_HOLD_S = 0.1  # a saturated run longer than this is a sensor on its rail: hold (module docstring)
 IMU_CLIP_RUN = 3
 IMU_CLIP_FLOOR = (1.7453292519943295, 1.5 * 9.80665)  # (100 deg/s, 1.5 g): below it equal samples are not a clip
 IMU_SPIKE = (8.726646259971648, 10.0 * 9.80665)  # (500 deg/s, 10 g)
@@ -222,6 +229,8 @@ class Carry(NamedTuple):
     s_a: jnp.ndarray = jnp.zeros(3)  # (3,) accelerometer scale-factor estimate (Layout.imu_scale)
     s_g: jnp.ndarray = jnp.zeros(3)  # (3,) gyro scale-factor estimate (Layout.imu_scale)
     e_gnss: jnp.ndarray = jnp.zeros(3)  # (3,) GNSS position-error estimate, NED [m] (Layout.gnss_gm)
+    imu_hold: jnp.ndarray = jnp.zeros(6)  # (6,) last unsaturated raw rate, gyro then accel (IMU faults)
+    imu_run: jnp.ndarray = jnp.zeros(6)  # (6,) length of the current run of saturated samples [s]
 
 
 class EpochOut(NamedTuple):
@@ -396,9 +405,8 @@ def _segments(nav0: NavState, navs: NavState, dv_c, dth_c, dt, split, layout: S.
 
 def _imu_flags(blk: Epochs, noise: Noise):
     """Which samples and axes (K, 6: gyro xyz, accel xyz) are saturated (within IMU_RANGE_FRACTION
-    of the range, or a clip run that navjax.epochs found) or a replaced spike, and the variance
-    of each one's increment error (module docstring, "IMU faults"): ``x^2`` for a saturated
-    increment x (the truth within twice the range), ``(IMU_SPIKE dt)^2`` for a spike."""
+    of the range, or a clip run that navjax.epochs found) and which are replaced spikes (module
+    docstring, "IMU faults")."""
     dt = blk.dt[:, None]
     x = jnp.concatenate([blk.dtheta, blk.dvel], axis=1)
     rng = jnp.concatenate([jnp.full(3, noise.gyro_range), jnp.full(3, noise.accel_range)])
@@ -407,9 +415,31 @@ def _imu_flags(blk: Epochs, noise: Noise):
     if blk.imu_flag is not None:
         sat = sat | (blk.imu_flag == IMU_FLAG_CLIP)
         spike = blk.imu_flag == IMU_FLAG_SPIKE
-    lim = jnp.repeat(jnp.asarray(IMU_SPIKE), 3) * dt
-    var = jnp.where(sat, x**2, 0.0) + jnp.where(spike & ~sat, lim**2, 0.0)
-    return sat, spike & ~sat, var
+    return sat, spike & ~sat
+
+
+def _imu_errors(blk: Epochs, sat, spike, hold0, run0):
+    """The epoch's increments as the filter uses them and the variance (K, 6) of their errors
+    (module docstring, "IMU faults"): the n-th saturated sample x of a run keeps its value with
+    the variance ``(2n - 1) x^2`` while the run is at most IMU_HOLD_S long, later ones take the
+    last unsaturated rate of the axis times dt with ``x^2``; a spike ``(IMU_SPIKE dt)^2``.
+    ``hold0``, ``run0``: that rate and the run's length [s] at the end of the earlier epochs;
+    returns them at this epoch's end."""
+    dt = blk.dt[:, None]
+    dts = jnp.where(dt > 0, dt, 1.0)
+    x = jnp.concatenate([blk.dtheta, blk.dvel], axis=1)
+    k = jnp.arange(x.shape[0])[:, None]
+    last = jax.lax.cummax(jnp.where(~sat & (dt > 0), k, -1), axis=0)  # the last unsaturated sample
+    at = jnp.maximum(last, 0)
+    held = jnp.where(last >= 0, jnp.take_along_axis(x / dts, at, axis=0), hold0[None, :])
+    cum = jnp.broadcast_to(jnp.cumsum(blk.dt)[:, None], x.shape)
+    run = jnp.where(last >= 0, cum - jnp.take_along_axis(cum, at, axis=0), run0[None, :] + cum)
+    hold = sat & (run > IMU_HOLD_S + 0.5 * dt)
+    n = run / dts
+    var = jnp.where(sat, jnp.where(hold, 1.0, 2.0 * n - 1.0) * x**2, 0.0)
+    var = var + jnp.where(spike, (jnp.repeat(jnp.asarray(IMU_SPIKE), 3) * dt) ** 2, 0.0)
+    x = jnp.where(hold, held * dt, x)
+    return blk._replace(dtheta=x[:, :3], dvel=x[:, 3:]), var, held[-1], run[-1]
 
 
 def _imu_noise(Phi, Qd, nav0: NavState, navs: NavState, seg, var, flagged):
@@ -643,12 +673,13 @@ def _blocks(S_a, S_b):
 
 def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layout):
     K = blk.dt.shape[0]
+    sat, spike = _imu_flags(blk, noise)
+    blk, imu_var, imu_hold, imu_run = _imu_errors(blk, sat, spike, c.imu_hold, c.imu_run)
     m, navs, dth_c, dv_c = _mechanize_epoch(c, blk, layout)
     latches = _latches(navs, dth_c, blk.dt, blk)
     split = jnp.where(blk.odo_idx >= 0, blk.odo_idx, K - 1)
     lin, T = _segments(c.mech.nav, navs, dv_c, dth_c, blk.dt, split, layout)
     Phi, Qd = _transitions(lin, T, noise, aid.states, layout, blk.gnss_scale)
-    sat, spike, imu_var = _imu_flags(blk, noise)
     seg = jnp.stack([jnp.arange(K) <= split, jnp.arange(K) > split]).astype(blk.dt.dtype)
     Qd = _imu_noise(Phi, Qd, c.mech.nav, navs, seg, imu_var, jnp.any(sat | spike, axis=1))
     # the GNSS error estimate decays to the epoch end, where the fix is (navjax.epochs)
@@ -689,7 +720,7 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
     inflate = present & ~ok & (streak >= GATE_MAX_STREAK) & inflates  # (4,) a long run of rejections
     P_new = _inflate(P_new, inflate, layout.n)
     c_new = Carry(mech, b_a, b_g, odo, k_zb, P_new, c.loglik + loglik, c.n_rows + n_used, b_h, streak,
-                  c.s_a, c.s_g, c.e_gnss)._replace(**extra)
+                  c.s_a, c.s_g, c.e_gnss, imu_hold, imu_run)._replace(**extra)
     out = EpochOut(
         t=blk.t_end,
         lla_prior=m.nav.lla - earth.ned_to_dlla(dx_b[S.POS], m.nav.lla),

@@ -305,22 +305,25 @@ def test_gradient_of_gravity_matches_finite_difference():
 
 
 def test_imu_faults_match_numpy_reference(prep, full):
-    """Saturated and flagged IMU samples (navjax/filter.py "IMU faults"): 1 s of the accelerometer
-    z clipped at the paper's 2 g and the gyro y at 250 deg/s in one epoch (both segments), a clip
-    run flagged by the start-up and a replaced spike elsewhere: the reference's Qd term agrees
-    with the filter's to the same tolerances, and moves the trajectory far beyond them."""
+    """Saturated and flagged IMU samples (navjax/filter.py "IMU faults"): the accelerometer z at
+    the paper's 2 g and the gyro y at 250 deg/s in single samples over one epoch (both segments), a
+    0.4-s run on the accelerometer x across an epoch boundary (held after IMU_HOLD_S), a clip run
+    flagged by the start-up and a replaced spike elsewhere: the reference's increments and Qd
+    term agree with the filter's to the same tolerances, and move the trajectory far beyond them."""
     ep = jax.tree_util.tree_map(np.array, prep.epochs)
     p = params.paper()
     ar, gr = float(p.values["imu__accel_range_g"]), float(p.values["imu__gyro_range_deg_per_s"])
     b = int(np.argmin(np.abs(ep.t_end - 100.5)))  # a moving epoch before the outage
     dt = ep.dt[b]
-    ep.dvel[b, 5:45:2, 2] = -ar * dt[5:45:2]  # every other sample: on both sides of the odometer's
-    ep.dtheta[b, 10:40:3, 1] = gr * dt[10:40:3]
+    ep.dvel[b, 5:45:4, 2] = -ar * dt[5:45:4]  # 1 g beyond the truth, on both sides of the odometer's sample
+    ep.dtheta[b, 10:40:10, 1] = gr * dt[10:40:10]
+    ep.dvel[b + 9, 40:, 0] = ar * ep.dt[b + 9, 40:]  # 0.2 s at the end of one epoch, 0.2 s into the next
+    ep.dvel[b + 10, :10, 0] = ar * ep.dt[b + 10, :10]
     ep.imu_flag[b + 3, 20:26, 5] = flt.IMU_FLAG_CLIP
     ep.imu_flag[b + 6, 30, 3] = flt.IMU_FLAG_SPIKE
     bad = prep._replace(epochs=jax.tree_util.tree_map(jax.numpy.asarray, ep))
     jx, e, rf, elapsed = _compare(bad, "full")
-    assert e.imu_flagged.sum(axis=0).tolist() == [10, 26, 0, 1]
+    assert e.imu_flagged.sum(axis=0).tolist() == [3, 10 + 6 + 20, 0, 1]
     _assert_agree(jx, e, rf, elapsed, "imu faults")
     assert _pos_diff_m(e.lla, full[1].lla) > 1e3 * POS_TOL_M
     # the same inputs without the flags' Qd (the reference with unknown ranges and no flags)

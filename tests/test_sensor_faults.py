@@ -239,6 +239,37 @@ def test_imu_saturation_on_a_rough_road_grows_sigma_and_the_filter_comes_back(ro
     assert _fails_criterion(runner.run(_unflagged(prep), wide, "full"), folder, t0, t1)
 
 
+@pytest.mark.parametrize("axes", ["accel_x", "gyro_z", "all"])
+def test_an_imu_on_its_rail_for_2_s_is_held_and_covered(case, axes):
+    """The sensor jumps to its range for 2 s while the car drives on (a fault, not a manoeuvre):
+    after IMU_HOLD_S the samples take the last unsaturated rate, so the error stays small and
+    inside the sigma that the flagged samples added; trusted, 2 s at +2 g is 39 m/s of velocity
+    error and 2 s at 250 deg/s a 500-deg heading error."""
+    folder, _ = case
+    d = folder.drive
+    m = (d.t >= d.t[0] + T0) & (d.t < d.t[0] + T0 + 2.0)
+    dv, dth = d.dvel.copy(), d.dtheta.copy()
+    dt = ep.sample_dt(d.t)[m]
+    p = prm.paper()
+    ar, gr = float(p.values["imu__accel_range_g"]), float(p.values["imu__gyro_range_deg_per_s"])
+    acc, gyr = {"accel_x": ([0], []), "gyro_z": ([], [2]), "all": ([0, 1, 2], [0, 1, 2])}[axes]
+    for a in acc:
+        dv[m, a] = ar * dt
+    for a in gyr:
+        dth[m, a] = gr * dt
+    bad = dataclasses.replace(folder, drive=d._replace(dvel=dv, dtheta=dth))
+    prep = runner.prepare(bad)
+    t_end = float(d.t[m][-1])
+    res = runner.run(prep, p, "full")
+    flagged = np.asarray(res.epochs.imu_flagged).sum(axis=0)
+    assert flagged[0] == m.sum() * bool(gyr) and flagged[1] == m.sum() * bool(acc)
+    assert not np.asarray(res.epochs.gated)[:, 0].any()
+    _assert_recovers(res, folder, t_end, t_start=T0)
+    # the recorded samples trusted (a parameter file with no range): the criterion fails
+    wide = prm.Params({**p.values, "imu__gyro_range_deg_per_s": np.deg2rad(10000.0), "imu__accel_range_g": 100.0 * G0})
+    assert _fails_criterion(runner.run(_unflagged(prep), wide, "full"), folder, T0, t_end)
+
+
 def _spiked(folder, t, axis=3, g=50.0):
     """The folder with one sample at ``t`` [drive time] ``g`` g off on ``axis`` (3..5: accelerometer)."""
     d = folder.drive
