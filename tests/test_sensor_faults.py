@@ -334,8 +334,9 @@ def test_a_healthy_drive_flags_no_imu_sample(case):
     (navjax.filter._imu_noise keeps it bit for bit)."""
     folder, prep = case
     assert not np.asarray(prep.epochs.imu_flag).any()
-    np.testing.assert_array_equal(np.asarray(prep.epochs.dvel).reshape(-1, 3)[: len(folder.drive.t) - prep.info.start_index],
-                                  folder.drive.dvel[prep.info.start_index:])
+    i0 = prep.info.start_index
+    dvel = np.asarray(prep.epochs.dvel).reshape(-1, 3)[: len(folder.drive.t) - i0]
+    np.testing.assert_array_equal(dvel, folder.drive.dvel[i0:])  # nothing replaced
     res = runner.run(prep, prm.paper(), "full")
     assert not np.asarray(res.epochs.imu_flagged).any()
 

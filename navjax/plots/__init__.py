@@ -25,5 +25,6 @@ from navjax.plots.run import (error_over_time, height_profile, nis_over_time, ru
                               trajectory_map)
 
 __all__ = ["figure", "save", "gnss_fixes", "baro_height", "trajectory_map", "error_over_time", "height_profile",
-           "nis_over_time", "run_overview", "sensor_event_times", "fit_convergence", "mc_cdfs", "mc_error_growth", "mc_overview",
+           "nis_over_time", "run_overview", "sensor_event_times", "fit_convergence", "mc_cdfs", "mc_error_growth",
+           "mc_overview",
            "chi2_bounds", "COLORS", "LINESTYLES", "OUTAGE_COLOR", "SENSOR_LABELS", "CONFIG_LABELS"]
