@@ -44,6 +44,46 @@ The layout is derived from the parameters (:func:`layout_for`): a nonzero
 ``gnss.pos_corr_sigma_m`` switches the Gauss-Markov block on, a nonzero
 ``imu.gyro_scale_factor_ppm`` or ``imu.accel_scale_factor_ppm`` the scale factors (their prior
 sigma).  Without them the program is the 19 + 1-state filter, unchanged.
+
+IMU faults.  A sample the IMU could not measure is not trusted as if it were exact: its
+increment's error enters the process noise of its segment, so sigma grows by what the filter
+does not know, and the aiding sensors take the state back (tests/test_sensor_faults.py).
+
+- saturated: a raw increment x (gyro dtheta or accelerometer dvel, per axis) with
+  ``|x| >= IMU_RANGE_FRACTION * range * dt`` (``imu.gyro_range_deg_per_s``,
+  ``imu.accel_range_g`` of the parameters, :class:`Noise`), or in a clip run of
+  :func:`navjax.epochs.imu_flags` (``IMU_CLIP_RUN`` or more equal samples at the drive's extreme
+  value, beyond ``IMU_CLIP_FLOOR``: a sensor clipped at a range the parameters do not know).
+  The truth is taken to lie within twice the range, and the excesses of one run of saturated
+  samples to add up (one sign): the n-th sample of a run keeps its value x with the variance
+  ``(2n - 1) x^2``, so that a run of n samples has ``sigma = n |x|`` (the variances add to
+  ``n^2 x^2``).  A run longer than ``IMU_HOLD_S`` (0.1 s) is not a car beyond its IMU's range
+  (bumps, potholes and kerbs are shorter: the 25-cm bumps of tests/test_sensor_faults.py
+  saturate for 3-5 samples at 50 Hz) but a sensor on its rail: its later samples are replaced
+  by the last unsaturated rate of the axis times dt (a hold, carried across epochs), each with
+  the variance ``x^2`` of the recorded x (white: the hold tracks the signal of before);
+- spike: a sample that departs from the mean of its two neighbours by more than ``IMU_SPIKE``
+  (500 deg/s, 10 g: a one-sample jump no car body makes, e.g. one 50-g accelerometer sample) is
+  replaced in the start-up by the interpolation of its neighbours; the replacement's error is
+  bounded by that jump: variance ``(IMU_SPIKE dt)^2``.
+
+Per segment j of the epoch (samples k, attitude C_k = C_nb before sample k, body-axis variances
+``var_g,k`` and ``var_a,k`` of the flagged axes, 0 elsewhere)::
+
+    Q_x,j = blockdiag(Q_v, Q_phi),  Q_v = sum_k C_k diag(var_a,k) C_k^T,  Q_phi = sum_k C_k diag(var_g,k) C_k^T
+    Qd_j <- Qd_j + Phi_j[:, v:phi] Q_x,j Phi_j[:, v:phi]^T
+
+(the errors put at the segment's start and carried over the whole segment, which reaches the
+position and, through the specific force, the velocity: conservative by at most one segment).  A
+segment without a flagged sample keeps its Qd exactly (``jnp.where``), so a drive without
+flags gives the same numbers bit for bit.  ``EpochOut.imu_flagged`` counts the flagged samples
+per epoch (IMU_EVENTS), the run report's ``sensor_events.imu`` lists them.
+
+Reversing.  The odometer speed is signed: a negative speed is reverse gear, and the odometer
+row ``z = C_bn v_n - (1 + K_xo) v_odo [1, dpsi, -dtheta]`` models it as it models driving
+forward.  A speed whose sign is wrong (negative while the car drives forward, or an unsigned
+OBD-II speed while it backs up) disagrees with the INS by twice the speed and is rejected by the
+chi-square gate like any other (the odometer inflates nothing: GATE_MAX_STREAK).
 """
 
 from typing import NamedTuple
@@ -84,6 +124,21 @@ INFLATED_STATES = {"gnss_pos": slice(S.POS.start, S.VEL.stop), "gnss_vel": S.VEL
 FAULT_S_NOT_PD = 1
 FAULT_NONFINITE_P = 2
 FAULT_NONFINITE_STATE = 4
+
+# IMU samples the filter does not trust (module docstring, "IMU faults"): a sample within
+# IMU_RANGE_FRACTION of the sensor's range (imu.gyro_range_deg_per_s, imu.accel_range_g) is
+# saturated; navjax.epochs also flags runs of IMU_CLIP_RUN equal samples at the drive's extreme
+# value (clipping at a range the parameters do not know) and replaces isolated spikes, a sample
+# that departs from the mean of its two neighbours by more than IMU_SPIKE (gyro rad/s, accel
+# m/s^2: a one-sample jump no car body makes; the 20-cm bumps of tests/test_sensor_faults.py depart
+# by 1 g and 56 deg/s).  IMU_FLAG_* are the codes of Epochs.imu_flag.
+IMU_RANGE_FRACTION = 0.95
+IMU_HOLD_S = 0.1  # a saturated run longer than this is a sensor on its rail: hold (module docstring)
+IMU_CLIP_RUN = 3
+IMU_CLIP_FLOOR = (1.7453292519943295, 1.5 * 9.80665)  # (100 deg/s, 1.5 g): below it equal samples are not a clip
+IMU_SPIKE = (8.726646259971648, 10.0 * 9.80665)  # (500 deg/s, 10 g)
+IMU_FLAG_CLIP, IMU_FLAG_SPIKE = 1, 2
+IMU_EVENTS = ("gyro_saturated", "accel_saturated", "gyro_spike", "accel_spike")  # EpochOut.imu_flagged
 
 
 class Aiding(NamedTuple):
@@ -133,6 +188,8 @@ class Noise(NamedTuple):
     gnss_jump_prob: jnp.ndarray = 0.0  # probability of a jump at a fix (the likelihood's mixture weight)
     gnss_vel_out: jnp.ndarray = 0.0  # m/s, sigma of a GNSS velocity outlier (at a median fix)
     gnss_vel_out_prob: jnp.ndarray = 0.0  # probability that a GNSS velocity is an outlier
+    gyro_range: jnp.ndarray = jnp.inf  # rad/s, the gyro's full scale (samples near it are saturated)
+    accel_range: jnp.ndarray = jnp.inf  # m/s^2, the accelerometer's full scale
 
 
 class Epochs(NamedTuple):
@@ -154,6 +211,7 @@ class Epochs(NamedTuple):
     odo_speed: jnp.ndarray  # (nb,)
     baro_idx: jnp.ndarray  # (nb,) int
     baro_dh: jnp.ndarray  # (nb,) relative barometric height, seed eq. 8 [m]
+    imu_flag: jnp.ndarray = None  # (nb, K, 6) int8, gyro xyz then accel xyz: IMU_FLAG_CLIP, IMU_FLAG_SPIKE or 0
 
 
 class Start(NamedTuple):
@@ -181,6 +239,8 @@ class Carry(NamedTuple):
     s_a: jnp.ndarray = jnp.zeros(3)  # (3,) accelerometer scale-factor estimate (Layout.imu_scale)
     s_g: jnp.ndarray = jnp.zeros(3)  # (3,) gyro scale-factor estimate (Layout.imu_scale)
     e_gnss: jnp.ndarray = jnp.zeros(3)  # (3,) GNSS position-error estimate, NED [m] (Layout.gnss_gm)
+    imu_hold: jnp.ndarray = jnp.zeros(6)  # (6,) last unsaturated raw rate, gyro then accel (IMU faults)
+    imu_run: jnp.ndarray = jnp.zeros(6)  # (6,) length of the current run of saturated samples [s]
 
 
 class EpochOut(NamedTuple):
@@ -214,6 +274,7 @@ class EpochOut(NamedTuple):
     #                          velocity outlier hypothesis (0: none or off)
     jump_J: jnp.ndarray  # (2, 3, 3) the covariance each adds to its block's S
     fault: jnp.ndarray  # () int bit flags
+    imu_flagged: jnp.ndarray = None  # (4,) int samples of the epoch flagged, by IMU_EVENTS
 
 
 class Tape(NamedTuple):
@@ -295,6 +356,8 @@ def noise_from_params(p, layout: S.Layout | None = None) -> Noise:
         gnss_jump_prob=g["gnss__pos_jump_prob"],
         gnss_vel_out=g["gnss__vel_outlier_sigma_m_per_s"],
         gnss_vel_out_prob=g["gnss__vel_outlier_prob"],
+        gyro_range=g["imu__gyro_range_deg_per_s"],
+        accel_range=g["imu__accel_range_g"],
     )
 
 
@@ -363,6 +426,62 @@ def _segments(nav0: NavState, navs: NavState, dv_c, dth_c, dt, split, layout: S.
     C_fb = jnp.einsum("kab,kb,jk->jab", C_prev, dv_c, seg) / Ts[:, None, None]
     C_wb = jnp.einsum("kab,kb,jk->jab", C_prev, dth_c, seg) / Ts[:, None, None]
     return error_model.Linearization(lla, v_n, C_nb, f_n, C_fb, C_wb), T
+
+
+def _imu_flags(blk: Epochs, noise: Noise):
+    """Which samples and axes (K, 6: gyro xyz, accel xyz) are saturated (within IMU_RANGE_FRACTION
+    of the range, or a clip run that navjax.epochs found) and which are replaced spikes (module
+    docstring, "IMU faults")."""
+    dt = blk.dt[:, None]
+    x = jnp.concatenate([blk.dtheta, blk.dvel], axis=1)
+    rng = jnp.concatenate([jnp.full(3, noise.gyro_range), jnp.full(3, noise.accel_range)])
+    sat = (dt > 0) & (jnp.abs(x) >= IMU_RANGE_FRACTION * rng * dt)
+    spike = jnp.zeros_like(sat)
+    if blk.imu_flag is not None:
+        sat = sat | (blk.imu_flag == IMU_FLAG_CLIP)
+        spike = blk.imu_flag == IMU_FLAG_SPIKE
+    return sat, spike & ~sat
+
+
+def _imu_errors(blk: Epochs, sat, spike, hold0, run0):
+    """The epoch's increments as the filter uses them and the variance (K, 6) of their errors
+    (module docstring, "IMU faults"): the n-th saturated sample x of a run keeps its value with
+    the variance ``(2n - 1) x^2`` while the run is at most IMU_HOLD_S long, later ones take the
+    last unsaturated rate of the axis times dt with ``x^2``; a spike ``(IMU_SPIKE dt)^2``.
+    ``hold0``, ``run0``: that rate and the run's length [s] at the end of the earlier epochs;
+    returns them at this epoch's end."""
+    dt = blk.dt[:, None]
+    dts = jnp.where(dt > 0, dt, 1.0)
+    x = jnp.concatenate([blk.dtheta, blk.dvel], axis=1)
+    k = jnp.arange(x.shape[0])[:, None]
+    last = jax.lax.cummax(jnp.where(~sat & (dt > 0), k, -1), axis=0)  # the last unsaturated sample
+    at = jnp.maximum(last, 0)
+    held = jnp.where(last >= 0, jnp.take_along_axis(x / dts, at, axis=0), hold0[None, :])
+    cum = jnp.broadcast_to(jnp.cumsum(blk.dt)[:, None], x.shape)
+    run = jnp.where(last >= 0, cum - jnp.take_along_axis(cum, at, axis=0), run0[None, :] + cum)
+    hold = sat & (run > IMU_HOLD_S + 0.5 * dt)
+    n = run / dts
+    var = jnp.where(sat, jnp.where(hold, 1.0, 2.0 * n - 1.0) * x**2, 0.0)
+    var = var + jnp.where(spike, (jnp.repeat(jnp.asarray(IMU_SPIKE), 3) * dt) ** 2, 0.0)
+    x = jnp.where(hold, held * dt, x)
+    return blk._replace(dtheta=x[:, :3], dvel=x[:, 3:]), var, held[-1], run[-1]
+
+
+def _imu_noise(Phi, Qd, nav0: NavState, navs: NavState, seg, var, flagged):
+    """Qd of each segment with the flagged samples' increment errors: the body-axis variances
+    ``var`` (K, 6) rotated to n at each sample, summed over the segment's samples ``seg`` (2, K)
+    and put at the segment's start, ``Qd + Phi Q_x Phi^T`` with ``Q_x[v, v] = sum C_k diag(var_a)
+    C_k^T``, ``Q_x[phi, phi] = sum C_k diag(var_g) C_k^T`` (conservative: each error is carried over
+    the whole segment).  A segment without flagged samples keeps its Qd exactly."""
+    q_prev = jnp.concatenate([nav0.q_nb[None], navs.q_nb[:-1]])
+    C = jax.vmap(dcm_from_quat)(q_prev)
+    Qg = jnp.einsum("kab,kb,kcb,jk->jac", C, var[:, :3], C, seg)
+    Qa = jnp.einsum("kab,kb,kcb,jk->jac", C, var[:, 3:], C, seg)
+    Qx = jnp.zeros((2, 6, 6)).at[:, :3, :3].set(Qa).at[:, 3:, 3:].set(Qg)
+    G = Phi[:, :, S.VEL.start:S.ATT.stop]
+    Qd_x = Qd + jnp.einsum("jab,jbc,jdc->jad", G, Qx, G)
+    any_j = jnp.any(flagged[None, :] & (seg > 0), axis=1)
+    return jnp.where(any_j[:, None, None], Qd_x, Qd)
 
 
 def _transitions(lin: error_model.Linearization, T, noise: Noise, active, layout: S.Layout, gnss_scale):
@@ -590,11 +709,15 @@ def _blocks(S_a, S_b):
 
 def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layout, tape=False):
     K = blk.dt.shape[0]
+    sat, spike = _imu_flags(blk, noise)
+    blk, imu_var, imu_hold, imu_run = _imu_errors(blk, sat, spike, c.imu_hold, c.imu_run)
     m, navs, dth_c, dv_c = _mechanize_epoch(c, blk, layout)
     latches = _latches(navs, dth_c, blk.dt, blk)
     split = jnp.where(blk.odo_idx >= 0, blk.odo_idx, K - 1)
     lin, T = _segments(c.mech.nav, navs, dv_c, dth_c, blk.dt, split, layout)
     Phi, Qd = _transitions(lin, T, noise, aid.states, layout, blk.gnss_scale)
+    seg = jnp.stack([jnp.arange(K) <= split, jnp.arange(K) > split]).astype(blk.dt.dtype)
+    Qd = _imu_noise(Phi, Qd, c.mech.nav, navs, seg, imu_var, jnp.any(sat | spike, axis=1))
     # the GNSS error estimate decays to the epoch end, where the fix is (navjax.epochs)
     e_gnss = c.e_gnss * jnp.exp(-jnp.sum(T) / noise.gnss_gm_tau) if layout.gnss_gm else c.e_gnss
     z, H, R = _stack(c, latches, blk, start, noise, layout, e_gnss)
@@ -637,7 +760,7 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
     inflate = present & ~ok & (streak >= GATE_MAX_STREAK) & inflates  # (4,) a long run of rejections
     P_new = _inflate(P_new, inflate, layout.n)
     c_new = Carry(mech, b_a, b_g, odo, k_zb, P_new, c.loglik + loglik, c.n_rows + n_used, b_h, streak,
-                  c.s_a, c.s_g, c.e_gnss)._replace(**extra)
+                  c.s_a, c.s_g, c.e_gnss, imu_hold, imu_run)._replace(**extra)
     out = EpochOut(
         t=blk.t_end,
         lla_prior=m.nav.lla - earth.ned_to_dlla(dx_b[S.POS], m.nav.lla),
@@ -666,6 +789,8 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
         jump_resp=resp[:2],
         jump_J=jnp.stack([J.get("gnss_pos", jnp.zeros((3, 3))), J.get("gnss_vel", jnp.zeros((3, 3)))]),
         fault=fault,
+        imu_flagged=jnp.stack([jnp.sum(jnp.any(sat[:, :3], 1)), jnp.sum(jnp.any(sat[:, 3:], 1)),
+                               jnp.sum(jnp.any(spike[:, :3], 1)), jnp.sum(jnp.any(spike[:, 3:], 1))]).astype(jnp.int32),
     )
     if tape:
         st = aid.states

@@ -220,6 +220,8 @@ def pad_epochs(epochs: flt.Epochs, nb: int) -> flt.Epochs:
         return epochs
 
     def pad(name, x):
+        if x is None:  # an optional input (Epochs.imu_flag of a Monte Carlo window)
+            return None
         x = np.asarray(x)
         width = [(0, nb - n)] + [(0, 0)] * (x.ndim - 1)
         if name in ("gnss_idx", "odo_idx", "baro_idx"):
