@@ -210,14 +210,20 @@ def _span_mean(drive, t_a: float, t_b: float):
     return alignment.static_mean(drive.dtheta[sl], drive.dvel[sl], float(np.sum(dt)))
 
 
-def _first_span(t_meas, idx, i0):
-    """The measurements (indices into ``idx``) from the first at or after sample i0 to the last
-    within MOVING_LEVEL_SPAN of it, or None when fewer than two lie there."""
+def _first_span(drive, idx, t_meas, i0):
+    """The span of the speed measurements at samples ``idx`` (times ``t_meas``) from the first at
+    or after sample i0 to the last within MOVING_LEVEL_SPAN of it: (its first and last sample,
+    its length T, the mean angular rate and specific force over it), or None when fewer than two
+    lie there."""
     k = np.flatnonzero(idx >= i0)
     if k.size < 2:
         return None
     k = k[t_meas[k] - t_meas[k[0]] <= MOVING_LEVEL_SPAN]
-    return (int(k[0]), int(k[-1])) if k.size >= 2 else None
+    if k.size < 2:
+        return None
+    a, b = int(k[0]), int(k[-1])
+    w_mean, f_mean = _span_mean(drive, t_meas[a], t_meas[b])
+    return int(idx[a]), int(idx[b]), float(t_meas[b] - t_meas[a]), w_mean, f_mean
 
 
 def level_in_motion(drive, i0: int):
@@ -229,16 +235,14 @@ def level_in_motion(drive, i0: int):
     t = drive.t
     g = np.flatnonzero(drive.gnss_mask & drive.gnss_vel_mask)
     t_fix = t[g] - drive.gnss_dt[g]
-    span = _first_span(t_fix, g, i0)
+    span = _first_span(drive, g, t_fix, i0)
     if span is not None:
-        a, b = span
-        T = float(t_fix[b] - t_fix[a])
-        _, f_mean = _span_mean(drive, t_fix[a], t_fix[b])
-        a_n = (drive.gnss_vel[g[b]] - drive.gnss_vel[g[a]]) / T
+        ia, ib, T, _, f_mean = span
+        a_n = (drive.gnss_vel[ib] - drive.gnss_vel[ia]) / T
         sv = [drive.gnss_vel_sigma[i] if np.all(drive.gnss_vel_sigma[i] > 0) else np.full(3, GNSS_VEL_SIGMA_DEFAULT)
-              for i in (g[a], g[b])]
+              for i in (ia, ib)]
         sigma_a = float(np.max(np.hypot(sv[0][:2], sv[1][:2]))) / T
-        v = 0.5 * (drive.gnss_vel[g[a]] + drive.gnss_vel[g[b]])
+        v = 0.5 * (drive.gnss_vel[ia] + drive.gnss_vel[ib])
         yaw = float(np.arctan2(v[1], v[0]))
         roll, pitch = (float(x) for x in alignment.level(f_mean))
         for _ in range(3):  # a_b = C_bn a_n with the attitude of the last pass
@@ -249,12 +253,10 @@ def level_in_motion(drive, i0: int):
                                     "sigma_deg": float(np.rad2deg(sigma))}
     o = np.flatnonzero(drive.odo_mask)
     t_odo = t[o] - drive.odo_dt[o]
-    span = _first_span(t_odo, o, i0)
+    span = _first_span(drive, o, t_odo, i0)
     if span is not None:
-        a, b = span
-        T = float(t_odo[b] - t_odo[a])
-        w_mean, f_mean = _span_mean(drive, t_odo[a], t_odo[b])
-        s0, s1 = drive.odo_speed[o[a]], drive.odo_speed[o[b]]
+        ia, ib, T, w_mean, f_mean = span
+        s0, s1 = drive.odo_speed[ia], drive.odo_speed[ib]
         a_b = np.array([(s1 - s0) / T, 0.5 * (s0 + s1) * w_mean[2], 0.0])  # forward, centripetal (FRD)
         roll, pitch = (float(x) for x in alignment.level(f_mean - a_b))
         sigma = float(np.hypot(MOVING_LEVEL_FLOOR, np.sqrt(2.0) * ODO_SPEED_SIGMA_DEFAULT / T / earth.G0))

@@ -199,26 +199,22 @@ def run_protocol(prep, p, args, folder, gating):
                                      name=args.outage_protocol)
 
 
-def cmd_run(args) -> int:
+def read_inputs(args, out_files):
+    """What ``navjax run`` and ``navjax smooth`` share before the filter: the configuration and
+    the output paths checked (``--out`` may hold ``out_files``), the drive read (cropped to
+    ``--span``), the parameters loaded and the ``--outage`` windows parsed.  Returns the folder,
+    the parameters and the windows."""
     from navjax import params as prm
-    from navjax import runner
-    from navjax.cli import check_outputs, fault_exit, write_report
+    from navjax.cli import check_outputs
     from navjax.filter import CONFIGS
     from navjax.io import read_drive
     from navjax.io.atomic import check_output_folder
 
-    watch = timing.current()
     if args.config not in CONFIGS:
         raise NavjaxError(f"unknown configuration {args.config!r} (choose {', '.join(CONFIGS)})", field="--config")
     check_outputs(args, files=("report", "plot"))
     if args.out:
-        check_output_folder(args.out, "--out", RUN_FILES)
-    for path in args.export or []:
-        from navjax.io import export
-        from navjax.io.atomic import check_writable
-
-        export.export_format(path)
-        check_writable(path, "--export")
+        check_output_folder(args.out, "--out", out_files)
     with timing.stage("read"):
         folder = read_drive(args.drive)
         if getattr(args, "span", None):
@@ -227,11 +223,35 @@ def cmd_run(args) -> int:
             folder = apply_span(folder, args.span)
         p = prm.load(args.params)
     windows = [parse_outage(o, float(folder.drive.t[0])) for o in (args.outage or [])]
-    gating = None if args.no_gating else runner.GATE_PROB
-    t = time.perf_counter()
+    return folder, p, windows
+
+
+def prepare_checked(folder, windows, args):
+    """The start-up and epochs (the "prepare" stage), with the ``--outage`` windows checked."""
+    from navjax import runner
+
     with timing.stage("prepare"):
         prep = runner.prepare(folder)
         check_windows(windows, args.outage or [], prep, folder)
+    return prep
+
+
+def cmd_run(args) -> int:
+    from navjax import params as prm
+    from navjax import runner
+    from navjax.cli import fault_exit, write_report
+
+    watch = timing.current()
+    for path in args.export or []:
+        from navjax.io import export
+        from navjax.io.atomic import check_writable
+
+        export.export_format(path)
+        check_writable(path, "--export")
+    folder, p, windows = read_inputs(args, RUN_FILES)
+    gating = None if args.no_gating else runner.GATE_PROB
+    t = time.perf_counter()
+    prep = prepare_checked(folder, windows, args)
     with timing.stage("filter"):
         res = runner.run(prep, p, args.config, windows, gating=gating)
         res.loglik.block_until_ready()

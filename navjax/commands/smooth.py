@@ -157,34 +157,17 @@ def cmd_smooth(args) -> int:
     from navjax import params as prm
     from navjax import runner
     from navjax import smoother as smo
-    from navjax.cli import check_outputs, fault_exit, write_report
-    from navjax.commands.run import check_windows, parse_outage, summarize
-    from navjax.filter import CONFIGS
-    from navjax.io import read_drive
-    from navjax.io.atomic import check_output_folder
+    from navjax.cli import fault_exit, write_report
+    from navjax.commands.run import prepare_checked, read_inputs, summarize
 
     watch = timing.current()
-    if args.config not in CONFIGS:
-        raise NavjaxError(f"unknown configuration {args.config!r} (choose {', '.join(CONFIGS)})", field="--config")
-    check_outputs(args, files=("report", "plot"))
-    if args.out:
-        check_output_folder(args.out, "--out", SMOOTH_FILES)
-    with timing.stage("read"):
-        folder = read_drive(args.drive)
-        if args.span:
-            from navjax.io.crop import apply_span
-
-            folder = apply_span(folder, args.span)
-        p = prm.load(args.params)
+    folder, p, windows = read_inputs(args, SMOOTH_FILES)
     if args.reference == "truth" and folder.truth is None:
         raise NavjaxError("--reference truth: the drive has no truth.nav", path=Path(args.drive) / "truth.nav",
                           field="--reference")
-    windows = [parse_outage(o, float(folder.drive.t[0])) for o in (args.outage or [])]
     gating = None if args.no_gating else runner.GATE_PROB
     t = time.perf_counter()
-    with timing.stage("prepare"):
-        prep = runner.prepare(folder)
-        check_windows(windows, args.outage or [], prep, folder)
+    prep = prepare_checked(folder, windows, args)
     with timing.stage("filter_smooth"):
         res, sm = smo.run_and_smooth(prep, p, args.config, windows, gating)
     wall = time.perf_counter() - t

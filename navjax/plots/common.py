@@ -133,3 +133,15 @@ def chi2_bounds(dof: int, prob: float = 0.95):
 
     a = (1.0 - prob) / 2.0
     return chi2_quantile(a, dof), chi2_quantile(1.0 - a, dof)
+
+
+def finish_error_axes(ax_h, ax_v, outages=()):
+    """Labels, outage shading, grid and legend of a horizontal-error and a height-error axis."""
+    ax_h.set_ylabel("horizontal error [m]")
+    ax_h.set_ylim(bottom=0.0)
+    ax_v.set_ylabel("height error [m]")
+    ax_v.set_xlabel("time [s]")
+    for ax in (ax_h, ax_v):
+        _shade(ax, outages)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper left", fontsize="small")

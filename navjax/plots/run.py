@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from navjax.plots.common import (COLORS, OUTAGE_COLOR, SENSOR_LABELS, _errors, _local_ne, _np, _shade, _t_lla,
-                                 chi2_bounds, figure)
+                                 chi2_bounds, figure, finish_error_axes)
 
 
 def _draw_map(ax, out, truth=None, gnss=None, outages=()):
@@ -54,16 +54,10 @@ def _draw_errors(ax_h, ax_v, out, truth, outages=()):
     sh = np.hypot(sig[:, 0], sig[:, 1])
     ax_h.plot(t, np.hypot(e[:, 0], e[:, 1]), color="tab:blue", lw=1.0, label="horizontal error")
     ax_h.plot(t, 3 * sh, color="k", lw=0.8, ls="--", label=r"+3$\sigma_h$ (filter)")
-    ax_h.set_ylabel("horizontal error [m]")
-    ax_h.set_ylim(bottom=0.0)
     ax_v.plot(t, -e[:, 2], color="tab:blue", lw=1.0, label="height error")
     ax_v.fill_between(t, -3 * sig[:, 2], 3 * sig[:, 2], color="0.6", alpha=0.3, lw=0, label=r"$\pm3\sigma$ (filter)")
-    ax_v.set_ylabel("height error [m]")
-    ax_v.set_xlabel("time [s]")
-    for ax in (ax_h, ax_v):
-        _shade(ax, outages)
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper left", fontsize="small")
+    finish_error_axes(ax_h, ax_v, outages)
+
 
 
 def error_over_time(out, truth, outages=()):

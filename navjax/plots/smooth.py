@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from navjax.plots.common import _errors, _np, _shade, figure
+from navjax.plots.common import _errors, _np, figure, finish_error_axes
 
 
 def smoothed_errors(out, s_out, reference=None, outages=(), reference_label=None):
@@ -32,13 +32,6 @@ def smoothed_errors(out, s_out, reference=None, outages=(), reference_label=None
         name = label.split(" ")[0] if e is None else label
         ax_h.plot(t, 3 * np.hypot(sig[:, 0], sig[:, 1]), color=color, lw=0.8, ls="--", label=rf"+3$\sigma_h$ ({name})")
         ax_v.fill_between(t, -3 * sig[:, 2], 3 * sig[:, 2], color=color, alpha=0.2, lw=0, label=rf"$\pm3\sigma$ ({name})")
-    ax_h.set_ylabel("horizontal error [m]")
-    ax_h.set_ylim(bottom=0.0)
-    ax_v.set_ylabel("height error [m]")
-    ax_v.set_xlabel("time [s]")
-    for a in (ax_h, ax_v):
-        _shade(a, outages)
-        a.grid(True, alpha=0.3)
-        a.legend(loc="upper left", fontsize="small")
+    finish_error_axes(ax_h, ax_v, outages)
     ax_h.set_title(title)
     return fig
