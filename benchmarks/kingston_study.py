@@ -53,6 +53,10 @@ VARIANTS = {
     # the Gauss-Markov position error
     "fitted-vout": (("--states", "gnss_vel_outliers"), BOTH),
     "fitted-gm-vout": (("--states", "gnss_gm,gnss_vel_outliers"), BOTH),
+    # the odometer/NHC noise that grows with the dynamics (lever arm, side slip, the speed's lag):
+    # the odometer rows only, so only the odometer configuration is fitted
+    "fitted-vout-odyn": (("--states", "gnss_vel_outliers,odo_dynamics"), ("gnss_ins_odo",)),
+    "fitted-gm-vout-odyn": (("--states", "gnss_gm,gnss_vel_outliers,odo_dynamics"), ("gnss_ins_odo",)),
 }
 FIXED_SETS = ("hand-set", "paper")
 RUNS = (("gnss_ins", "drive"), ("gnss_ins_odo", "drive"), ("full", "drive_baro"))

@@ -366,9 +366,11 @@ def discretize(F, q_diag, T, squarings=4):
 # ----------------------------------------------------------------------------- measurements
 
 
-def _stack(lat_g, lat_o, lat_b, ep, k, start_h0, lever_b, odo_est, k_zb, b_h, noise, layout=Layout(), e_prior=None):
+def _stack(lat_g, lat_o, lat_b, ep, k, start_h0, lever_b, odo_est, k_zb, b_h, noise, layout=Layout(), e_prior=None,
+           a_odo=np.zeros(3)):
     """Stacked (z, H, R) of the epoch (10 rows, ``layout.n`` columns), from the latched states;
-    ``e_prior`` is the GNSS error estimate at the fix (``layout.gnss_gm``)."""
+    ``e_prior`` is the GNSS error estimate at the fix (``layout.gnss_gm``), ``a_odo`` the body
+    acceleration over the epoch's first segment (the odometer rows' dynamic noise)."""
     z = np.zeros(N_ROWS)
     H = np.zeros((N_ROWS, layout.n))
     Rd = np.zeros(N_ROWS)
@@ -396,7 +398,7 @@ def _stack(lat_g, lat_o, lat_b, ep, k, start_h0, lever_b, odo_est, k_zb, b_h, no
         H[0:3, layout.GM] = -I3
     Rd[3:6] = (noise["gnss_vel"] * ep["gnss_vel_scale"][k]) ** 2
     # odometer speed and the two non-holonomic rows, body axes
-    _, v, q, _ = lat_o
+    _, v, q, w_o = lat_o
     C_bn = _dcm(q).T
     v_xo = ep["odo_speed"][k]
     k_xo, dpsi, dtheta = odo_est
@@ -413,7 +415,13 @@ def _stack(lat_g, lat_o, lat_b, ep, k, start_h0, lever_b, odo_est, k_zb, b_h, no
     H[9, 18] = dh
     H[9, 19] = 1.0
     Rd[9] = noise["baro_h"] ** 2
-    return z, H, np.diag(Rd)
+    R = np.diag(Rd)
+    # the odometer rows' noise that grows with the dynamics: an unknown lever arm (its velocity
+    # w x l), side slip (lateral acceleration), the speed's time error (longitudinal acceleration)
+    R[6:9, 6:9] += noise["odo_lever"] ** 2 * (float(w_o @ w_o) * np.eye(3) - np.outer(w_o, w_o))
+    R[6, 6] += (noise["odo_speed_accel"] * a_odo[0]) ** 2
+    R[7, 7] += (noise["odo_slip"] * a_odo[1]) ** 2
+    return z, H, R
 
 
 def _mask(z, H, R, active):
@@ -498,7 +506,8 @@ _EPOCH_FIELDS = (
     "dtheta", "dvel", "dt", "t_end", "gnss_idx", "gnss_t", "gnss_age", "gnss_lla", "gnss_scale",
     "gnss_vel_ok", "gnss_vel", "gnss_vel_scale", "odo_idx", "odo_speed", "baro_idx", "baro_dh",
 )
-_NOISE_FIELDS = ("gnss_pos_h", "gnss_pos_v", "gnss_vel", "odo_speed", "odo_nhc", "baro_h")
+_NOISE_FIELDS = ("gnss_pos_h", "gnss_pos_v", "gnss_vel", "odo_speed", "odo_nhc", "baro_h", "odo_lever", "odo_slip",
+                 "odo_speed_accel")
 # navjax/filter.py's IMU-fault constants, restated: a sample within this fraction of the range is
 # saturated; a replaced spike's sigma is (500 deg/s, 10 g) times dt
 IMU_RANGE_FRACTION = 0.95
@@ -572,6 +581,7 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
         # 1. mechanize the epoch's samples; the epoch is cut at the odometer sample
         split = oi if oi >= 0 else K - 1
         latch0 = (lla, v, q, np.zeros(3))
+        v_start = v.copy()
         lat_g = lat_o = lat_b = latch0
         # per segment: sum C dv, sum C dt, sum v dt, T, end lla, sum C diag(dv), sum C diag(dth)
         seg = [[np.zeros(3), np.zeros((3, 3)), np.zeros(3), 0.0, None, np.zeros((3, 3)), np.zeros((3, 3)),
@@ -653,7 +663,9 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
         # the GNSS error estimate decayed over the epoch (the fix ends the epoch)
         e_prior = e_gnss * math.exp(-T_epoch / gm_tau) if lay.gnss_gm else e_gnss
         # 3. stacked measurement, availability
-        z, H, R = _stack(lat_g, lat_o, lat_b, ep, k, h0, lever_b, odo_est, k_zb, b_h, nz, lay, e_prior)
+        T_a = seg[0][3]  # the odometer rows' acceleration: the mean over the first segment, body axes
+        a_odo = _dcm(lat_o[2]).T @ (lat_o[1] - v_start) / T_a if T_a > 0 else np.zeros(3)
+        z, H, R = _stack(lat_g, lat_o, lat_b, ep, k, h0, lever_b, odo_est, k_zb, b_h, nz, lay, e_prior, a_odo)
         H = H * st[None, :]
         gnss = gi >= 0 and not bool(np.any((ep["gnss_t"][k] >= outages[:, 0]) & (ep["gnss_t"][k] < outages[:, 1])))
         pos = gnss and flags["gnss_pos"]

@@ -190,6 +190,9 @@ class Noise(NamedTuple):
     gnss_vel_out_prob: jnp.ndarray = 0.0  # probability that a GNSS velocity is an outlier
     gyro_range: jnp.ndarray = jnp.inf  # rad/s, the gyro's full scale (samples near it are saturated)
     accel_range: jnp.ndarray = jnp.inf  # m/s^2, the accelerometer's full scale
+    odo_lever: jnp.ndarray = 0.0  # m, sigma of the odometer point's lever arm (navjax.measurements.odometer_dynamics_cov)
+    odo_slip: jnp.ndarray = 0.0  # s, lateral velocity sigma per m/s^2 of lateral acceleration (side slip)
+    odo_speed_accel: jnp.ndarray = 0.0  # s, speed sigma per m/s^2 of longitudinal acceleration
 
 
 class Epochs(NamedTuple):
@@ -358,6 +361,9 @@ def noise_from_params(p, layout: S.Layout | None = None) -> Noise:
         gnss_vel_out_prob=g["gnss__vel_outlier_prob"],
         gyro_range=g["imu__gyro_range_deg_per_s"],
         accel_range=g["imu__accel_range_g"],
+        odo_lever=g["odometer__lever_sigma_m"],
+        odo_slip=g["odometer__slip_sigma_s"],
+        odo_speed_accel=g["odometer__speed_accel_sigma_s"],
     )
 
 
@@ -513,15 +519,17 @@ def _propagate(P, Phi, Qd):
     return 0.5 * (P + P.T)
 
 
-def _stack(c: Carry, latches, blk: Epochs, start: Start, noise: Noise, layout: S.Layout, e_gnss):
+def _stack(c: Carry, latches, blk: Epochs, start: Start, noise: Noise, layout: S.Layout, e_gnss, a_odo):
     """The epoch's measurements as stacked (z, H, R) over the layout's states; ``e_gnss`` is the
-    GNSS position-error estimate at the fix (Layout.gnss_gm)."""
+    GNSS position-error estimate at the fix (Layout.gnss_gm), ``a_odo`` the body acceleration at
+    the odometer sample (:func:`_odometer_acceleration`)."""
     lg, lo, lb = latches
     sig_pos = jnp.stack([noise.gnss_pos_h, noise.gnss_pos_h, noise.gnss_pos_v]) * blk.gnss_scale
     zp, Hp, Rp = meas.gnss_position(lg.lla, lg.v_n, lg.q_nb, blk.gnss_lla, blk.gnss_age, start.lever_b, sig_pos)
     w_eb = lg.w_ib - dcm_from_quat(lg.q_nb).T @ earth.omega_ie_n(lg.lla[0])  # body rate over the Earth
     zv, Hv, Rv = meas.gnss_velocity(lg.v_n, lg.q_nb, w_eb, blk.gnss_vel, start.lever_b, noise.gnss_vel * blk.gnss_vel_scale)
-    zo, Ho, Ro = meas.odometer(lo.v_n, lo.q_nb, blk.odo_speed, c.odo, noise.odo_speed, noise.odo_nhc)
+    zo, Ho, Ro = meas.odometer(lo.v_n, lo.q_nb, blk.odo_speed, c.odo, noise.odo_speed, noise.odo_nhc,
+                               lo.w_ib, a_odo, noise.odo_lever, noise.odo_slip, noise.odo_speed_accel)
     zb, Hb, Rb = meas.barometer(lb.lla[2], start.h0, blk.baro_dh, c.k_zb, noise.baro_h, c.b_h)
     z = jnp.concatenate([zp, zv, zo, zb])
     H = jnp.concatenate([Hp, Hv, Ho, Hb])
@@ -535,6 +543,14 @@ def _stack(c: Carry, latches, blk: Epochs, start: Start, noise: Noise, layout: S
         z = z.at[ROWS["gnss_pos"]].add(e_gnss)
         H = H.at[ROWS["gnss_pos"], layout.GM].set(-jnp.eye(3))
     return z, H, R
+
+
+def _odometer_acceleration(v0_n, lo: Latch, T_a):
+    """The vehicle's mean acceleration in body axes over the epoch's first segment (its start to
+    the odometer sample, ``T_a`` seconds): ``C_bn (v_n(odo) - v_n(start)) / T_a`` from the
+    mechanized velocities (gravity compensated, so 0 at rest; 0 where the segment is empty)."""
+    a_n = (lo.v_n - v0_n) / jnp.where(T_a > 0, T_a, 1.0) * (T_a > 0)
+    return dcm_from_quat(lo.q_nb).T @ a_n
 
 
 def _rows_available(blk: Epochs, aid: Aiding, outages):
@@ -720,7 +736,7 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
     Qd = _imu_noise(Phi, Qd, c.mech.nav, navs, seg, imu_var, jnp.any(sat | spike, axis=1))
     # the GNSS error estimate decays to the epoch end, where the fix is (navjax.epochs)
     e_gnss = c.e_gnss * jnp.exp(-jnp.sum(T) / noise.gnss_gm_tau) if layout.gnss_gm else c.e_gnss
-    z, H, R = _stack(c, latches, blk, start, noise, layout, e_gnss)
+    z, H, R = _stack(c, latches, blk, start, noise, layout, e_gnss, _odometer_acceleration(c.mech.nav.v_n, latches[1], T[0]))
     H = H * aid.states[None, :]
     rows = _rows_available(blk, aid, outages)
     # stage A: to the odometer sample, odometer + NHC update (the error state there, prior zero)

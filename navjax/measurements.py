@@ -62,9 +62,14 @@ def odometer_body_velocity(v_xo, odo_est):
     return (1.0 + k_xo) * v_xo * jnp.stack([1.0 + 0.0 * dpsi, dpsi, -dtheta])
 
 
-def odometer(v_n, q_nb, v_xo, odo_est, sigma_speed, sigma_nhc):
+def odometer(v_n, q_nb, v_xo, odo_est, sigma_speed, sigma_nhc, w_b=None, a_b=None, sigma_lever=0.0,
+             slip=0.0, speed_accel=0.0):
     """Odometer speed plus the two non-holonomic constraints, in body axes (3 rows).  The speed
-    ``v_xo`` is signed: negative is reverse gear (navjax.filter docstring, "Reversing")."""
+    ``v_xo`` is signed: negative is reverse gear (navjax.filter docstring, "Reversing").
+
+    The rows' noise grows with the dynamics (:func:`odometer_dynamics_cov`) when the body rate
+    ``w_b`` [rad/s] and acceleration ``a_b`` [m/s^2] are given and any of ``sigma_lever`` [m],
+    ``slip`` [s], ``speed_accel`` [s] is nonzero; with all three 0 it is the seed's diagonal R."""
     C_nb = dcm_from_quat(q_nb)
     C_bn = C_nb.T
     z = C_bn @ v_n - odometer_body_velocity(v_xo, odo_est)
@@ -76,7 +81,28 @@ def odometer(v_n, q_nb, v_xo, odo_est, sigma_speed, sigma_nhc):
     H_odo = jnp.stack([jnp.stack([1.0 + z0, z0, z0]), jnp.stack([dpsi, s, z0]), jnp.stack([-dtheta, z0, -s])])
     H = H.at[:, S.ODO].set(v_xo * H_odo)  # the Jacobian of v_odo_b at the estimates
     R = jnp.diag(jnp.stack([sigma_speed**2, sigma_nhc**2, sigma_nhc**2]))
+    if w_b is not None:
+        R = R + odometer_dynamics_cov(w_b, a_b, sigma_lever, slip, speed_accel)
     return z, H, R
+
+
+def odometer_dynamics_cov(w_b, a_b, sigma_lever, slip, speed_accel):
+    """The part of the odometer/NHC rows' covariance that grows with the dynamics (body axes):
+
+    ``R_dyn = sigma_l^2 [w x][w x]^T + diag((k_a a_x)^2, (k_s a_y)^2, 0)``
+
+    - an unknown lever arm ``l ~ N(0, sigma_l^2 I)`` from the IMU to the point whose velocity the
+      odometer and the constraints describe (the rear axle's centre): its velocity ``w x l`` has
+      covariance ``sigma_l^2 (|w|^2 I - w w^T)``, zero on straight roads, large in turns;
+    - side slip: the lateral velocity of the tyres grows with the lateral acceleration ``a_y``
+      (``k_s`` in m/s per m/s^2, i.e. seconds);
+    - the speed's sampling and time-tag error grows with the longitudinal acceleration ``a_x``
+      (``k_a`` in seconds: a speed that is ``k_a`` seconds off in time).
+    Each term is white from one sample to the next (a first model: the lever arm is constant in
+    truth)."""
+    W = skew(w_b)
+    return sigma_lever**2 * (W @ W.T) + jnp.diag(jnp.stack([(speed_accel * a_b[0]) ** 2,
+                                                            (slip * a_b[1]) ** 2, 0.0 * a_b[2]]))
 
 
 def barometer(h_ins, h0, dh_baro, k_zb_est, sigma_h, b_h_est=0.0):

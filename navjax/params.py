@@ -111,6 +111,14 @@ TABLE = (
     _S("odometer", "nhc_sigma_m_per_s", 0.02, _ident, _ident, True,
        "non-holonomic constraint noise (sideways and vertical body speed), filter only; the "
        "simulated car has no side slip, and 0.1 made the outage sigma 15 % pessimistic (MC)"),
+    _S("odometer", "lever_sigma_m", 0.0, _ident, _ident, False,
+       "filter: sigma (per axis) of the lever arm from the IMU to the point the odometer and the "
+       "constraints describe (the rear axle's centre); nonzero, the rows' noise grows with the body "
+       "rate, sigma^2 [w x][w x]^T (navjax.measurements.odometer_dynamics_cov); off by default"),
+    _S("odometer", "slip_sigma_s", 0.0, _ident, _ident, False,
+       "filter: side slip, the lateral constraint's sigma per m/s^2 of lateral acceleration; off by default"),
+    _S("odometer", "speed_accel_sigma_s", 0.0, _ident, _ident, False,
+       "filter: the speed's sigma per m/s^2 of longitudinal acceleration (sampling, time tag); off by default"),
     _S("odometer", "scale_factor_error", 0.01, _ident, _ident, True, "K_xo, 1 sigma (random constant)"),
     _S("odometer", "yaw_misalignment_deg", 0.5, _deg, _undeg, True, "dpsi, 1 sigma (random constant)"),
     _S("odometer", "pitch_misalignment_deg", 0.5, _deg, _undeg, True, "dtheta, 1 sigma (random constant)"),
@@ -208,6 +216,9 @@ OPTIONAL_STATES = {
     # not a state: the outlier hypothesis of the GNSS velocity in the likelihood (no states added)
     "gnss_vel_outliers": {"gnss__vel_outlier_sigma_m_per_s": 1.0, "gnss__vel_outlier_prob": 0.05},
     "imu_scale": {"imu__gyro_scale_factor_ppm": 1000.0, "imu__accel_scale_factor_ppm": 1000.0},
+    # not a state: the odometer/NHC noise that grows with the dynamics (lever arm, side slip, lag)
+    "odo_dynamics": {"odometer__lever_sigma_m": 0.3, "odometer__slip_sigma_s": 0.02,
+                     "odometer__speed_accel_sigma_s": 0.1},
 }
 
 
@@ -308,6 +319,9 @@ BOUNDS = {
     "gnss__vel_outlier_prob": (1e-4, 0.5),
     "odometer__speed_sigma_m_per_s": (1e-3, 5.0),
     "odometer__nhc_sigma_m_per_s": (1e-3, 2.0),
+    "odometer__lever_sigma_m": (1e-3, 5.0),
+    "odometer__slip_sigma_s": (1e-4, 1.0),
+    "odometer__speed_accel_sigma_s": (1e-4, 2.0),
     "odometer__scale_factor_error": (1e-4, 0.5),
     "odometer__yaw_misalignment_deg": (1e-3, 20.0),
     "odometer__pitch_misalignment_deg": (1e-3, 20.0),

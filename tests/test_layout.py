@@ -109,7 +109,7 @@ def test_gnss_velocity_gyro_scale_column_matches_jacfwd():
         baro_idx=jnp.asarray(K - 1), baro_dh=jnp.asarray(0.0))
     start = flt.Start(NavState(lla, v, q), jnp.asarray(80.0), lever)
     c = flt.initial_carry(start, flt.noise_from_params(prm.paper(), lay), flt.aiding("full", lay))
-    _, H, _ = flt._stack(c, (latch, latch, latch), blk, start, flt.noise_from_params(prm.paper(), lay), lay, c.e_gnss)
+    _, H, _ = flt._stack(c, (latch, latch, latch), blk, start, flt.noise_from_params(prm.paper(), lay), lay, c.e_gnss, jnp.zeros(3))
     # the error state is truth minus estimate: a true scale s_g makes the compensated rate w (1 + s_g)
     np.testing.assert_allclose(np.asarray(H[flt.ROWS["gnss_vel"], lay.SG]), np.asarray(J), rtol=1e-10, atol=1e-14)
     assert float(jnp.max(jnp.abs(J))) > 1e-2  # the check can fail: the column is not zero

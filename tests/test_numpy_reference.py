@@ -327,6 +327,26 @@ def test_velocity_outlier_mixture_matches_numpy_reference(prep, full):
     assert np.median(e.jump_resp[clean, 1]) < 0.05
 
 
+def test_odometer_dynamics_noise_matches_numpy_reference(prep, full):
+    """With the odometer rows' dynamic noise on (navjax.measurements.odometer_dynamics_cov: a
+    lever-arm sigma, side slip, the speed's acceleration term; no states), the filter and the
+    reference agree to the same tolerances; the noise moves the answer far beyond them, and it
+    grows in the campus drive's turns and speed changes, not on the straights."""
+    p = params.paper().replace(odometer__lever_sigma_m=jnp.asarray(0.8), odometer__slip_sigma_s=jnp.asarray(0.05),
+                               odometer__speed_accel_sigma_s=jnp.asarray(0.3))
+    assert flt.layout_for(p) == S.BASE  # the likelihood and the gain only: no states
+    jx, e, rf, elapsed = _compare(prep, "full", p)
+    _assert_agree(jx, e, rf, elapsed, "odometer dynamics, full")
+    _, e0, _, _ = full
+    assert np.max(np.abs(e.lla[:, 2] - e0.lla[:, 2])) + np.max(np.abs(e.v_n - e0.v_n)) > 1e3 * VEL_TOL
+    s_odo = np.sqrt(e.S_used[:, 7, 7])  # the lateral row's innovation sigma, where applied
+    s0 = np.sqrt(e0.S_used[:, 7, 7])
+    applied = e.used[:, 2] & e0.used[:, 2]
+    grown = s_odo[applied] - s0[applied]
+    assert np.min(grown) > -1e-3  # never tighter (the filter's P moves a little)
+    assert np.max(grown) > 0.05 and np.median(grown) < 0.5 * np.max(grown)
+
+
 def test_imu_faults_match_numpy_reference(prep, full):
     """Saturated and flagged IMU samples (navjax/filter.py "IMU faults"): the accelerometer z at
     the paper's 2 g and the gyro y at 250 deg/s in single samples over one epoch (both segments), a

@@ -446,7 +446,9 @@ def add_parser(sub):
                    help="optional model blocks to add and fit, comma-separated: gnss_gm (time-correlated "
                         "GNSS position error: sigma, tau and its jumps), imu_scale (gyro and accelerometer "
                         "scale factors), gnss_vel_outliers (an outlier hypothesis for the GNSS velocity in "
-                        "the likelihood: its sigma and probability; no states)")
+                        "the likelihood: its sigma and probability; no states), odo_dynamics (odometer and "
+                        "constraint noise that grows with the dynamics: lever-arm, side-slip and "
+                        "acceleration sigmas; no states)")
     p.add_argument("--steps", type=int, default=200)
     p.add_argument("--optimizer", choices=["fisher", "adam", "lbfgs"], default=DEFAULT_OPTIMIZER,
                    help="fisher (the default: Fisher scoring, a few forward-mode iterations; 41 s against "

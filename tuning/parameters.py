@@ -43,6 +43,10 @@ NOISE = (
     # the GNSS velocity's outlier hypothesis (Layout.gnss_vel_outliers): fitted when it is on
     "gnss__vel_outlier_sigma_m_per_s",
     "gnss__vel_outlier_prob",
+    # the odometer/NHC noise that grows with the dynamics (navjax.measurements.odometer_dynamics_cov)
+    "odometer__lever_sigma_m",
+    "odometer__slip_sigma_s",
+    "odometer__speed_accel_sigma_s",
 )
 PRIORS = (
     "odometer__scale_factor_error",
