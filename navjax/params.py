@@ -118,7 +118,8 @@ TABLE = (
     _S("odometer", "slip_sigma_s", 0.0, _ident, _ident, False,
        "filter: side slip, the lateral constraint's sigma per m/s^2 of lateral acceleration; off by default"),
     _S("odometer", "speed_accel_sigma_s", 0.0, _ident, _ident, False,
-       "filter: the speed's sigma per m/s^2 of longitudinal acceleration (sampling, time tag); off by default"),
+       "the speed's sigma per m/s^2 of longitudinal acceleration (sampling, time tag), added in quadrature "
+       "to speed_sigma_m_per_s (the simulator draws it too); off by default"),
     _S("odometer", "scale_factor_error", 0.01, _ident, _ident, True, "K_xo, 1 sigma (random constant)"),
     _S("odometer", "yaw_misalignment_deg", 0.5, _deg, _undeg, True, "dpsi, 1 sigma (random constant)"),
     _S("odometer", "pitch_misalignment_deg", 0.5, _deg, _undeg, True, "dtheta, 1 sigma (random constant)"),

@@ -231,7 +231,8 @@ def odometer_measurements(key, traj, p, c: TrueConstants, *, stride: int, dt: fl
     The odometer reads the distance along the vehicle axis ``D / (1 + K_xo)``; it counts
     ``N_k = floor(D_k / pulse) - floor(D_{k-1} / pulse)`` pulses of ``pulse = pulse_factor /
     pulses_per_count`` metres in each interval (the fraction is carried to the next one) and
-    reports ``N_k pulse / dt`` plus white noise, time-stamped at the middle of the interval (the
+    reports ``N_k pulse / dt`` plus white noise (sigma ``sqrt(speed_sigma^2 + (speed_accel_sigma
+    a)^2)``, ``a`` the interval's mean acceleration), time-stamped at the middle of the interval (the
     time whose speed a mean speed is, to second order); at standstill (no pulse) it reports
     exactly 0; the speed is signed: negative while reversing (a distance that decreases,
     :meth:`navjax.sim.profiles.Route.reverse`), never negative while driving forward.
@@ -244,7 +245,11 @@ def odometer_measurements(key, traj, p, c: TrueConstants, *, stride: int, dt: fl
     dd = jnp.diff(jnp.concatenate([jnp.zeros(1), traj.dist[idx]])) / (1.0 + K_xo)
     d = jnp.concatenate([jnp.zeros(1), jnp.cumsum(dd)])
     counts = jnp.diff(jnp.floor(d / pulse))
-    speed = counts * pulse / dt + p["odometer__speed_sigma_m_per_s"] * w[:, 1]
+    # the reading's noise grows with the along-track acceleration (odometer.speed_accel_sigma_s)
+    accel = jnp.diff(jnp.concatenate([traj.speed[idx[:1]], traj.speed[idx]])) / dt
+    s0, k_a = p["odometer__speed_sigma_m_per_s"], p["odometer__speed_accel_sigma_s"]
+    sigma = jnp.where(k_a > 0, jnp.sqrt(s0**2 + (k_a * accel) ** 2), s0)
+    speed = counts * pulse / dt + sigma * w[:, 1]
     speed = jnp.where(counts > 0, jnp.maximum(speed, 0.0), jnp.where(counts < 0, jnp.minimum(speed, 0.0), 0.0))
     # the mean speed of an interval is the speed at its middle (to second order): stamp it there
     return OdoData(traj.t[idx] - 0.5 * dt, speed, counts, K_xo)
