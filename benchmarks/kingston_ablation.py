@@ -32,6 +32,7 @@ GROUPS = {
     "GNSS velocity outliers": [("gnss", "vel_outlier_sigma_m_per_s"), ("gnss", "vel_outlier_prob")],
     "odometer speed sigma": [("odometer", "speed_sigma_m_per_s")],
     "NHC sigma": [("odometer", "nhc_sigma_m_per_s")],
+    "odometer dynamics": [("odometer", k) for k in ("lever_sigma_m", "slip_sigma_s", "speed_accel_sigma_s")],
     "odometer scale factor": [("odometer", "scale_factor_error")],
     "odometer misalignment": [("odometer", "yaw_misalignment_deg"), ("odometer", "pitch_misalignment_deg")],
     "priors": [("priors", k) for k in ("pos_sigma_m", "vel_sigma_m_per_s", "roll_pitch_sigma_deg", "yaw_sigma_deg")],

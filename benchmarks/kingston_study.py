@@ -57,6 +57,9 @@ VARIANTS = {
     # the odometer rows only, so only the odometer configuration is fitted
     "fitted-vout-odyn": (("--states", "gnss_vel_outliers,odo_dynamics"), ("gnss_ins_odo",)),
     "fitted-gm-vout-odyn": (("--states", "gnss_gm,gnss_vel_outliers,odo_dynamics"), ("gnss_ins_odo",)),
+    # ... and a vertical GNSS velocity sigma of its own (Kingston's Doppler: D 0.43 m/s moving, N/E 0.22/0.13)
+    "fitted-vout-vv-odyn": (("--states", "gnss_vel_outliers,gnss_vel_vertical,odo_dynamics"), ("gnss_ins_odo",)),
+    "fitted-vout-vv": (("--states", "gnss_vel_outliers,gnss_vel_vertical"), BOTH),
 }
 FIXED_SETS = ("hand-set", "paper")
 RUNS = (("gnss_ins", "drive"), ("gnss_ins_odo", "drive"), ("full", "drive_baro"))

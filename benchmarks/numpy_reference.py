@@ -396,7 +396,9 @@ def _stack(lat_g, lat_o, lat_b, ep, k, start_h0, lever_b, odo_est, k_zb, b_h, no
     if layout.gnss_gm:  # y = truth + e + white, so z + e_hat = dr - (e - e_hat) - white
         z[0:3] += e_prior
         H[0:3, layout.GM] = -I3
-    Rd[3:6] = (noise["gnss_vel"] * ep["gnss_vel_scale"][k]) ** 2
+    s_vel = noise["gnss_vel"]  # N, E; the vertical its own where given
+    s_vel_d = noise["gnss_vel_v"] if noise["gnss_vel_v"] > 0 else s_vel
+    Rd[3:6] = (np.array([s_vel, s_vel, s_vel_d]) * ep["gnss_vel_scale"][k]) ** 2
     # odometer speed and the two non-holonomic rows, body axes
     _, v, q, w_o = lat_o
     C_bn = _dcm(q).T
@@ -507,7 +509,8 @@ _EPOCH_FIELDS = (
     "gnss_vel_ok", "gnss_vel", "gnss_vel_scale", "odo_idx", "odo_speed", "baro_idx", "baro_dh",
 )
 _NOISE_FIELDS = ("gnss_pos_h", "gnss_pos_v", "gnss_vel", "odo_speed", "odo_nhc", "baro_h", "odo_lever", "odo_slip",
-                 "odo_speed_accel")
+                 "odo_speed_accel",
+                 "gnss_vel_v")
 # navjax/filter.py's IMU-fault constants, restated: a sample within this fraction of the range is
 # saturated; a replaced spike's sigma is (500 deg/s, 10 g) times dt
 IMU_RANGE_FRACTION = 0.95

@@ -177,7 +177,7 @@ class Noise(NamedTuple):
     process: error_model.ProcessNoise
     gnss_pos_h: jnp.ndarray  # m
     gnss_pos_v: jnp.ndarray  # m
-    gnss_vel: jnp.ndarray  # m/s
+    gnss_vel: jnp.ndarray  # m/s, per axis (N, E, and D unless gnss_vel_v > 0)
     odo_speed: jnp.ndarray  # m/s
     odo_nhc: jnp.ndarray  # m/s
     baro_h: jnp.ndarray  # m
@@ -190,6 +190,7 @@ class Noise(NamedTuple):
     gnss_vel_out_prob: jnp.ndarray = 0.0  # probability that a GNSS velocity is an outlier
     gyro_range: jnp.ndarray = jnp.inf  # rad/s, the gyro's full scale (samples near it are saturated)
     accel_range: jnp.ndarray = jnp.inf  # m/s^2, the accelerometer's full scale
+    gnss_vel_v: jnp.ndarray = 0.0  # m/s, the vertical GNSS velocity sigma (0: gnss_vel)
     odo_lever: jnp.ndarray = 0.0  # m, sigma of the odometer point's lever arm (navjax.measurements.odometer_dynamics_cov)
     odo_slip: jnp.ndarray = 0.0  # s, lateral velocity sigma per m/s^2 of lateral acceleration (side slip)
     odo_speed_accel: jnp.ndarray = 0.0  # s, speed sigma per m/s^2 of longitudinal acceleration
@@ -349,6 +350,7 @@ def noise_from_params(p, layout: S.Layout | None = None) -> Noise:
         gnss_pos_h=g["gnss__pos_sigma_h_m"],
         gnss_pos_v=g["gnss__pos_sigma_v_m"],
         gnss_vel=g["gnss__vel_sigma_m_per_s"],
+        gnss_vel_v=g["gnss__vel_sigma_v_m_per_s"],
         odo_speed=g["odometer__speed_sigma_m_per_s"],
         odo_nhc=g["odometer__nhc_sigma_m_per_s"],
         baro_h=g["barometer__height_sigma_m"],
@@ -527,7 +529,7 @@ def _stack(c: Carry, latches, blk: Epochs, start: Start, noise: Noise, layout: S
     sig_pos = jnp.stack([noise.gnss_pos_h, noise.gnss_pos_h, noise.gnss_pos_v]) * blk.gnss_scale
     zp, Hp, Rp = meas.gnss_position(lg.lla, lg.v_n, lg.q_nb, blk.gnss_lla, blk.gnss_age, start.lever_b, sig_pos)
     w_eb = lg.w_ib - dcm_from_quat(lg.q_nb).T @ earth.omega_ie_n(lg.lla[0])  # body rate over the Earth
-    zv, Hv, Rv = meas.gnss_velocity(lg.v_n, lg.q_nb, w_eb, blk.gnss_vel, start.lever_b, noise.gnss_vel * blk.gnss_vel_scale)
+    zv, Hv, Rv = meas.gnss_velocity(lg.v_n, lg.q_nb, w_eb, blk.gnss_vel, start.lever_b, gnss_velocity_sigma(noise) * blk.gnss_vel_scale)
     zo, Ho, Ro = meas.odometer(lo.v_n, lo.q_nb, blk.odo_speed, c.odo, noise.odo_speed, noise.odo_nhc,
                                lo.w_ib, a_odo, noise.odo_lever, noise.odo_slip, noise.odo_speed_accel)
     zb, Hb, Rb = meas.barometer(lb.lla[2], start.h0, blk.baro_dh, c.k_zb, noise.baro_h, c.b_h)
@@ -543,6 +545,13 @@ def _stack(c: Carry, latches, blk: Epochs, start: Start, noise: Noise, layout: S
         z = z.at[ROWS["gnss_pos"]].add(e_gnss)
         H = H.at[ROWS["gnss_pos"], layout.GM].set(-jnp.eye(3))
     return z, H, R
+
+
+def gnss_velocity_sigma(noise: Noise):
+    """(3,) N, E, D sigma of the GNSS velocity at a median fix: ``gnss_vel`` on each axis, the
+    vertical ``gnss_vel_v`` where it is given (nonzero)."""
+    s = noise.gnss_vel
+    return jnp.stack([s, s, jnp.where(noise.gnss_vel_v > 0, noise.gnss_vel_v, s)])
 
 
 def _odometer_acceleration(v0_n, lo: Latch, T_a):

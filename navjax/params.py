@@ -89,7 +89,10 @@ TABLE = (
     # --- GNSS (seed Table 2, TESEO II) ----------------------------------------------------------
     _S("gnss", "pos_sigma_h_m", 1.5, _ident, _ident, True, "open-sky single-frequency SBAS fix, per axis"),
     _S("gnss", "pos_sigma_v_m", 3.0, _ident, _ident, True, "vertical is about twice the horizontal"),
-    _S("gnss", "vel_sigma_m_per_s", 0.1, _ident, _ident, True, "Doppler velocity, per axis"),
+    _S("gnss", "vel_sigma_m_per_s", 0.1, _ident, _ident, True, "Doppler velocity, per axis (N, E; and D unless vel_sigma_v_m_per_s)"),
+    _S("gnss", "vel_sigma_v_m_per_s", 0.0, _ident, _ident, False,
+       "vertical (D) Doppler velocity sigma, where it differs from the horizontal (a receiver's vertical "
+       "is typically 1.5-3x worse); 0 = the same as vel_sigma_m_per_s (the seed's one sigma)"),
     _S("gnss", "pos_corr_sigma_m", 0.0, _ident, _ident, False,
        "time-correlated (first-order Gauss-Markov) position error, per axis, at a median fix (scaled "
        "by the DOP factor like pos_sigma_*); nonzero, the filter estimates it (3 more states); off by default"),
@@ -217,6 +220,8 @@ OPTIONAL_STATES = {
     # not a state: the outlier hypothesis of the GNSS velocity in the likelihood (no states added)
     "gnss_vel_outliers": {"gnss__vel_outlier_sigma_m_per_s": 1.0, "gnss__vel_outlier_prob": 0.05},
     "imu_scale": {"imu__gyro_scale_factor_ppm": 1000.0, "imu__accel_scale_factor_ppm": 1000.0},
+    # not a state: a vertical GNSS velocity sigma of its own (0 = the horizontal one)
+    "gnss_vel_vertical": {"gnss__vel_sigma_v_m_per_s": 0.2},
     # not a state: the odometer/NHC noise that grows with the dynamics (lever arm, side slip, lag)
     "odo_dynamics": {"odometer__lever_sigma_m": 0.3, "odometer__slip_sigma_s": 0.02,
                      "odometer__speed_accel_sigma_s": 0.1},
@@ -312,6 +317,7 @@ BOUNDS = {
     "gnss__pos_sigma_h_m": (5e-3, 100.0),
     "gnss__pos_sigma_v_m": (5e-3, 200.0),
     "gnss__vel_sigma_m_per_s": (1e-3, 10.0),
+    "gnss__vel_sigma_v_m_per_s": (1e-3, 10.0),
     "gnss__pos_corr_sigma_m": (1e-2, 100.0),
     "gnss__pos_corr_tau_s": (1.0, 3600.0),
     "gnss__pos_jump_sigma_m": (1e-2, 100.0),

@@ -327,17 +327,20 @@ def test_velocity_outlier_mixture_matches_numpy_reference(prep, full):
     assert np.median(e.jump_resp[clean, 1]) < 0.05
 
 
-def test_odometer_dynamics_noise_matches_numpy_reference(prep, full):
+def test_noise_extensions_match_numpy_reference(prep, full):
     """With the odometer rows' dynamic noise on (navjax.measurements.odometer_dynamics_cov: a
-    lever-arm sigma, side slip, the speed's acceleration term; no states), the filter and the
-    reference agree to the same tolerances; the noise moves the answer far beyond them, and it
-    grows in the campus drive's turns and speed changes, not on the straights."""
+    lever-arm sigma, side slip, the speed's acceleration term) and a vertical GNSS velocity
+    sigma of its own (no states for either), the filter and the reference agree to the same
+    tolerances; the noise moves the answer far beyond them, and the odometer's grows in the
+    campus drive's turns and speed changes, not on the straights."""
     p = params.paper().replace(odometer__lever_sigma_m=jnp.asarray(0.8), odometer__slip_sigma_s=jnp.asarray(0.05),
-                               odometer__speed_accel_sigma_s=jnp.asarray(0.3))
+                               odometer__speed_accel_sigma_s=jnp.asarray(0.3), gnss__vel_sigma_v_m_per_s=jnp.asarray(0.3))
     assert flt.layout_for(p) == S.BASE  # the likelihood and the gain only: no states
     jx, e, rf, elapsed = _compare(prep, "full", p)
-    _assert_agree(jx, e, rf, elapsed, "odometer dynamics, full")
+    _assert_agree(jx, e, rf, elapsed, "odometer dynamics and vertical velocity sigma, full")
     _, e0, _, _ = full
+    vel = e.used[:, 1] & e0.used[:, 1]  # the vertical velocity row's S grows by about 0.3^2 - 0.1^2
+    assert np.median(e.S_used[vel, 5, 5] - e0.S_used[vel, 5, 5]) > 0.5 * (0.3**2 - 0.1**2)
     assert np.max(np.abs(e.lla[:, 2] - e0.lla[:, 2])) + np.max(np.abs(e.v_n - e0.v_n)) > 1e3 * VEL_TOL
     s_odo = np.sqrt(e.S_used[:, 7, 7])  # the lateral row's innovation sigma, where applied
     s0 = np.sqrt(e0.S_used[:, 7, 7])

@@ -151,3 +151,14 @@ def test_the_simulator_draws_the_speed_time_error():
     assert calm.sum() > 20 and lively.sum() > 20
     assert np.max(np.abs(err[calm])) < 0.05 and np.std(err[lively]) > 0.1
     np.testing.assert_array_equal(np.asarray(sim.simulate(prof, p0, key, duration_s=600.0).odo.speed), np.asarray(o0.speed))
+
+
+def test_the_vertical_velocity_sigma_falls_back_to_the_horizontal():
+    """``gnss.vel_sigma_v_m_per_s`` 0 (the default) is the seed's one velocity sigma, exactly;
+    nonzero, it is the vertical's (navjax.filter.gnss_velocity_sigma)."""
+    from navjax import filter as flt
+
+    n0 = flt.noise_from_params(prm.paper())
+    np.testing.assert_array_equal(np.asarray(flt.gnss_velocity_sigma(n0)), np.full(3, float(n0.gnss_vel)))
+    n1 = flt.noise_from_params(prm.paper().replace(gnss__vel_sigma_v_m_per_s=jnp.asarray(0.25)))
+    np.testing.assert_array_equal(np.asarray(flt.gnss_velocity_sigma(n1)), [float(n0.gnss_vel)] * 2 + [0.25])

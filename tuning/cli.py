@@ -446,7 +446,8 @@ def add_parser(sub):
                    help="optional model blocks to add and fit, comma-separated: gnss_gm (time-correlated "
                         "GNSS position error: sigma, tau and its jumps), imu_scale (gyro and accelerometer "
                         "scale factors), gnss_vel_outliers (an outlier hypothesis for the GNSS velocity in "
-                        "the likelihood: its sigma and probability; no states), odo_dynamics (odometer and "
+                        "the likelihood: its sigma and probability; no states), gnss_vel_vertical (a vertical GNSS "
+                        "velocity sigma of its own; no states), odo_dynamics (odometer and "
                         "constraint noise that grows with the dynamics: lever-arm, side-slip and "
                         "acceleration sigmas; no states)")
     p.add_argument("--steps", type=int, default=200)

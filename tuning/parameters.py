@@ -32,6 +32,7 @@ NOISE = (
     "gnss__pos_sigma_h_m",
     "gnss__pos_sigma_v_m",
     "gnss__vel_sigma_m_per_s",
+    "gnss__vel_sigma_v_m_per_s",  # fitted when nonzero (0: the vertical takes the horizontal sigma)
     "odometer__speed_sigma_m_per_s",
     "odometer__nhc_sigma_m_per_s",
     "barometer__height_sigma_m",

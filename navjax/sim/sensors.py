@@ -215,7 +215,8 @@ def gnss_measurements(key, traj, p, *, stride: int, dt: float, lever_arm, dop=No
     w = _normal(key, (K + 1, 9))
     sig_p = jnp.stack([p["gnss__pos_sigma_h_m"], p["gnss__pos_sigma_h_m"], p["gnss__pos_sigma_v_m"]])
     sigma_pos = dop[:, None] * sig_p
-    sigma_vel = dop[:, None] * jnp.broadcast_to(p["gnss__vel_sigma_m_per_s"], (3,))
+    s_v, s_vv = p["gnss__vel_sigma_m_per_s"], p["gnss__vel_sigma_v_m_per_s"]
+    sigma_vel = dop[:, None] * jnp.stack([s_v, s_v, jnp.where(s_vv > 0, s_vv, s_v)])
     err = sigma_pos * w[:K, 0:3]
     # the time-correlated part follows the DOP factor too (the receiver's sigma says how good a
     # fix is, wandering multipath included): the same model as the filter's Gauss-Markov state
