@@ -59,7 +59,7 @@ VARIANTS = {
     "fitted-gm-vout-odyn": (("--states", "gnss_gm,gnss_vel_outliers,odo_dynamics"), ("gnss_ins_odo",)),
     # ... and a vertical GNSS velocity sigma of its own (Kingston's Doppler: D 0.43 m/s moving, N/E 0.22/0.13)
     "fitted-vout-vv-odyn": (("--states", "gnss_vel_outliers,gnss_vel_vertical,odo_dynamics"), ("gnss_ins_odo",)),
-    "fitted-vout-vv": (("--states", "gnss_vel_outliers,gnss_vel_vertical"), BOTH),
+    "fitted-vout-vv": (("--states", "gnss_vel_outliers,gnss_vel_vertical"), ("gnss_ins",)),
 }
 FIXED_SETS = ("hand-set", "paper")
 RUNS = (("gnss_ins", "drive"), ("gnss_ins_odo", "drive"), ("full", "drive_baro"))
@@ -155,7 +155,7 @@ def run_study(data: Path, work: Path, fit_s: float = 1500.0, reuse: bool = False
             _navjax("run", work / folder, "--span", f"{fit_s:g}:", "--config", config, "--params", params,
                     "--outage-protocol", "kfgins", "--report", out)
             results[f"{config}/{pname}"] = _row(json.loads(out.read_text()))
-    gate_files = {v: str(_fit_file(work, v, "gnss_ins_odo")) for v in variants}
+    gate_files = {v: str(_fit_file(work, v, "gnss_ins_odo")) for v in variants if "gnss_ins_odo" in VARIANTS[v][1]}
     gate_files.update({"hand-set": str(HANDSET), "paper": "paper"})
     gates = {pname: _gate_by_true_error(work / "drive", f, fit_s) for pname, f in gate_files.items()}
     targets = {}
@@ -164,8 +164,9 @@ def run_study(data: Path, work: Path, fit_s: float = 1500.0, reuse: bool = False
             f, h = results[f"{config}/{variant}"], results[f"{config}/hand-set"]
             gain = 1.0 - f["rms_max_horizontal_m"] / h["rms_max_horizontal_m"]
             targets[f"{variant}/{config}_vs_handset_rms_gain"] = {"value": gain, "target": 0.20, "pass": bool(gain >= 0.20)}
-        pct = results[f"gnss_ins_odo/{variant}"]["mean_percent_of_distance"]
-        targets[f"{variant}/gnss_ins_odo_percent_of_distance"] = {"value": pct, "target": 2.0, "pass": bool(pct <= 2.0)}
+        if f"gnss_ins_odo/{variant}" in results:
+            pct = results[f"gnss_ins_odo/{variant}"]["mean_percent_of_distance"]
+            targets[f"{variant}/gnss_ins_odo_percent_of_distance"] = {"value": pct, "target": 2.0, "pass": bool(pct <= 2.0)}
     return {
         "machine": {"platform": platform.platform(), "processor": platform.processor(), "python": platform.python_version()},
         "fit_span_s": [0.0, fit_s],
