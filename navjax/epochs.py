@@ -18,6 +18,7 @@ parameters.
 
 from __future__ import annotations
 
+import jax
 import numpy as np
 
 from navjax.barometer import relative_height
@@ -174,3 +175,64 @@ def make_epochs(drive, start_index: int, K: int, baro_ref=None, gnss_sigma_ref=N
         baro_dh=baro_dh,
         imu_flag=blocks(imu_flag, 0),
     )
+
+
+# --- buckets: the padded epoch count (module docstring, "Buckets") -------------------------------
+
+BUCKET_MANTISSAS = (4, 5, 6, 7)  # buckets m 2^e: 4, 5, 6, 7, 8, 10, 12, 14, 16, 20, 24, 28, 32, 40, ...
+
+
+def bucket(nb: int) -> int:
+    """The padded epoch count of ``nb`` epochs: the smallest ``m 2^e >= nb`` with m in
+    :data:`BUCKET_MANTISSAS` (at least 4).  Neighbouring buckets differ by a factor 1.25, 1.2,
+    1.17 or 1.14, so the padding costs less than 25 % of the filter's time (14 % for the 1-h and
+    3-h drives at 1-s epochs: 3600 -> 4096, 10800 -> 12288), and one bucket holds every drive
+    length from 1/1.25 of it up (e.g. 4097 to 5120 epochs: 68 to 85 min of 1-s epochs), so
+    drives of different lengths share a compiled program.  Four buckets per octave: about 30
+    programs cover 1 min to 10 h."""
+    nb = int(nb)
+    e = 0
+    while (8 << e) < nb:  # the octave (4 2^e, 8 2^e] that holds nb
+        e += 1
+    for m in BUCKET_MANTISSAS + (8,):
+        if (m << e) >= nb:
+            return m << e
+    raise AssertionError(nb)  # unreachable
+
+
+def pad_epochs(epochs: Epochs, nb: int) -> Epochs:
+    """``epochs`` padded to ``nb`` epochs with empty ones (NumPy): no samples (dt = 0, zero
+    increments, no IMU flag), no measurement (every sensor index -1, GNSS time +inf, so no outage
+    window holds it; DOP factors 1) and the last epoch's end time.  The filter's state passes
+    through them unchanged: Phi = I, Qd = 0, no update, no likelihood and no rows (the smoother's
+    gain there is I: P- = P+).  ``epochs`` itself if it has ``nb`` epochs already."""
+    n = epochs.t_end.shape[0]
+    if nb == n:
+        return epochs
+    if nb < n:
+        raise ValueError(f"cannot pad {n} epochs to {nb}")
+
+    def pad(name, x):
+        if x is None:  # an optional input (Epochs.imu_flag of a Monte Carlo window)
+            return None
+        x = np.asarray(x)
+        width = [(0, nb - n)] + [(0, 0)] * (x.ndim - 1)
+        if name in ("gnss_idx", "odo_idx", "baro_idx"):
+            return np.pad(x, width, constant_values=-1)
+        if name == "t_end":
+            return np.pad(x, width, mode="edge")
+        if name == "gnss_t":
+            return np.pad(x, width, constant_values=np.inf)
+        if name in ("gnss_scale", "gnss_vel_scale"):
+            return np.pad(x, width, constant_values=1.0)
+        return np.pad(x, width)
+
+    return Epochs(**{k: pad(k, v) for k, v in epochs._asdict().items()})
+
+
+def trim(tree, nb: int):
+    """The first ``nb`` entries of the leading axis of every array of a PyTree (the filter's
+    per-epoch outputs of a padded run), as NumPy arrays: a slice of a device array would compile
+    a small XLA program per length, which is what the buckets avoid (on the CPU the arrays are
+    views of the device buffers, no copy)."""
+    return jax.tree_util.tree_map(lambda x: np.asarray(x)[:nb], tree)

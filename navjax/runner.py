@@ -3,7 +3,13 @@
 ``prepare`` does the NumPy work (start-up, epochs) once per drive, in NumPy only (navjax.eager):
 an eager ``jax.numpy`` call compiles a small XLA program; ``run`` maps parameters to
 noise and calls the single compiled program :func:`navjax.filter.run`.  Outage windows are padded
-to a fixed number of rows, so a different outage schedule reuses the compiled program.
+to a fixed number of rows, so a different outage schedule reuses the compiled program; the
+configuration, the gate and the parameters are arrays too.  The epochs are padded to a bucket
+of their count (navjax.epochs.bucket, "Buckets" there) and the outputs cut back right after the
+filter, so drives of different lengths in one bucket reuse it as well (in the process, and
+through JAX's persistent compilation cache across processes).  What stays static, one program
+each: the epoch length K (samples per epoch: the IMU rate over the aiding rate), the state
+layout (navjax.states.Layout, from the parameters) and the bucket.
 """
 
 from __future__ import annotations
@@ -114,9 +120,29 @@ def _advance(drive, info, i0):
 _run_jit = jax.jit(flt.run, static_argnames=("checkpoint", "layout"))
 
 
-def run(prep: Prepared, params, config: str = "full", outages=(), gating: float | None = GATE_PROB) -> flt.Result:
-    """Run one configuration with fixed parameters (navjax.params.Params)."""
+def padded(epochs: flt.Epochs, pad: bool = True) -> tuple[flt.Epochs, int]:
+    """``(epochs padded to their bucket, the real epoch count)`` (navjax.epochs.bucket;
+    ``pad=False``: the epochs as they are)."""
+    nb = int(epochs.t_end.shape[0])
+    return (ep.pad_epochs(epochs, ep.bucket(nb)) if pad else epochs), nb
+
+
+def trim_result(res: flt.Result, nb: int) -> flt.Result:
+    """A Result of padded epochs cut back to the first ``nb`` (navjax.epochs.trim): the per-epoch
+    outputs (and the tape) as NumPy arrays; the totals and the final carry are those of the real
+    epochs already (the empty ones add nothing)."""
+    tape = None if res.tape is None else ep.trim(res.tape, nb)
+    return res._replace(epochs=ep.trim(res.epochs, nb), tape=tape)
+
+
+def run(prep: Prepared, params, config: str = "full", outages=(), gating: float | None = GATE_PROB,
+        *, pad: bool = True) -> flt.Result:
+    """Run one configuration with fixed parameters (navjax.params.Params).  The epochs run padded
+    to their bucket (module docstring; ``pad=False``: as they are, a program for this epoch
+    count); ``Result.epochs`` holds the real epochs only, as NumPy arrays."""
     layout = flt.layout_for(params)
     noise = flt.noise_from_params(params, layout)
-    return _run_jit(prep.epochs, prep.start, noise, flt.aiding(config, layout), outage_array(outages),
-                    gate_thresholds(gating), layout=layout)
+    epochs, nb = padded(prep.epochs, pad)
+    res = _run_jit(epochs, prep.start, noise, flt.aiding(config, layout), outage_array(outages),
+                   gate_thresholds(gating), layout=layout)
+    return trim_result(res, nb)

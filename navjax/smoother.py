@@ -54,6 +54,7 @@ import numpy as np
 
 from navjax import earth
 from navjax import filter as flt
+from navjax.epochs import pad_epochs, trim  # the smoother's blocks and the runner's buckets share the padding
 from navjax import states as S
 from navjax.rotations import euler_from_quat, quat_from_euler, quat_from_rotvec, quat_mul
 
@@ -182,59 +183,52 @@ _smooth_jit = jax.jit(smooth)
 
 
 def run_with_tape(prep, params, config: str = "full", outages=(), gating="default") -> flt.Result:
-    """navjax.runner.run with the tape (``gating``: the gate probability, None off, default the runner's)."""
+    """navjax.runner.run with the tape (``gating``: the gate probability, None off, default the runner's);
+    like it, the epochs run padded to their bucket and the per-epoch outputs and the tape come back
+    cut to the real epochs, as NumPy arrays."""
+    from navjax import runner
+
+    res, nb = _run_tape_padded(prep, params, config, outages, gating)
+    return runner.trim_result(res, nb)
+
+
+def _run_tape_padded(prep, params, config, outages, gating, pad: bool = True):
+    """The filter with its tape over the epochs padded to their bucket (navjax.epochs.bucket):
+    ``(Result of the padded epochs, the real epoch count)``."""
     from navjax import runner
 
     gating = runner.GATE_PROB if gating == "default" else gating
     layout = flt.layout_for(params)
     noise = flt.noise_from_params(params, layout)
-    return _run_tape(prep.epochs, prep.start, noise, flt.aiding(config, layout), runner.outage_array(outages),
-                     runner.gate_thresholds(gating), layout=layout)
+    epochs, nb = runner.padded(prep.epochs, pad)
+    res = _run_tape(epochs, prep.start, noise, flt.aiding(config, layout), runner.outage_array(outages),
+                    runner.gate_thresholds(gating), layout=layout)
+    return res, nb
 
 
-def run_and_smooth(prep, params, config: str = "full", outages=(), gating="default", block: int | None = None):
+def run_and_smooth(prep, params, config: str = "full", outages=(), gating="default", block: int | None = None,
+                   *, pad: bool = True):
     """The filter with its tape, then the smoother: ``(Result without the tape, Smoothed)``
-    (the tape is dropped once used: it is the large part).  A drive of more than ``block``
-    epochs (default :data:`BLOCK`) is done in blocks (:func:`smooth_blocked`, the same numbers
-    in bounded memory, NumPy results)."""
+    (the tape is dropped once used: it is the large part; NumPy per-epoch arrays).  A drive of
+    more than ``block`` epochs (default :data:`BLOCK`) is done in blocks (:func:`smooth_blocked`,
+    the same numbers in bounded memory).  Otherwise both passes run over the epochs padded to
+    their bucket (navjax.epochs.bucket, ``pad=False``: as they are): the empty epochs at the end
+    pass the last real epoch's state and covariance back unchanged (d = 0, P^s = P+), and the
+    outputs are cut to the real epochs after the smoother."""
+    from navjax import runner
+
     block = BLOCK if block is None else block
     if int(prep.epochs.t_end.shape[0]) > block:
         return smooth_blocked(prep, params, config, outages, gating, block=block)
-    res = run_with_tape(prep, params, config, outages, gating)
+    res, nb = _run_tape_padded(prep, params, config, outages, gating, pad)
     sm = _smooth_jit(res)
     jax.block_until_ready(sm)
-    return res._replace(tape=None), sm
+    return runner.trim_result(res._replace(tape=None), nb), trim(sm, nb)
 
 
 # --- blocked: the same smoother in bounded memory (a long drive, short epochs) -------------------
 
 BLOCK = 2048  # epochs per block: a tape of 40 MB (n = 20)
-
-
-def pad_epochs(epochs: flt.Epochs, nb: int) -> flt.Epochs:
-    """``epochs`` padded to ``nb`` epochs with empty ones (no samples: dt = 0, no measurement):
-    Phi = I, Qd = 0, nothing updated, so the filter's state passes through them unchanged and the
-    smoother's gain there is I (P- = P+)."""
-    n = epochs.t_end.shape[0]
-    if nb == n:
-        return epochs
-
-    def pad(name, x):
-        if x is None:  # an optional input (Epochs.imu_flag of a Monte Carlo window)
-            return None
-        x = np.asarray(x)
-        width = [(0, nb - n)] + [(0, 0)] * (x.ndim - 1)
-        if name in ("gnss_idx", "odo_idx", "baro_idx"):
-            return np.pad(x, width, constant_values=-1)
-        if name == "t_end":
-            return np.pad(x, width, mode="edge")
-        if name == "gnss_t":
-            return np.pad(x, width, constant_values=np.inf)
-        if name in ("gnss_scale", "gnss_vel_scale"):
-            return np.pad(x, width, constant_values=1.0)
-        return np.pad(x, width)
-
-    return flt.Epochs(**{k: pad(k, v) for k, v in epochs._asdict().items()})
 
 
 @partial(jax.jit, static_argnames=("layout",))

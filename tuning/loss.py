@@ -6,7 +6,8 @@ and steps.  Each drive is a :class:`navjax.runner.Prepared`; several drives are 
 by summing their log-likelihoods.
 
 Each drive is its own jitted call (value, gradient, Fisher information), summed in Python: drives
-of the same shape (e.g. the three outage schedules of one drive) share one compiled program, and
+of the same shape (the three outage schedules of one drive, and drives whose epoch counts
+pad to one bucket, navjax.epochs.bucket) share one compiled program, and
 no program holds several independent filter scans (one that held three hung for good inside the
 XLA CPU runtime, twice, at a later Fisher step).  The drives' arrays are arguments of the jitted
 functions, not constants baked into them.
@@ -34,9 +35,12 @@ class Problem(NamedTuple):
     outages: tuple = ()  # per drive: windows held out of the GNSS during the fit (usually none)
 
 
-def _drives(prob: Problem):
-    """The array part of each drive (a PyTree for jit): epochs, start, held-out GNSS windows."""
-    return tuple((p.epochs, p.start, runner.outage_array(prob.outages[i] if prob.outages else ()))
+def _drives(prob: Problem, pad: bool = True):
+    """The array part of each drive (a PyTree for jit): epochs, start, held-out GNSS windows.  The
+    epochs are padded to their bucket (navjax.epochs.bucket; ``pad=False``: as they are), so drives
+    of different lengths in one bucket share the compiled functions: the empty epochs add nothing
+    to the log-likelihood, the rows, the gradient or the Fisher information (no measurement)."""
+    return tuple((runner.padded(p.epochs, pad)[0], p.start, runner.outage_array(prob.outages[i] if prob.outages else ()))
                  for i, p in enumerate(prob.preps))
 
 
@@ -161,8 +165,9 @@ class Loss(NamedTuple):
     rows: float
 
 
-def make_loss(prob: Problem, u0) -> Loss:
-    drives = _drives(prob)
+def make_loss(prob: Problem, u0, *, pad: bool = True) -> Loss:
+    """The jitted loss functions of ``prob`` (``pad``: the epochs padded to their bucket, :func:`_drives`)."""
+    drives = _drives(prob, pad)
     base, keys = prob.base, prob.spec.keys
     prior = (prob.spec.prior_center, prob.spec.prior_sigma)  # arguments (data); the keys are static
     # the state layout is static: decided by the starting values (navjax.filter.layout_for)
