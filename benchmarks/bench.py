@@ -52,7 +52,8 @@ TARGETS = {
 }
 KEYS = tuple(TARGETS)
 # the sections of the suite, in the order they run; "profile" only on request
-SECTIONS = ("filter", "grad", "numpy", "peak_rss", "montecarlo", "fit", "pyins", "end_to_end", "profile")
+SECTIONS = ("filter", "grad", "numpy", "peak_rss", "montecarlo", "fit", "pyins", "end_to_end", "compile_by_length",
+            "profile")
 DEFAULT_SECTIONS = SECTIONS[:-1]
 CONFIG = "full"
 PROFILE = "campus"
@@ -71,6 +72,7 @@ class Sizes(NamedTuple):
     mc_vehicle_s: float = 1200.0  # profile span the Monte Carlo windows are placed in
     fit_drive_s: float = 600.0
     fit_steps: int | None = None  # None: tuning.fit.Options() default
+    compile_lengths_s: tuple = (600.0, 3600.0, 10800.0)  # drives of the compile_by_length section
     seed: int = 0
 
     @classmethod
@@ -79,14 +81,14 @@ class Sizes(NamedTuple):
         standstill and some driving); ``quick``: a five-minute drive per hour asked for."""
         if quick:
             return cls(drive_s=float(max(120, round(300.0 * hours))), repeats=2, numpy_s=60.0, mc_runs=64, mc_chunk=32,
-                       mc_vehicle_s=400.0, fit_drive_s=180.0, fit_steps=20)
+                       mc_vehicle_s=400.0, fit_drive_s=180.0, fit_steps=20, compile_lengths_s=(180.0, 600.0))
         return cls(drive_s=float(max(120, round(3600.0 * hours))))
 
     @classmethod
     def tiny(cls) -> "Sizes":
         """The smallest run that exercises every section (the smoke test)."""
         return cls(drive_s=120.0, repeats=1, numpy_s=10.0, mc_runs=2, mc_chunk=2, mc_vehicle_s=240.0,
-                   fit_drive_s=120.0, fit_steps=2)
+                   fit_drive_s=120.0, fit_steps=2, compile_lengths_s=(120.0,))
 
 
 # --------------------------------------------------------------------------------- helpers
@@ -244,25 +246,39 @@ class Drive(NamedTuple):
     description: dict
 
 
-def make_drive(duration_s: float, root: Path, *, seed: int = 0, name: str | None = None, sensors=None,
-               sensors_name: str = SENSORS) -> Drive:
-    """Simulate a campus drive, write it as a drive folder, read it back and prepare it
-    (``sensors``: a navjax.params.Params for the simulator; default the ``SENSORS`` file)."""
+def simulate_folder(duration_s: float, root: Path, *, seed: int = 0, name: str | None = None, sensors=None,
+                    sensors_name: str = SENSORS) -> Path:
+    """Simulate a campus drive and write it as a drive folder (``sensors``: a navjax.params.Params
+    for the simulator; default the ``SENSORS`` file); returns its path."""
     import jax
-    import numpy as np
 
     from navjax import params as prm
-    from navjax import runner, sim
-    from navjax.io import read_drive, write_drive
+    from navjax import sim
+    from navjax.io import write_drive
 
     p = prm.load(SENSORS) if sensors is None else sensors
-    t = time.perf_counter()
     d = sim.simulate(sim.profiles.get(PROFILE), p, jax.random.PRNGKey(seed), duration_s=duration_s,
                      imu_rate_hz=IMU_RATE_HZ)
     arrays = sim.to_folder_arrays(d, profile=PROFILE, seed=seed, sensors_name=sensors_name)
     cfg = arrays.pop("config")
     path = Path(root) / (name or f"{PROFILE}_{duration_s:g}s_seed{seed}")
     write_drive(path, config=cfg, **arrays)
+    return path
+
+
+def make_drive(duration_s: float, root: Path, *, seed: int = 0, name: str | None = None, sensors=None,
+               sensors_name: str = SENSORS) -> Drive:
+    """Simulate a campus drive, write it as a drive folder, read it back and prepare it
+    (``sensors``: a navjax.params.Params for the simulator; default the ``SENSORS`` file)."""
+    import numpy as np
+
+    from navjax import params as prm
+    from navjax import runner
+    from navjax.io import read_drive
+
+    p = prm.load(SENSORS) if sensors is None else sensors
+    t = time.perf_counter()
+    path = simulate_folder(duration_s, root, seed=seed, name=name, sensors=p, sensors_name=sensors_name)
     sim_s = time.perf_counter() - t
     folder = read_drive(path)
     prep = runner.prepare(folder)
@@ -460,6 +476,79 @@ def bench_end_to_end(drive: Drive, root: Path, config: str = CONFIG, timeout_s: 
                      "compiled_programs": r["compiled_programs"], "log_likelihood": r["log_likelihood"]}
     out["run_cold_s"], out["run_warm_s"] = out["cold"]["wall_s"], out["warm"]["wall_s"]
     shutil.rmtree(cache, ignore_errors=True)
+    return out
+
+
+def _navjax_run(folder, report: Path, env: dict, config: str, timeout_s: float) -> dict:
+    """``navjax run FOLDER --config CONFIG --report REPORT`` as a fresh process: its wall time
+    (interpreter start to exit, seen from here) and what its report says about the time."""
+    cmd = navjax_command() + ["run", str(folder), "--config", config, "--report", str(report)]
+    t = time.perf_counter()
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, env=env)
+    wall = time.perf_counter() - t
+    if p.returncode not in (0, 3):  # 3: numerical faults, the timing still counts
+        tail = (p.stderr or p.stdout).strip().splitlines()[-3:]
+        raise RuntimeError(f"navjax run exited {p.returncode}: {' | '.join(tail)}")
+    r = json.loads(report.read_text())
+    t_s = r["timings_s"]
+    return {"wall_s": wall, "compile_s": t_s["compile"], "compiled_programs": r["compiled_programs"],
+            "epochs": r["epochs"], "epoch_samples": r["epoch_samples"], "timings_s": t_s, "exit": p.returncode, "log_likelihood": r["log_likelihood"]}
+
+
+def _cache_entries(cache: Path) -> int:
+    return sum(1 for x in cache.rglob("*") if x.is_file())
+
+
+def bench_compile_by_length(lengths_s, root: Path, config: str = CONFIG, seed: int = 0,
+                            timeout_s: float = 1800.0) -> dict:
+    """``compile_s`` of ``navjax run`` by drive length (issue 18 item 3): for each length, a fresh
+    process with a new, empty JAX compilation cache (``XDG_CACHE_HOME`` a new folder: ``cold``),
+    the same drive again with that cache (``warm``), and then a second drive of another length
+    whose epoch count pads to the same bucket (navjax.epochs.bucket), with the same cache
+    (``other_length``: everything it needs is in the cache, nothing is compiled).  ``compile_s``
+    is the child's ``timings_s.compile`` (tracing, lowering and compiling or loading from the
+    cache, navjax.timing); ``cache_entries_added`` counts the files the run added to the cache (0:
+    every program was a hit).  Drives are simulated into ``root`` unless there already."""
+    from navjax.epochs import bucket
+
+    out = {"command": f"navjax run DRIVE --config {config} --report R (fresh process; XDG_CACHE_HOME: a new "
+                      "empty folder per length for cold, the same folder for warm and other_length)",
+           "lengths": []}
+    by_length = {}
+    for length in lengths_s:
+        path = Path(root) / f"{PROFILE}_{length:g}s_seed{seed}"
+        if not path.is_dir():
+            simulate_folder(length, root, seed=seed)
+        cache = Path(tempfile.mkdtemp(prefix="navjax-compile-cache-", dir=root))
+        env = dict(os.environ)
+        env["XDG_CACHE_HOME"] = str(cache)
+        env.pop("JAX_COMPILATION_CACHE_DIR", None)
+        row = {"drive_s": float(length)}
+        for name in ("cold", "warm"):
+            n0 = _cache_entries(cache)
+            row[name] = _navjax_run(path, Path(root) / f"compile_{length:g}_{name}.json", env, config, timeout_s)
+            row[name]["cache_entries_added"] = _cache_entries(cache) - n0
+        nb = row["cold"]["epochs"]
+        b = bucket(nb)
+        lo = max(k for k in range(1, b) if bucket(k) < b) + 1 if b > 4 else 1  # the bucket's smallest count
+        nb2 = (lo + b) // 2 if (lo + b) // 2 != nb else (lo + b) // 2 + 1
+        length2 = float(length + (nb2 - nb) * row["cold"]["epoch_samples"] / IMU_RATE_HZ)
+        path2 = Path(root) / f"{PROFILE}_{length2:g}s_seed{seed}"
+        if not path2.is_dir():
+            simulate_folder(length2, root, seed=seed)
+        n0 = _cache_entries(cache)
+        other = _navjax_run(path2, Path(root) / f"compile_{length:g}_other.json", env, config, timeout_s)
+        other["cache_entries_added"] = _cache_entries(cache) - n0
+        other["drive_s"] = length2
+        row["other_length"] = other
+        row["epochs"], row["bucket"] = nb, b
+        row["other_length_bucket"] = bucket(other["epochs"])
+        row["compile_cold_s"], row["compile_warm_s"] = row["cold"]["compile_s"], row["warm"]["compile_s"]
+        row["compile_other_length_s"] = other["compile_s"]
+        out["lengths"].append(row)
+        by_length[f"{length:g}"] = {k: row[k] for k in ("compile_cold_s", "compile_warm_s", "compile_other_length_s")}
+        shutil.rmtree(cache, ignore_errors=True)
+    out["compile_s_by_length"] = by_length
     return out
 
 
@@ -741,7 +830,7 @@ def run_suite(sizes: Sizes | None = None, *, peers: bool = True, profile: bool =
                               if compile_cache is None
                               else f"persistent cache in {compile_cache} (compile_s not meaningful)"),
     }
-    for k in (*KEYS, "montecarlo_config_runs_per_minute", "montecarlo_chunk"):
+    for k in (*KEYS, "montecarlo_config_runs_per_minute", "montecarlo_chunk", "compile_s_by_length"):
         report[k] = None
     details = report["details"] = {}
     report["peers"] = {}
@@ -798,6 +887,12 @@ def run_suite(sizes: Sizes | None = None, *, peers: bool = True, profile: bool =
             if e:
                 details["end_to_end"] = e
                 report["run_1h_cold_s"], report["run_1h_warm_s"] = e["run_cold_s"], e["run_warm_s"]
+        if "compile_by_length" in run:
+            c = _section(report, "compile_by_length", bench_compile_by_length, sizes.compile_lengths_s, root,
+                         seed=sizes.seed)
+            if c:
+                details["compile_by_length"] = c
+                report["compile_s_by_length"] = c["compile_s_by_length"]
         if "pyins" in run and drive is not None:
             pr = _section(report, "pyins", bench_pyins, drive, sizes.repeats)
             report["peers"]["pyins"] = pr if pr is not None else {"error": report["errors"]["pyins"]}
@@ -820,7 +915,7 @@ def run_suite(sizes: Sizes | None = None, *, peers: bool = True, profile: bool =
     report["wall_s"] = time.perf_counter() - t_start
     # the headline keys first, the rest after
     order = ["benchmark", "date", "quick", "wall_s", "all_pass", *KEYS, "montecarlo_config_runs_per_minute",
-             "montecarlo_chunk", "targets", "peers", "drive", "machine", "sizes", "sections", "skipped",
+             "montecarlo_chunk", "compile_s_by_length", "targets", "peers", "drive", "machine", "sizes", "sections", "skipped",
              "compilation_cache", "details", "errors"]
     return {k: report[k] for k in order if k in report} | {k: v for k, v in report.items() if k not in order}
 
@@ -856,6 +951,11 @@ def summary_lines(report: dict) -> list:
         else:
             lines.append(f"peers.pyins: {py['wall_s']:.1f} s, horizontal RMS {py['horizontal_rms_m']:.3f} m; navjax "
                          f"gnss_ins {py['navjax_wall_s']:.3f} s, {py['navjax_horizontal_rms_m']:.3f} m")
+    cl = report.get("compile_s_by_length")
+    if cl:
+        lines.append("compile_s by drive length (cold / warm / other length, same bucket): " + ", ".join(
+            f"{k} s: {v['compile_cold_s']:.1f} / {v['compile_warm_s']:.1f} / {v['compile_other_length_s']:.1f}"
+            for k, v in cl.items()))
     lines.append(f"whole benchmark: {report['wall_s']:.0f} s")
     return lines
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from navjax import earth
+from navjax import eager
 
 
 def interp_truth(truth, t):
@@ -22,8 +22,11 @@ def interp_truth(truth, t):
 
 
 def ned_error(lla, lla_ref):
-    """Filter minus reference position in NED metres, (n, 3)."""
-    return np.asarray(earth.dlla_to_ned(np.asarray(lla) - lla_ref, lla_ref))
+    """Filter minus reference position in NED metres, (n, 3).  In NumPy (navjax.eager's twin of
+    navjax.earth.dlla_to_ned): eager ``jax.numpy`` here compiled a dozen small programs for every
+    new epoch count, so a drive of another length recompiled them although the filter's program
+    was found in the cache (navjax.epochs, "Buckets")."""
+    return eager.dlla_to_ned(np.asarray(lla) - lla_ref, lla_ref)
 
 
 def position_rms(t, lla, truth):

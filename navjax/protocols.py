@@ -57,7 +57,7 @@ def evaluate_kfgins(prep, params, config: str, folder, *, gating, settle: float 
     from navjax import metrics, runner
 
     shifts = (0, 60, 120)
-    start = float(prep.epochs.t_end[0])
+    start = float(np.asarray(prep.epochs.t_end)[0])
     schedules = kfgins(start, float(folder.drive.t[-1]), shifts=shifts, settle=settle)
     g = folder.drive
     fixes = (g.t[g.gnss_mask] - g.gnss_dt[g.gnss_mask], g.gnss_lla[g.gnss_mask])

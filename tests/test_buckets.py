@@ -120,3 +120,18 @@ def test_padded_fit_loss_equals_the_unpadded_one(prep):
     vb, gb = b.value_and_grad(u0)
     assert float(va) == pytest.approx(float(vb), rel=1e-12)
     np.testing.assert_allclose(np.asarray(ga), np.asarray(gb), rtol=1e-9, atol=1e-14)
+
+
+def test_cli_second_length_hits_the_persistent_cache(tmp_path):
+    """``navjax run`` as fresh processes with one compilation cache (benchmarks/bench.py,
+    section compile_by_length, at 120 s): a drive of another length in the same bucket finds every
+    program in the cache (it adds no entry), as the same drive run again does."""
+    from navjax.commands.bench import load_suite
+
+    r = load_suite().bench_compile_by_length((120.0,), tmp_path)
+    row = r["lengths"][0]
+    assert row["other_length"]["epochs"] != row["epochs"] and row["other_length_bucket"] == row["bucket"]
+    assert row["cold"]["cache_entries_added"] > 0
+    assert row["warm"]["cache_entries_added"] == 0 and row["other_length"]["cache_entries_added"] == 0
+    assert row["other_length"]["compiled_programs"] == row["warm"]["compiled_programs"]
+    assert set(r["compile_s_by_length"]["120"]) == {"compile_cold_s", "compile_warm_s", "compile_other_length_s"}

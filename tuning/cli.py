@@ -256,7 +256,7 @@ def protocol_copies(folders, settle: float = 180.0):
     out_f, out_w = [], []
     for f in folders:
         with timing.stage("prepare"):
-            start = float(runner.prepare(f).epochs.t_end[0])
+            start = float(np.asarray(runner.prepare(f).epochs.t_end)[0])
         for windows in protocols.kfgins(start, float(f.drive.t[-1]), settle=settle):
             out_f.append(f)
             out_w.append(windows)

@@ -73,7 +73,7 @@ def add_arguments(p) -> None:
                    help="use JAX's persistent compilation cache in DIR (default: off, so compile_s is a real compile)")
     p.add_argument("--sections", metavar="A,B", type=_sections,
                    help="run only these sections (filter, grad, numpy, peak_rss, montecarlo, fit, pyins, end_to_end, "
-                        "profile)")
+                        "compile_by_length, profile)")
 
 
 def add_parser(sub):

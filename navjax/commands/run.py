@@ -180,7 +180,7 @@ def check_windows(windows, texts, prep, folder) -> None:
     """Each outage window must end inside the filtered drive, or its error cannot be measured
     (it would be reported as ``"valid": false``): one-line errors before the run."""
     t0, t_last = float(folder.drive.t[0]), float(folder.drive.t[-1])
-    t_first = float(prep.epochs.t_end[0])
+    t_first = float(np.asarray(prep.epochs.t_end)[0])
     for (a, b), text in zip(windows, texts):
         if b > t_last + 1e-9:
             raise NavjaxError(f"outage {text!r} ends at {b - t0:.1f} s from the drive start, after the drive's "

@@ -109,7 +109,7 @@ def protocol(prep, p, config, folder, ref, gating, settle: float, truth=None) ->
     from navjax import smoother as smo
 
     shifts = (0, 60, 120)
-    schedules = protocols.kfgins(float(prep.epochs.t_end[0]), float(folder.drive.t[-1]), shifts=shifts, settle=settle)
+    schedules = protocols.kfgins(float(np.asarray(prep.epochs.t_end)[0]), float(folder.drive.t[-1]), shifts=shifts, settle=settle)
     f_all, s_all, ft_all, st_all, faults = [], [], [], [], 0
     for shift, windows in zip(shifts, schedules):
         res, out, sm, f_rows, s_rows = evaluate_outages(prep, p, config, windows, ref, gating, shift)
@@ -245,7 +245,7 @@ def cmd_smooth(args) -> int:
 def _kfgins_windows(prep, folder, settle):
     from navjax import protocols
 
-    return [w for s in protocols.kfgins(float(prep.epochs.t_end[0]), float(folder.drive.t[-1]), settle=settle) for w in s]
+    return [w for s in protocols.kfgins(float(np.asarray(prep.epochs.t_end)[0]), float(folder.drive.t[-1]), settle=settle) for w in s]
 
 
 def _print(args, report, out):
