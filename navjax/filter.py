@@ -707,22 +707,52 @@ def _blocks(S_a, S_b):
     return S.at[STAGE_B.idx[:, None], STAGE_B.idx[None, :]].set(S_b)
 
 
-def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layout, tape=False):
+class EpochModel(NamedTuple):
+    """The linear model of one epoch (:func:`epoch_model`): what the filter's covariance recursion
+    and a covariance analysis without data (navjax.budget) both need."""
+
+    Phi: jnp.ndarray  # (2, n, n) segment A (epoch start -> odometer sample), segment B (-> epoch end)
+    Qd: jnp.ndarray  # (2, n, n) their discrete process noise
+    z: jnp.ndarray  # (10,) the stacked innovation (ROWS)
+    H: jnp.ndarray  # (10, n) masked to the configuration's states
+    R: jnp.ndarray  # (10, 10)
+    rows: jnp.ndarray  # (10,) bool, rows available before the gate (sensor present, used, not in an outage)
+    e_gnss: jnp.ndarray  # (3,) the GNSS error estimate carried to the epoch end (Layout.gnss_gm)
+    lin: error_model.Linearization  # F's operating points of the two segments
+    T: jnp.ndarray  # (2,) segment lengths [s]
+
+
+def epoch_model(c: Carry, blk: Epochs, navs: NavState, dth_c, dv_c, *, start, noise, aid, outages, layout,
+                imu_var=None, imu_flagged=None) -> EpochModel:
+    """Phi and Qd of the epoch's two segments (cut at the odometer sample) and the stacked
+    measurement (z, H, R) with the rows available, from the navigation state at every sample of
+    the epoch (``navs``, after the sample; ``c.mech.nav`` before the first) and the compensated
+    increments.  Pure: the filter calls it on its mechanized states; navjax.budget on the true
+    trajectory.  ``imu_var`` (K, 6), ``imu_flagged`` (K,): the flagged IMU samples' variances
+    (module docstring, "IMU faults"); None: no flagged samples."""
     K = blk.dt.shape[0]
-    sat, spike = _imu_flags(blk, noise)
-    blk, imu_var, imu_hold, imu_run = _imu_errors(blk, sat, spike, c.imu_hold, c.imu_run)
-    m, navs, dth_c, dv_c = _mechanize_epoch(c, blk, layout)
     latches = _latches(navs, dth_c, blk.dt, blk)
     split = jnp.where(blk.odo_idx >= 0, blk.odo_idx, K - 1)
     lin, T = _segments(c.mech.nav, navs, dv_c, dth_c, blk.dt, split, layout)
     Phi, Qd = _transitions(lin, T, noise, aid.states, layout, blk.gnss_scale)
-    seg = jnp.stack([jnp.arange(K) <= split, jnp.arange(K) > split]).astype(blk.dt.dtype)
-    Qd = _imu_noise(Phi, Qd, c.mech.nav, navs, seg, imu_var, jnp.any(sat | spike, axis=1))
+    if imu_var is not None:
+        seg = jnp.stack([jnp.arange(K) <= split, jnp.arange(K) > split]).astype(blk.dt.dtype)
+        Qd = _imu_noise(Phi, Qd, c.mech.nav, navs, seg, imu_var, imu_flagged)
     # the GNSS error estimate decays to the epoch end, where the fix is (navjax.epochs)
     e_gnss = c.e_gnss * jnp.exp(-jnp.sum(T) / noise.gnss_gm_tau) if layout.gnss_gm else c.e_gnss
     z, H, R = _stack(c, latches, blk, start, noise, layout, e_gnss)
     H = H * aid.states[None, :]
     rows = _rows_available(blk, aid, outages)
+    return EpochModel(Phi, Qd, z, H, R, rows, e_gnss, lin, T)
+
+
+def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layout, tape=False):
+    sat, spike = _imu_flags(blk, noise)
+    blk, imu_var, imu_hold, imu_run = _imu_errors(blk, sat, spike, c.imu_hold, c.imu_run)
+    m, navs, dth_c, dv_c = _mechanize_epoch(c, blk, layout)
+    Phi, Qd, z, H, R, rows, e_gnss, _, _ = epoch_model(c, blk, navs, dth_c, dv_c, start=start, noise=noise, aid=aid,
+                                                       outages=outages, layout=layout, imu_var=imu_var,
+                                                       imu_flagged=jnp.any(sat | spike, axis=1))
     # stage A: to the odometer sample, odometer + NHC update (the error state there, prior zero)
     P_a = _propagate(c.P, Phi[0], Qd[0])
     up_a, rows_a, ga = _apply(P_a, z, H, R, rows, gate_chi2, STAGE_A)

@@ -73,6 +73,16 @@ def update(P, z, H, R, active=None):
     )
 
 
+def gain(P, H, R):
+    """The gain ``K = P H^T S^-1``, ``S = H P H^T + R``, of :func:`update` (rows already masked with
+    :func:`mask_rows`), as one linear solve: a covariance analysis without data (navjax.budget)
+    needs the gains themselves, and one LAPACK call per update keeps a batched program clear of
+    jaxlib 0.10's deadlock of two batched LAPACK calls at once (tuning/loss.py)."""
+    S = H @ P @ H.T + R
+    S = 0.5 * (S + S.T)
+    return jnp.linalg.solve(S, H @ P).T
+
+
 def density(P, z, H, R, m):
     """NIS ``z^T S^-1 z``, log-density ``log N(z; 0, S)`` and S = H P H^T + R of one block with
     ``m`` active rows (masked rows, :func:`mask_rows`, add nothing); a factor that is not finite

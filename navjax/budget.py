@@ -1,0 +1,383 @@
+"""Covariance analysis of GNSS outages without data: the error budget and spec sensitivities.
+
+For each outage placement (the windows of ``navjax montecarlo``: ``pre`` GNSS-aided seconds,
+then the outage) the filter's covariance recursion runs along the *true* trajectory of the
+profile, with the filter's own model (:func:`navjax.filter.epoch_model`: Phi, Qd of the epoch's
+two segments, the stacked H, R, the rows each configuration uses; no second copy of the model)
+and its gains, computed from its own P and R (docs/budget.md):
+
+    filter     P_f <- Phi P_f Phi^T + Qd_f,   K = P_f H^T (H P_f H^T + R_f)^-1,
+               P_f <- (I - K H) P_f (I - K H)^T + K R_f K^T                       (Joseph form)
+    truth      P_t <- Phi P_t Phi^T + Qd_t,
+               P_t <- (I - K H) P_t (I - K H)^T + K R_t K^T                       (the same K)
+
+once per stage (A: the odometer at its sample; B: GNSS and barometer at the epoch end), from
+``P_f(0) = P0_f`` and ``P_t(0) = P0_t``.  ``Qd_t, R_t, P0_t`` are the filter's builders applied to
+the sensors' true values; with the filter matched to the sensors P_t = P_f.  The gate is off (a
+linear analysis: every measurement is applied), and the IMU is taken within its range.
+
+**The budget.** With the gains fixed, P_t is linear in (Qd_t, R_t, P0_t), and each of those is a
+sum over the error sources (each source a disjoint set of variances): running the truth
+recursion with only source i on gives its term P_t,i, and ``sum_i P_t,i = P_t`` (to rounding).
+The outage-end horizontal variance is ``P_NN + P_EE`` and the vertical ``P_DD`` of the stage-B
+prior at the epoch whose end is the outage end (where navjax.montecarlo reads its errors); the
+RMS over the placements is the square root of their mean.
+
+**Sensitivities.** ``d sigma / d ln(spec)`` by reverse mode through the recursion: the spec is
+multiplied by ``exp(u)`` in the sensors and, with ``retune`` (the default: a better sensor is
+bought and the filter told), in the filter too.  With the filter fixed, ``d sigma / d ln(spec)
+= term / sigma`` exactly (a term scales with the spec squared); with a matched filter the two
+agree, because the Joseph form is stationary in K at the optimal gain.
+
+The true start follows navjax.montecarlo: its position, velocity and attitude errors come from
+the *filter's* priors (montecarlo draws the start from the filter's P0); the barometer offset
+b_h has the variance of one fix's ``sigma_gnss_v^2 + sigma_baro^2`` in both (the filter's
+start-up takes it from the spread of the fixes it averages).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from navjax import filter as flt
+from navjax import kalman
+from navjax import states as S
+from navjax.ins import Mech, NavState
+
+# The error sources of the budget: a parameter key ("section.key", datasheet names) and the kind of
+# input it is.  The true values come from the sensors, except the start's position, velocity and
+# attitude (the filter's priors, as navjax.montecarlo draws them).
+PROCESS = ("imu.accel_vrw_m_per_s_per_sqrt_h", "imu.gyro_arw_deg_per_sqrt_h", "imu.accel_bias_rw_mg_per_sqrt_h",
+           "imu.gyro_bias_rw_deg_per_h_per_sqrt_h", "odometer.scale_factor_rw_per_sqrt_h",
+           "barometer.scale_factor_rw_per_sqrt_h")
+INITIAL = ("priors.pos_sigma_m", "priors.vel_sigma_m_per_s", "priors.roll_pitch_sigma_deg", "priors.yaw_sigma_deg",
+           "imu.accel_bias_mg", "imu.gyro_bias_deg_per_h", "odometer.scale_factor_error",
+           "odometer.yaw_misalignment_deg", "odometer.pitch_misalignment_deg", "barometer.scale_factor_error")
+MEASUREMENT = ("gnss.pos_sigma_h_m", "gnss.pos_sigma_v_m", "gnss.vel_sigma_m_per_s", "odometer.speed_sigma_m_per_s",
+               "barometer.height_sigma_m")
+SOURCES = PROCESS + INITIAL + MEASUREMENT
+PRIORS = INITIAL[:4]
+# filter-side terms the simulated truth does not have (0 in the truth): the NHC noise (the simulated car
+# has no side slip), the misalignment and barometer-offset random walks, the extra offset prior
+FILTER_ONLY = ("odometer.nhc_sigma_m_per_s", "odometer.misalignment_rw_deg_per_sqrt_h",
+               "barometer.bias_rw_m_per_sqrt_h", "barometer.bias_sigma_m")
+# what the simulator draws that the 19+1-state model does not represent (not in the budget)
+UNMODELLED = ("imu.gyro_quantization_mdps", "imu.accel_quantization_mg", "barometer.drift_sigma_m",
+              "odometer.pulses_per_count")
+H0_KEYS = ("gnss.pos_sigma_v_m", "barometer.height_sigma_m")  # the b_h start: one fix's spread
+
+
+def field(name: str) -> str:
+    """``section.key`` -> the Params field ``section__key``."""
+    return name.replace(".", "__", 1)
+
+
+class Window(NamedTuple):
+    """Static geometry: ``pre`` aided seconds, then an outage of ``length`` s (1-s epochs)."""
+
+    pre: int
+    length: int
+    imu_rate_hz: float = 50.0
+
+    @property
+    def K(self) -> int:
+        return int(round(self.imu_rate_hz))
+
+    @property
+    def epochs(self) -> int:
+        return self.pre + self.length
+
+
+class Truth(NamedTuple):
+    """The true error inputs, stacked over ``m`` recursions (sources, or one total)."""
+
+    noise: flt.Noise  # leaves (m, ...): Qd_t from .process, R_t from the sigmas, P0_t from .P0_diag
+    h0_var: jnp.ndarray  # (m,) variance of the b_h start
+
+
+def true_params(p_true, p_filter):
+    """The sensors' values with the start's priors from the filter and the filter-only terms at 0."""
+    kw = {field(k): p_filter[field(k)] for k in PRIORS}
+    kw.update({field(k): jnp.zeros(()) for k in FILTER_ONLY})
+    return p_true.replace(**kw)
+
+
+def h0_var(p):
+    return sum(p[field(k)] ** 2 for k in H0_KEYS)
+
+
+def scaled(p, keys, u):
+    """``p`` with each of ``keys`` multiplied by ``exp(u_i)`` (the sensitivities' direction)."""
+    return p.replace(**{field(k): p[field(k)] * jnp.exp(u[i]) for i, k in enumerate(keys)})
+
+
+def source_truth(pt, sources) -> Truth:
+    """One truth per source: ``pt`` (:func:`true_params`) with every other source at 0."""
+    zero = {field(k): jnp.zeros(()) for k in SOURCES}
+    items = []
+    for s in sources:
+        p = pt.replace(**{**zero, field(s): pt[field(s)]})
+        items.append((flt.noise_from_params(p, S.BASE), h0_var(p)))
+    noise = jax.tree_util.tree_map(lambda *x: jnp.stack([jnp.asarray(v, dtype=jnp.float64) for v in x]),
+                                   *[n for n, _ in items])
+    return Truth(noise, jnp.stack([h for _, h in items]))
+
+
+def total_truth(pt) -> Truth:
+    noise = flt.noise_from_params(pt, S.BASE)
+    noise = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=jnp.float64)[None], noise)
+    return Truth(noise, h0_var(pt)[None])
+
+
+def _window(vehicle, i0, win: Window):
+    """The noise-free epochs of the window starting at sample i0 (GNSS and barometer at each epoch
+    end, the odometer's mean speed at mid-epoch, as navjax.montecarlo.window_epochs lays them out),
+    the true navigation state at every sample, and the start."""
+    K, nb = win.K, win.epochs
+    n = nb * K
+    sl = lambda x: jax.lax.dynamic_slice_in_dim(x, i0, n, axis=0)  # noqa: E731
+    at = lambda x: jax.lax.dynamic_index_in_dim(x, i0 - 1, axis=0, keepdims=False)  # noqa: E731
+    sh = lambda x: x.reshape((nb, K) + x.shape[1:])  # noqa: E731
+    lla, v, q, t = sl(vehicle.lla), sl(vehicle.v_n), sl(vehicle.q_nb), sl(vehicle.t)
+    ends = lambda x: sh(x)[:, -1]  # noqa: E731
+    full = lambda val: jnp.full(nb, val, dtype=jnp.int32)  # noqa: E731
+    dist = jnp.concatenate([at(vehicle.dist)[None], ends(sl(vehicle.dist))])
+    h = ends(lla)[:, 2]
+    ones = jnp.ones((nb, 3))
+    ep = flt.Epochs(
+        dtheta=sh(sl(vehicle.dtheta)), dvel=sh(sl(vehicle.dvel)), dt=jnp.full((nb, K), 1.0 / win.imu_rate_hz),
+        t_end=ends(t), gnss_idx=full(K - 1), gnss_t=ends(t), gnss_age=jnp.zeros(nb), gnss_lla=ends(lla),
+        gnss_scale=ones, gnss_vel_ok=jnp.ones(nb, dtype=bool), gnss_vel=ends(v), gnss_vel_scale=ones,
+        odo_idx=full(K // 2 - 1), odo_speed=jnp.diff(dist), baro_idx=full(K - 1), baro_dh=h - h[0],
+    )
+    navs = NavState(sh(lla), sh(v), sh(q))
+    prev = NavState(jnp.concatenate([at(vehicle.lla)[None], ends(lla)[:-1]]),
+                    jnp.concatenate([at(vehicle.v_n)[None], ends(v)[:-1]]),
+                    jnp.concatenate([at(vehicle.q_nb)[None], ends(q)[:-1]]))
+    nav0 = NavState(at(vehicle.lla), at(vehicle.v_n), at(vehicle.q_nb))
+    t_out = t[0] - 1.0 / win.imu_rate_hz + win.pre
+    return ep, navs, prev, nav0, t_out
+
+
+def _joseph(P, K, H, R):
+    A = jnp.eye(P.shape[-1]) - K @ H
+    P = A @ P @ A.T + K @ R @ K.T
+    return 0.5 * (P + P.T)
+
+
+def _hv(P):
+    """(..., 2): horizontal ``P_NN + P_EE`` and vertical ``P_DD`` variance."""
+    d = jnp.diagonal(P, axis1=-2, axis2=-1)
+    return jnp.stack([d[..., 0] + d[..., 1], d[..., 2]], axis=-1)
+
+
+def window_run(vehicle, i0, aids, noise_f, h0var_f, truth: Truth, win: Window, process=None, initial=(),
+               remat=False):
+    """One placement, every configuration of ``aids`` (leading axis C): the horizontal and vertical
+    variance (C, nb, 2) of the filter and (C, nb, m, 2) of each truth recursion, before the stage-B
+    update of every epoch.
+
+    ``process`` (indices into the truth stack, static): the recursions with process noise (the others
+    get Qd_t = 0 without a discretization of their own); None: all of them.  ``initial`` (static):
+    the recursions with only a start covariance (no Qd_t, no R_t), carried together as the
+    transition Psi of the closed loop, ``P_t,i = Psi P0_i Psi^T`` (P0_i diagonal).  ``remat``:
+    rematerialize each epoch in reverse mode (the sensitivities).
+
+    Phi and Qd are discretized once for all configurations: F has no entries in the odometer and
+    barometer states (navjax.error_model.system_matrix), so a configuration's masked Phi, Qd
+    (navjax.filter._transitions) are the unmasked ones with those rows and columns masked
+    (tests/test_budget.py checks it)."""
+    ep, navs, prev, nav0, t_out = _window(vehicle, i0, win)
+    lay = S.BASE
+    start = flt.Start(nav0, jnp.zeros(()), jnp.zeros(3), jnp.sqrt(h0var_f))
+    ones = flt.aiding("full", lay)._replace(states=jnp.ones(lay.n))
+    m = truth.h0_var.shape[0]
+    full = tuple(i for i in range(m) if i not in initial)
+    proc = tuple(range(m)) if process is None else tuple(process)
+    pidx = jnp.array([full.index(i) for i in proc], dtype=jnp.int32)  # into the full recursions
+    fidx, iidx = jnp.array(full, dtype=jnp.int32), jnp.array(initial, dtype=jnp.int32)
+    t_full = jax.tree_util.tree_map(lambda x: x[fidx], truth)
+    c0 = flt.initial_carry(start, noise_f, ones)
+
+    def p0(aid):
+        P_f = flt.initial_carry(start, noise_f, aid).P
+        P_t = jax.vmap(lambda nz, hv: flt.initial_carry(start._replace(h0_sigma=jnp.sqrt(hv)), nz, aid).P)(
+            truth.noise, truth.h0_var)
+        return P_f, P_t[fidx], jnp.eye(lay.n), jnp.diagonal(P_t[iidx], axis1=1, axis2=2)
+
+    outages = jnp.full((4, 2), jnp.inf).at[0].set(jnp.stack([t_out, t_out + win.length]))
+    t_noise = jax.tree_util.tree_map(lambda x: x[jnp.array(proc)], truth.noise) if proc else None
+    A, B = flt.STAGE_A.idx, flt.STAGE_B.idx
+    I = jnp.eye(lay.n)
+
+    def body(carry, x):
+        blk, nv, nv_prev = x
+        c = c0._replace(mech=Mech(nv_prev, jnp.zeros(3), jnp.zeros(3)))
+        mdl = flt.epoch_model(c, blk, nv, blk.dtheta, blk.dvel, start=start, noise=noise_f, aid=ones,
+                              outages=outages, layout=lay)
+        latches = flt._latches(nv, blk.dtheta, blk.dt, blk)
+        R_t = jax.vmap(lambda nz: flt._stack(c, latches, blk, start, nz, lay, mdl.e_gnss)[2])(t_full.noise)
+        Qd_p = None
+        if proc:  # (p, 2, n, n); Phi does not depend on the noise, so vmap computes it once
+            Qd_p = jax.vmap(lambda nz: flt._transitions(mdl.lin, mdl.T, nz, ones.states, lay, blk.gnss_scale)[1])(t_noise)
+
+        def per_config(aid, P_f, P_t, Psi, D0):
+            act = aid.states
+            mask = jnp.outer(act, act)
+            H_all = mdl.H * act[None, :]
+            rows = flt._rows_available(blk, aid, outages)
+            out = None
+            for j, idx in enumerate((A, B)):
+                Phi = mdl.Phi[j] * mask
+                Qd_pj = Qd_p[:, j] * mask if proc else None
+                P_f = flt._propagate(P_f, Phi, mdl.Qd[j] * mask)
+                if j == 1:  # the stage-B prior, where navjax.montecarlo reads the outage-end error
+                    d_t = jnp.einsum("ab,mbc,ac->ma", Phi[:3], P_t, Phi[:3])
+                    if proc:
+                        d_t = d_t.at[pidx].add(jnp.diagonal(Qd_pj, axis1=1, axis2=2)[:, :3])
+                    d = jnp.zeros((m, 3)).at[fidx].set(d_t).at[iidx].set(((Phi[:3] @ Psi) ** 2 @ D0.T).T)
+                    out = (_hv(P_f), jnp.stack([d[:, 0] + d[:, 1], d[:, 2]], axis=-1))
+                _, H, R = kalman.mask_rows(mdl.z[idx], H_all[idx], mdl.R[idx][:, idx], rows[idx])
+                K = kalman.gain(P_f, H, R)
+                a = rows[idx].astype(P_f.dtype)
+                P_f = _joseph(P_f, K, H, R)
+                # the truth: P <- (I - K H) (Phi P Phi^T + Qd) (I - K H)^T + K R K^T, in one product
+                IKH = I - K @ H
+                M = IKH @ Phi
+                P_t = jnp.einsum("ab,mbc,dc->mad", M, P_t, M)
+                P_t = P_t + jnp.einsum("ab,mbc,dc->mad", K, R_t[:, idx][:, :, idx] * jnp.outer(a, a), K)
+                if proc:
+                    P_t = P_t.at[pidx].add(jnp.einsum("ab,mbc,dc->mad", IKH, Qd_pj, IKH))
+                P_t = 0.5 * (P_t + jnp.swapaxes(P_t, 1, 2))
+                Psi = M @ Psi
+            return (P_f, P_t, Psi, D0), out
+
+        return jax.vmap(per_config)(aids, *carry)
+
+    step = jax.checkpoint(body) if remat else body
+    _, (hv_f, hv_t) = jax.lax.scan(step, jax.vmap(p0)(aids), (ep, navs, prev))
+    return jnp.swapaxes(hv_f, 0, 1), jnp.swapaxes(hv_t, 0, 1)
+
+
+@partial(jax.jit, static_argnames=("win", "process", "initial"))
+def batch(vehicle, i0s, aids, noise_f, h0var_f, truth: Truth, *, win: Window, process=None, initial=()):
+    """:func:`window_run` over placements (i0s, leading axis P) and configurations (aids, C):
+    (C, P, nb, 2) for the filter and (C, P, nb, m, 2) for the truth recursions."""
+    hv_f, hv_t = jax.vmap(lambda i0: window_run(vehicle, i0, aids, noise_f, h0var_f, truth, win, process, initial))(i0s)
+    return jnp.swapaxes(hv_f, 0, 1), jnp.swapaxes(hv_t, 0, 1)
+
+
+def start_indices(starts_s, win: Window, vehicle) -> np.ndarray:
+    """The IMU sample where each placement's window starts (outage starts in profile seconds)."""
+    i0 = np.round((np.asarray(starts_s, dtype=np.float64) - win.pre) * win.imu_rate_hz).astype(np.int32)
+    if np.any(i0 < 1) or np.any(i0 + win.epochs * win.K > vehicle.t.shape[0]):
+        raise ValueError("an outage window does not fit inside the simulated profile")
+    return i0
+
+
+class Budget(NamedTuple):
+    configs: tuple
+    sources: tuple  # the sources with a nonzero true value, in SOURCES order
+    predicted: np.ndarray  # (C, P, 2) the filter's variance at the outage end (horizontal, vertical)
+    total: np.ndarray  # (C, P, 2) the true variance
+    terms: np.ndarray  # (C, P, m, 2) each source's term
+    curves_t: np.ndarray  # (C, P, L, 2) the true variance at each outage second 1..L
+    curves_f: np.ndarray  # (C, P, L, 2) the filter's
+
+
+def budget(vehicle, p_true, p_filter, starts_s, configs, win: Window) -> Budget:
+    """The error budget at the outage end for each configuration and placement (module docstring)."""
+    _check_layout(p_filter)
+    pt = true_params(p_true, p_filter)
+    sources = tuple(s for s in SOURCES if float(pt[field(s)]) != 0.0)
+    truth = source_truth(pt, sources)
+    tot = total_truth(pt)
+    truth = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), truth, tot)
+    process = tuple(i for i, s in enumerate(sources) if s in PROCESS) + (len(sources),)
+    initial = tuple(i for i, s in enumerate(sources) if s in INITIAL)
+    noise_f = flt.noise_from_params(p_filter, S.BASE)
+    aids = _aids(configs)
+    i0 = start_indices(starts_s, win, vehicle)
+    hv_f, hv_t = batch(vehicle, jnp.asarray(i0), aids, noise_f, h0_var(pt), truth, win=win, process=process,
+                       initial=initial)
+    hv_f, hv_t = np.asarray(hv_f), np.asarray(hv_t)
+    out = slice(win.pre, win.epochs)  # epochs ending 1..L s into the outage
+    return Budget(tuple(configs), sources, hv_f[:, :, -1], hv_t[:, :, -1, -1], hv_t[:, :, -1, :-1],
+                  hv_t[:, :, out, -1], hv_f[:, :, out])
+
+
+def _aids(configs):
+    return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[flt.aiding(c, S.BASE) for c in configs])
+
+
+def _check_layout(p):
+    if flt.layout_for(p) != S.BASE:
+        raise ValueError("the budget covers the 19+1-state model: the parameters switch optional states on "
+                         "(gnss.pos_corr_sigma_m, imu scale factors or the GNSS velocity outliers)")
+
+
+# ------------------------------------------------------------------------------- sensitivities
+
+
+@partial(jax.jit, static_argnames=("win", "keys", "retune"))
+def outage_sigma(u, vehicle, i0s, aid, p_true, p_filter, *, win: Window, keys, retune=True):
+    """(2,) the true sigma_H, sigma_V at the outage end (RMS over the placements i0s) for one
+    configuration, with each spec of ``keys`` scaled by ``exp(u_i)`` in the sensors and, with
+    ``retune``, in the filter (module docstring)."""
+    # the start's priors are the filter's (true_params): a prior key scales the true start, and with
+    # retune the filter's prior too
+    pt = true_params(scaled(p_true, keys, u), scaled(p_filter, keys, u))
+    pf = scaled(p_filter, keys, u) if retune else p_filter
+    noise_f = flt.noise_from_params(pf, S.BASE)
+    aids = jax.tree_util.tree_map(lambda x: x[None], aid)
+    run = lambda i0: window_run(vehicle, i0, aids, noise_f, h0_var(pt), total_truth(pt), win, remat=True)[1][0, -1, 0]  # noqa: E731
+    var = jnp.mean(jax.vmap(run)(i0s), axis=0)
+    return jnp.sqrt(var)
+
+
+@partial(jax.jit, static_argnames=("win", "keys", "retune"))
+def outage_sigma_jacobian(u, vehicle, i0s, aid, p_true, p_filter, *, win: Window, keys, retune=True):
+    """(2, len(keys)): d sigma_{H,V} / d ln(spec), reverse mode through the recursion."""
+    return jax.jacrev(outage_sigma)(u, vehicle, i0s, aid, p_true, p_filter, win=win, keys=keys, retune=retune)
+
+
+def sensitivities(vehicle, p_true, p_filter, starts_s, configs, win: Window, keys=None, retune=True) -> dict:
+    """``{config: (sigma (2,), jacobian (2, k), keys)}`` for the specs ``keys`` (default: every
+    source with a nonzero true value)."""
+    _check_layout(p_filter)
+    pt = true_params(p_true, p_filter)
+    keys = tuple(s for s in SOURCES if float(pt[field(s)]) != 0.0) if keys is None else tuple(keys)
+    i0 = jnp.asarray(start_indices(starts_s, win, vehicle))
+    u = jnp.zeros(len(keys))
+    out = {}
+    for name in configs:
+        aid = flt.aiding(name, S.BASE)
+        J = outage_sigma_jacobian(u, vehicle, i0, aid, p_true, p_filter, win=win, keys=keys, retune=retune)
+        out[name] = np.asarray(J)
+    return keys, out
+
+
+def summary(b: Budget) -> dict:
+    """Per configuration: the RMS sigmas over the placements and each source's mean variance."""
+    out = {}
+    for j, name in enumerate(b.configs):
+        tot = b.total[j].mean(axis=0)
+        pred = b.predicted[j].mean(axis=0)
+        terms = b.terms[j].mean(axis=0)  # (m, 2)
+        out[name] = {
+            "horizontal_sigma_m": float(np.sqrt(tot[0])),
+            "vertical_sigma_m": float(np.sqrt(tot[1])),
+            "predicted_horizontal_sigma_m": float(np.sqrt(pred[0])),
+            "predicted_vertical_sigma_m": float(np.sqrt(pred[1])),
+            "terms": {s: {"horizontal_variance_m2": float(terms[i, 0]), "vertical_variance_m2": float(terms[i, 1]),
+                          "horizontal_share": float(terms[i, 0] / tot[0]) if tot[0] > 0 else 0.0,
+                          "vertical_share": float(terms[i, 1] / tot[1]) if tot[1] > 0 else 0.0}
+                      for i, s in enumerate(b.sources)},
+            "terms_sum_relative_error": [float(abs(terms[:, a].sum() - tot[a]) / tot[a]) for a in (0, 1)],
+        }
+    return out
