@@ -275,7 +275,7 @@ def _add_simulate(sub):
 # The other subcommands live in their own modules, each with add_parser(sub).  `fit` is the
 # tuning layer's (tuning imports navjax; only this command-line shell looks the other way).
 SUBCOMMANDS = ("navjax.commands.run", "navjax.commands.smooth", "tuning.cli", "navjax.commands.montecarlo",
-               "navjax.commands.convert", "navjax.commands.bench", "navjax.commands.demo")
+               "navjax.commands.budget", "navjax.commands.convert", "navjax.commands.bench", "navjax.commands.demo")
 
 
 def build_parser() -> argparse.ArgumentParser:
