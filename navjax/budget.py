@@ -190,8 +190,8 @@ def window_run(vehicle, i0, aids, noise_f, h0var_f, truth: Truth, win: Window, p
 
     Phi and Qd are discretized once for all configurations: F has no entries in the odometer and
     barometer states (navjax.error_model.system_matrix), so a configuration's masked Phi, Qd
-    (navjax.filter._transitions) are the unmasked ones with those rows and columns masked
-    (tests/test_budget.py checks it)."""
+    (navjax.filter._transitions) are the unmasked ones with those rows and columns masked (and
+    Phi's diagonal 1 there; tests/test_budget.py checks it)."""
     ep, navs, prev, nav0, t_out = _window(vehicle, i0, win)
     lay = S.BASE
     start = flt.Start(nav0, jnp.zeros(()), jnp.zeros(3), jnp.sqrt(h0var_f))
@@ -233,7 +233,7 @@ def window_run(vehicle, i0, aids, noise_f, h0var_f, truth: Truth, win: Window, p
             rows = flt._rows_available(blk, aid, outages)
             out = None
             for j, idx in enumerate((A, B)):
-                Phi = mdl.Phi[j] * mask
+                Phi = mdl.Phi[j] * mask + jnp.diag(1.0 - act)  # expm of the masked F: 1 on the others
                 Qd_pj = Qd_p[:, j] * mask if proc else None
                 P_f = flt._propagate(P_f, Phi, mdl.Qd[j] * mask)
                 if j == 1:  # the stage-B prior, where navjax.montecarlo reads the outage-end error
@@ -290,12 +290,18 @@ class Budget(NamedTuple):
     curves_f: np.ndarray  # (C, P, L, 2) the filter's
 
 
-def budget(vehicle, p_true, p_filter, starts_s, configs, win: Window) -> Budget:
-    """The error budget at the outage end for each configuration and placement (module docstring)."""
+def budget(vehicle, p_true, p_filter, starts_s, configs, win: Window, h0_var_filter=None, sources=None) -> Budget:
+    """The error budget at the outage end for each configuration and placement (module docstring).
+
+    ``h0_var_filter``: the filter's prior variance of b_h; default the true spread of one fix,
+    ``sigma_gnss_v^2 + sigma_baro^2`` of the sensors (the start-up takes it from the data, as in
+    navjax.montecarlo), so that part of the filter's gains follows the sensors.  ``sources``: the
+    sources to compute (default: those with a nonzero true value, in SOURCES order)."""
     _check_layout(p_filter)
     pt = true_params(p_true, p_filter)
-    sources = tuple(s for s in SOURCES if float(pt[field(s)]) != 0.0)
-    truth = source_truth(pt, sources)
+    if sources is None:
+        sources = tuple(s for s in SOURCES if float(pt[field(s)]) != 0.0)
+    truth = source_truth(pt, tuple(sources))
     tot = total_truth(pt)
     truth = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), truth, tot)
     process = tuple(i for i, s in enumerate(sources) if s in PROCESS) + (len(sources),)
@@ -303,7 +309,8 @@ def budget(vehicle, p_true, p_filter, starts_s, configs, win: Window) -> Budget:
     noise_f = flt.noise_from_params(p_filter, S.BASE)
     aids = _aids(configs)
     i0 = start_indices(starts_s, win, vehicle)
-    hv_f, hv_t = batch(vehicle, jnp.asarray(i0), aids, noise_f, h0_var(pt), truth, win=win, process=process,
+    h0f = h0_var(pt) if h0_var_filter is None else jnp.asarray(h0_var_filter, dtype=jnp.float64)
+    hv_f, hv_t = batch(vehicle, jnp.asarray(i0), aids, noise_f, h0f, truth, win=win, process=process,
                        initial=initial)
     hv_f, hv_t = np.asarray(hv_f), np.asarray(hv_t)
     out = slice(win.pre, win.epochs)  # epochs ending 1..L s into the outage
