@@ -265,39 +265,62 @@ def campus():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("case", ["matched", "arw3x"])
-def test_full_agreement_with_1000_runs(campus, case):
+@pytest.mark.parametrize("case, gate", [("matched", runner.GATE_PROB), ("matched", None), ("arw3x", None)])
+def test_full_agreement_with_1000_runs(campus, case, gate):
     """The issue: every configuration within 10 % of the 1000-run Monte Carlo RMS, with the filter and
-    the sensors both ``paper`` and with the sensors' gyro ARW 3x the filter's."""
+    the sensors both ``paper`` (with navjax montecarlo's gate, and without) and with the sensors' gyro
+    ARW 3x the filter's.  The budget is a linear analysis (the gate off); with the mismatched filter the
+    Monte Carlo runs with the gate off too (test_the_gate_departs_from_the_linear_analysis: why)."""
     veh, starts, win = campus
     pt = prm.paper() if case == "matched" else worse_arw()
     b = bd.budget(veh, pt, prm.paper(), starts, CONFIGS, win)
-    mcr = _mc_rms(veh, pt, prm.paper(), starts, CONFIGS, win, runs=1000, gate=runner.GATE_PROB)
+    mcr = _mc_rms(veh, pt, prm.paper(), starts, CONFIGS, win, runs=1000, gate=gate)
     rows, ok = _agree(b, mcr, CONFIGS, lambda rel: 0.10)
-    print(case, *rows, sep="\n")
+    print(case, gate, *rows, sep="\n")
     assert ok, rows
+
+
+@pytest.mark.slow
+def test_the_gate_departs_from_the_linear_analysis(campus):
+    """What the linear analysis cannot see: a filter that believes its gyro 3x better than it is
+    (sensors 3x the ARW) is over-confident in the outage, and navjax montecarlo's chi-square gate then
+    rejects odometer updates that disagree with its drifted INS; the drift of the odometer
+    configurations is well above the budget's (with the gate off they agree,
+    test_full_agreement_with_1000_runs)."""
+    veh, starts, win = campus
+    configs = ("gnss_ins_odo", "full")
+    b = bd.budget(veh, worse_arw(), prm.paper(), starts, configs, win)
+    mcr = _mc_rms(veh, worse_arw(), prm.paper(), starts, configs, win, runs=1000, gate=runner.GATE_PROB)
+    rows, _ = _agree(b, mcr, configs, lambda rel: 0.10)
+    print(*rows, sep="\n")
+    assert all(r[4] < 0.7 for r in rows if r[1] == "horizontal"), rows
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("source", ["imu.gyro_arw_deg_per_sqrt_h", "imu.gyro_bias_deg_per_h",
                                     "odometer.scale_factor_error"])
 def test_single_source_on_in_the_simulator(campus, source):
-    """One source on in the simulator (every other one 0; the filter ``paper``): the Monte Carlo RMS
-    within 15 % of the budget's term for it, plus the terms of the start (montecarlo draws the start's
-    position, velocity and attitude from the filter's P0 in every study).  The horizontal error of
-    the configurations the source reaches is checked (the odometer scale factor: those with the
-    odometer)."""
+    """One source on in the simulator (every other one 0; the filter ``paper``): what switching it on
+    adds to the Monte Carlo's mean square horizontal error, within 15 % (in sigma) of the budget's term
+    for it.  The difference is taken against the same 1000 runs (same keys, so the same starts) with
+    every source off: montecarlo always draws the start from the filter's P0, and the odometer
+    configurations have a floor the linear analysis does not see (about 6 cm with nothing on and an
+    exact start: the odometer's mean speed over its interval is not the speed at its mid-sample; about
+    13 cm with the paper start, whose 5-deg yaw transient is not linear), which is as large as the
+    gyro bias and odometer scale-factor terms themselves (8 cm each)."""
     veh, starts, win = campus
     pt = only(prm.paper(), source)
+    off = pt.replace(**{bd.field(source): jnp.zeros(())})
     configs = ("gnss_ins_odo", "full") if source.startswith("odometer") else CONFIGS
-    b = bd.budget(veh, pt, prm.paper(), starts, configs, win)
+    b = bd.budget(veh, pt, prm.paper(), starts, configs, win)  # the same sensors as the Monte Carlo
     s = bd.summary(b)
-    mcr = _mc_rms(veh, pt, prm.paper(), starts, configs, win, runs=1000, gate=runner.GATE_PROB)
+    on = _mc_rms(veh, pt, prm.paper(), starts, configs, win, runs=1000)
+    nul = _mc_rms(veh, off, prm.paper(), starts, configs, win, runs=1000)
     rows = []
     for c in configs:
-        t = s[c]["terms"]
-        sig = np.sqrt(t[source]["horizontal_variance_m2"] + sum(t[k]["horizontal_variance_m2"] for k in bd.PRIORS))
-        rms = mcr[c][0][0]
-        rows.append((c, source, sig, rms, sig / rms, t[source]["horizontal_share"]))
+        term = s[c]["terms"][source]["horizontal_variance_m2"]
+        added = on[c][0][0] ** 2 - nul[c][0][0] ** 2
+        rows.append((c, source, np.sqrt(term), np.sqrt(max(added, 0.0)), np.sqrt(term / max(added, 1e-300)),
+                     on[c][0][0], nul[c][0][0]))
     print(*rows, sep="\n")
     assert all(abs(r[4] - 1.0) <= 0.15 for r in rows), rows

@@ -21,7 +21,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = ROOT / "notebooks"
-NAMES = ("01_tune_noise_parameters.ipynb", "02_gnss_outage_monte_carlo.ipynb", "03_real_drive_kingston.ipynb")
+NAMES = ("01_tune_noise_parameters.ipynb", "02_gnss_outage_monte_carlo.ipynb", "03_real_drive_kingston.ipynb",
+         "04_error_budget.ipynb")
 CELL_TIMEOUT_S = 600
 
 

@@ -86,10 +86,10 @@ def run(args):
     return report, b, setup
 
 
-def build_report(args, setup, b, sens, starts, timing: dict) -> dict:
+def configs_report(b, sens) -> dict:
+    """``configs.<name>`` of the report: :func:`navjax.budget.summary` with every source listed and
+    the sensitivities (``sens``: navjax.budget.sensitivities's (keys, {config: (2, k)}), or None)."""
     from navjax import budget as bd
-    from navjax import params as prm
-    from navjax.commands.montecarlo import machine
 
     configs = bd.summary(b)
     for name, c in configs.items():
@@ -112,6 +112,24 @@ def build_report(args, setup, b, sens, starts, timing: dict) -> dict:
             out[k] = row
         c["sensitivities"] = out
         c["placements"] = int(b.total.shape[1])
+    return configs
+
+
+def library_report(b, sens, outage_length_s: int, placement: str = "curve") -> dict:
+    """The part of the report that :func:`markdown` and navjax.plots.budget_overview read, for a
+    budget computed with the library (notebooks)."""
+    from navjax import budget as bd
+
+    return {"configs": configs_report(b, sens), "sources": list(bd.SOURCES), "outage_length_s": outage_length_s,
+            "placement": {"kind": placement, "count": int(b.total.shape[1])}}
+
+
+def build_report(args, setup, b, sens, starts, timing: dict) -> dict:
+    from navjax import budget as bd
+    from navjax import params as prm
+    from navjax.commands.montecarlo import machine
+
+    configs = configs_report(b, sens)
     return {
         "command": "budget",
         "command_line": command_line(args),
