@@ -298,6 +298,7 @@ def budget(vehicle, p_true, p_filter, starts_s, configs, win: Window, h0_var_fil
     navjax.montecarlo), so that part of the filter's gains follows the sensors.  ``sources``: the
     sources to compute (default: those with a nonzero true value, in SOURCES order)."""
     _check_layout(p_filter)
+    p_true, p_filter = _strong(p_true), _strong(p_filter)
     pt = true_params(p_true, p_filter)
     if sources is None:
         sources = tuple(s for s in SOURCES if float(pt[field(s)]) != 0.0)
@@ -316,6 +317,11 @@ def budget(vehicle, p_true, p_filter, starts_s, configs, win: Window, h0_var_fil
     out = slice(win.pre, win.epochs)  # epochs ending 1..L s into the outage
     return Budget(tuple(configs), sources, hv_f[:, :, -1], hv_t[:, :, -1, -1], hv_t[:, :, -1, :-1],
                   hv_t[:, :, out, -1], hv_f[:, :, out])
+
+
+def _strong(p):
+    """Every value a float64 array (a weakly typed Python float would change the jit signature)."""
+    return p.__class__({k: jnp.asarray(v, dtype=jnp.float64) for k, v in p.values.items()})
 
 
 def _aids(configs):
@@ -353,20 +359,26 @@ def outage_sigma_jacobian(u, vehicle, i0s, aid, p_true, p_filter, *, win: Window
     return jax.jacrev(outage_sigma)(u, vehicle, i0s, aid, p_true, p_filter, win=win, keys=keys, retune=retune)
 
 
-def sensitivities(vehicle, p_true, p_filter, starts_s, configs, win: Window, keys=None, retune=True) -> dict:
-    """``{config: (sigma (2,), jacobian (2, k), keys)}`` for the specs ``keys`` (default: every
-    source with a nonzero true value)."""
+@partial(jax.jit, static_argnames=("win", "keys", "retune"))
+def outage_sigma_jacobians(u, vehicle, i0s, aids, p_true, p_filter, *, win: Window, keys, retune=True):
+    """(C, 2, len(keys)): :func:`outage_sigma_jacobian` of each configuration of ``aids`` (leading
+    axis C), in one program (each configuration's reverse pass its own)."""
+    f = lambda aid: jax.jacrev(outage_sigma)(u, vehicle, i0s, aid, p_true, p_filter, win=win, keys=keys,  # noqa: E731
+                                             retune=retune)
+    return jax.vmap(f)(aids)
+
+
+def sensitivities(vehicle, p_true, p_filter, starts_s, configs, win: Window, keys=None, retune=True):
+    """``(keys, {config: jacobian (2, k)})``: d sigma_{H,V} / d ln(spec) for the specs ``keys``
+    (default: every source with a nonzero true value)."""
     _check_layout(p_filter)
+    p_true, p_filter = _strong(p_true), _strong(p_filter)
     pt = true_params(p_true, p_filter)
     keys = tuple(s for s in SOURCES if float(pt[field(s)]) != 0.0) if keys is None else tuple(keys)
     i0 = jnp.asarray(start_indices(starts_s, win, vehicle))
     u = jnp.zeros(len(keys))
-    out = {}
-    for name in configs:
-        aid = flt.aiding(name, S.BASE)
-        J = outage_sigma_jacobian(u, vehicle, i0, aid, p_true, p_filter, win=win, keys=keys, retune=retune)
-        out[name] = np.asarray(J)
-    return keys, out
+    J = outage_sigma_jacobians(u, vehicle, i0, _aids(configs), p_true, p_filter, win=win, keys=keys, retune=retune)
+    return keys, {name: np.asarray(J[j]) for j, name in enumerate(configs)}
 
 
 def summary(b: Budget) -> dict:

@@ -76,7 +76,7 @@ def test_one_source_alone_is_its_term(vehicle, mismatched):
 
 def test_matched_filter_sees_its_own_truth(vehicle, mismatched):
     """Filter and truth the same (the filter-only NHC noise and offset terms at 0 in both): P_t = P_f."""
-    p = prm.paper().replace(odometer__nhc_sigma_m_per_s=jnp.asarray(1e-3))
+    p = prm.paper().replace(odometer__nhc_sigma_m_per_s=jnp.asarray(1e-3, dtype=jnp.float64))
     b = bd.budget(vehicle, p, p, STARTS, CONFIGS, WIN, sources=mismatched.sources)
     j = CONFIGS.index("gnss_ins")  # no NHC rows: exactly matched
     np.testing.assert_allclose(b.total[j], b.predicted[j], rtol=1e-9)
@@ -112,9 +112,11 @@ def test_shared_discretization_is_each_configurations_own(vehicle):
         np.testing.assert_allclose(Qd1 * mask, Qd, rtol=1e-13, atol=1e-20)
 
 
+@pytest.mark.slow  # 30 s, most of it compiling navjax.filter.run
 def test_filter_P_is_the_filters_own(vehicle):
     """The budget's filter recursion along the truth and navjax.filter.run on the same noise-free
-    epochs (gate off; it mechanizes and stays on the truth) give the same outage-end sigma."""
+    epochs (gate off; it mechanizes and stays on the truth) give the same outage-end sigma (``full``;
+    the other configurations are the same program with other flags)."""
     p = prm.paper()
     noise = flt.noise_from_params(p, S.BASE)
     b = bd.budget(vehicle, p, p, STARTS[:1], CONFIGS, WIN)
@@ -123,12 +125,12 @@ def test_filter_P_is_the_filters_own(vehicle):
     start = flt.Start(nav0, ep.gnss_lla[0, 2] - ep.baro_dh[0], jnp.zeros(3), jnp.sqrt(bd.h0_var(bd.true_params(p, p))))
     outages = jnp.full((4, 2), jnp.inf).at[0].set(jnp.stack([t_out, t_out + WIN.length]))
     gate = runner.gate_thresholds(None)
-    sig = jax.jit(jax.vmap(lambda aid: flt.run(ep, start, noise, aid, outages, gate, checkpoint=False)
-                           .epochs.sigma_pos_prior[-1]))(bd._aids(CONFIGS))
+    j = CONFIGS.index("full")
+    sig = jax.jit(lambda aid: flt.run(ep, start, noise, aid, outages, gate, checkpoint=False)
+                  .epochs.sigma_pos_prior[-1])(flt.aiding("full"))
     # the filter linearizes at its mechanized state, a few cm off the truth after the outage: 2e-3
     sig = np.asarray(sig)
-    np.testing.assert_allclose(np.stack([sig[:, 0] ** 2 + sig[:, 1] ** 2, sig[:, 2] ** 2], -1), b.predicted[:, 0],
-                               rtol=2e-3)
+    np.testing.assert_allclose([sig[0] ** 2 + sig[1] ** 2, sig[2] ** 2], b.predicted[j, 0], rtol=2e-3)
 
 
 @pytest.mark.parametrize("retune", [True, pytest.param(False, marks=pytest.mark.slow)])
@@ -167,7 +169,7 @@ def _mc_rms(vehicle, p_true, p_filter, starts, configs, win, runs, seed=0, gate=
     st = starts[np.arange(runs) % len(starts)]
     mwin = mc.Window(pre=win.pre, length=win.length)
     study = mc.run_study(vehicle, p_true, p_filter, keys, st, np.full(runs, win.length), configs, mwin,
-                         gate=runner.gate_thresholds(gate), chunk=128)
+                         gate=runner.gate_thresholds(gate), chunk=256)
     out = {}
     for j, c in enumerate(configs):
         h2 = np.asarray(study.metrics.horizontal_error_m[:, j]) ** 2
@@ -189,29 +191,29 @@ def _agree(b, mcr, configs, tol, budget_axis=None):
     return rows, all(abs(r[4] - 1.0) <= r[5] for r in rows)
 
 
-def test_budget_agrees_with_a_short_monte_carlo(vehicle):
-    """Fast version of the issue's check: 240 runs over the three placements (80 each), one
-    configuration with odometer and barometer, the mismatched sensors.  Allowed: 3.5 standard errors of
-    the Monte Carlo RMS (from the sample: about 4-6 % at 240 runs) plus 3 % for what the linear
-    analysis leaves out (the linearization at the truth, whole odometer pulses, the b_h start)."""
-    configs = ("full",)
+def test_budget_agrees_with_a_short_monte_carlo(vehicle, mismatched):
+    """Fast version of the issue's check: 240 runs over the three placements (80 each), all four
+    configurations on the same runs, the mismatched sensors, the gate off (the budget is linear).
+    Allowed: 3.5 standard errors of the Monte Carlo RMS (from the sample: 4-6 % at 240 runs) plus 3 %
+    for what the linear analysis leaves out (the linearization at the truth, the odometer's mean
+    speed, the start's nonlinear transient: docs/budget.md).  Most of the time is the Monte Carlo's
+    compilation (about 50 s)."""
     pt, pf = worse_arw(), prm.paper()
-    b = bd.budget(vehicle, pt, pf, STARTS, configs, WIN)
-    mcr = _mc_rms(vehicle, pt, pf, STARTS, configs, WIN, runs=240)
-    rows, ok = _agree(b, mcr, configs, lambda rel: 3.5 * rel + 0.03)
+    mcr = _mc_rms(vehicle, pt, pf, STARTS, CONFIGS, WIN, runs=240)
+    rows, ok = _agree(mismatched, mcr, CONFIGS, lambda rel: 3.5 * rel + 0.03)
     assert ok, rows
 
 
 def test_command_report_table_plot(tmp_path, capsys, check_timings):
     rep, tab, png = tmp_path / "b.json", tmp_path / "b.md", tmp_path / "b.png"
     rc = main(["budget", "--params", "paper", "--profile", "campus", "--duration", "300", "--pre", "30",
-               "--placements", "3", "--configs", "gnss_ins,full", "--no-sensitivities", "--report", str(rep),
+               "--placements", "3", "--configs", ",".join(CONFIGS), "--no-sensitivities", "--report", str(rep),
                "--table", str(tab), "--plot", str(png)])
     assert rc == 0
     r = json.loads(rep.read_text())
     check_timings(r, stages=("read", "prepare", "budget", "plot", "write"))
-    assert r["placement"]["count"] == 3 and r["configs_used"] == ["gnss_ins", "full"]
-    for c in ("gnss_ins", "full"):
+    assert r["placement"]["count"] == 3 and r["configs_used"] == list(CONFIGS)
+    for c in CONFIGS:
         cfg = r["configs"][c]
         for k in ("horizontal_sigma_m", "vertical_sigma_m", "predicted_horizontal_sigma_m"):
             assert cfg[k] > 0
