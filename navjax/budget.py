@@ -224,7 +224,8 @@ def window_run(vehicle, i0, aids, noise_f, h0var_f, truth: Truth, win: Window, p
         R_t = jax.vmap(lambda nz: flt._stack(c, latches, blk, start, nz, lay, mdl.e_gnss)[2])(t_full.noise)
         Qd_p = None
         if proc:  # (p, 2, n, n); Phi does not depend on the noise, so vmap computes it once
-            Qd_p = jax.vmap(lambda nz: flt._transitions(mdl.lin, mdl.T, nz, ones.states, lay, blk.gnss_scale)[1])(t_noise)
+            Qd_p = jax.vmap(lambda nz: flt._transitions(mdl.lin, mdl.T, nz, ones.states, lay,
+                                                        blk.gnss_scale)[1])(t_noise)
 
         def per_config(aid, P_f, P_t, Psi, D0):
             act = aid.states
@@ -348,7 +349,10 @@ def outage_sigma(u, vehicle, i0s, aid, p_true, p_filter, *, win: Window, keys, r
     pf = scaled(p_filter, keys, u) if retune else p_filter
     noise_f = flt.noise_from_params(pf, S.BASE)
     aids = jax.tree_util.tree_map(lambda x: x[None], aid)
-    run = lambda i0: window_run(vehicle, i0, aids, noise_f, h0_var(pt), total_truth(pt), win, remat=True)[1][0, -1, 0]  # noqa: E731
+
+    def run(i0):  # the total truth's (horizontal, vertical) variance at the outage end
+        return window_run(vehicle, i0, aids, noise_f, h0_var(pt), total_truth(pt), win, remat=True)[1][0, -1, 0]
+
     var = jnp.mean(jax.vmap(run)(i0s), axis=0)
     return jnp.sqrt(var)
 

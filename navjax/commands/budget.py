@@ -188,7 +188,8 @@ def markdown(report: dict, top: int = 6) -> str:
     L, n = report["outage_length_s"], next(iter(cfg.values()))["placements"]
     lines = [f"**{L}-s GNSS outage, {n} {report['placement']['kind']} placements: true and predicted σ at the "
              f"outage end (RMS over the placements)**", "",
-             "| configuration | σ_H true [m] | σ_H predicted [m] | σ_V true [m] | σ_V predicted [m] | largest sources of σ_H² |",
+             "| configuration | σ_H true [m] | σ_H predicted [m] | σ_V true [m] | σ_V predicted [m] "
+             "| largest sources of σ_H² |",
              "|:---|---:|---:|---:|---:|:---|"]
     for name, c in cfg.items():
         big = sorted(c["terms"].items(), key=lambda kv: -kv[1]["horizontal_share"])[:3]

@@ -73,7 +73,7 @@ def tornado(ax, report: dict, top: int = 10, axis: str = "horizontal"):
     ax.axvline(0, color="black", linewidth=0.6)
     ax.set_xscale("symlog", linthresh=1e-2)
     ax.set_xlabel(f"d σ_{axis[0].upper()} / d ln(spec) [m]" + (" (filter fixed)" if "fixed" in key else ""))
-    ax.set_title("sensitivities (halving a spec: about −0.69 × bar)")
+    ax.set_title("sensitivities (halving a spec: ≈ −0.69 × bar)", fontsize=10)
     ax.legend(fontsize=7, loc="lower right")
     return ax
 
