@@ -42,8 +42,12 @@ def main(argv=None) -> int:
     ap.add_argument("--mc-repeat", type=int, default=1, help="runs of navjax montecarlo (after the budget's: its "
                     "programs may be in the cache already, from earlier studies)")
     ap.add_argument("--report", type=Path, required=True)
+    ap.add_argument("--replot", action="store_true", help="only redraw --plot from an existing --report")
     ap.add_argument("--plot", type=Path)
     a = ap.parse_args(argv)
+    if a.replot:
+        _plot(json.loads(a.report.read_text()), a.plot)
+        return 0
     common = ["--params", "paper", "--profile", "campus", "--outage-length", "20", "--placement", a.placement,
               "--configs", CONFIGS]
     out = {"command_budget": None, "command_montecarlo": None, "budget": [], "montecarlo": []}
@@ -100,10 +104,9 @@ def _plot(out, path):
     for i, (_, r) in enumerate(runs):
         a0.text(left[i], i, f" {r['timings_s']['total']:.1f} s", va="center", fontsize=8)
     a0.set_yticks(range(len(runs)), [n for n, _ in runs])
-    a0.set_xscale("log")
-    a0.set_xlim(0.5, max(left) * 3)
-    a0.set_xlabel("wall time of the process, split by timings_s [s] (log)")
-    a0.legend(fontsize=7, ncol=2)
+    a0.set_xlim(0, max(left) * 1.15)
+    a0.set_xlabel("wall time of the process, split by its timings_s [s]")
+    a0.legend(fontsize=7, ncol=2, loc="lower right")
     s = out["summary"]
     a0.set_title(f"warm: budget {s['budget_warm_s']:.1f} s, montecarlo {s['montecarlo_warm_s']:.1f} s "
                  f"({s['speedup']:.0f}x)", fontsize=10)
@@ -115,7 +118,7 @@ def _plot(out, path):
     a1.set_yscale("log")
     a1.set_ylabel("horizontal error at the outage end [m]")
     a1.legend(fontsize=8)
-    a1.set_title("the same answer", fontsize=10)
+    a1.set_title("outage-end horizontal error: budget (gate off) and navjax montecarlo (its gate)", fontsize=9)
     plots.save(fig, path)
 
 
