@@ -76,7 +76,9 @@ def main(argv=None) -> int:
     }
     for r in out["budget"] + out["montecarlo"]:
         r["report"] = {k: r["report"][k] for k in ("command_line", "placement", "wall_s")}
-    a.report.write_text(json.dumps(out, indent=2) + "\n")
+    from navjax.io.atomic import atomic_write_text
+
+    atomic_write_text(a.report, json.dumps(out, indent=2) + "\n")
     print(json.dumps(out["summary"], indent=2))
     if a.plot:
         _plot(out, a.plot)
