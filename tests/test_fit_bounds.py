@@ -100,7 +100,8 @@ def test_fit_cli_says_what_to_do_and_keeps_unidentifiable_keys_at_their_start(
         simulated_folder, tight_gnss, tmp_path_factory, tmp_path, capsys, monkeypatch):
     """A fit whose GNSS position sigma (true 0.5 m) is bounded below at 1 m ends on that bound; its
     velocity sigma started at 1.5 m/s (true 0.03) moves more than 30x; the bias random walks of a
-    3-minute span are unidentifiable and are written at their start values."""
+    3-minute span are unidentifiable and are written at their start values (the data cannot tell
+    them from the fit's: tuning.cli.held_value)."""
     folder = simulated_folder(300.0, seed=5, sensors=tight_gnss)
     monkeypatch.setitem(prm.BOUNDS, "gnss__pos_sigma_h_m", (1.0, 100.0))
     init = _sensor_file(tmp_path_factory, {"gnss": {"vel_sigma_m_per_s": 1.5}})
@@ -127,13 +128,32 @@ def test_fit_cli_says_what_to_do_and_keeps_unidentifiable_keys_at_their_start(
     assert frozen and set(frozen) == set(r["unidentifiable"])  # the refits leave none unidentifiable written
     for key, z in frozen.items():
         sec, k = key.split(".")
+        assert z["held"] == "start"
         assert written[sec][k] == pytest.approx(start[sec][k], rel=1e-12), key  # the start, not the fit
         assert z["written"] == pytest.approx(start[sec][k], rel=1e-12)
         assert r["std_errors"][sec][k] is None
         assert sum(1 for x in lines if x.strip().startswith(f"{key}: not identifiable")) == 1
     assert any(z["fitted"] != pytest.approx(z["written"], rel=1e-6) for z in frozen.values())
     assert r["refit"] and set(r["refit"]["fitted"]) == set(r["fitted"]) - set(frozen)
-    assert "kept at the start value" in out.read_text()
+    assert "held at the start value" in out.read_text()
+
+
+def test_an_unidentifiable_key_is_held_as_near_its_start_as_the_data_allow():
+    """tuning.cli.held_value on a loss that is flat below 0 and rises above it (a noise the data
+    bound from above only): a start inside the flat part is kept; a start the data reject is
+    replaced by the point where the log-likelihood has fallen by HOLD_NATS, found to 1e-3."""
+    from tuning.cli import HOLD_NATS, held_value
+
+    rows = 100.0
+
+    def value(u):  # per-row loss: flat for u[0] <= 0, then 2 nats per unit squared
+        return (2.0 * max(float(u[0]), 0.0) ** 2 + 0.3 * float(u[1]) ** 2) / rows
+
+    u = np.array([-3.0, 0.5])
+    assert held_value(value, u, 0, np.array([-0.5, 0.0]), rows) == (-0.5, "start")
+    x, how = held_value(value, u, 0, np.array([2.0, 0.0]), rows)
+    assert how == "limit" and x == pytest.approx(np.sqrt(HOLD_NATS / 2.0), abs=1e-3)
+    assert value(np.array([x, 0.5])) <= value(u) + HOLD_NATS / rows
 
 
 def test_keep_unidentifiable_writes_the_fitted_values_and_a_start_outside_its_range_is_clipped(

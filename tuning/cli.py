@@ -13,6 +13,38 @@ from navjax.errors import NavjaxError
 
 OBJECTIVES = ("innovation", "outage", "both")
 REFIT_STEPS = 10  # Fisher-scoring steps of the refit after unidentifiable keys are frozen
+# an unidentifiable key is held at its start value unless the data reject the start: then at the
+# value nearest the start within this many nats of the fit's log-likelihood (chi2_1(0.95) / 2,
+# the edge of a one-sided 95 % interval)
+HOLD_NATS = 1.92
+
+
+def held_value(value, u, i: int, u_start, rows: float, nats: float = HOLD_NATS):
+    """``(u_i, how)``: where an unidentifiable key ``i`` is held, its other keys at ``u``.  The
+    start ``u_start[i]`` where the loss ``value`` (per row, ``rows`` rows) there is within
+    ``nats`` of ``value(u)`` (``how = "start"``); else the point on the line from ``u[i]`` to the
+    start at which the log-likelihood has fallen by ``nats`` (bisection, ``how = "limit"``).  A key
+    the likelihood leaves flat towards a bound (a de-noised IMU's white noise, a constraint that
+    another key explains) is so written as close to its start as the data allow, not at the
+    degenerate fitted value and not at a start the data reject."""
+    u = np.asarray(u, dtype=np.float64)
+    f0, tol = float(value(u)), nats / rows
+
+    def at(t):
+        v = u.copy()
+        v[i] = u[i] + t * (u_start[i] - u[i])
+        return v
+
+    if float(value(at(1.0))) <= f0 + tol:
+        return float(u_start[i]), "start"
+    lo, hi = 0.0, 1.0
+    for _ in range(12):
+        mid = 0.5 * (lo + hi)
+        if float(value(at(mid))) <= f0 + tol:
+            lo = mid
+        else:
+            hi = mid
+    return float(at(lo)[i]), "limit"
 
 
 # the optimizer of `navjax fit` and fit_drives when none is given: Fisher scoring converges in a
@@ -117,14 +149,16 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
     unident = [int(i) for i in unc.unidentifiable]
     reasons = reasons_of(unc, list(range(n)))
     hessian_pd = unc.hessian_pd
-    u_final, frozen, refit = u_fit.copy(), [], None
-    # freeze the unidentifiable keys at their start and refit the others; a refit can leave another
-    # key unidentifiable (its partner now frozen): freeze that too and refit again, until none is left
+    u_final, frozen, refit, held = u_fit.copy(), [], None, {}
+    # hold the unidentifiable keys (at their start, or as near it as the data allow: held_value)
+    # and refit the others; a refit can leave another key unidentifiable (its partner now held):
+    # hold that too and refit again, until none is left
     new = list(unident) if freeze_unidentifiable else []
     while new:
         frozen += new
         free = [i for i in range(n) if i not in frozen]
-        u_final[frozen] = u0[frozen]
+        for i in new:
+            u_final[i], held[i] = held_value(loss.value, u_final, i, u0, loss.rows)
         std[frozen] = np.inf
         if not free:
             break
@@ -180,7 +214,7 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
         "unidentifiable_reasons": reasons,
         "frozen_unidentifiable": {names[i]: {"fitted": dsv(ds_first, i), "written": dsv(ds, i),
                                              "fitted_on_bound": first_flags[names[i]]["bound"],
-                                             "reason": reasons.get(names[i])} for i in frozen},
+                                             "reason": reasons.get(names[i]), "held": held[i]} for i in frozen},
         "refit": refit,
         "bounded": bool(bounded),
         "start_clipped": {names[i]: {"given": dsv(ds_given, i), "used": dsv(ds_start, i)}
@@ -321,7 +355,8 @@ def cmd_fit(args) -> int:
               f"converged: {report['converged']} ({report['stop_reason']}), iterations {report['iterations']}\n"
               f"unidentifiable: {', '.join(report['unidentifiable']) or 'none'}")
     if report["frozen_unidentifiable"]:
-        header += f"\nkept at the start value (unidentifiable): {', '.join(report['frozen_unidentifiable'])}"
+        header += ("\nheld at the start value, or as near it as the data allow (unidentifiable): "
+                   + ", ".join(report["frozen_unidentifiable"]))
     with timing.stage("write"):
         prm.dump(fitted, args.out, header=header)
     if args.report:
@@ -363,10 +398,12 @@ def verdict_lines(report: dict) -> list:
     refit = report.get("refit")
     for k, z in frozen.items():
         had = f"{z['fitted']:g}" + (f", on its {z['fitted_on_bound']} bound" if z["fitted_on_bound"] else "")
-        lines.append(f"  {k}: not identifiable ({z['reason']}); written at its start value {z['written']:g} "
+        where = ("its start value" if z.get("held", "start") == "start" else
+                 f"the value nearest its start that the data allow (the start is {HOLD_NATS:g} nats or more less likely)")
+        lines.append(f"  {k}: not identifiable ({z['reason']}); written at {where} {z['written']:g} "
                      f"(the fit had {had}). To fit it: {_HOW_TO_FIT}; --keep-unidentifiable writes the fitted value")
     if refit:
-        lines.append(f"  the other {len(refit['fitted'])} keys refitted with those at their start values: "
+        lines.append(f"  the other {len(refit['fitted'])} keys refitted with those held: "
                      f"{refit['iterations']} Fisher step{'' if refit['iterations'] == 1 else 's'}"
                      + (f" in {refit['rounds']} rounds" if refit["rounds"] > 1 else "") + f" ({refit['stop_reason']})")
     rest = [k for k in report["unidentifiable"] if k not in frozen]
