@@ -22,8 +22,11 @@ HOLD_NATS = 1.92
 def held_value(value, u, i: int, u_start, rows: float, nats: float = HOLD_NATS):
     """``(u_i, how)``: where an unidentifiable key ``i`` is held, its other keys at ``u``.  The
     start ``u_start[i]`` where the loss ``value`` (per row, ``rows`` rows) there is within
-    ``nats`` of ``value(u)`` (``how = "start"``); else the point on the line from ``u[i]`` to the
-    start at which the log-likelihood has fallen by ``nats`` (bisection, ``how = "limit"``).  A key
+    ``nats`` of ``value(u)`` (``how = "start"``); else the point nearest the start on the line from
+    ``u[i]`` to it at which the log-likelihood has fallen by ``nats`` (``how = "limit"``): a scan of
+    eight steps from the start, then ten of bisection between the first point within ``nats`` and the
+    one before (a gated likelihood jumps where a gate decision flips, so the loss along the line
+    is not monotonic; the scan keeps a jump next to ``u`` from pinning the key there).  A key
     the likelihood leaves flat towards a bound (a de-noised IMU's white noise, a constraint that
     another key explains) is so written as close to its start as the data allow, not at the
     degenerate fitted value and not at a start the data reject."""
@@ -37,8 +40,10 @@ def held_value(value, u, i: int, u_start, rows: float, nats: float = HOLD_NATS):
 
     if float(value(at(1.0))) <= f0 + tol:
         return float(u_start[i]), "start"
-    lo, hi = 0.0, 1.0
-    for _ in range(12):
+    grid = np.linspace(1.0, 0.0, 9)
+    k = next(k for k in range(1, grid.size) if grid[k] == 0.0 or float(value(at(grid[k]))) <= f0 + tol)
+    lo, hi = float(grid[k]), float(grid[k - 1])
+    for _ in range(10):
         mid = 0.5 * (lo + hi)
         if float(value(at(mid))) <= f0 + tol:
             lo = mid
