@@ -151,8 +151,10 @@ def _write_report(out: Path, changed: dict, fit: dict, wall: float) -> None:
         for key, se in kv.items():
             true = changed.get(sec, {}).get(key, paper[sec][key])
             ident = "no" if f"{sec}.{key}" in fit["unidentifiable"] else "yes"
-            if f"{sec}.{key}" in fit.get("frozen_unidentifiable", {}):
-                ident = "no (kept at the start value)"
+            held = fit.get("frozen_unidentifiable", {}).get(f"{sec}.{key}")
+            if held:
+                ident = ("no (kept at the start value)" if held.get("held", "start") == "start"
+                         else "no (held as near the start as the data allow)")
             se_s = "-" if se is None else f"{se:.3f}"
             lines.append(f"| {sec}.{key} | {paper[sec][key]:.4g} | {true:.4g} | {fit['params'][sec][key]:.4g} "
                          f"| {se_s} | {ident} |")
