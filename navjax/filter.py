@@ -745,6 +745,7 @@ class EpochModel(NamedTuple):
     e_gnss: jnp.ndarray  # (3,) the GNSS error estimate carried to the epoch end (Layout.gnss_gm)
     lin: error_model.Linearization  # F's operating points of the two segments
     T: jnp.ndarray  # (2,) segment lengths [s]
+    a_odo: jnp.ndarray  # (3,) body acceleration over the first segment (the odometer rows' dynamic noise)
 
 
 def epoch_model(c: Carry, blk: Epochs, navs: NavState, dth_c, dv_c, *, start, noise, aid, outages, layout,
@@ -765,17 +766,18 @@ def epoch_model(c: Carry, blk: Epochs, navs: NavState, dth_c, dv_c, *, start, no
         Qd = _imu_noise(Phi, Qd, c.mech.nav, navs, seg, imu_var, imu_flagged)
     # the GNSS error estimate decays to the epoch end, where the fix is (navjax.epochs)
     e_gnss = c.e_gnss * jnp.exp(-jnp.sum(T) / noise.gnss_gm_tau) if layout.gnss_gm else c.e_gnss
-    z, H, R = _stack(c, latches, blk, start, noise, layout, e_gnss, _odometer_acceleration(c.mech.nav.v_n, latches[1], T[0]))
+    a_odo = _odometer_acceleration(c.mech.nav.v_n, latches[1], T[0])
+    z, H, R = _stack(c, latches, blk, start, noise, layout, e_gnss, a_odo)
     H = H * aid.states[None, :]
     rows = _rows_available(blk, aid, outages)
-    return EpochModel(Phi, Qd, z, H, R, rows, e_gnss, lin, T)
+    return EpochModel(Phi, Qd, z, H, R, rows, e_gnss, lin, T, a_odo)
 
 
 def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layout, tape=False):
     sat, spike = _imu_flags(blk, noise)
     blk, imu_var, imu_hold, imu_run = _imu_errors(blk, sat, spike, c.imu_hold, c.imu_run)
     m, navs, dth_c, dv_c = _mechanize_epoch(c, blk, layout)
-    Phi, Qd, z, H, R, rows, e_gnss, _, _ = epoch_model(c, blk, navs, dth_c, dv_c, start=start, noise=noise, aid=aid,
+    Phi, Qd, z, H, R, rows, e_gnss, *_ = epoch_model(c, blk, navs, dth_c, dv_c, start=start, noise=noise, aid=aid,
                                                        outages=outages, layout=layout, imu_var=imu_var,
                                                        imu_flagged=jnp.any(sat | spike, axis=1))
     # stage A: to the odometer sample, odometer + NHC update (the error state there, prior zero)
