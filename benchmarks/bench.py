@@ -463,17 +463,8 @@ def bench_end_to_end(drive: Drive, root: Path, config: str = CONFIG, timeout_s: 
            "the same folder again for warm"}
     for name in ("cold", "warm"):
         rep = root / f"end_to_end_{name}.json"
-        cmd = navjax_command() + ["run", drive.description["path"], "--config", config, "--report", str(rep)]
-        out["command"] = " ".join(["navjax"] + cmd[len(navjax_command()):])
-        t = time.perf_counter()
-        p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, env=env)
-        wall = time.perf_counter() - t
-        if p.returncode not in (0, 3):  # 3: numerical faults, the timing still counts
-            tail = (p.stderr or p.stdout).strip().splitlines()[-3:]
-            raise RuntimeError(f"navjax run exited {p.returncode}: {' | '.join(tail)}")
-        r = json.loads(rep.read_text())
-        out[name] = {"wall_s": wall, "exit": p.returncode, "timings_s": r["timings_s"],
-                     "compiled_programs": r["compiled_programs"], "log_likelihood": r["log_likelihood"]}
+        out["command"] = f"navjax run {drive.description['path']} --config {config} --report {rep}"
+        out[name] = _navjax_run(drive.description["path"], rep, env, config, timeout_s)
     out["run_cold_s"], out["run_warm_s"] = out["cold"]["wall_s"], out["warm"]["wall_s"]
     shutil.rmtree(cache, ignore_errors=True)
     return out

@@ -61,6 +61,33 @@ def _check_timings(report: dict, stages=()) -> dict:
     return t
 
 
+def _check_score_and_information(prep, init, spec, config):
+    """The Fisher-scoring score of ``tuning.loss.make_loss`` on one prepared drive (gate on) is the
+    exact gradient of the log-likelihood, nonzero in every key, and the information is symmetric
+    and positive definite; returns ``(score, information)``."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    from tuning.loss import Problem, make_loss
+    from tuning.parameters import to_unconstrained
+
+    loss = make_loss(Problem((prep,), init, spec, config, 0.9999), to_unconstrained(init, spec))
+    u = np.asarray(to_unconstrained(init, spec))
+    score, info = (np.asarray(x) for x in loss.score_and_fisher(u))
+    grad = -np.asarray(jax.grad(loss.neg_log_posterior)(jnp.asarray(u)))
+    np.testing.assert_allclose(score, grad, rtol=1e-7, atol=1e-9)
+    assert np.all(np.abs(score) > 0)
+    np.testing.assert_allclose(info, info.T, rtol=1e-10, atol=1e-12)
+    assert np.linalg.eigvalsh(info)[0] > 0
+    return score, info
+
+
+@pytest.fixture
+def check_score_and_information():
+    """``check_score_and_information(prep, init, spec, config)``: see :func:`_check_score_and_information`."""
+    return _check_score_and_information
+
+
 @pytest.fixture
 def check_timings():
     """``check_timings(report, stages)``: see :func:`_check_timings`."""

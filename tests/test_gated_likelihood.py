@@ -3,7 +3,6 @@ module docstring), and a GNSS position fix by the jump mixture when the Gauss-Ma
 jump sigma and probability.  Before, a rejected fix added 0, so a fit could raise its likelihood
 by making the gate reject more."""
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -86,22 +85,15 @@ def test_the_jump_mixture_scores_every_fix(preps):
     assert fixes.sum() > 100 and np.all(corr > np.log1p(-p) - 1e-12) and np.median(corr) < 0
 
 
-def test_the_score_is_the_gradient_and_the_information_is_psd(preps):
+def test_the_score_is_the_gradient_and_the_information_is_psd(preps, check_score_and_information):
     """The Fisher-scoring score is the exact gradient of the log-likelihood with a gated fix and
     the mixture on (the information adds the outer product of the remaining terms' gradients)."""
     _, bad = preps
     init = _gm(0.05, 10.0)
     spec = make_spec("gnss_ins", init, keys=("gnss__pos_sigma_h_m", "gnss__pos_corr_sigma_m",
                                              "gnss__pos_jump_sigma_m", "gnss__pos_jump_prob"))
-    loss = make_loss(Problem((bad,), init, spec, "gnss_ins", 0.9999), to_unconstrained(init, spec))
-    u = np.asarray(to_unconstrained(init, spec))
-    score, info = (np.asarray(x) for x in loss.score_and_fisher(u))
-    grad = -np.asarray(jax.grad(loss.neg_log_posterior)(jnp.asarray(u)))
-    np.testing.assert_allclose(score, grad, rtol=1e-7, atol=1e-9)
-    assert np.all(np.abs(score) > 0)
-    np.testing.assert_allclose(info, info.T, rtol=1e-10, atol=1e-12)
-    eig = np.linalg.eigvalsh(info)
-    assert eig[0] > 0 and info[3, 3] > 0  # the jump probability has information
+    _, info = check_score_and_information(bad, init, spec, "gnss_ins")
+    assert info[3, 3] > 0  # the jump probability has information
 
 
 
@@ -159,19 +151,14 @@ def test_the_velocity_outlier_mixture_scores_each_velocity(vel_outliers):
     assert float(r1.loglik) > float(r0.loglik) + 50.0  # the outliers are far likelier as outliers
 
 
-def test_velocity_outlier_score_is_the_gradient_and_the_information_is_psd(vel_outliers):
+def test_velocity_outlier_score_is_the_gradient_and_the_information_is_psd(vel_outliers, check_score_and_information):
     prep, _ = vel_outliers
     init = _vel_out()
     spec = make_spec("gnss_ins", init, keys=("gnss__vel_sigma_m_per_s", "gnss__vel_outlier_sigma_m_per_s",
                                              "gnss__vel_outlier_prob"))
     assert spec.keys == ("gnss__vel_sigma_m_per_s", "gnss__vel_outlier_sigma_m_per_s", "gnss__vel_outlier_prob")
-    loss = make_loss(Problem((prep,), init, spec, "gnss_ins", 0.9999), to_unconstrained(init, spec))
-    u = np.asarray(to_unconstrained(init, spec))
-    score, info = (np.asarray(x) for x in loss.score_and_fisher(u))
-    grad = -np.asarray(jax.grad(loss.neg_log_posterior)(jnp.asarray(u)))
-    np.testing.assert_allclose(score, grad, rtol=1e-7, atol=1e-9)
-    np.testing.assert_allclose(info, info.T, rtol=1e-10, atol=1e-12)
-    assert np.linalg.eigvalsh(info)[0] > 0 and info[2, 2] > 0
+    _, info = check_score_and_information(prep, init, spec, "gnss_ins")
+    assert info[2, 2] > 0
 
 
 def test_a_fit_with_the_outlier_hypothesis_finds_the_clean_velocity_sigma(vel_outliers):

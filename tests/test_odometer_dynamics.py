@@ -94,18 +94,11 @@ def test_the_noise_grows_only_where_the_car_turns_or_accelerates(lagged):
     assert np.all(np.isfinite(np.asarray(e1.lla))) and float(np.max(np.abs(np.asarray(e1.v_n - e0.v_n)))) > 1e-4
 
 
-def test_score_is_the_gradient_and_the_information_is_psd(lagged):
+def test_score_is_the_gradient_and_the_information_is_psd(lagged, check_score_and_information):
     init = _on(lever_sigma_m=0.3, slip_sigma_s=0.02, speed_accel_sigma_s=0.1)
     spec = make_spec("gnss_ins_odo", init, keys=KEYS)
     assert spec.keys == KEYS
-    loss = make_loss(Problem((lagged,), init, spec, "gnss_ins_odo", 0.9999), to_unconstrained(init, spec))
-    u = np.asarray(to_unconstrained(init, spec))
-    score, info = (np.asarray(x) for x in loss.score_and_fisher(u))
-    grad = -np.asarray(jax.grad(loss.neg_log_posterior)(jnp.asarray(u)))
-    np.testing.assert_allclose(score, grad, rtol=1e-7, atol=1e-9)
-    assert np.all(np.abs(score) > 0)
-    np.testing.assert_allclose(info, info.T, rtol=1e-10, atol=1e-12)
-    assert np.linalg.eigvalsh(info)[0] > 0
+    check_score_and_information(lagged, init, spec, "gnss_ins_odo")
 
 
 def test_a_fit_finds_the_speed_time_error(lagged):
