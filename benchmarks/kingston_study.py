@@ -60,6 +60,11 @@ VARIANTS = {
     # ... and a vertical GNSS velocity sigma of its own (Kingston's Doppler: D 0.43 m/s moving, N/E 0.22/0.13)
     "fitted-vout-vv-odyn": (("--states", "gnss_vel_outliers,gnss_vel_vertical,odo_dynamics"), ("gnss_ins_odo",)),
     "fitted-vout-vv": (("--states", "gnss_vel_outliers,gnss_vel_vertical"), ("gnss_ins",)),
+    # ... and the odometer point's lever arm, a fitted constant (the IMU is not on the rear axle: the
+    # hand-set filter's lateral innovation grows as 0.83 m x w_z), with and without the dynamic noise
+    "fitted-vout-vv-odyn-lever": (("--states", "gnss_vel_outliers,gnss_vel_vertical,odo_dynamics,odo_lever"),
+                                  ("gnss_ins_odo",)),
+    "fitted-vout-vv-lever": (("--states", "gnss_vel_outliers,gnss_vel_vertical,odo_lever"), ("gnss_ins_odo",)),
 }
 FIXED_SETS = ("hand-set", "paper")
 RUNS = (("gnss_ins", "drive"), ("gnss_ins_odo", "drive"), ("full", "drive_baro"))

@@ -400,13 +400,19 @@ def _stack(lat_g, lat_o, lat_b, ep, k, start_h0, lever_b, odo_est, k_zb, b_h, no
     s_vel_d = noise["gnss_vel_v"] if noise["gnss_vel_v"] > 0 else s_vel
     Rd[3:6] = (np.array([s_vel, s_vel, s_vel_d]) * ep["gnss_vel_scale"][k]) ** 2
     # odometer speed and the two non-holonomic rows, body axes
-    _, v, q, w_o = lat_o
+    lla_o, v, q, w_o = lat_o
     C_bn = _dcm(q).T
     v_xo = ep["odo_speed"][k]
     k_xo, dpsi, dtheta = odo_est
-    z[6:9] = C_bn @ v - (1.0 + k_xo) * v_xo * np.array([1.0, dpsi, -dtheta])
+    # the odometer point sits at the lever arm l_o from the IMU: it moves with C_bn v + w_eb x l_o
+    l_o = noise["odo_lever_b"]
+    w_eb_o = w_o - C_bn @ _w_ie(lla_o[0])
+    z[6:9] = C_bn @ v + _cross(w_eb_o, l_o) - (1.0 + k_xo) * v_xo * np.array([1.0, dpsi, -dtheta])
     H[6:9, 3:6] = C_bn
     H[6:9, 6:9] = -C_bn @ _skew(v)
+    H[6:9, 12:15] = -_skew(l_o)
+    if layout.imu_scale:
+        H[6:9, SG] = -_skew(l_o) @ np.diag(w_o)
     H[6:9, 15:18] = v_xo * np.array([[1.0, 0.0, 0.0], [dpsi, 1.0 + k_xo, 0.0], [-dtheta, 0.0, -(1.0 + k_xo)]])
     Rd[6:9] = [noise["odo_speed"] ** 2, noise["odo_nhc"] ** 2, noise["odo_nhc"] ** 2]
     # barometer height with its scale-factor estimate
@@ -552,6 +558,7 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
     h0 = float(np.asarray(start.h0))
     lever_b = np.asarray(start.lever_b, dtype=np.float64)
     nz = {name: float(np.asarray(getattr(noise, name))) for name in _NOISE_FIELDS}
+    nz["odo_lever_b"] = np.asarray(noise.odo_lever_b, dtype=np.float64)
     n_x, n_c = lay.n, lay.n_core
     q_psd = np.concatenate([noise_psd(noise.process), np.zeros(n_c - N_STATES)])
     gm_sigma = float(np.asarray(noise.gnss_gm_sigma)) if lay.gnss_gm else 0.0
@@ -633,6 +640,8 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
                 for i in range(3):  # C diag(x): column i of C times x_i
                     acc[5][:, i] += C_prev[:, i] * dv_c[i]
                     acc[6][:, i] += C_prev[:, i] * dth_c[i]
+            if j == oi + 1 and oi >= 0 and dt > 0:  # the odometer's rate: centred on its sample
+                lat_o = lat_o[:3] + (0.5 * (lat_o[3] + dth_c / dt),)
             if j in (gi, oi, bi):
                 latch = (lla, v, q, dth_c / (dt if dt > 0 else 1.0))
                 if j == gi:

@@ -192,6 +192,7 @@ class Noise(NamedTuple):
     accel_range: jnp.ndarray = jnp.inf  # m/s^2, the accelerometer's full scale
     gnss_vel_v: jnp.ndarray = 0.0  # m/s, the vertical GNSS velocity sigma (0: gnss_vel)
     odo_lever: jnp.ndarray = 0.0  # m, sigma of the odometer point's lever arm (navjax.measurements.odometer_dynamics_cov)
+    odo_lever_b: jnp.ndarray = jnp.zeros(3)  # m, lever arm IMU -> odometer point, body axes (navjax.measurements.odometer)
     odo_slip: jnp.ndarray = 0.0  # s, lateral velocity sigma per m/s^2 of lateral acceleration (side slip)
     odo_speed_accel: jnp.ndarray = 0.0  # s, speed sigma per m/s^2 of longitudinal acceleration
 
@@ -364,6 +365,7 @@ def noise_from_params(p, layout: S.Layout | None = None) -> Noise:
         gyro_range=g["imu__gyro_range_deg_per_s"],
         accel_range=g["imu__accel_range_g"],
         odo_lever=g["odometer__lever_sigma_m"],
+        odo_lever_b=jnp.stack([g["odometer__lever_x_m"], g["odometer__lever_y_m"], g["odometer__lever_z_m"]]),
         odo_slip=g["odometer__slip_sigma_s"],
         odo_speed_accel=g["odometer__speed_accel_sigma_s"],
     )
@@ -409,7 +411,15 @@ def _latches(navs: NavState, dth_c, dt, blk: Epochs):
         k = jnp.clip(idx, 0, dt.shape[0] - 1)
         return Latch(navs.lla[k], navs.v_n[k], navs.q_nb[k], w_ib[k])
 
-    return at(blk.gnss_idx), at(blk.odo_idx), at(blk.baro_idx)
+    # the odometer point's velocity (w x l_o) and the rows' dynamic noise take the rate *at* the
+    # sample, the mean of the intervals before and after it (w_ib[k] alone lags by half a sample:
+    # 0.16 m/s of vertical velocity 1.1 m from the axle on a speed bump at 50 Hz)
+    lo = at(blk.odo_idx)
+    k = jnp.clip(blk.odo_idx, 0, dt.shape[0] - 1)
+    k1 = jnp.minimum(k + 1, dt.shape[0] - 1)
+    after = (k1 > k) & (dt[k1] > 0)
+    lo = lo._replace(w_ib=jnp.where(after, 0.5 * (w_ib[k] + w_ib[k1]), w_ib[k]))
+    return at(blk.gnss_idx), lo, at(blk.baro_idx)
 
 
 def _segments(nav0: NavState, navs: NavState, dv_c, dth_c, dt, split, layout: S.Layout):
@@ -530,8 +540,10 @@ def _stack(c: Carry, latches, blk: Epochs, start: Start, noise: Noise, layout: S
     zp, Hp, Rp = meas.gnss_position(lg.lla, lg.v_n, lg.q_nb, blk.gnss_lla, blk.gnss_age, start.lever_b, sig_pos)
     w_eb = lg.w_ib - dcm_from_quat(lg.q_nb).T @ earth.omega_ie_n(lg.lla[0])  # body rate over the Earth
     zv, Hv, Rv = meas.gnss_velocity(lg.v_n, lg.q_nb, w_eb, blk.gnss_vel, start.lever_b, gnss_velocity_sigma(noise) * blk.gnss_vel_scale)
+    w_eb_o = lo.w_ib - dcm_from_quat(lo.q_nb).T @ earth.omega_ie_n(lo.lla[0])
     zo, Ho, Ro = meas.odometer(lo.v_n, lo.q_nb, blk.odo_speed, c.odo, noise.odo_speed, noise.odo_nhc,
-                               lo.w_ib, a_odo, noise.odo_lever, noise.odo_slip, noise.odo_speed_accel)
+                               lo.w_ib, a_odo, noise.odo_lever, noise.odo_slip, noise.odo_speed_accel,
+                               noise.odo_lever_b, w_eb_o)
     zb, Hb, Rb = meas.barometer(lb.lla[2], start.h0, blk.baro_dh, c.k_zb, noise.baro_h, c.b_h)
     z = jnp.concatenate([zp, zv, zo, zb])
     H = jnp.concatenate([Hp, Hv, Ho, Hb])
@@ -541,6 +553,7 @@ def _stack(c: Carry, latches, blk: Epochs, start: Start, noise: Noise, layout: S
     H = jnp.pad(H, ((0, 0), (0, layout.n - S.N)))
     if layout.imu_scale:  # the lever-arm velocity sees the gyro scale error through w_ib
         H = H.at[ROWS["gnss_vel"], layout.SG].set(-dcm_from_quat(lg.q_nb) @ skew(start.lever_b) * lg.w_ib[None, :])
+        H = H.at[ROWS["odo"], layout.SG].set(-skew(noise.odo_lever_b) * lo.w_ib[None, :])
     if layout.gnss_gm:  # y = truth + e + white: z = h(x_ins) - y + e_hat = dr - (e - e_hat) + ...
         z = z.at[ROWS["gnss_pos"]].add(e_gnss)
         H = H.at[ROWS["gnss_pos"], layout.GM].set(-jnp.eye(3))

@@ -9,7 +9,8 @@ GNSS position (antenna lever arm l_b in body axes, fix taken ``dt`` seconds befo
 GNSS velocity (antenna velocity from the body rate)
     z = v_n + C_nb (w_nb_b x l_b) - v_gnss,          H_v = I,  H_phi = [(C_nb (w x l)) x],
                                                      H_bg = -C_nb [l_b x]
-Odometer with the non-holonomic constraint (seed eq. 2-7 in body axes): the odometer reads
+Odometer with the non-holonomic constraint (seed eq. 2-7 in body axes; with a lever arm l_o from
+the IMU to the rear axle, C_bn v_n below becomes C_bn v_n + w x l_o, H_bg = -[l_o x]): the odometer reads
 v_xo along its own axis, and the vehicle velocity is V = (1 + K_xo) v_xo along that axis,
 which is misaligned from the body x axis by dpsi (yaw) and dtheta (pitch) (seed eq. 5):
     v_odo_b = (1 + K_xo) v_xo [1, dpsi, -dtheta]
@@ -63,9 +64,14 @@ def odometer_body_velocity(v_xo, odo_est):
 
 
 def odometer(v_n, q_nb, v_xo, odo_est, sigma_speed, sigma_nhc, w_b=None, a_b=None, sigma_lever=0.0,
-             slip=0.0, speed_accel=0.0):
+             slip=0.0, speed_accel=0.0, lever_o=None, w_eb=None):
     """Odometer speed plus the two non-holonomic constraints, in body axes (3 rows).  The speed
     ``v_xo`` is signed: negative is reverse gear (navjax.filter docstring, "Reversing").
+
+    ``lever_o`` (3,) [m]: the known lever arm from the IMU to the point the rows describe (the
+    rear axle's centre), ``w_eb`` (3,) [rad/s] the body rate over the Earth: that point moves with
+    ``C_bn v_n + w_eb x l``, so ``z`` gains ``w_eb x l`` and ``H_bg = -[l x]`` (the gyro bias error
+    moves the rate: ``w_ins - w_true = db_g``).  None (or 0): the IMU is on the axle (the seed).
 
     The rows' noise grows with the dynamics (:func:`odometer_dynamics_cov`) when the body rate
     ``w_b`` [rad/s] and acceleration ``a_b`` [m/s^2] are given and any of ``sigma_lever`` [m],
@@ -80,6 +86,9 @@ def odometer(v_n, q_nb, v_xo, odo_est, sigma_speed, sigma_nhc, w_b=None, a_b=Non
     z0, s = 0.0 * k_xo, 1.0 + k_xo
     H_odo = jnp.stack([jnp.stack([1.0 + z0, z0, z0]), jnp.stack([dpsi, s, z0]), jnp.stack([-dtheta, z0, -s])])
     H = H.at[:, S.ODO].set(v_xo * H_odo)  # the Jacobian of v_odo_b at the estimates
+    if lever_o is not None:
+        z = z + jnp.cross(w_eb, lever_o)
+        H = H.at[:, S.BG].set(-skew(lever_o))
     R = jnp.diag(jnp.stack([sigma_speed**2, sigma_nhc**2, sigma_nhc**2]))
     if w_b is not None:
         R = R + odometer_dynamics_cov(w_b, a_b, sigma_lever, slip, speed_accel)

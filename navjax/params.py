@@ -118,6 +118,12 @@ TABLE = (
        "filter: sigma (per axis) of the lever arm from the IMU to the point the odometer and the "
        "constraints describe (the rear axle's centre); nonzero, the rows' noise grows with the body "
        "rate, sigma^2 [w x][w x]^T (navjax.measurements.odometer_dynamics_cov); off by default"),
+    _S("odometer", "lever_x_m", 0.0, _ident, _ident, False,
+       "lever arm from the IMU to the point the odometer and the constraints describe (the rear axle's "
+       "centre), body x (forward), signed; the filter predicts that point's velocity C_bn v_n + w x l, "
+       "the simulator puts the IMU there; 0: the IMU is on the axle (the seed)"),
+    _S("odometer", "lever_y_m", 0.0, _ident, _ident, False, "the same lever arm, body y (right), signed"),
+    _S("odometer", "lever_z_m", 0.0, _ident, _ident, False, "the same lever arm, body z (down), signed"),
     _S("odometer", "slip_sigma_s", 0.0, _ident, _ident, False,
        "filter: side slip, the lateral constraint's sigma per m/s^2 of lateral acceleration; off by default"),
     _S("odometer", "speed_accel_sigma_s", 0.0, _ident, _ident, False,
@@ -197,7 +203,7 @@ def from_datasheet(sections: dict, *, source="parameters") -> Params:
                 raise NavjaxError(f"unknown key {key} in [{sec}]", path=source, field=f"{sec}.{key}")
             if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
                 raise NavjaxError(f"must be a finite number, got {val!r}", path=source, field=f"{sec}.{key}")
-            if val < 0 or (val == 0 and spec.key.endswith("_tau_s")):
+            if (val < 0 and f"{sec}__{key}" not in SIGNED) or (val == 0 and spec.key.endswith("_tau_s")):
                 bound = "positive" if spec.key.endswith("_tau_s") else "non-negative"
                 raise NavjaxError(f"must be {bound}, got {val!r}", path=source, field=f"{sec}.{key}")
     values = {}
@@ -205,6 +211,11 @@ def from_datasheet(sections: dict, *, source="parameters") -> Params:
         v = sections.get(s.section, {}).get(s.key, s.default)
         values[f"{s.section}__{s.key}"] = jnp.asarray(s.to_si(float(v)), dtype=jnp.float64)
     return Params(values)
+
+
+# The keys that may be negative (a position, not a magnitude); every other key is >= 0.  The fit
+# (tuning.parameters) takes them in their SI value, the others in ln.
+SIGNED = frozenset({"odometer__lever_x_m", "odometer__lever_y_m", "odometer__lever_z_m"})
 
 
 # Optional filter states (navjax.states.Layout) and the values that switch each on when a
@@ -225,6 +236,9 @@ OPTIONAL_STATES = {
     # not a state: the odometer/NHC noise that grows with the dynamics (lever arm, side slip, lag)
     "odo_dynamics": {"odometer__lever_sigma_m": 0.3, "odometer__slip_sigma_s": 0.02,
                      "odometer__speed_accel_sigma_s": 0.1},
+    # not a state: the odometer point's lever arm, a fitted constant (signed; it starts at 0, so
+    # switching it on changes no value: tuning.parameters fits a SIGNED key of an asked block)
+    "odo_lever": {"odometer__lever_x_m": 0.0, "odometer__lever_y_m": 0.0, "odometer__lever_z_m": 0.0},
 }
 
 
@@ -327,6 +341,9 @@ BOUNDS = {
     "odometer__speed_sigma_m_per_s": (1e-3, 5.0),
     "odometer__nhc_sigma_m_per_s": (1e-3, 2.0),
     "odometer__lever_sigma_m": (1e-3, 5.0),
+    "odometer__lever_x_m": (-5.0, 5.0),
+    "odometer__lever_y_m": (-5.0, 5.0),
+    "odometer__lever_z_m": (-5.0, 5.0),
     "odometer__slip_sigma_s": (1e-4, 1.0),
     "odometer__speed_accel_sigma_s": (1e-4, 2.0),
     "odometer__scale_factor_error": (1e-4, 0.5),

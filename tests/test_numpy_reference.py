@@ -350,6 +350,18 @@ def test_noise_extensions_match_numpy_reference(prep, full):
     assert np.max(grown) > 0.05 and np.median(grown) < 0.5 * np.max(grown)
 
 
+def test_odometer_lever_matches_numpy_reference(prep, layout_runs):
+    """With the odometer point's lever arm (``odometer.lever_*_m``: the rows gain ``w x l`` and
+    the gyro bias and scale-factor columns) on the IMU-scale layout, the filter and the reference
+    agree to the same tolerances, and the lever moves the answer far beyond them."""
+    p = _layout_params(LAYOUTS["imu_scale"]).replace(
+        odometer__lever_x_m=jnp.asarray(-1.2), odometer__lever_y_m=jnp.asarray(0.3), odometer__lever_z_m=jnp.asarray(0.5))
+    jx, e, rf, elapsed = _compare(prep, "full", p)
+    _assert_agree(jx, e, rf, elapsed, "odometer lever arm, imu_scale, full")
+    _, e0, _, _ = layout_runs("imu_scale", "full")
+    assert _pos_diff_m(e.lla, e0.lla) > 1e3 * POS_TOL_M
+
+
 def test_imu_faults_match_numpy_reference(prep, full):
     """Saturated and flagged IMU samples (navjax/filter.py "IMU faults"): the accelerometer z at
     the paper's 2 g and the gyro y at 250 deg/s in single samples over one epoch (both segments), a

@@ -137,7 +137,7 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
         raise NavjaxError(f"{e}{_initial_faults(preps, folders, init, config, gating, outages)}: "
                           "check the initial parameters and the drive") from None
     u_fit = np.asarray(out.u, dtype=np.float64)
-    unc = uncertainty.from_information(loss.fisher(u_fit))
+    unc = uncertainty.from_information(loss.fisher(u_fit), signed=tp.is_signed(spec))
     n = len(spec.keys)
     names = [k.replace("__", ".") for k in spec.keys]
 
@@ -178,7 +178,7 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
         except FloatingPointError as e:
             raise NavjaxError(f"{e} (the refit with the unidentifiable keys frozen)") from None
         u_final[free] = out2.u
-        unc2 = uncertainty.from_information(loss2.fisher(np.asarray(out2.u)))
+        unc2 = uncertainty.from_information(loss2.fisher(np.asarray(out2.u)), signed=tp.is_signed(spec2))
         std[free] = unc2.std
         new = [free[i] for i in unc2.unidentifiable]
         unident += [i for i in new if i not in unident]
@@ -238,7 +238,8 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
         "hessian_positive_definite": hessian_pd,
         "prior_sigma_ln": prior_sigma,
         "outage_windows": [len(w) for w in outages] if outages is not None else None,
-        "param_path": {k.replace("__", "."): [float(np.exp(u[i])) for u in out.history.u] for i, k in enumerate(spec.keys)},
+        "param_path": {k.replace("__", "."): [float(tp.values(u, spec)[i]) for u in out.history.u]
+                       for i, k in enumerate(spec.keys)},
         "validation": None,
     }
     if validate:
@@ -309,6 +310,7 @@ def cmd_fit(args) -> int:
     from navjax.io import read_drive
     from navjax.io.crop import apply_span
     from tuning import fit as fitmod
+    from tuning import parameters as tp
 
     if args.config not in CONFIGS:
         raise NavjaxError(f"unknown configuration {args.config!r} (choose {', '.join(CONFIGS)})", field="--config")
@@ -338,15 +340,15 @@ def cmd_fit(args) -> int:
         validate = [apply_span(f, args.validate, field="--validate") for f in drives] if args.validate else []
         validate += [read_drive(d) for d in (args.validate_drives or [])]
         init = prm.load(args.init)
-        if args.states:
-            init = prm.with_states(init, [n.strip() for n in args.states.split(",") if n.strip()])
+        states = [n.strip() for n in (args.states or "").split(",") if n.strip()]
+        init = prm.with_states(init, states)
     options = fitmod.Options(optimizer=args.optimizer, steps=args.steps, learning_rate=args.lr,
                              checkpoint=str(args.checkpoint) if args.checkpoint else None)
     freeze = [k for k in (args.freeze or "").split(",") if k.strip()]
     bar = _progress_bar(args.steps)
     try:
         with timing.stage("fit"):
-            fitted, report, hist = fit_drives(folders, init, args.config, freeze=freeze,
+            fitted, report, hist = fit_drives(folders, init, args.config, keys=tp.keys_for_states(states), freeze=freeze,
                                               prior_sigma=args.prior_sigma,
                                               options=options, gating=None if args.no_gating else 0.9999,
                                               resume=resume, progress=bar.update if bar else None,
@@ -491,7 +493,8 @@ def add_parser(sub):
                         "the likelihood: its sigma and probability; no states), gnss_vel_vertical (a vertical GNSS "
                         "velocity sigma of its own; no states), odo_dynamics (odometer and "
                         "constraint noise that grows with the dynamics: lever-arm, side-slip and "
-                        "acceleration sigmas; no states)")
+                        "acceleration sigmas; no states), odo_lever (the lever arm from the IMU to the "
+                        "rear axle, x, y, z in metres, fitted from 0; no states)")
     p.add_argument("--steps", type=int, default=200)
     p.add_argument("--optimizer", choices=["fisher", "adam", "lbfgs"], default=DEFAULT_OPTIMIZER,
                    help="fisher (the default: Fisher scoring, a few forward-mode iterations; 41 s against "

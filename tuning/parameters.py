@@ -1,13 +1,14 @@
 """Fitted parameters: a subset of navjax.params, in log coordinates, with optional priors.
 
-Every fitted parameter is positive, so its coordinate is ``u = ln(value_SI)``.  It is kept inside
-the physical range of its key (:data:`navjax.params.BOUNDS`, in ln: ``FitSpec.lower/upper``):
+Every fitted parameter but a signed one (:data:`navjax.params.SIGNED`: a lever arm) is positive,
+so its coordinate is ``u = ln(value_SI)``; a signed key's coordinate is its SI value.  It is kept inside
+the physical range of its key (:data:`navjax.params.BOUNDS`, in ``u``: ``FitSpec.lower/upper``):
 every optimizer of :mod:`tuning.fit` projects (clips) its steps into that box, and
 :func:`bound_flags` says which fitted values ended on a bound or moved more than 30x.
 A log-normal prior centred on the datasheet value ``c`` with log-standard-deviation ``s`` is a
 Gaussian on ``u``: ``log p(u) = -1/2 ((u - ln c) / s)^2 - ln(s sqrt(2 pi))``.  With priors the fit
 is a MAP estimate, without them maximum likelihood.  Reports give the standard error of ``u``,
-i.e. of the natural log of the parameter (0.1 means about +-10 %).
+i.e. of the natural log of the parameter (0.1 means about +-10 %), or of a signed key's SI value.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from navjax.errors import NavjaxError
-from navjax.params import FIELDS, Params, bounds_si
+from navjax.params import FIELDS, OPTIONAL_STATES, SIGNED, Params, bounds_si
 
 # What `navjax fit` estimates by default: the noise densities and sigmas (Q and R) and the
 # priors of the odometer/barometer random constants.  Keys are "section__key" of navjax.params.
@@ -59,6 +60,18 @@ PRIORS = (
     "imu__accel_scale_factor_ppm",
 )
 DEFAULT = NOISE + PRIORS
+
+
+def keys_for_states(names, keys=DEFAULT) -> tuple:
+    """``keys`` plus the signed keys of the optional blocks ``names`` (a lever arm starts at 0,
+    where the positive keys' rule "fitted when nonzero" cannot see that it was asked for)."""
+    extra = tuple(k for n in names for k in OPTIONAL_STATES.get(n, {}) if k in SIGNED and k not in keys)
+    return tuple(keys) + extra
+
+
+def is_signed(spec: "FitSpec") -> np.ndarray:
+    """(n,) bool: which of the spec's coordinates are SI values (signed keys), not logs."""
+    return np.array([k in SIGNED for k in spec.keys], dtype=bool)
 
 # which keys each filter configuration can see at all
 _USES = {
@@ -106,7 +119,7 @@ def make_spec(config: str, init: Params, *, keys=DEFAULT, freeze=(), prior_sigma
     each key bounded by its physical range (``bounded=False``: unbounded)."""
     frozen = {parse_key(k) for k in freeze}
     uses = _USES[config]
-    ks = tuple(k for k in keys if k not in frozen and k.startswith(uses) and float(init[k]) > 0
+    ks = tuple(k for k in keys if k not in frozen and k.startswith(uses) and (k in SIGNED or float(init[k]) > 0)
                and all(float(init[n]) > 0 for n in _NEEDS.get(k, ())))
     if not ks:
         raise NavjaxError("nothing left to fit (every parameter is frozen or unused by this configuration)", field="--freeze")
@@ -115,8 +128,13 @@ def make_spec(config: str, init: Params, *, keys=DEFAULT, freeze=(), prior_sigma
     s = jnp.full(len(ks), jnp.inf if prior_sigma is None else float(prior_sigma))
     if not bounded:
         return FitSpec(ks, c, s)
-    lo, hi = np.log(np.array([bounds_si(k) for k in ks])).T
+    lo, hi = np.array([_coord(k, np.array(bounds_si(k))) for k in ks]).T
     return FitSpec(ks, c, s, lo, hi)
+
+
+def _coord(key, value):
+    """The fit's coordinate of ``value`` (SI) of ``key``: ln, or the value itself if signed."""
+    return value if key in SIGNED else np.log(value)
 
 
 def bounds(spec: FitSpec):
@@ -155,27 +173,37 @@ def bound_flags(u, u_start, spec: FitSpec) -> dict:
     for i, k in enumerate(spec.keys):
         side = ("lower" if abs(u[i] - lo[i]) <= ON_BOUND_TOL else
                 "upper" if abs(u[i] - hi[i]) <= ON_BOUND_TOL else None)
+        signed = k in SIGNED  # a lever arm: no factor (it may start at 0 or change sign)
         out[k.replace("__", ".")] = {
             "on_bound": side is not None,
             "bound": side,
-            "moved_over_30x": bool(abs(u[i] - u_start[i]) > math.log(MOVED_FACTOR)),
-            "factor": float(np.exp(u[i] - u_start[i])),
+            "moved_over_30x": False if signed else bool(abs(u[i] - u_start[i]) > math.log(MOVED_FACTOR)),
+            "factor": None if signed else float(np.exp(u[i] - u_start[i])),
         }
     return out
 
 
 def to_unconstrained(p: Params, spec: FitSpec) -> jnp.ndarray:
-    return jnp.log(jnp.array([p[k] for k in spec.keys]))
+    return jnp.array([p[k] if k in SIGNED else jnp.log(p[k]) for k in spec.keys])
 
 
 def from_unconstrained(u, base: Params, spec: FitSpec) -> Params:
-    return base.replace(**{k: jnp.exp(u[i]) for i, k in enumerate(spec.keys)})
+    return base.replace(**{k: u[i] if k in SIGNED else jnp.exp(u[i]) for i, k in enumerate(spec.keys)})
+
+
+def values(u, spec: FitSpec) -> np.ndarray:
+    """(n,) the SI values of the coordinates ``u``."""
+    u = np.asarray(u, dtype=np.float64)
+    return np.where(is_signed(spec), u, np.exp(u))
 
 
 def log_prior(u, spec: FitSpec):
-    """Sum of the Gaussian log-densities of u (constant terms included); 0 without priors."""
+    """Sum of the Gaussian log-densities of u (constant terms included); 0 without priors (a
+    signed key's prior is Gaussian on its value, with ``prior_sigma`` in SI)."""
     has = jnp.isfinite(spec.prior_sigma)
     s = jnp.where(has, spec.prior_sigma, 1.0)
-    r = (u - jnp.log(spec.prior_center)) / s
+    signed = jnp.asarray(is_signed(spec))
+    c = jnp.where(signed, spec.prior_center, jnp.log(jnp.where(signed, 1.0, spec.prior_center)))
+    r = (u - c) / s
     lp = -0.5 * r**2 - jnp.log(s * jnp.sqrt(2.0 * jnp.pi))
     return jnp.sum(jnp.where(has, lp, 0.0))

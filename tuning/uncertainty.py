@@ -27,7 +27,9 @@ class Uncertainty(NamedTuple):
     hessian_pd: bool
 
 
-def from_information(H, *, max_std: float = 0.5, max_corr: float = 0.95) -> Uncertainty:
+def from_information(H, *, max_std: float = 0.5, max_corr: float = 0.95, signed=None) -> Uncertainty:
+    """``signed`` (n,) bool: the coordinates that are SI values (a lever arm, tuning.parameters),
+    whose standard error ``max_std`` is in their unit (m), not in ln."""
     H = np.asarray(H, dtype=np.float64)
     H = 0.5 * (H + H.T)
     n = H.shape[0]
@@ -48,7 +50,8 @@ def from_information(H, *, max_std: float = 0.5, max_corr: float = 0.95) -> Unce
         if not np.isfinite(std[i]):
             reasons[i] = "flat or saddle direction of the likelihood"
         elif std[i] > max_std:
-            reasons[i] = f"standard error {std[i]:.2f} of ln(value) > {max_std}"
+            unit = "of the value (m)" if signed is not None and signed[i] else "of ln(value)"
+            reasons[i] = f"standard error {std[i]:.2f} {unit} > {max_std}"
         else:
             others = [j for j in range(n) if j != i and np.isfinite(corr[i, j]) and abs(corr[i, j]) > max_corr]
             if others:

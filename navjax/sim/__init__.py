@@ -8,6 +8,8 @@ Frames.  The profile moves the *vehicle* frame o (x along the velocity: the odom
 side slip).  The IMU body frame b is mounted with the drive's random misalignment
 ``C_bo = Ry(dtheta) Rz(dpsi)`` (seed eq. 4), so the true body velocity is
 ``C_bo [s, 0, 0] ~ s [1, dpsi, -dtheta]`` and the truth (``SimDrive.truth``) is that of b.
+The profile's point is the odometer point (the rear axle's centre); the IMU sits at the lever
+arm ``-l_o`` from it (``odometer.lever_*_m``, default 0: on it), :func:`trajectory.offset`.
 Error conventions follow the seed: eq. 2 ``v_true = (1 + K_xo) v_odo``, eq. 9
 ``dh_true = (1 + K_zb) dh_baro``.
 
@@ -34,7 +36,7 @@ from navjax import barometer  # eq. 8 lives beside the other physical models; re
 from navjax.sim import profiles, sensors, trajectory
 from navjax.sim.profiles import Profile, Route, Segment
 from navjax.sim.sensors import BaroData, GnssData, ImuData, OdoData, TrueConstants
-from navjax.sim.trajectory import Trajectory, ideal_imu, mount, odometer_mounting
+from navjax.sim.trajectory import Trajectory, ideal_imu, mount, odometer_mounting, offset
 
 SIMULATOR = "navjax.sim"
 
@@ -104,7 +106,10 @@ def _simulate(profile, p, key, *, duration_s, imu_rate_hz, gnss_rate_hz, odo_rat
     k_const, k_imu, k_gnss, k_odo, k_baro = jax.random.split(key, 5)
     c = sensors.draw_constants(k_const, p)
     vehicle = ideal_imu(profile, duration_s=duration_s, imu_rate_hz=imu_rate_hz, t0=t0)
-    truth = mount(vehicle, odometer_mounting(c.dpsi, c.dtheta))
+    axle = mount(vehicle, odometer_mounting(c.dpsi, c.dtheta))
+    # the IMU sits at -l_o from the odometer point (odometer.lever_*_m; 0: on it, the same values)
+    l_o = jnp.stack([p["odometer__lever_x_m"], p["odometer__lever_y_m"], p["odometer__lever_z_m"]])
+    truth = offset(axle, -l_o)
     imu = sensors.imu_measurements(k_imu, truth.t, truth.dtheta, truth.dvel, p, c, dt)
     gs, os_, bs = (_stride(imu_rate_hz, r, "rate") for r in (gnss_rate_hz, odo_rate_hz, baro_rate_hz))
     gnss = sensors.gnss_measurements(k_gnss, truth, p, stride=gs, dt=gs * dt, lever_arm=lever_arm, dop=dop)

@@ -279,6 +279,36 @@ def mount(traj: Trajectory, C_bo) -> Trajectory:
     )
 
 
+def offset(traj: Trajectory, r_b) -> Trajectory:
+    """The trajectory of the point at ``r_b`` (body axes, [m]) from the trajectory's point on the
+    same rigid body: the IMU of a car whose odometer point (the rear axle's centre, which has no
+    side slip) is ``traj``'s, with ``r_b = -l_o`` (``odometer.lever_*_m``).  Rigid-body kinematics:
+
+    - position ``p + C_nb r``; velocity ``v_n + C_nb (w_eb x r)`` (w_eb the rate over the Earth);
+    - specific force ``f + dw/dt x r + w x (w x r)`` (w the inertial rate ``w_ib``), so each
+      velocity increment gains ``(w_i - w_(i-1)) x r + w x (w x r) dt`` (w at the interval's
+      middle; the gravity gradient over ``r``, 3e-6 s^-2 per metre, is left out);
+    - attitude, angle increments and rates unchanged; ``speed`` and ``dist`` stay the odometer
+      point's (what the odometer measures).
+    ``r_b = 0`` returns the same values."""
+    r = jnp.asarray(r_b, dtype=jnp.float64)
+    C_nb = jax.vmap(rot.dcm_from_quat)(traj.q_nb)
+    w_en = jax.vmap(earth.omega_en_n)(traj.lla, traj.v_n)
+    w_ie = jax.vmap(earth.omega_ie_n)(traj.lla[:, 0])
+    w_eb = traj.w_nb_b + jnp.einsum("kji,kj->ki", C_nb, w_en)
+    w_ib = w_eb + jnp.einsum("kji,kj->ki", C_nb, w_ie)
+    w_prev = jnp.concatenate([w_ib[:1], w_ib[:-1]])  # the first interval: no change of rate
+    dt = jnp.diff(traj.t, prepend=2.0 * traj.t[0] - traj.t[1])
+    w_mid = 0.5 * (w_ib + w_prev)
+    dvel = traj.dvel + jnp.cross(w_ib - w_prev, r) + jnp.cross(w_mid, jnp.cross(w_mid, r)) * dt[:, None]
+    lla = traj.lla + jax.vmap(earth.ned_to_dlla)(C_nb @ r, traj.lla)
+    v_n = traj.v_n + jnp.einsum("kij,kj->ki", C_nb, jnp.cross(w_eb, r))
+    C0 = rot.dcm_from_quat(traj.q0)
+    lla0 = traj.lla0 + earth.ned_to_dlla(C0 @ r, traj.lla0)
+    v0 = traj.v0 + C0 @ jnp.cross(w_eb[0], r)
+    return traj._replace(lla=lla, v_n=v_n, dvel=dvel, lla0=lla0, v0=v0)
+
+
 def odometer_mounting(dpsi, dtheta):
     """``C_bo = Ry(dtheta) Rz(dpsi)`` (seed eq. 4): vehicle (odometer) frame o to IMU body b.
 
