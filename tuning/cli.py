@@ -88,7 +88,7 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
     from tuning import parameters as tp
     from tuning import uncertainty
     from tuning import validate as val
-    from tuning.loss import Problem, make_loss
+    from tuning.loss import Problem, make_loss, restrict
 
     t0 = time.perf_counter()
     options = options or fitmod.Options(optimizer=DEFAULT_OPTIMIZER)
@@ -168,8 +168,7 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
         if not free:
             break
         spec2 = tp.subset(spec, free)
-        base2 = tp.from_unconstrained(u_final, init, spec)
-        loss2 = make_loss(Problem(preps, base2, spec2, config, gating, outages_t), u_final[free])
+        loss2 = restrict(loss, u_final, free)  # the fit's own programs: nothing recompiles
         opt2 = fitmod.Options(optimizer="fisher", steps=min(REFIT_STEPS, options.steps), rtol=options.rtol,
                               decrement_tol=options.decrement_tol)
         try:

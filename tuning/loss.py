@@ -19,6 +19,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from navjax import filter as flt
 from navjax import runner
@@ -221,4 +222,38 @@ def make_loss(prob: Problem, u0, *, pad: bool = True) -> Loss:
         score_and_fisher=score_and_fisher,
         loglik=loglik,
         rows=rows,
+    )
+
+
+def restrict(loss: Loss, u, free) -> Loss:
+    """``loss`` as a function of the coordinates ``free`` only, the others held at ``u``: the
+    same compiled programs (a refit with some keys held compiles nothing new), the score, gradient
+    and information the sub-vectors and sub-blocks of the full ones (exactly: each coordinate's
+    tangent is its own in forward mode)."""
+    free = np.asarray(free, dtype=int)
+    u = np.asarray(u, dtype=np.float64)
+    block = np.ix_(free, free)
+
+    def embed(uf):
+        v = u.copy()
+        v[free] = np.asarray(uf, dtype=np.float64)
+        return jnp.asarray(v)
+
+    def value_and_grad(uf):
+        v, g = loss.value_and_grad(embed(uf))
+        return v, g[free]
+
+    def score_and_fisher(uf):
+        s, info = loss.score_and_fisher(embed(uf))
+        return s[free], info[block]
+
+    return Loss(
+        value=lambda uf: loss.value(embed(uf)),
+        value_and_grad=value_and_grad,
+        neg_log_posterior=lambda uf: loss.neg_log_posterior(embed(uf)),
+        hessian=lambda uf: loss.hessian(embed(uf))[block],
+        fisher=lambda uf: score_and_fisher(uf)[1],
+        score_and_fisher=score_and_fisher,
+        loglik=lambda uf: loss.loglik(embed(uf)),
+        rows=loss.rows,
     )
