@@ -255,6 +255,11 @@ def test_montecarlo_with_a_faulted_run_exits_3(tmp_path, capsys, monkeypatch):
 # ------------------------------------------------------------------------------- checkpoints
 
 
+# --keep-unidentifiable: these tests are about the checkpoint; without it, a 2-step fit's
+# unidentifiable keys are held and the rest refitted by Fisher scoring (6 min of CI)
+BASE_FIT = ["--config", "gnss_ins", "--keep-unidentifiable", "--optimizer", "adam", "--steps", "3"]
+
+
 @pytest.fixture(scope="module")
 def adam_fit(drive, tmp_path_factory):
     """One short Adam fit with a checkpoint; a stale temporary of a killed fit lies beside it."""
@@ -264,13 +269,10 @@ def adam_fit(drive, tmp_path_factory):
     stale.write_bytes(b"half a checkpoint")
     live = root / ".fit.ckpt.1.abcdefgh.tmp"  # pid 1 runs: another writer's, kept
     live.write_bytes(b"x")
-    rc = main(["fit", str(drive.path), "--config", "gnss_ins", "--optimizer", "adam", "--steps", "2",
+    rc = main(["fit", str(drive.path), *BASE_FIT[:-1], "2",
                "--checkpoint", str(ck), "--out", str(root / "p.toml"), "--report", str(root / "fit.json")])
     assert rc == 0
     return root, ck, stale, live
-
-
-BASE_FIT = ["--config", "gnss_ins", "--optimizer", "adam", "--steps", "3"]
 
 
 def test_fit_checkpoint_is_data_and_stale_temporaries_are_cleaned(adam_fit):
@@ -379,7 +381,7 @@ def test_fisher_fit_writes_its_checkpoint_and_resumes(drive, tmp_path):
     ck = tmp_path / "fisher.ckpt"
     freeze = "imu.gyro_arw_deg_per_sqrt_h,imu.accel_vrw_m_per_s_per_sqrt_h,imu.gyro_bias_rw_deg_per_h_per_sqrt_h," \
              "imu.accel_bias_rw_mg_per_sqrt_h,gnss.pos_sigma_v_m"
-    argv = ["fit", str(drive.path), "--config", "gnss_ins", "--optimizer", "fisher", "--freeze", freeze,
+    argv = ["fit", str(drive.path), "--config", "gnss_ins", "--keep-unidentifiable", "--optimizer", "fisher", "--freeze", freeze,
             "--checkpoint", str(ck), "--out", str(tmp_path / "p.toml")]
     assert main(argv + ["--steps", "1", "--report", str(tmp_path / "one.json")]) == 0
     state = fm.load_checkpoint(ck)

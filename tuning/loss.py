@@ -15,6 +15,7 @@ functions, not constants baked into them.
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -166,26 +167,50 @@ class Loss(NamedTuple):
     rows: float
 
 
+# The compiled functions of every fit, at module level: their static arguments (the fitted keys,
+# the configuration, the gate, the state layout) and the drives' shapes are the jit cache's key,
+# so a second fit in the same process (a refit, a resumed fit, the notebooks' and the tests' fits)
+# reuses the programs of the first instead of tracing and compiling closures of its own.
+_STATIC = ("keys", "config", "gating", "layout")
+
+
+def _per_drive(fn):
+    return lambda u, d, b, c, s, *, keys, config, gating, layout: fn(
+        u, d, b, FitSpec(keys, c, s), config=config, gating=gating, layout=layout)
+
+
+def _nll(*a, **k):
+    return -_per_drive(drive_loglik)(*a, **k)[0]
+
+
+def _log_p(u, c, s, *, keys):
+    return log_prior(u, FitSpec(keys, c, s))
+
+
+_ll_j = jax.jit(_per_drive(drive_loglik), static_argnames=_STATIC)
+_vg_j = jax.jit(jax.value_and_grad(_nll), static_argnames=_STATIC)
+_h_j = jax.jit(jax.jacfwd(jax.grad(_nll)), static_argnames=_STATIC)
+_sf_j = jax.jit(_per_drive(drive_score_and_fisher), static_argnames=_STATIC)
+_lp_j = jax.jit(_log_p, static_argnames=("keys",))
+_lp_vg_j = jax.jit(jax.value_and_grad(_log_p), static_argnames=("keys",))
+_lp_h_j = jax.jit(jax.hessian(_log_p), static_argnames=("keys",))
+
+
 def make_loss(prob: Problem, u0, *, pad: bool = True) -> Loss:
     """The jitted loss functions of ``prob`` (``pad``: the epochs padded to their bucket, :func:`_drives`)."""
     drives = _drives(prob, pad)
     base, keys = prob.base, prob.spec.keys
     prior = (prob.spec.prior_center, prob.spec.prior_sigma)  # arguments (data); the keys are static
     # the state layout is static: decided by the starting values (navjax.filter.layout_for)
-    static = dict(config=prob.config, gating=prob.gating, layout=flt.layout_for(base))
+    static = dict(keys=keys, config=prob.config, gating=prob.gating, layout=flt.layout_for(base))
+    ll_j = functools.partial(_ll_j, **static)
+    vg_j = functools.partial(_vg_j, **static)
+    h_j = functools.partial(_h_j, **static)
+    sf_j = functools.partial(_sf_j, **static)
+    lp = functools.partial(_lp_j, keys=keys)
+    lp_vg = functools.partial(_lp_vg_j, keys=keys)
+    lp_h = functools.partial(_lp_h_j, keys=keys)
 
-    def per_drive(fn):
-        return lambda u, d, b, c, s: fn(u, d, b, FitSpec(keys, c, s), **static)
-
-    ll_j = jax.jit(per_drive(drive_loglik))
-    nll = per_drive(lambda *a, **k: -drive_loglik(*a, **k)[0])
-    vg_j = jax.jit(jax.value_and_grad(nll))
-    h_j = jax.jit(jax.jacfwd(jax.grad(nll)))
-    sf_j = jax.jit(per_drive(drive_score_and_fisher))
-    log_p = lambda u, c, s: log_prior(u, FitSpec(keys, c, s))  # noqa: E731
-    lp = jax.jit(log_p)
-    lp_vg = jax.jit(jax.value_and_grad(log_p))
-    lp_h = jax.jit(jax.hessian(log_p))
     def loglik(u):
         parts = [ll_j(u, d, base, *prior) for d in drives]
         return sum(p[0] for p in parts), sum(p[1] for p in parts)
