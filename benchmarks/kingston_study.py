@@ -65,6 +65,10 @@ VARIANTS = {
     "fitted-vout-vv-odyn-lever": (("--states", "gnss_vel_outliers,gnss_vel_vertical,odo_dynamics,odo_lever"),
                                   ("gnss_ins_odo",)),
     "fitted-vout-vv-lever": (("--states", "gnss_vel_outliers,gnss_vel_vertical,odo_lever"), ("gnss_ins_odo",)),
+    # the lever arm with the correlated GNSS error, and with the summed objective (drive + outage copies)
+    "fitted-gm-vout-vv-lever": (("--states", "gnss_gm,gnss_vel_outliers,gnss_vel_vertical,odo_lever"), ("gnss_ins_odo",)),
+    "fitted-vout-vv-lever-both": (("--states", "gnss_vel_outliers,gnss_vel_vertical,odo_lever", "--objective", "both"),
+                                  ("gnss_ins_odo",)),
 }
 FIXED_SETS = ("hand-set", "paper")
 RUNS = (("gnss_ins", "drive"), ("gnss_ins_odo", "drive"), ("full", "drive_baro"))
