@@ -45,6 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from navjax import filter as flt
+from navjax import params as prm
 from navjax import kalman
 from navjax import states as S
 from navjax.ins import Mech, NavState
@@ -62,10 +63,8 @@ MEASUREMENT = ("gnss.pos_sigma_h_m", "gnss.pos_sigma_v_m", "gnss.vel_sigma_m_per
                "barometer.height_sigma_m")
 SOURCES = PROCESS + INITIAL + MEASUREMENT
 PRIORS = INITIAL[:4]
-# filter-side terms the simulated truth does not have (0 in the truth): the NHC noise (the simulated car
-# has no side slip), the misalignment and barometer-offset random walks, the extra offset prior
-FILTER_ONLY = ("odometer.nhc_sigma_m_per_s", "odometer.misalignment_rw_deg_per_sqrt_h",
-               "barometer.bias_rw_m_per_sqrt_h", "barometer.bias_sigma_m")
+# filter-side terms the simulated truth does not have (0 in the truth): navjax.params.FILTER_ONLY
+FILTER_ONLY = prm.FILTER_ONLY
 # what the simulator draws that the 19+1-state model does not represent (not in the budget)
 UNMODELLED = ("imu.gyro_quantization_mdps", "imu.accel_quantization_mg", "barometer.drift_sigma_m",
               "odometer.pulses_per_count")

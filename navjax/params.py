@@ -213,6 +213,13 @@ def from_datasheet(sections: dict, *, source="parameters") -> Params:
     return Params(values)
 
 
+# The keys only the filter reads: the simulator draws no such error (its car has no side slip and
+# no dynamic constraint noise, its odometer mounting and barometer bias are constants), so a
+# simulated drive's true value of each is 0 (navjax.budget's truth, the demo report's "true").
+FILTER_ONLY = ("odometer.nhc_sigma_m_per_s", "odometer.misalignment_rw_deg_per_sqrt_h",
+               "odometer.lever_sigma_m", "odometer.slip_sigma_s",
+               "barometer.bias_rw_m_per_sqrt_h", "barometer.bias_sigma_m")
+
 # The keys that may be negative (a position, not a magnitude); every other key is >= 0.  The fit
 # (tuning.parameters) takes them in their SI value, the others in ln.
 SIGNED = frozenset({"odometer__lever_x_m", "odometer__lever_y_m", "odometer__lever_z_m"})
