@@ -109,6 +109,18 @@ def _sow(tod):
     return s - math.floor(s / nmea.WEEK) * nmea.WEEK
 
 
+def nmea_valid(line: bytes) -> bool:
+    """The sentence's checksum is right (what the converter keeps at all)."""
+    try:
+        body, cs = line.decode("ascii").strip()[1:].rsplit("*", 1)
+    except (UnicodeDecodeError, ValueError):
+        return False
+    c = 0
+    for ch in body:
+        c ^= ord(ch)
+    return cs.upper() == f"{c:02X}"
+
+
 def _good_epoch(k: int) -> list[str]:
     tod = f"1200{k:02d}.00"
     return [_cs(f"GPRMC,{tod},A,3030.0000,N,11418.0000,E,10.0,90.0,150324,,,A"),
@@ -156,13 +168,24 @@ def _nmea_run(tmp: Path, data: bytes, **kw):
 # ------------------------------------------------------------------------------------------ NMEA
 
 
+def _is_good_gga(line: bytes) -> bool:
+    return any(line == s.encode() for k in range(21) for s in _good_epoch(k)[1:2])
+
+
 @FUZZ
 @given(lines=st.lists(nmea_lines(), max_size=40), sep=st.sampled_from([b"\n", b"\r\n", b"\r"]))
 def test_nmea_line_soup(lines, sep):
+    """An intact GGA of a good epoch (a fix inside the IMU's span, the date given) is always a
+    drive, whatever surrounds it; without any line that has a valid checksum the log is refused."""
     with tempfile.TemporaryDirectory() as tmp:
         summary, _ = _nmea_run(Path(tmp), sep.join(lines), date=DAY)
-        if summary is not None:
-            assert summary["counts"]["written"] >= 1
+    checksummed = [ln for ln in lines if ln.startswith(b"$") and b"*" in ln and nmea_valid(ln)]
+    if any(_is_good_gga(ln) for ln in lines):
+        assert summary is not None and summary["counts"]["written"] >= 1
+    if not checksummed:
+        assert summary is None
+    if summary is not None:
+        assert 1 <= summary["counts"]["written"] <= len(checksummed)
 
 
 @FUZZ
@@ -174,24 +197,43 @@ def test_nmea_bad_checksums_are_counted_exactly(n_good, bad):
         lines[b] = lines[b][:-2] + ("00" if lines[b][-2:] != "00" else "11")
     with tempfile.TemporaryDirectory() as tmp:
         summary, _ = _nmea_run(Path(tmp), "\n".join(lines).encode())
-        if summary is not None:
-            assert summary["counts"]["checksum_failed"] == len(bad)
-            assert summary["counts"]["first_bad_lines"] == sorted(b + 1 for b in bad)[:10]
+    # a drive needs one intact GGA (the fix) and one intact RMC (the date: none is given)
+    has_fix = any(4 * k + 1 not in bad for k in range(n_good))
+    has_date = any(4 * k not in bad for k in range(n_good))
+    assert (summary is not None) == (has_fix and has_date), (bad, summary)
+    if summary is not None:
+        assert summary["counts"]["checksum_failed"] == len(bad)
+        assert summary["counts"]["first_bad_lines"] == sorted(b + 1 for b in bad)[:10]
+        # the velocity (RMC or VTG) decides the columns: if half the fixes or more have one, only
+        # those are written (13 columns), else every fix (7 columns; navjax/io/nmea.py)
+        fixes = [k for k in range(n_good) if 4 * k + 1 not in bad]
+        moving = [k for k in fixes if 4 * k not in bad or 4 * k + 3 not in bad]
+        assert summary["counts"]["written"] == (len(moving) if 2 * len(moving) >= len(fixes) else len(fixes))
 
 
 @FUZZ
 @given(raw=st.binary(max_size=400))
 def test_nmea_binary_garbage(raw):
+    """Random bytes hold no sentence with a valid checksum: always a one-line refusal."""
     with tempfile.TemporaryDirectory() as tmp:
-        _nmea_run(Path(tmp), raw, date=DAY)
+        summary, _ = _nmea_run(Path(tmp), raw, date=DAY)
+    assert summary is None
 
 
 @FUZZ
 @given(cut=st.integers(0, 400))
 def test_nmea_truncated_file(cut):
-    text = "\n".join(s for k in range(5) for s in _good_epoch(k)).encode()
+    """A log cut anywhere: every GGA that is whole (its checksum included) is a fix; the first
+    epoch's RMC comes before its GGA, so the date is there whenever a fix is."""
+    lines = [s for k in range(5) for s in _good_epoch(k)]
+    text = "\n".join(lines).encode()
+    ends = np.cumsum([len(ln) + 1 for ln in lines]) - 1  # the offset just past each line's checksum
+    whole_gga = sum(1 for i, e in enumerate(ends) if i % 4 == 1 and e <= cut)
     with tempfile.TemporaryDirectory() as tmp:
-        _nmea_run(Path(tmp), text[:cut])
+        summary, _ = _nmea_run(Path(tmp), text[:cut])
+    assert (summary is not None) == (whole_gga > 0), cut
+    if summary is not None:
+        assert summary["counts"]["written"] == whole_gga
 
 
 def test_nmea_empty_file_and_cli(tmp_path):

@@ -236,8 +236,10 @@ def test_fit_cli_writes_a_file_that_run_and_simulate_read(simulated_folder, fast
     path, _ = fast_truth
     folder = simulated_folder(300.0, seed=5, sensors=path)
     out, rep = tmp_path / "fitted.toml", tmp_path / "fit.json"
-    rc = main(["fit", str(folder.path), "--init", "paper", "--config", "gnss_ins_odo", "--optimizer", "adam",
-               "--steps", "3", "--freeze", "imu.gyro_bias_rw_deg_per_h_per_sqrt_h", "--out", str(out),
+    # --keep-unidentifiable: a 3-step fit's unidentifiable keys would be held and the rest refitted
+    # (tests/test_fit_bounds.py tests that); this test is about the file and the report
+    rc = main(["fit", str(folder.path), "--init", "paper", "--config", "gnss_ins_odo", "--keep-unidentifiable",
+               "--optimizer", "adam", "--steps", "3", "--freeze", "imu.gyro_bias_rw_deg_per_h_per_sqrt_h", "--out", str(out),
                "--report", str(rep)])
     assert rc == 0
     r = json.loads(rep.read_text())
@@ -277,14 +279,15 @@ def test_fit_with_the_outage_protocol_holds_the_gnss_out(simulated_folder, fast_
     assert windows[0][0][1] - windows[0][0][0] == 60.0
     assert [w[0][0] - windows[0][0][0] for w in windows] == [0.0, 60.0, 120.0]
     rep = tmp_path / "fit.json"
-    assert main(["fit", str(folder.path), "--config", "gnss_ins", "--optimizer", "adam", "--steps", "1",
-                 "--freeze", "imu.gyro_bias_rw_deg_per_h_per_sqrt_h,imu.accel_bias_rw_mg_per_sqrt_h",
+    assert main(["fit", str(folder.path), "--config", "gnss_ins", "--keep-unidentifiable", "--optimizer", "adam",
+                 "--steps", "1", "--freeze", "imu.gyro_bias_rw_deg_per_h_per_sqrt_h,imu.accel_bias_rw_mg_per_sqrt_h",
                  "--outage-protocol", "kfgins", "--settle", "30", "--no-gating", "--out", str(tmp_path / "p.toml"),
                  "--report", str(rep)]) == 0
     r = json.loads(rep.read_text())
     assert r["outage_windows"] == [len(w) for w in windows]
     # each held-out window drops 60 fixes of position and velocity rows from the likelihood
-    plain = main(["fit", str(folder.path), "--config", "gnss_ins", "--optimizer", "adam", "--steps", "1",
+    plain = main(["fit", str(folder.path), "--config", "gnss_ins", "--keep-unidentifiable", "--optimizer", "adam",
+                  "--steps", "1",
                   "--freeze", "imu.gyro_bias_rw_deg_per_h_per_sqrt_h,imu.accel_bias_rw_mg_per_sqrt_h",
                   "--no-gating", "--out", str(tmp_path / "q.toml"), "--report", str(tmp_path / "plain.json")])
     assert plain == 0

@@ -171,7 +171,7 @@ def _sentences(path: Path, counts: _Counts):
         raw = path.read_bytes()
     except OSError as exc:
         raise NavjaxError(f"cannot read NMEA log: {exc.strerror}", path=path) from None
-    for n, line in enumerate(raw.split(b"\n"), 1):
+    for n, line in enumerate(raw.splitlines(), 1):  # LF, CR LF, or a bare CR (old loggers)
         line = line.strip()
         if not line:
             continue
