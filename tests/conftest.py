@@ -1,26 +1,11 @@
 """Shared test configuration.  Keep it small: other test files add their own fixtures."""
 
-import os
-
 import jax
 from hypothesis import settings
 
 import navjax  # noqa: F401  (turns on jax_enable_x64)
 
 jax.config.update("jax_numpy_dtype_promotion", "standard")
-
-# One persistent compilation cache for the whole run, navjax's own (navjax.cli.enable_compilation_cache):
-# this process, the other xdist worker, the CLI subprocesses and the notebook kernels (the JAX_*
-# variables reach the children; this process has jax imported already, so it is also told
-# directly).  A program one of them compiled is loaded by the others instead of compiled again.
-_CACHE = os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
-                      "navjax", "jax")
-os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)
-os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
-os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
-from navjax.cli import enable_compilation_cache  # noqa: E402
-
-enable_compilation_cache()
 
 # JIT compilation makes the first example of a test slow, so no per-example deadline.
 settings.register_profile("ci", deadline=None)
