@@ -311,6 +311,8 @@ def layout_for(p) -> S.Layout:
 def noise_from_params(p, layout: S.Layout | None = None) -> Noise:
     """Map the SI parameter set (navjax.params.Params) onto the filter's noise and priors, for
     ``layout`` (default: :func:`layout_for` of ``p``, which needs concrete values)."""
+    from navjax.params import odometer_lever
+
     layout = layout_for(p) if layout is None else layout
     g = p.values
     proc = error_model.ProcessNoise(
@@ -365,7 +367,7 @@ def noise_from_params(p, layout: S.Layout | None = None) -> Noise:
         gyro_range=g["imu__gyro_range_deg_per_s"],
         accel_range=g["imu__accel_range_g"],
         odo_lever=g["odometer__lever_sigma_m"],
-        odo_lever_b=jnp.stack([g["odometer__lever_x_m"], g["odometer__lever_y_m"], g["odometer__lever_z_m"]]),
+        odo_lever_b=odometer_lever(p),
         odo_slip=g["odometer__slip_sigma_s"],
         odo_speed_accel=g["odometer__speed_accel_sigma_s"],
     )

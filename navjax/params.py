@@ -376,6 +376,12 @@ BOUNDS = {
 }
 
 
+def odometer_lever(p: Params):
+    """(3,) the lever arm IMU -> odometer point, body FRD [m]: ``odometer.lever_{x,y,z}_m`` (the
+    filter's rows and the simulator's IMU position read the same three keys)."""
+    return jnp.stack([p["odometer__lever_x_m"], p["odometer__lever_y_m"], p["odometer__lever_z_m"]])
+
+
 def bounds_si(field: str) -> tuple[float, float]:
     """The physical range of ``field`` ("section__key") in SI."""
     spec = _BY_KEY[tuple(field.split("__", 1))]
