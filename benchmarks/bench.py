@@ -167,16 +167,14 @@ def set_persistent_cache(path=None) -> None:
     Takes effect only before this process's first compile."""
     import jax
 
+    if path is not None:
+        from navjax.cli import enable_compilation_cache
+
+        enable_compilation_cache(path)
+        return
     try:
-        if path is None:
-            jax.config.update("jax_enable_compilation_cache", False)
-        else:
-            os.makedirs(path, exist_ok=True)
-            jax.config.update("jax_enable_compilation_cache", True)
-            jax.config.update("jax_compilation_cache_dir", str(path))
-            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-            jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    except Exception:  # noqa: BLE001  (an older jax without the flags)
+        jax.config.update("jax_enable_compilation_cache", False)
+    except Exception:  # noqa: BLE001  (an older jax without the flag)
         pass
 
 

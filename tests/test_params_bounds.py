@@ -6,8 +6,10 @@ from navjax import params
 def test_every_key_has_bounds_and_paper_lies_inside():
     assert set(params.BOUNDS) == set(params.FIELDS)
     for s in params.TABLE:
-        lo, hi = params.BOUNDS[f"{s.section}__{s.key}"]
-        assert 0 < lo < hi
+        name = f"{s.section}__{s.key}"
+        lo, hi = params.BOUNDS[name]
+        # a signed key (a lever arm) may be either side of 0; every other key is a positive scale
+        assert lo < hi and (lo < 0 < hi if name in params.SIGNED else 0 < lo)
         if s.default != 0 or s.positive:
             assert lo <= s.default <= hi, (s.key, s.default)
 
