@@ -168,9 +168,9 @@ def set_persistent_cache(path=None) -> None:
     import jax
 
     if path is not None:
-        from navjax.cli import enable_compilation_cache
+        from navjax import compilecache
 
-        enable_compilation_cache(path)
+        compilecache.enable(path)
         return
     try:
         jax.config.update("jax_enable_compilation_cache", False)
@@ -910,9 +910,9 @@ def run_suite(sizes: Sizes | None = None, *, peers: bool = True, profile: bool =
 
 
 def write_report(path, report: dict, timings=None) -> None:
-    """Atomically, strict JSON (navjax.cli.write_report; ``timings``: a navjax.timing.Stopwatch
+    """Atomically, strict JSON (navjax.report.write_report; ``timings``: a navjax.timing.Stopwatch
     whose ``timings_s`` the report gets)."""
-    from navjax.cli import write_report as write
+    from navjax.report import write_report as write
 
     write(path, report, timings, default=_json_default)
 

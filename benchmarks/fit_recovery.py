@@ -88,9 +88,9 @@ def run(duration, seeds, steps=30, optimizer="fisher", keys=None, mc_runs=0, rep
     from tuning import fit as fm
     from tuning.cli import fit_drives
 
-    from navjax.cli import enable_compilation_cache
+    from navjax import compilecache
 
-    enable_compilation_cache()  # one compile for all seeds
+    compilecache.enable()  # one compile for all seeds
     ds = prm.to_datasheet(prm.paper())
     truth = true_params()
     truth_ds = prm.to_datasheet(truth)

@@ -41,11 +41,12 @@ def main(argv=None) -> int:
     import bench  # noqa: E402
 
     from navjax import params as prm
-    from navjax.cli import enable_compilation_cache, write_report
+    from navjax.report import write_report
+    from navjax import compilecache
     from tuning import fit as fitmod
     from tuning.cli import fit_drives
 
-    enable_compilation_cache()
+    compilecache.enable()
     a.workdir.mkdir(parents=True, exist_ok=True)
     d = bench.fit_drive(a.duration, a.workdir, seed=a.seed)
     rows, ref = {}, None

@@ -109,11 +109,11 @@ def main(argv=None) -> int:
     ap.add_argument("--work", type=Path)
     ap.add_argument("--report", type=Path)
     a = ap.parse_args(argv)
-    from navjax.cli import enable_compilation_cache
+    from navjax import compilecache
 
-    enable_compilation_cache()
+    compilecache.enable()
     rep = run(a.duration, a.seed, a.mc_runs, a.outage, a.fit_keys, workdir=a.work, config=a.config)
-    from navjax.cli import strict_json, write_report
+    from navjax.report import strict_json, write_report
 
     if a.report:
         write_report(a.report, rep)

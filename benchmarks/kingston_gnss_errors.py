@@ -74,7 +74,7 @@ def main(argv=None) -> int:
     ap.add_argument("--split", type=float, default=1500.0)
     ap.add_argument("--report", type=Path)
     a = ap.parse_args(argv)
-    from navjax.cli import strict_json, write_report
+    from navjax.report import strict_json, write_report
 
     rep = analyse(a.drive, a.split)
     if a.report:

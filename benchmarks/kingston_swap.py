@@ -96,11 +96,12 @@ def main(argv=None) -> int:
 
     from navjax import params as prm
     from navjax import runner
-    from navjax.cli import enable_compilation_cache, write_report
+    from navjax.report import write_report
+    from navjax import compilecache
     from navjax.io import read_drive
     from navjax.io.crop import crop
 
-    enable_compilation_cache()
+    compilecache.enable()
     folder = read_drive(a.drive)
     if a.span:
         lo, hi = (float(x) if x else None for x in a.span.split(":"))

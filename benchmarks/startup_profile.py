@@ -110,7 +110,7 @@ def main(argv=None) -> int:
               f"warm {r['prepare_warm_s']['best']:.3f} s, {r['programs_compiled_cold']} XLA programs compiled; "
               f"{r['prepare_cold_s_per_hour']:.3f} s per hour of {r['imu_rate_hz']:.0f}-Hz data")
     out["machine"] = machine()
-    from navjax.cli import write_report
+    from navjax.report import write_report
 
     write_report(args.report, out)
     return 0

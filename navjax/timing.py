@@ -35,7 +35,7 @@ Every command (``navjax.cli.main``) starts a :class:`Stopwatch` and wraps its st
 
 The report's ``write`` stage ends just before the report's own last few hundred bytes (these
 timings) are put into the already written temporary file, which is then renamed into place:
-see :func:`navjax.cli.write_report`.  ``compiled_programs`` beside ``timings_s`` counts the XLA
+see :func:`navjax.report.write_report`.  ``compiled_programs`` beside ``timings_s`` counts the XLA
 programs compiled (or loaded from the cache) during the command.
 
 This module imports nothing heavy, so that ``navjax/__init__.py`` can take the import's start

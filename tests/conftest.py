@@ -7,6 +7,16 @@ import navjax  # noqa: F401  (turns on jax_enable_x64)
 
 jax.config.update("jax_numpy_dtype_promotion", "standard")
 
+# In a test worker, `navjax.cli.main` must not turn on JAX's persistent compilation cache for the
+# rest of the worker: twice (CI at 389e713, and a conftest that turned it on for the whole run) an
+# xdist worker died in the cache's (de)serialization of a large program (a `both`-layout filter,
+# the smoother, a Fisher fit) compiled after an in-process command had turned it on.  The commands
+# run as subprocesses (and `navjax bench`'s explicit cache folders) still use it as a user's do.
+from navjax import compilecache  # noqa: E402
+
+_enable_cache = compilecache.enable
+compilecache.enable = lambda path=None: None if path is None else _enable_cache(path)
+
 # JIT compilation makes the first example of a test slow, so no per-example deadline.
 settings.register_profile("ci", deadline=None)
 settings.load_profile("ci")

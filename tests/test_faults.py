@@ -511,7 +511,7 @@ def test_gnss_fixes_all_after_the_imu_data_say_so(drive, tmp_path, capsys):
 
 
 def test_strict_json_turns_non_finite_numbers_into_null_with_a_reason():
-    from navjax.cli import strict_json
+    from navjax.report import strict_json
 
     r = _strict(strict_json({"a": float("nan"), "b": [1.0, float("inf"), [float("-inf")]], "c": {"d": np.float64(2)}}))
     assert r == {"a": None, "a_not_finite": "nan", "b": [1.0, None, [None]], "b_not_finite": {"1": "inf", "2/0": "-inf"},

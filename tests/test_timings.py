@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from navjax import timing
-from navjax.cli import main, write_report
+from navjax.report import write_report
+from navjax.cli import main
 
 
 def test_stages_are_exclusive_and_compile_is_apart(tmp_path, check_timings):
@@ -79,11 +80,11 @@ def test_simulate_and_run_reports_have_timings(tmp_path, check_timings, capsys):
 
 
 def test_timings_slot_has_a_fixed_width():
-    from navjax.cli import _timings_block
+    from navjax.report import timings_block
 
     t = {"import": 0.0, "total": 0.0}
-    assert len(_timings_block({"import": 1e12, "total": -1.0})) == len(_timings_block(t))
-    assert json.loads(_timings_block({"import": 1.5, "total": 2.25})) == {"import": 1.5, "total": 2.25}
+    assert len(timings_block({"import": 1e12, "total": -1.0})) == len(timings_block(t))
+    assert json.loads(timings_block({"import": 1.5, "total": 2.25})) == {"import": 1.5, "total": 2.25}
 
 
 def test_verbose_bad_input_stays_one_line(tmp_path, capsys):

@@ -304,7 +304,7 @@ def protocol_copies(folders, settle: float = 180.0):
 
 def cmd_fit(args) -> int:
     from navjax import params as prm
-    from navjax.cli import write_report
+    from navjax.report import write_report
     from navjax.filter import CONFIGS
     from navjax.io import read_drive
     from navjax.io.crop import apply_span
@@ -315,7 +315,7 @@ def cmd_fit(args) -> int:
         raise NavjaxError(f"unknown configuration {args.config!r} (choose {', '.join(CONFIGS)})", field="--config")
     if args.resume and not args.checkpoint:
         raise NavjaxError("--resume needs --checkpoint FILE", field="--resume")
-    from navjax.cli import check_outputs
+    from navjax.commands.common import check_outputs
     from navjax.io.atomic import clean_stale
 
     check_outputs(args, files=("out", "report", "checkpoint"))

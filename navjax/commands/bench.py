@@ -43,7 +43,7 @@ def check_args(args, suite) -> None:
 
 
 def cmd_bench(args) -> int:
-    from navjax.cli import check_outputs
+    from navjax.commands.common import check_outputs
 
     suite = load_suite()
     check_args(args, suite)

@@ -218,7 +218,8 @@ def markdown(report: dict, top: int = 6) -> str:
 
 def cmd_budget(args) -> int:
     from navjax import timing
-    from navjax.cli import check_outputs, write_report
+    from navjax.report import write_report
+    from navjax.commands.common import check_outputs
     from navjax.io.atomic import atomic_write_text
 
     check_outputs(args, files=("report", "plot", "table"))

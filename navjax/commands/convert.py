@@ -111,7 +111,7 @@ def _obgins(args) -> dict:
 
 def cmd_convert(args) -> int:
     """Run one conversion; print a summary; write the JSON report if asked."""
-    from navjax.cli import check_outputs
+    from navjax.commands.common import check_outputs
     from navjax.io.adapters import check_out
 
     check_outputs(args, files=("report",), folders=("out",))
@@ -124,7 +124,7 @@ def cmd_convert(args) -> int:
     report = {"command": "convert", **summary, "sources": [str(p) for p in args.src],
               "wall_s": time.perf_counter() - start}
     if getattr(args, "report", None):
-        from navjax.cli import write_report
+        from navjax.report import write_report
 
         write_report(args.report, report, timing.current())
     print(_summary_line(report))

@@ -50,7 +50,8 @@ DEMO_FILES = ("true_sensors.toml", "commands.sh", "drive", "simulate.json", "par
 
 def cmd_demo(args) -> int:
     from navjax import timing
-    from navjax.cli import check_outputs, write_report
+    from navjax.report import write_report
+    from navjax.commands.common import check_outputs
     from navjax.io.atomic import atomic_dir, check_output_folder
 
     final = Path(args.out).absolute()
@@ -78,7 +79,7 @@ def cmd_demo(args) -> int:
 def _demo(out: Path, args) -> None:
     """The demo's steps, writing under ``out`` (relative to the current folder)."""
     from navjax import plots
-    from navjax.cli import EXIT_FAULTS
+    from navjax.commands.common import EXIT_FAULTS
     from navjax.cli import main as navjax_main
     from navjax.io.atomic import atomic_write_text
 
@@ -180,7 +181,7 @@ def add_parser(sub):
     p.add_argument("--out", type=Path, default=Path("demo"), help="output folder")
     p.add_argument("--quick", action="store_true", help="a smaller drive and study (a few minutes)")
     p.add_argument("--report", type=Path, help="JSON report: each step's command and timings_s, and their sum")
-    from navjax.cli import add_allow_faults
+    from navjax.commands.common import add_allow_faults
 
     add_allow_faults(p)
     p.set_defaults(func=cmd_demo)

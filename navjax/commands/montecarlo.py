@@ -411,7 +411,8 @@ def fault_report(study) -> dict:
 
 def cmd_montecarlo(args) -> int:
     from navjax import timing
-    from navjax.cli import check_outputs, fault_exit, write_report
+    from navjax.report import write_report
+    from navjax.commands.common import check_outputs, fault_exit
     from navjax.io.atomic import atomic_write_text
 
     check_outputs(args, files=("report", "plot", "table", "save_runs"))
@@ -469,7 +470,7 @@ def add_parser(sub):
     p.add_argument("--plot", type=Path, help="PNG: CDFs of the end errors and the error growth")
     p.add_argument("--table", type=Path, help="markdown table(s), seed Table 4 style")
     p.add_argument("--save-runs", type=Path, help="per-run metrics (.npz), read back by load_runs")
-    from navjax.cli import add_allow_faults
+    from navjax.commands.common import add_allow_faults
 
     add_allow_faults(p)
     p.set_defaults(func=cmd_montecarlo)

@@ -48,7 +48,7 @@ def summarize(res, prep, folder, windows):
         }
     norm = out.nis[used] / np.maximum(out.nis_dof[used], 1)
     gated = {name: int(out.gated[:, j].sum()) for j, name in enumerate(flt.SENSORS)}
-    from navjax.cli import fault_summary
+    from navjax.report import fault_summary
 
     faults = fault_summary(out.fault, out.t)
     report = {
@@ -205,7 +205,7 @@ def read_inputs(args, out_files):
     ``--span``), the parameters loaded and the ``--outage`` windows parsed.  Returns the folder,
     the parameters and the windows."""
     from navjax import params as prm
-    from navjax.cli import check_outputs
+    from navjax.commands.common import check_outputs
     from navjax.filter import CONFIGS
     from navjax.io import read_drive
     from navjax.io.atomic import check_output_folder
@@ -239,7 +239,8 @@ def prepare_checked(folder, windows, args):
 def cmd_run(args) -> int:
     from navjax import params as prm
     from navjax import runner
-    from navjax.cli import fault_exit, write_report
+    from navjax.report import write_report
+    from navjax.commands.common import fault_exit
 
     watch = timing.current()
     for path in args.export or []:
@@ -320,7 +321,7 @@ def add_parser(sub):
                    help="the trajectory for a map viewer, cut at the --outage windows (marked): .geojson, .kml "
                         "or .gpx by the suffix; repeatable")
     p.add_argument("--plot", type=Path, help="PNG: map, height profile, error with 3-sigma, NIS")
-    from navjax.cli import add_allow_faults
+    from navjax.commands.common import add_allow_faults
 
     add_allow_faults(p)
     p.set_defaults(func=cmd_run)

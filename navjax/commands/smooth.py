@@ -157,7 +157,8 @@ def cmd_smooth(args) -> int:
     from navjax import params as prm
     from navjax import runner
     from navjax import smoother as smo
-    from navjax.cli import fault_exit, write_report
+    from navjax.report import write_report
+    from navjax.commands.common import fault_exit
     from navjax.commands.run import prepare_checked, read_inputs, summarize
 
     watch = timing.current()
@@ -289,7 +290,7 @@ def add_parser(sub):
     p.add_argument("--out", type=Path, help="folder for trajectory.csv and trajectory.npz (smoothed; replaced whole)")
     p.add_argument("--report", type=Path, help="JSON report")
     p.add_argument("--plot", type=Path, help="PNG: filtered and smoothed errors with their sigma bands")
-    from navjax.cli import add_allow_faults
+    from navjax.commands.common import add_allow_faults
 
     add_allow_faults(p)
     p.set_defaults(func=cmd_smooth)

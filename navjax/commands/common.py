@@ -1,0 +1,53 @@
+"""What the subcommands share: output checks before any work, the exit on numerical faults,
+argument types."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+EXIT_FAULTS = 3
+
+
+def fault_exit(count: int, where: str, allow: bool) -> int:
+    """Print the one-line warning for ``count`` faulted epochs (``where``: "first at t = ...");
+    returns the exit code: 3, or 0 with ``--allow-faults``.  Nothing is printed for 0."""
+    if not count:
+        return 0
+    what = (f"{count} epoch{'s' if count != 1 else ''} with a numerical fault of the filter (S not positive "
+            f"definite, or a non-finite state or covariance), {where}")
+    if allow:
+        print(f"navjax: warning: {what}; accepted (--allow-faults)", file=sys.stderr)
+        return 0
+    print(f"navjax: warning: {what}; the outputs say so (faults, first_fault_t); exit {EXIT_FAULTS} "
+          "(--allow-faults accepts them)", file=sys.stderr)
+    return EXIT_FAULTS
+
+
+def add_allow_faults(p) -> None:
+    p.add_argument("--allow-faults", action="store_true",
+                   help=f"exit 0 even when the filter had numerical faults (default: exit {EXIT_FAULTS})")
+
+
+def check_outputs(args, files=(), folders=()) -> None:
+    """Check the output paths of ``args`` (attribute names; None skipped) before any work."""
+    from navjax.io.atomic import check_writable
+
+    for name in files:
+        v = getattr(args, name, None)
+        if v is not None:
+            check_writable(v, "--" + name.replace("_", "-"))
+    for name in folders:
+        v = getattr(args, name, None)
+        if v is not None:
+            check_writable(v, "--" + name.replace("_", "-"), folder=True)
+
+
+def positive_float(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be positive: {text!r}")
+    return v

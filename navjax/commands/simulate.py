@@ -1,0 +1,66 @@
+"""``navjax simulate --out DIR``: a simulated drive folder (navjax.sim) with its report."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from navjax.commands.common import check_outputs, positive_float
+from navjax.report import write_report
+
+
+def cmd_simulate(args) -> int:
+    import jax
+
+    from navjax import params as prm
+    from navjax import sim
+    from navjax.io import write_drive
+
+    check_outputs(args, files=("report",))
+    from navjax.io.adapters import check_out
+
+    check_out(args.out)  # replaced whole: only a drive folder may be there
+    check_outputs(args, folders=("out",))
+    from navjax import timing
+
+    with timing.stage("read"):
+        p = prm.load(args.sensors)
+        profile = sim.profiles.get(args.profile)
+    t = time.perf_counter()
+    with timing.stage("simulate"):
+        drive = sim.simulate(profile, p, jax.random.PRNGKey(args.seed), duration_s=args.duration,
+                             imu_rate_hz=args.imu_rate)
+        arrays = sim.to_folder_arrays(drive, profile=args.profile, seed=args.seed, sensors_name=str(args.sensors))
+    cfg = arrays.pop("config")
+    cfg.setdefault("source", {}).update({"seed": args.seed, "sensors": str(args.sensors)})
+    with timing.stage("write"):
+        write_drive(args.out, config=cfg, imu_binary=args.imu_format == "bin", **arrays)
+    report = {
+        "out": str(args.out),
+        "profile": args.profile,
+        "duration_s": args.duration,
+        "imu_rate_hz": args.imu_rate,
+        "imu_file": "imu.bin" if args.imu_format == "bin" else "imu.txt",
+        "seed": args.seed,
+        "samples": int(arrays["imu"].shape[0]),
+        "wall_s": time.perf_counter() - t,
+        "params": prm.to_datasheet(p),
+    }
+    if args.report:
+        write_report(args.report, report, timing.current())
+    print(f"wrote {args.out} ({report['samples']} IMU samples, {args.duration:g} s) in {report['wall_s']:.1f} s")
+    return 0
+
+
+def add_parser(sub):
+    p = sub.add_parser("simulate", help="simulate a drive folder with the paper's sensors")
+    p.add_argument("--profile", default="campus", help="trajectory profile (campus, static)")
+    p.add_argument("--sensors", default="paper", help="'paper' or a parameter TOML file")
+    p.add_argument("--duration", type=positive_float, default=600.0, help="seconds")
+    p.add_argument("--imu-rate", type=positive_float, default=50.0, help="IMU rate [Hz]")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--imu-format", choices=("txt", "bin"), default="txt",
+                   help="imu.txt (text) or imu.bin (i2Nav binary: 7 little-endian float64 per sample)")
+    p.add_argument("--out", type=Path, required=True, help="drive folder to write")
+    p.add_argument("--report", type=Path, help="JSON report")
+    p.set_defaults(func=cmd_simulate)
