@@ -566,7 +566,7 @@ def bench_montecarlo(runs: int, chunk: int, vehicle_s: float, seed: int = 0) -> 
     from navjax import montecarlo as mc
     from navjax import params as prm
     from navjax import runner, sim
-    from navjax.filter import CONFIGS
+    from navjax.inputs import CONFIGS
 
     p = prm.load(SENSORS)
     win = mc.Window(pre=60, length=20, imu_rate_hz=IMU_RATE_HZ)
@@ -706,12 +706,13 @@ def bench_profile(drive: Drive, repeats: int = 2) -> dict:
     import jax.numpy as jnp
 
     from navjax import filter as flt
+    from navjax import inputs, noisemap
     from navjax import runner
     from tuning import parameters as tp
 
     prep, p = drive.prep, drive.params
     ep, start = prep.epochs, prep.start
-    aid = flt.aiding(CONFIG)
+    aid = inputs.aiding(CONFIG)
     outages = runner.outage_array(())
     gate = runner.gate_thresholds(runner.GATE_PROB)
     spec = tp.make_spec(CONFIG, p)
@@ -719,7 +720,7 @@ def bench_profile(drive: Drive, repeats: int = 2) -> dict:
     h = _hours(prep)
 
     def loglik(u, ep, checkpoint=True):
-        noise = flt.noise_from_params(tp.from_unconstrained(u, p, spec))
+        noise = noisemap.noise_from_params(tp.from_unconstrained(u, p, spec))
         return flt.run(ep, start, noise, aid, outages, gate, checkpoint=checkpoint).loglik
 
     t = {}
@@ -731,7 +732,7 @@ def bench_profile(drive: Drive, repeats: int = 2) -> dict:
     _, t["grad_no_checkpoint"], _ = timed(lambda: vg_nc(u0, ep), repeats)
 
     real = flt._mechanize_epoch
-    c0 = flt.initial_carry(start, flt.noise_from_params(p), aid)
+    c0 = flt.initial_carry(start, noisemap.noise_from_params(p), aid)
 
     def mech_only(bias, ep):
         def body(c, blk):

@@ -82,7 +82,7 @@ LOG_2PI = math.log(2.0 * math.pi)
 N_STATES = 20  # the base states; the optional blocks follow them
 N_ROWS = 10
 SA, SG = slice(20, 23), slice(23, 26)  # IMU scale-factor errors (imu_scale), after the base states
-# rows of the stacked measurement, per sensor (navjax.filter.ROWS)
+# rows of the stacked measurement, per sensor (navjax.inputs.ROWS)
 SENSOR_ROWS = ((0, 3), (3, 6), (6, 9), (9, 10))  # gnss_pos, gnss_vel, odo (+NHC), baro
 I3 = np.eye(3)
 
@@ -528,11 +528,11 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
     """The filter of navjax.filter.run, sample by sample in NumPy (same inputs).
 
     Args:
-      epochs: a navjax.filter.Epochs (any array type; converted with np.asarray).
-      start: navjax.filter.Start (``nav.lla, nav.v_n, nav.q_nb, h0, lever_b``).
-      noise: navjax.filter.Noise (``process`` a ProcessNoise, the measurement sigmas, ``P0_diag``,
+      epochs: a navjax.inputs.Epochs (any array type; converted with np.asarray).
+      start: navjax.inputs.Start (``nav.lla, nav.v_n, nav.q_nb, h0, lever_b``).
+      noise: navjax.inputs.Noise (``process`` a ProcessNoise, the measurement sigmas, ``P0_diag``,
         with ``gnss_gm`` also ``gnss_gm_sigma`` and ``gnss_gm_tau``).
-      aiding: navjax.filter.Aiding (``gnss_pos, gnss_vel, odo, nhc, baro`` flags, ``states`` 0/1).
+      aiding: navjax.inputs.Aiding (``gnss_pos, gnss_vel, odo, nhc, baro`` flags, ``states`` 0/1).
       outages: (n, 2) GNSS outage windows [start, end); +inf rows unused.
       gate_chi2: (4,) thresholds by degrees of freedom 0..3 (inf: off).
       layout: anything with the booleans ``imu_scale`` and ``gnss_gm`` (a navjax.states.Layout);
@@ -786,18 +786,18 @@ def time_numpy_reference(prep, params=None, config: str = "full", outages=(), ga
     """Time the reference on a prepared drive (``navjax.runner.prepare``).
 
     The inputs are built exactly as ``navjax.runner.run`` builds them (the state layout of
-    ``navjax.filter.layout_for(params)``).  Returns a dict with the
+    ``navjax.noisemap.layout_for(params)``).  Returns a dict with the
     best wall time ``seconds`` of ``repeat`` runs, the simulated duration ``simulated_s`` (sum of
     the IMU intervals), ``s_per_sim_minute`` and ``samples_per_s``, and the ``result`` of the
     last run.
     """
-    from navjax import filter as flt
+    from navjax import inputs, noisemap
     from navjax import params as prm
     from navjax import runner
 
     p = prm.paper() if params is None else params
-    layout = flt.layout_for(p)
-    args = (prep.epochs, prep.start, flt.noise_from_params(p, layout), flt.aiding(config, layout),
+    layout = noisemap.layout_for(p)
+    args = (prep.epochs, prep.start, noisemap.noise_from_params(p, layout), inputs.aiding(config, layout),
             runner.outage_array(outages), runner.gate_thresholds(gating))
     args = tuple(_to_numpy(a) for a in args)
     best, res = math.inf, None

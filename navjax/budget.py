@@ -45,6 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from navjax import filter as flt
+from navjax import inputs, noisemap
 from navjax import params as prm
 from navjax import kalman
 from navjax import states as S
@@ -95,7 +96,7 @@ class Window(NamedTuple):
 class Truth(NamedTuple):
     """The true error inputs, stacked over ``m`` recursions (sources, or one total)."""
 
-    noise: flt.Noise  # leaves (m, ...): Qd_t from .process, R_t from the sigmas, P0_t from .P0_diag
+    noise: inputs.Noise  # leaves (m, ...): Qd_t from .process, R_t from the sigmas, P0_t from .P0_diag
     h0_var: jnp.ndarray  # (m,) variance of the b_h start
 
 
@@ -121,14 +122,14 @@ def source_truth(pt, sources) -> Truth:
     items = []
     for s in sources:
         p = pt.replace(**{**zero, field(s): pt[field(s)]})
-        items.append((flt.noise_from_params(p, S.BASE), h0_var(p)))
+        items.append((noisemap.noise_from_params(p, S.BASE), h0_var(p)))
     noise = jax.tree_util.tree_map(lambda *x: jnp.stack([jnp.asarray(v, dtype=jnp.float64) for v in x]),
                                    *[n for n, _ in items])
     return Truth(noise, jnp.stack([h for _, h in items]))
 
 
 def total_truth(pt) -> Truth:
-    noise = flt.noise_from_params(pt, S.BASE)
+    noise = noisemap.noise_from_params(pt, S.BASE)
     noise = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=jnp.float64)[None], noise)
     return Truth(noise, h0_var(pt)[None])
 
@@ -148,7 +149,7 @@ def _window(vehicle, i0, win: Window):
     dist = jnp.concatenate([at(vehicle.dist)[None], ends(sl(vehicle.dist))])
     h = ends(lla)[:, 2]
     ones = jnp.ones((nb, 3))
-    ep = flt.Epochs(
+    ep = inputs.Epochs(
         dtheta=sh(sl(vehicle.dtheta)), dvel=sh(sl(vehicle.dvel)), dt=jnp.full((nb, K), 1.0 / win.imu_rate_hz),
         t_end=ends(t), gnss_idx=full(K - 1), gnss_t=ends(t), gnss_age=jnp.zeros(nb), gnss_lla=ends(lla),
         gnss_scale=ones, gnss_vel_ok=jnp.ones(nb, dtype=bool), gnss_vel=ends(v), gnss_vel_scale=ones,
@@ -193,8 +194,8 @@ def window_run(vehicle, i0, aids, noise_f, h0var_f, truth: Truth, win: Window, p
     Phi's diagonal 1 there; tests/test_budget.py checks it)."""
     ep, navs, prev, nav0, t_out = _window(vehicle, i0, win)
     lay = S.BASE
-    start = flt.Start(nav0, jnp.zeros(()), jnp.zeros(3), jnp.sqrt(h0var_f))
-    ones = flt.aiding("full", lay)._replace(states=jnp.ones(lay.n))
+    start = inputs.Start(nav0, jnp.zeros(()), jnp.zeros(3), jnp.sqrt(h0var_f))
+    ones = inputs.aiding("full", lay)._replace(states=jnp.ones(lay.n))
     m = truth.h0_var.shape[0]
     full = tuple(i for i in range(m) if i not in initial)
     proc = tuple(range(m)) if process is None else tuple(process)
@@ -307,7 +308,7 @@ def budget(vehicle, p_true, p_filter, starts_s, configs, win: Window, h0_var_fil
     truth = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), truth, tot)
     process = tuple(i for i, s in enumerate(sources) if s in PROCESS) + (len(sources),)
     initial = tuple(i for i, s in enumerate(sources) if s in INITIAL)
-    noise_f = flt.noise_from_params(p_filter, S.BASE)
+    noise_f = noisemap.noise_from_params(p_filter, S.BASE)
     aids = _aids(configs)
     i0 = start_indices(starts_s, win, vehicle)
     h0f = h0_var(pt) if h0_var_filter is None else jnp.asarray(h0_var_filter, dtype=jnp.float64)
@@ -325,11 +326,11 @@ def _strong(p):
 
 
 def _aids(configs):
-    return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[flt.aiding(c, S.BASE) for c in configs])
+    return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[inputs.aiding(c, S.BASE) for c in configs])
 
 
 def _check_layout(p):
-    if flt.layout_for(p) != S.BASE:
+    if noisemap.layout_for(p) != S.BASE:
         raise ValueError("the budget covers the 19+1-state model: the parameters switch optional states on "
                          "(gnss.pos_corr_sigma_m, imu scale factors or the GNSS velocity outliers)")
 
@@ -346,7 +347,7 @@ def outage_sigma(u, vehicle, i0s, aid, p_true, p_filter, *, win: Window, keys, r
     # retune the filter's prior too
     pt = true_params(scaled(p_true, keys, u), scaled(p_filter, keys, u))
     pf = scaled(p_filter, keys, u) if retune else p_filter
-    noise_f = flt.noise_from_params(pf, S.BASE)
+    noise_f = noisemap.noise_from_params(pf, S.BASE)
     aids = jax.tree_util.tree_map(lambda x: x[None], aid)
 
     def run(i0):  # the total truth's (horizontal, vertical) variance at the outage end

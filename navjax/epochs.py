@@ -22,8 +22,8 @@ import jax
 import numpy as np
 
 from navjax.barometer import relative_height
-from navjax import filter as flt
-from navjax.filter import Epochs
+from navjax import inputs
+from navjax.inputs import Epochs
 from navjax.io.drive import gnss_sigma_reference
 
 
@@ -85,12 +85,12 @@ def imu_flags(dtheta, dvel, dt):
         return flag, dtheta, dvel
     d = np.where(dt > 0, dt, 1.0)[:, None]
     r = x / d
-    lim = np.repeat(np.asarray(flt.IMU_SPIKE), 3)
+    lim = np.repeat(np.asarray(inputs.IMU_SPIKE), 3)
     dep = np.zeros_like(r)
     dep[1:-1] = np.abs(r[1:-1] - 0.5 * (r[:-2] + r[2:]))
     # a spike's neighbours depart by half of it: only the largest departure of three is the spike
     peak = (dep >= np.roll(dep, 1, axis=0)) & (dep >= np.roll(dep, -1, axis=0))
-    flag[(dep > lim) & peak] = flt.IMU_FLAG_SPIKE
+    flag[(dep > lim) & peak] = inputs.IMU_FLAG_SPIKE
     spikes = flag.any()
     if spikes:
         r, x = r.copy(), x.copy()
@@ -99,7 +99,7 @@ def imu_flags(dtheta, dvel, dt):
             bad = flag[:, a] != 0
             r[bad, a] = np.interp(k[bad], k[~bad], r[~bad, a])
             x[bad, a] = r[bad, a] * dt[bad]
-    floor = np.repeat(np.asarray(flt.IMU_CLIP_FLOOR), 3)
+    floor = np.repeat(np.asarray(inputs.IMU_CLIP_FLOOR), 3)
     for a in range(6):
         ra = np.abs(r[:, a])
         top = ra.max()
@@ -109,8 +109,8 @@ def imu_flags(dtheta, dvel, dt):
         # sample k continues the run of k - 1 if both are at the extreme with the same rate
         link = np.r_[False, (np.abs(np.diff(r[:, a])) <= 1e-9 * ra[1:]) & ext[1:] & ext[:-1]]
         run = np.cumsum(~link)
-        clip = ext & (np.bincount(run)[run] >= flt.IMU_CLIP_RUN)
-        flag[clip & (flag[:, a] == 0), a] = flt.IMU_FLAG_CLIP
+        clip = ext & (np.bincount(run)[run] >= inputs.IMU_CLIP_RUN)
+        flag[clip & (flag[:, a] == 0), a] = inputs.IMU_FLAG_CLIP
     return (flag, x[:, :3], x[:, 3:]) if spikes else (flag, dtheta, dvel)
 
 

@@ -27,6 +27,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from navjax import earth
 from navjax import filter as flt
+from navjax import inputs, noisemap
 from navjax.ins import NavState
 from navjax.rotations import quat_conj, quat_from_euler, quat_from_rotvec, quat_mul, rotvec_from_quat
 from navjax import barometer as baro
@@ -125,7 +126,7 @@ def window_epochs(traj, imu, g, o, b, win: Window, h0_epochs: int):
     h0 = jnp.mean(d)
     h0_sigma = jnp.std(d, ddof=1)  # per fix: the filter sees the same fixes again (no double count)
     ones = jnp.ones((nb, 3))
-    ep = flt.Epochs(
+    ep = inputs.Epochs(
         dtheta=sh(imu.dtheta), dvel=sh(imu.dvel), dt=jnp.full((nb, K), 1.0 / win.imu_rate_hz),
         t_end=sh(traj.t)[:, -1], gnss_idx=full(K - 1), gnss_t=g.t, gnss_age=jnp.zeros(nb), gnss_lla=g.lla,
         gnss_scale=ones, gnss_vel_ok=jnp.ones(nb, dtype=bool), gnss_vel=g.vel, gnss_vel_scale=ones,
@@ -134,7 +135,7 @@ def window_epochs(traj, imu, g, o, b, win: Window, h0_epochs: int):
     return ep, h0, h0_sigma
 
 
-def _metrics(out: flt.EpochOut, traj, win: Window, t_out, length):
+def _metrics(out: inputs.EpochOut, traj, win: Window, t_out, length):
     """Seed Table-4 metrics of one filter run, outage [t_out, t_out + length)."""
     K = win.K
     truth_lla = traj.lla[K - 1 :: K]  # at each epoch end
@@ -189,7 +190,7 @@ def one_run(vehicle, p, noise, aids, gate, key, i0, length, win: Window, lever_a
     traj, imu, g, o, b = simulate_window(vehicle, p, k_sim, i0, win, lever_arm)
     ep, h0, h0_sigma = window_epochs(traj, imu, g, o, b, win, h0_epochs=win.pre - 1)
     nav0 = _perturbed_start(k_start, traj.lla0, traj.v0, traj.q0, noise.P0_diag)
-    start = flt.Start(nav0, h0, jnp.asarray(lever_arm, dtype=jnp.float64), h0_sigma)
+    start = inputs.Start(nav0, h0, jnp.asarray(lever_arm, dtype=jnp.float64), h0_sigma)
     t_out = traj.t[0] - 1.0 / win.imu_rate_hz + win.pre
     outages = jnp.full((4, 2), jnp.inf).at[0].set(jnp.stack([t_out, t_out + length]))
 
@@ -209,7 +210,7 @@ def run_chunk(vehicle, p, noise, aids, gate, keys, i0s, lengths, *, win: Window,
 
 def stack_aiding(names, layout=flt.S.BASE):
     """Aiding flags of several configurations with a leading axis (for vmap)."""
-    return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[flt.aiding(n, layout) for n in names])
+    return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[inputs.aiding(n, layout) for n in names])
 
 
 def shard_batch(x, mesh: Mesh):
@@ -239,8 +240,8 @@ def run_study(vehicle, p_true, p_filter, keys, outage_starts_s, lengths, configs
     n_dev = len(devices)
     chunk = max(n_dev, (chunk // n_dev) * n_dev)
     mesh = Mesh(np.array(devices), ("runs",))
-    layout = flt.layout_for(p_filter)
-    noise = flt.noise_from_params(p_filter, layout)
+    layout = noisemap.layout_for(p_filter)
+    noise = noisemap.noise_from_params(p_filter, layout)
     aids = stack_aiding(configs, layout)
     R = len(keys)
     rate = win.imu_rate_hz

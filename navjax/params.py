@@ -227,7 +227,7 @@ SIGNED = frozenset({"odometer__lever_x_m", "odometer__lever_y_m", "odometer__lev
 
 # Optional filter states (navjax.states.Layout) and the values that switch each on when a
 # parameter set has them at 0 (datasheet units): the start of a fit that adds the block.
-# the keys whose nonzero value switches each block on (navjax.filter.layout_for)
+# the keys whose nonzero value switches each block on (navjax.noisemap.layout_for)
 BLOCK_SWITCHES = {
     "gnss_gm": ("gnss__pos_corr_sigma_m",),
     "gnss_vel_outliers": ("gnss__vel_outlier_sigma_m_per_s",),

@@ -24,6 +24,7 @@ import numpy as np
 
 from navjax import epochs as ep
 from navjax import filter as flt
+from navjax import inputs, noisemap
 from navjax import startup
 from navjax.errors import NavjaxError
 
@@ -32,8 +33,8 @@ GATE_PROB = 0.9999
 
 
 class Prepared(NamedTuple):
-    epochs: flt.Epochs
-    start: flt.Start
+    epochs: inputs.Epochs
+    start: inputs.Start
     info: startup.StartInfo
     K: int
 
@@ -120,14 +121,14 @@ def _advance(drive, info, i0):
 _run_jit = jax.jit(flt.run, static_argnames=("checkpoint", "layout"))
 
 
-def padded(epochs: flt.Epochs, pad: bool = True) -> tuple[flt.Epochs, int]:
+def padded(epochs: inputs.Epochs, pad: bool = True) -> tuple[inputs.Epochs, int]:
     """``(epochs padded to their bucket, the real epoch count)`` (navjax.epochs.bucket;
     ``pad=False``: the epochs as they are)."""
     nb = int(epochs.t_end.shape[0])
     return (ep.pad_epochs(epochs, ep.bucket(nb)) if pad else epochs), nb
 
 
-def trim_result(res: flt.Result, nb: int) -> flt.Result:
+def trim_result(res: inputs.Result, nb: int) -> inputs.Result:
     """A Result of padded epochs cut back to the first ``nb`` (navjax.epochs.trim): the per-epoch
     outputs (and the tape) as NumPy arrays; the totals and the final carry are those of the real
     epochs already (the empty ones add nothing)."""
@@ -136,13 +137,13 @@ def trim_result(res: flt.Result, nb: int) -> flt.Result:
 
 
 def run(prep: Prepared, params, config: str = "full", outages=(), gating: float | None = GATE_PROB,
-        *, pad: bool = True) -> flt.Result:
+        *, pad: bool = True) -> inputs.Result:
     """Run one configuration with fixed parameters (navjax.params.Params).  The epochs run padded
     to their bucket (module docstring; ``pad=False``: as they are, a program for this epoch
     count); ``Result.epochs`` holds the real epochs only, as NumPy arrays."""
-    layout = flt.layout_for(params)
-    noise = flt.noise_from_params(params, layout)
+    layout = noisemap.layout_for(params)
+    noise = noisemap.noise_from_params(params, layout)
     epochs, nb = padded(prep.epochs, pad)
-    res = _run_jit(epochs, prep.start, noise, flt.aiding(config, layout), outage_array(outages),
+    res = _run_jit(epochs, prep.start, noise, inputs.aiding(config, layout), outage_array(outages),
                    gate_thresholds(gating), layout=layout)
     return trim_result(res, nb)

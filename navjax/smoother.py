@@ -2,7 +2,7 @@
 
 The forward filter (navjax.filter, ``run(..., tape=True)``) keeps per epoch the two segments'
 Phi, the covariance before and after each of the epoch's two updates and the updates'
-increments (:class:`navjax.filter.Tape`).  Every epoch has two *nodes*: ``a``, the odometer
+increments (:class:`navjax.inputs.Tape`).  Every epoch has two *nodes*: ``a``, the odometer
 sample (stage A's update), and ``b``, the epoch end (stage B's update, feedback, reset).  The
 backward pass runs over that chain of nodes, j = ..., b_{k-1}, a_k, b_k, ...
 
@@ -54,6 +54,7 @@ import numpy as np
 
 from navjax import earth
 from navjax import filter as flt
+from navjax import inputs, noisemap
 from navjax.epochs import pad_epochs, trim  # the smoother's blocks and the runner's buckets share the padding
 from navjax import states as S
 from navjax.rotations import euler_from_quat, quat_from_euler, quat_from_rotvec, quat_mul
@@ -117,7 +118,7 @@ def rts(P_post, Phi, P_prior, u):
     return jnp.concatenate([d, init[0][None]]), jnp.concatenate([Ps, init[1][None]])
 
 
-def smooth_tape(tape: flt.Tape):
+def smooth_tape(tape: inputs.Tape):
     """The backward pass over the filter's epochs (two nodes each, module docstring): the
     smoothed correction d (nb, n) at every epoch end, its sigma (nb, n) and its position,
     velocity and attitude covariance (nb, 9, 9)."""
@@ -157,7 +158,7 @@ def apply_correction(lla, v_n, rpy, sensor_est, d):
     return lla_s, v_s, rpy_s, sensor_est + d[:, S.BA.start:]
 
 
-def smooth(result: flt.Result) -> Smoothed:
+def smooth(result: inputs.Result) -> Smoothed:
     """The smoothed solution of a filter run made with ``tape=True`` (pure, jit- and
     differentiable: a backward ``lax.scan``; no second filter pass)."""
     if result.tape is None:
@@ -169,7 +170,7 @@ def smooth(result: flt.Result) -> Smoothed:
     return Smoothed(out.t, lla, v, rpy, sigma, P_nav, est, d)
 
 
-def as_epochs(sm: Smoothed, out: flt.EpochOut) -> flt.EpochOut:
+def as_epochs(sm: Smoothed, out: inputs.EpochOut) -> inputs.EpochOut:
     """The filter's EpochOut with its solution replaced by the smoothed one (position, velocity,
     attitude, sigma, covariance, sensor estimates; the "prior" fields too, so the outage metrics
     of navjax.metrics read the smoothed error at the outage end)."""
@@ -182,7 +183,7 @@ _run_tape = jax.jit(partial(flt.run, tape=True, checkpoint=False), static_argnam
 _smooth_jit = jax.jit(smooth)
 
 
-def run_with_tape(prep, params, config: str = "full", outages=(), gating="default") -> flt.Result:
+def run_with_tape(prep, params, config: str = "full", outages=(), gating="default") -> inputs.Result:
     """navjax.runner.run with the tape (``gating``: the gate probability, None off, default the runner's);
     like it, the epochs run padded to their bucket and the per-epoch outputs and the tape come back
     cut to the real epochs, as NumPy arrays."""
@@ -198,10 +199,10 @@ def _run_tape_padded(prep, params, config, outages, gating, pad: bool = True):
     from navjax import runner
 
     gating = runner.GATE_PROB if gating == "default" else gating
-    layout = flt.layout_for(params)
-    noise = flt.noise_from_params(params, layout)
+    layout = noisemap.layout_for(params)
+    noise = noisemap.noise_from_params(params, layout)
     epochs, nb = runner.padded(prep.epochs, pad)
-    res = _run_tape(epochs, prep.start, noise, flt.aiding(config, layout), runner.outage_array(outages),
+    res = _run_tape(epochs, prep.start, noise, inputs.aiding(config, layout), runner.outage_array(outages),
                     runner.gate_thresholds(gating), layout=layout)
     return res, nb
 
@@ -240,7 +241,7 @@ def _block_forward(carry, blk, start, noise, aid, outages, gate, *, layout):
 
 
 @jax.jit
-def _block_backward(tape: flt.Tape, P_before, init):
+def _block_backward(tape: inputs.Tape, P_before, init):
     """The backward pass over one block (:func:`smooth_tape`'s step), ``P_before`` the posterior
     P of the epoch before the block, ``init`` (d, P^s) at the block's last epoch end.  Returns
     (d, P^s) at the epoch end before the block and the outputs for the epochs ``[-1, B - 1)`` of
@@ -268,9 +269,9 @@ def smooth_blocked(prep, params, config: str = "full", outages=(), gating="defau
     from navjax import runner
 
     g = runner.GATE_PROB if gating == "default" else gating
-    layout = flt.layout_for(params)
-    noise = flt.noise_from_params(params, layout)
-    aid = flt.aiding(config, layout)
+    layout = noisemap.layout_for(params)
+    noise = noisemap.noise_from_params(params, layout)
+    aid = inputs.aiding(config, layout)
     ow, gate = runner.outage_array(outages), runner.gate_thresholds(g)
     n = int(prep.epochs.t_end.shape[0])
     nblk = -(-n // block)
@@ -304,7 +305,7 @@ def smooth_blocked(prep, params, config: str = "full", outages=(), gating="defau
     P_nav[nblk * block - 1] = np.asarray(final.P)[:9, :9]
     d, sigma, P_nav = d[:n], sigma[:n], P_nav[:n]
     lla, v, rpy, est = (np.asarray(x) for x in _apply_jit(out.lla, out.v_n, out.rpy, out.sensor_est, jnp.asarray(d)))
-    res = flt.Result(out, np.asarray(final.loglik), np.asarray(final.n_rows), jax.device_get(final))
+    res = inputs.Result(out, np.asarray(final.loglik), np.asarray(final.n_rows), jax.device_get(final))
     return res, Smoothed(out.t, lla, v, rpy, sigma, P_nav, est, d)
 
 

@@ -17,6 +17,7 @@ import numpy as np
 
 from navjax import earth
 from navjax import filter as flt
+from navjax import inputs, noisemap
 from navjax import montecarlo as mc
 from navjax import smoother as sm
 from navjax.rotations import quat_conj, quat_from_euler, quat_mul, rotvec_from_quat
@@ -57,7 +58,7 @@ def _filter_runs(vehicle, p, noise, aid, gate, keys, i0s, *, win, lever_arm=(0.0
         traj, imu, g, o, b = mc.simulate_window(vehicle, p, k_sim, i0, win, lever_arm)
         ep, h0, h0_sigma = mc.window_epochs(traj, imu, g, o, b, win, h0_epochs=win.pre - 1)
         nav0 = mc._perturbed_start(k_start, traj.lla0, traj.v0, traj.q0, noise.P0_diag)
-        start = flt.Start(nav0, h0, jnp.asarray(lever_arm, dtype=jnp.float64), h0_sigma)
+        start = inputs.Start(nav0, h0, jnp.asarray(lever_arm, dtype=jnp.float64), h0_sigma)
         t_out = traj.t[0] - 1.0 / win.imu_rate_hz + win.pre
         outages = jnp.full((4, 2), jnp.inf).at[0].set(jnp.stack([t_out, t_out + win.length]))
         res = flt.run(ep, start, noise, aid, outages, gate, checkpoint=False, tape=True)
@@ -84,9 +85,9 @@ def run_smoothed(vehicle, p_true, p_filter, keys, outage_starts_s, config: str, 
                  chunk: int = 20) -> SmoothRun:
     """``len(keys)`` smoothed Monte Carlo runs (NumPy, leading axis runs), in chunks; the outage of
     run i starts at ``outage_starts_s[i]`` (profile time, whole seconds) and lasts ``win.length``."""
-    layout = flt.layout_for(p_filter)
-    noise = flt.noise_from_params(p_filter, layout)
-    aid = flt.aiding(config, layout)
+    layout = noisemap.layout_for(p_filter)
+    noise = noisemap.noise_from_params(p_filter, layout)
+    aid = inputs.aiding(config, layout)
     starts = np.asarray(outage_starts_s, dtype=np.float64)
     i0 = np.round((starts - win.pre) * win.imu_rate_hz).astype(np.int32)
     if np.any(i0 < 1) or np.any(i0 + win.samples > vehicle.t.shape[0]):

@@ -37,7 +37,7 @@ import numpy as np
 from navjax import alignment, earth, eager, ins, standstill
 from navjax.epochs import sample_dt
 from navjax.errors import NavjaxError
-from navjax.filter import Start
+from navjax.inputs import Start
 
 STATIC_SPEED = 0.3  # m/s
 HEADING_SPEED = 5.0  # m/s

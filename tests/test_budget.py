@@ -15,6 +15,7 @@ import pytest
 import navjax  # noqa: F401
 from navjax import budget as bd
 from navjax import filter as flt
+from navjax import inputs, noisemap
 from navjax import montecarlo as mc
 from navjax import params as prm
 from navjax import runner
@@ -22,7 +23,7 @@ from navjax import states as S
 from navjax.cli import main
 from navjax.sim import profiles, trajectory
 
-CONFIGS = flt.CONFIGS
+CONFIGS = inputs.CONFIGS
 WIN = bd.Window(pre=30, length=20)
 STARTS = np.array([120.0, 160.0, 205.0])  # outage starts [s of the campus profile], after the standstill
 
@@ -92,7 +93,7 @@ def test_shared_discretization_is_each_configurations_own(vehicle):
     navjax.filter._transitions with each configuration's states (F has no sensor-state entries)."""
     p = prm.paper().replace(odometer__scale_factor_rw_per_sqrt_h=jnp.asarray(1e-4),
                             barometer__bias_rw_m_per_sqrt_h=jnp.asarray(1e-3))
-    noise = flt.noise_from_params(p, S.BASE)
+    noise = noisemap.noise_from_params(p, S.BASE)
     ep, navs, prev, nav0, _ = bd._window(vehicle, 120 * 50, WIN)
     blk = jax.tree_util.tree_map(lambda x: x[7], ep)
     nv = jax.tree_util.tree_map(lambda x: x[7], navs)
@@ -105,7 +106,7 @@ def test_shared_discretization_is_each_configurations_own(vehicle):
 
     Phi1, Qd1 = phi_qd(jnp.ones(S.N))
     for c in CONFIGS:
-        act = flt.aiding(c).states
+        act = inputs.aiding(c).states
         Phi, Qd = phi_qd(act)
         mask = jnp.outer(act, act)
         np.testing.assert_allclose(Phi1 * mask + jnp.diag(1.0 - act), Phi, rtol=0, atol=1e-15)
@@ -118,16 +119,16 @@ def test_filter_P_is_the_filters_own(vehicle):
     epochs (gate off; it mechanizes and stays on the truth) give the same outage-end sigma (``full``;
     the other configurations are the same program with other flags)."""
     p = prm.paper()
-    noise = flt.noise_from_params(p, S.BASE)
+    noise = noisemap.noise_from_params(p, S.BASE)
     b = bd.budget(vehicle, p, p, STARTS[:1], CONFIGS, WIN)
     i0 = bd.start_indices(STARTS[:1], WIN, vehicle)[0]
     ep, _, _, nav0, t_out = bd._window(vehicle, int(i0), WIN)
-    start = flt.Start(nav0, ep.gnss_lla[0, 2] - ep.baro_dh[0], jnp.zeros(3), jnp.sqrt(bd.h0_var(bd.true_params(p, p))))
+    start = inputs.Start(nav0, ep.gnss_lla[0, 2] - ep.baro_dh[0], jnp.zeros(3), jnp.sqrt(bd.h0_var(bd.true_params(p, p))))
     outages = jnp.full((4, 2), jnp.inf).at[0].set(jnp.stack([t_out, t_out + WIN.length]))
     gate = runner.gate_thresholds(None)
     j = CONFIGS.index("full")
     sig = jax.jit(lambda aid: flt.run(ep, start, noise, aid, outages, gate, checkpoint=False)
-                  .epochs.sigma_pos_prior[-1])(flt.aiding("full"))
+                  .epochs.sigma_pos_prior[-1])(inputs.aiding("full"))
     # the filter linearizes at its mechanized state, a few cm off the truth after the outage: 2e-3
     sig = np.asarray(sig)
     np.testing.assert_allclose([sig[0] ** 2 + sig[1] ** 2, sig[2] ** 2], b.predicted[j, 0], rtol=2e-3)
@@ -139,7 +140,7 @@ def test_sensitivities_against_central_differences(vehicle, retune):
             "imu.accel_bias_mg", "barometer.height_sigma_m", "priors.yaw_sigma_deg")
     pt, pf = worse_arw(), prm.paper()
     i0 = jnp.asarray(bd.start_indices(STARTS[:1], WIN, vehicle))
-    aid = flt.aiding("full")
+    aid = inputs.aiding("full")
     u0 = jnp.zeros(len(keys))
     J = np.asarray(bd.outage_sigma_jacobian(u0, vehicle, i0, aid, pt, pf, win=WIN, keys=keys, retune=retune))
     h = 1e-4

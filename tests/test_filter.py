@@ -7,6 +7,7 @@ import pytest
 
 import navjax  # noqa: F401
 from navjax import filter as flt
+from navjax import inputs, noisemap
 from navjax import states as S
 from navjax import metrics, runner
 from navjax import params as prm
@@ -57,11 +58,11 @@ def _loglik_fn(prep, names):
     base = prm.paper()
     gate = runner.gate_thresholds(None)
     outages = runner.outage_array()
-    aid = flt.aiding("full")
+    aid = inputs.aiding("full")
 
     def ll(u):
         p = base.replace(**{k: jnp.exp(v) for k, v in zip(names, u)})
-        return flt.run(prep.epochs, prep.start, flt.noise_from_params(p), aid, outages, gate).loglik
+        return flt.run(prep.epochs, prep.start, noisemap.noise_from_params(p), aid, outages, gate).loglik
 
     u0 = jnp.array([jnp.log(base[k]) for k in names])
     return ll, u0
@@ -121,7 +122,7 @@ def test_covariance_propagation_rate(drive3min, config):
 def test_numerical_faults_are_flags_not_crashes(prep3min):
     ep = prep3min.epochs
     bad = ep._replace(dvel=ep.dvel.at[50, 10, 0].set(jnp.nan))
-    res = jax.jit(flt.run)(bad, prep3min.start, flt.noise_from_params(prm.paper()), flt.aiding("full"),
+    res = jax.jit(flt.run)(bad, prep3min.start, noisemap.noise_from_params(prm.paper()), inputs.aiding("full"),
                           runner.outage_array(), runner.gate_thresholds())
     fault = np.asarray(res.epochs.fault)
     assert fault[:50].max() == 0 and fault[50:].max() > 0

@@ -9,6 +9,7 @@ import pytest
 
 import navjax  # noqa: F401
 from navjax import filter as flt
+from navjax import inputs, noisemap
 from navjax import measurements as meas
 from navjax import params as prm
 from navjax import runner
@@ -26,21 +27,21 @@ def prep3min(simulated_folder):
 
 
 def _run(prep, p, layout, config="full"):
-    noise = flt.noise_from_params(p, layout)
-    return jax.jit(flt.run)(prep.epochs, prep.start, noise, flt.aiding(config, layout),
+    noise = noisemap.noise_from_params(p, layout)
+    return jax.jit(flt.run)(prep.epochs, prep.start, noise, inputs.aiding(config, layout),
                             runner.outage_array([(prep.epochs.t_end[100], prep.epochs.t_end[120])]),
                             runner.gate_thresholds())
 
 
 def test_layout_follows_the_parameters():
     p = prm.paper()
-    assert flt.layout_for(p) == S.BASE
-    assert flt.layout_for(p.replace(gnss__pos_corr_sigma_m=jnp.asarray(2.0))) == S.Layout(gnss_gm=True)
-    assert flt.layout_for(p.replace(imu__gyro_scale_factor_ppm=jnp.asarray(1e-3))) == S.Layout(imu_scale=True)
+    assert noisemap.layout_for(p) == S.BASE
+    assert noisemap.layout_for(p.replace(gnss__pos_corr_sigma_m=jnp.asarray(2.0))) == S.Layout(gnss_gm=True)
+    assert noisemap.layout_for(p.replace(imu__gyro_scale_factor_ppm=jnp.asarray(1e-3))) == S.Layout(imu_scale=True)
     for lay in LAYOUTS + [S.BASE]:
         assert S.layout_of_size(lay.n) == lay and len(lay.names) == lay.n
-        assert flt.noise_from_params(p, lay).P0_diag.shape == (lay.n,)
-        assert flt.aiding("gnss_ins", lay).states.shape == (lay.n,)
+        assert noisemap.noise_from_params(p, lay).P0_diag.shape == (lay.n,)
+        assert inputs.aiding("gnss_ins", lay).states.shape == (lay.n,)
 
 
 @pytest.mark.parametrize("layout", LAYOUTS, ids=["imu_scale", "gnss_gm", "both"])
@@ -69,7 +70,7 @@ def test_blocks_switched_on_estimate(prep3min, layout):
         imu__gyro_scale_factor_ppm=jnp.asarray(3e-3 if layout.imu_scale else 0.0),
         imu__accel_scale_factor_ppm=jnp.asarray(3e-3 if layout.imu_scale else 0.0),
     )
-    assert flt.layout_for(p) == layout
+    assert noisemap.layout_for(p) == layout
     r = runner.run(prep3min, p, "full")
     sig = np.asarray(r.epochs.sigma)
     assert sig.shape[1] == layout.n and np.all(np.asarray(r.epochs.fault) == 0)
@@ -101,17 +102,17 @@ def test_gnss_velocity_gyro_scale_column_matches_jacfwd():
     J = jax.jacfwd(z_of)(jnp.zeros(3))
     latch = flt.Latch(lla, v, q, w_ib)
     K = 4
-    blk = flt.Epochs(
+    blk = inputs.Epochs(
         dtheta=jnp.zeros((K, 3)), dvel=jnp.zeros((K, 3)), dt=jnp.full(K, 0.25), t_end=jnp.asarray(1.0),
         gnss_idx=jnp.asarray(K - 1), gnss_t=jnp.asarray(1.0), gnss_age=jnp.asarray(0.0),
         gnss_lla=lla, gnss_scale=jnp.ones(3), gnss_vel_ok=jnp.asarray(True), gnss_vel=jnp.zeros(3),
         gnss_vel_scale=jnp.ones(3), odo_idx=jnp.asarray(1), odo_speed=jnp.asarray(10.0),
         baro_idx=jnp.asarray(K - 1), baro_dh=jnp.asarray(0.0))
-    start = flt.Start(NavState(lla, v, q), jnp.asarray(80.0), lever)
-    c = flt.initial_carry(start, flt.noise_from_params(prm.paper(), lay), flt.aiding("full", lay))
-    _, H, _ = flt._stack(c, (latch, latch, latch), blk, start, flt.noise_from_params(prm.paper(), lay), lay, c.e_gnss, jnp.zeros(3))
+    start = inputs.Start(NavState(lla, v, q), jnp.asarray(80.0), lever)
+    c = flt.initial_carry(start, noisemap.noise_from_params(prm.paper(), lay), inputs.aiding("full", lay))
+    _, H, _ = flt._stack(c, (latch, latch, latch), blk, start, noisemap.noise_from_params(prm.paper(), lay), lay, c.e_gnss, jnp.zeros(3))
     # the error state is truth minus estimate: a true scale s_g makes the compensated rate w (1 + s_g)
-    np.testing.assert_allclose(np.asarray(H[flt.ROWS["gnss_vel"], lay.SG]), np.asarray(J), rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(np.asarray(H[inputs.ROWS["gnss_vel"], lay.SG]), np.asarray(J), rtol=1e-10, atol=1e-14)
     assert float(jnp.max(jnp.abs(J))) > 1e-2  # the check can fail: the column is not zero
 
 
@@ -120,7 +121,7 @@ def test_feedback_of_the_optional_estimates():
     nav = NavState(jnp.array([0.7, 0.1, 10.0]), jnp.zeros(3), jnp.array([1.0, 0.0, 0.0, 0.0]))
     mech = Mech(nav, jnp.zeros(3), jnp.zeros(3))
     z3 = jnp.zeros(3)
-    c = flt.Carry(mech, z3, z3, z3, jnp.zeros(()), jnp.eye(lay.n), jnp.zeros(()), jnp.zeros(()), jnp.zeros(()),
+    c = inputs.Carry(mech, z3, z3, z3, jnp.zeros(()), jnp.eye(lay.n), jnp.zeros(()), jnp.zeros(()), jnp.zeros(()),
                   jnp.zeros(4, dtype=jnp.int32), jnp.array([1e-3, 0, 0]), jnp.array([0, 2e-3, 0]), z3)
     dx = jnp.arange(lay.n, dtype=float) * 1e-4
     e_prior = jnp.array([0.5, -0.2, 0.1])

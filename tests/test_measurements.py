@@ -38,6 +38,7 @@ import pytest
 import navjax  # noqa: F401  (x64)
 from navjax import earth
 from navjax import filter as flt
+from navjax import inputs
 from navjax import measurements as meas
 from navjax import states as S
 from navjax.ins import Mech, NavState
@@ -255,7 +256,7 @@ def test_truth_is_the_filter_feedback(seed):
     c = _case(seed)
     dx = 50.0 * _direction(seed)
     mech = Mech(NavState(c["lla"], c["v_n"], c["q_nb"]), jnp.zeros(3), jnp.zeros(3))
-    carry = flt.Carry(mech, c["b_a"], c["b_g"], c["odo"], c["k_zb"], jnp.eye(S.N), jnp.zeros(()), jnp.zeros(()),
+    carry = inputs.Carry(mech, c["b_a"], c["b_g"], c["odo"], c["k_zb"], jnp.eye(S.N), jnp.zeros(()), jnp.zeros(()),
                       c["b_h"])
     m, b_a, b_g, odo, k_zb, b_h, extra = flt._feedback(mech, carry, dx, S.BASE, carry.e_gnss)
     assert extra == {}  # the 20-state layout has no optional estimates

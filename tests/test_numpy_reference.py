@@ -12,7 +12,7 @@ move the reference far beyond those tolerances (so the comparison can fail).
 The optional state blocks (navjax/states.py: IMU scale factors, a Gauss-Markov GNSS position
 error, and both) are checked the same way, at the same tolerances, on the same drive, with
 nonzero priors (3000 ppm scale factors; 1 m, 30 s Gauss-Markov error) that switch them on
-through ``navjax.filter.layout_for``; a perturbed parameter of each block must again move the
+through ``navjax.noisemap.layout_for``; a perturbed parameter of each block must again move the
 reference far beyond the tolerances.
 """
 
@@ -27,7 +27,7 @@ import pytest
 
 import navjax  # noqa: F401  (x64)
 from navjax import earth, params, runner
-from navjax import filter as flt
+from navjax import inputs, noisemap
 from navjax import states as S
 from navjax.io import Drive, DriveFolder, Truth
 from navjax.rotations import dcm_from_quat
@@ -133,9 +133,9 @@ def prep():
 
 def _reference(prep, p, config, noise=None):
     """The reference with the inputs navjax.runner.run builds (the layout of ``p``)."""
-    layout = flt.layout_for(p)
-    noise = flt.noise_from_params(p, layout) if noise is None else noise
-    return ref.run(prep.epochs, prep.start, noise, flt.aiding(config, layout), runner.outage_array([OUTAGE]),
+    layout = noisemap.layout_for(p)
+    noise = noisemap.noise_from_params(p, layout) if noise is None else noise
+    return ref.run(prep.epochs, prep.start, noise, inputs.aiding(config, layout), runner.outage_array([OUTAGE]),
                    runner.gate_thresholds())
 
 
@@ -222,17 +222,17 @@ def test_layout_of_the_reference():
     """The reference derives the layout from the arrays' size as navjax does, follows an explicit
     one, and refuses inputs built for different layouts."""
     for layout in list(LAYOUTS.values()) + [S.BASE]:
-        assert flt.layout_for(_layout_params(layout)) == layout
+        assert noisemap.layout_for(_layout_params(layout)) == layout
         assert tuple(ref.layout_of_size(layout.n)) == tuple(S.layout_of_size(layout.n))[:2]
         lay_ref = ref.Layout(layout.imu_scale, layout.gnss_gm)
         assert lay_ref.n == layout.n and lay_ref.n_core == layout.n_core
     with pytest.raises(ValueError):
         ref.layout_of_size(21)
     p = _layout_params(LAYOUTS["both"])
-    args = (None, None, flt.noise_from_params(p, LAYOUTS["both"]), flt.aiding("full"), [], runner.gate_thresholds())
+    args = (None, None, noisemap.noise_from_params(p, LAYOUTS["both"]), inputs.aiding("full"), [], runner.gate_thresholds())
     with pytest.raises(ValueError, match="states"):  # 29-state noise, 20-state aiding flags
         ref.run(*args)
-    aid = flt.aiding("full", LAYOUTS["both"])
+    aid = inputs.aiding("full", LAYOUTS["both"])
     with pytest.raises(ValueError, match="layout"):
         ref.run(args[0], args[1], args[2], aid, args[4], args[5], layout=LAYOUTS["gnss_gm"])
 
@@ -247,7 +247,7 @@ def test_layout_matches_numpy_reference(layout_runs, name, config):
     n_extra = 6 * layout.imu_scale + 3 * layout.gnss_gm
     assert e.sigma.shape[1] == rf.sigma.shape[1] == layout.n
     assert e.sensor_est.shape[1] == rf.sensor_est.shape[1] == 11 + n_extra
-    prior = np.sqrt(np.asarray(flt.noise_from_params(_layout_params(layout), layout).P0_diag[S.N:]))
+    prior = np.sqrt(np.asarray(noisemap.noise_from_params(_layout_params(layout), layout).P0_diag[S.N:]))
     assert np.all(prior > 0) and np.all(rf.sigma[-1, S.N:] < prior)
     assert np.all(np.abs(rf.sensor_est[-1, 11:]) > 0)
     np.testing.assert_array_equal(rf.used, e.used)
@@ -290,7 +290,7 @@ def test_timing_helper_follows_the_layout(prep, layout_runs):
 def test_perturbed_noise_is_detected(prep, full):
     """A 10 % larger horizontal GNSS sigma in the reference moves it far beyond the tolerances."""
     jx, e, _, _ = full
-    noise = flt.noise_from_params(params.paper())
+    noise = noisemap.noise_from_params(params.paper())
     bad = _reference(prep, params.paper(), "full", noise._replace(gnss_pos_h=noise.gnss_pos_h * 1.1))
     assert _pos_diff_m(e.lla, bad.lla) > 1e3 * POS_TOL_M
     assert float(np.max(np.abs(e.v_n - bad.v_n))) > 1e3 * VEL_TOL
@@ -315,7 +315,7 @@ def test_velocity_outlier_mixture_matches_numpy_reference(prep, full):
     reference does; the outlier at 110 s costs far less than under the Gaussian alone."""
     p = params.paper().replace(gnss__vel_outlier_sigma_m_per_s=jnp.asarray(2.0),
                                gnss__vel_outlier_prob=jnp.asarray(0.05))
-    assert flt.layout_for(p) == S.Layout(gnss_vel_outliers=True)
+    assert noisemap.layout_for(p) == S.Layout(gnss_vel_outliers=True)
     jx, e, rf, elapsed = _compare(prep, "full", p)
     _assert_agree(jx, e, rf, elapsed, "velocity outliers, full")
     _, e0, _, _ = full
@@ -335,7 +335,7 @@ def test_noise_extensions_match_numpy_reference(prep, full):
     campus drive's turns and speed changes, not on the straights."""
     p = params.paper().replace(odometer__lever_sigma_m=jnp.asarray(0.8), odometer__slip_sigma_s=jnp.asarray(0.05),
                                odometer__speed_accel_sigma_s=jnp.asarray(0.3), gnss__vel_sigma_v_m_per_s=jnp.asarray(0.3))
-    assert flt.layout_for(p) == S.BASE  # the likelihood and the gain only: no states
+    assert noisemap.layout_for(p) == S.BASE  # the likelihood and the gain only: no states
     jx, e, rf, elapsed = _compare(prep, "full", p)
     _assert_agree(jx, e, rf, elapsed, "odometer dynamics and vertical velocity sigma, full")
     _, e0, _, _ = full
@@ -377,15 +377,15 @@ def test_imu_faults_match_numpy_reference(prep, full):
     ep.dtheta[b, 10:40:10, 1] = gr * dt[10:40:10]
     ep.dvel[b + 9, 40:, 0] = ar * ep.dt[b + 9, 40:]  # 0.2 s at the end of one epoch, 0.2 s into the next
     ep.dvel[b + 10, :10, 0] = ar * ep.dt[b + 10, :10]
-    ep.imu_flag[b + 3, 20:26, 5] = flt.IMU_FLAG_CLIP
-    ep.imu_flag[b + 6, 30, 3] = flt.IMU_FLAG_SPIKE
+    ep.imu_flag[b + 3, 20:26, 5] = inputs.IMU_FLAG_CLIP
+    ep.imu_flag[b + 6, 30, 3] = inputs.IMU_FLAG_SPIKE
     bad = prep._replace(epochs=jax.tree_util.tree_map(jax.numpy.asarray, ep))
     jx, e, rf, elapsed = _compare(bad, "full")
     assert e.imu_flagged.sum(axis=0).tolist() == [3, 10 + 6 + 20, 0, 1]
     _assert_agree(jx, e, rf, elapsed, "imu faults")
     assert _pos_diff_m(e.lla, full[1].lla) > 1e3 * POS_TOL_M
     # the same inputs without the flags' Qd (the reference with unknown ranges and no flags)
-    noise = flt.noise_from_params(p)._replace(gyro_range=np.inf, accel_range=np.inf)
-    plain = ref.run(bad.epochs._replace(imu_flag=None), bad.start, noise, flt.aiding("full"),
+    noise = noisemap.noise_from_params(p)._replace(gyro_range=np.inf, accel_range=np.inf)
+    plain = ref.run(bad.epochs._replace(imu_flag=None), bad.start, noise, inputs.aiding("full"),
                     runner.outage_array([OUTAGE]), runner.gate_thresholds())
     assert float(np.max(np.abs(e.sigma[:, 3:9] - plain.sigma[:, 3:9]) / plain.sigma[:, 3:9])) > 0.1

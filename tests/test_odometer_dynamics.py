@@ -150,8 +150,9 @@ def test_the_vertical_velocity_sigma_falls_back_to_the_horizontal():
     """``gnss.vel_sigma_v_m_per_s`` 0 (the default) is the seed's one velocity sigma, exactly;
     nonzero, it is the vertical's (navjax.filter.gnss_velocity_sigma)."""
     from navjax import filter as flt
+    from navjax import noisemap
 
-    n0 = flt.noise_from_params(prm.paper())
+    n0 = noisemap.noise_from_params(prm.paper())
     np.testing.assert_array_equal(np.asarray(flt.gnss_velocity_sigma(n0)), np.full(3, float(n0.gnss_vel)))
-    n1 = flt.noise_from_params(prm.paper().replace(gnss__vel_sigma_v_m_per_s=jnp.asarray(0.25)))
+    n1 = noisemap.noise_from_params(prm.paper().replace(gnss__vel_sigma_v_m_per_s=jnp.asarray(0.25)))
     np.testing.assert_array_equal(np.asarray(flt.gnss_velocity_sigma(n1)), [float(n0.gnss_vel)] * 2 + [0.25])

@@ -16,6 +16,7 @@ import pytest
 import navjax  # noqa: F401
 from navjax import epochs as ep
 from navjax import filter as flt
+from navjax import inputs
 from navjax import metrics
 from navjax import params as prm
 from navjax import runner, sim
@@ -191,8 +192,8 @@ def _saturated(folder, prep, p):
     d = folder.drive
     dt = ep.sample_dt(d.t)[:, None]
     rg, ra = (float(p.values[k]) for k in ("imu__gyro_range_deg_per_s", "imu__accel_range_g"))
-    sat = np.stack([np.any(np.abs(d.dtheta) >= flt.IMU_RANGE_FRACTION * rg * dt, axis=1),
-                    np.any(np.abs(d.dvel) >= flt.IMU_RANGE_FRACTION * ra * dt, axis=1)], axis=1)
+    sat = np.stack([np.any(np.abs(d.dtheta) >= inputs.IMU_RANGE_FRACTION * rg * dt, axis=1),
+                    np.any(np.abs(d.dvel) >= inputs.IMU_RANGE_FRACTION * ra * dt, axis=1)], axis=1)
     sat[: prep.info.start_index] = False
     return sat
 
@@ -287,7 +288,7 @@ def test_a_50_g_accelerometer_spike_is_replaced_and_its_sigma_covers_it(case):
     i0, K = prep.info.start_index, prep.K
     b, j = divmod(k - i0, K)
     flag = np.asarray(prep.epochs.imu_flag)
-    assert np.argwhere(flag).tolist() == [[b, j, 3]] and flag[b, j, 3] == flt.IMU_FLAG_SPIKE
+    assert np.argwhere(flag).tolist() == [[b, j, 3]] and flag[b, j, 3] == inputs.IMU_FLAG_SPIKE
     dt = float(folder.drive.t[k] - folder.drive.t[k - 1])
     # replaced by the interpolation of its neighbours: within 0.05 g of the true sample
     assert abs(float(prep.epochs.dvel[b, j, 0]) - folder.drive.dvel[k, 0]) < 0.05 * G0 * dt
@@ -321,8 +322,8 @@ def test_imu_flags_of_clip_runs_and_spikes():
     gyr = dth.copy()
     gyr[150, 2] += np.deg2rad(2000.0) * dt
     flag, a, b = ep.imu_flags(gyr, clip, np.full(n, dt))
-    assert np.argwhere(flag == flt.IMU_FLAG_CLIP).tolist() == [[k, 5] for k in range(100, 110)]
-    assert np.argwhere(flag == flt.IMU_FLAG_SPIKE).tolist() == [[50, 4], [150, 2], [250, 4]]
+    assert np.argwhere(flag == inputs.IMU_FLAG_CLIP).tolist() == [[k, 5] for k in range(100, 110)]
+    assert np.argwhere(flag == inputs.IMU_FLAG_SPIKE).tolist() == [[50, 4], [150, 2], [250, 4]]
     np.testing.assert_allclose(b[[50, 250], 1], 0.5 * (clip[[49, 249], 1] + clip[[51, 251], 1]), rtol=1e-12)
     keep = np.ones(n, bool)
     keep[[50, 250]] = False

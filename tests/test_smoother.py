@@ -8,6 +8,7 @@ import jax.numpy as jnp
 
 import navjax  # noqa: F401
 from navjax import filter as flt
+from navjax import inputs, noisemap
 from navjax import smoother as sm
 
 
@@ -147,7 +148,7 @@ def _closed_loop_tape(rng, n, nb, inactive=()):
         tape["P_post"].append([Pa, P]), tape["dx"].append([dxa, dxb])
         nominal.append(x)
         steps += [(FA, QA, ms_a), (FB, QB, [(Hb, Rb, yb)])]
-    T = flt.Tape(**{k: jnp.asarray(np.array(v)) for k, v in tape.items()})
+    T = inputs.Tape(**{k: jnp.asarray(np.array(v)) for k, v in tape.items()})
     return T, np.stack(nominal), steps, m0, P0, act
 
 
@@ -373,9 +374,9 @@ def test_smooth_library_on_a_drive(drive):
     assert np.all(np.asarray(s.sigma) <= out.sigma + 1e-9)
     np.testing.assert_allclose(np.asarray(s.lla)[-1], out.lla[-1], rtol=0, atol=1e-12)
 
-    layout = flt.layout_for(p)
-    noise = flt.noise_from_params(p, layout)
-    aid = flt.aiding("gnss_ins", layout)
+    layout = noisemap.layout_for(p)
+    noise = noisemap.noise_from_params(p, layout)
+    aid = inputs.aiding("gnss_ins", layout)
     ow, gate = runner.outage_array([(t0 + 200, t0 + 220)]), runner.gate_thresholds()
     truth = metrics.interp_truth(drive.truth, out.t)
 
@@ -501,8 +502,8 @@ def test_optional_layouts(drive):
     ow, gate = runner.outage_array([(float(drive.drive.t[0]) + 200, float(drive.drive.t[0]) + 220)]), runner.gate_thresholds()
 
     def go(p, layout):
-        noise = flt.noise_from_params(p, layout)
-        r = sm._run_tape(prep.epochs, prep.start, noise, flt.aiding("full", layout), ow, gate, layout=layout)
+        noise = noisemap.noise_from_params(p, layout)
+        r = sm._run_tape(prep.epochs, prep.start, noise, inputs.aiding("full", layout), ow, gate, layout=layout)
         return r, jax.tree_util.tree_map(np.asarray, sm._smooth_jit(r))
 
     _, base = go(p, S.BASE)
@@ -512,7 +513,7 @@ def test_optional_layouts(drive):
         np.testing.assert_allclose(ext.sigma[:, :S.N], base.sigma, rtol=0, atol=1e-9)
         assert np.all(ext.dx[:, S.N:] == 0.0) and np.all(ext.sigma[:, S.N:] == 0.0)
     pg = p.replace(gnss__pos_corr_sigma_m=jnp.asarray(0.5), gnss__pos_corr_tau_s=jnp.asarray(60.0))
-    lay = flt.layout_for(pg)
+    lay = noisemap.layout_for(pg)
     assert lay.gnss_gm
     r, s = go(pg, lay)
     assert np.all(np.isfinite(s.lla)) and np.all(s.sigma <= np.asarray(r.epochs.sigma) + 1e-9)

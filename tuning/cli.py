@@ -304,15 +304,14 @@ def protocol_copies(folders, settle: float = 180.0):
 
 def cmd_fit(args) -> int:
     from navjax import params as prm
-    from navjax.report import write_report
-    from navjax.filter import CONFIGS
+    from navjax.inputs import configuration
     from navjax.io import read_drive
     from navjax.io.crop import apply_span
+    from navjax.report import write_report
     from tuning import fit as fitmod
     from tuning import parameters as tp
 
-    if args.config not in CONFIGS:
-        raise NavjaxError(f"unknown configuration {args.config!r} (choose {', '.join(CONFIGS)})", field="--config")
+    configuration(args.config, field="--config")
     if args.resume and not args.checkpoint:
         raise NavjaxError("--resume needs --checkpoint FILE", field="--resume")
     from navjax.commands.common import check_outputs

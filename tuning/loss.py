@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from navjax import filter as flt
+from navjax import inputs, noisemap
 from navjax import runner
 from navjax import states as S
 from tuning.parameters import FitSpec, from_unconstrained, log_prior
@@ -47,13 +48,13 @@ def _drives(prob: Problem, pad: bool = True):
 
 
 def _noise(u, base, spec: FitSpec, layout):
-    return flt.noise_from_params(from_unconstrained(u, base, spec), layout)
+    return noisemap.noise_from_params(from_unconstrained(u, base, spec), layout)
 
 
 def drive_loglik(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE):
     """(log-likelihood, rows used) of one drive."""
     epochs, start, outages = drive
-    r = flt.run(epochs, start, _noise(u, base, spec, layout), flt.aiding(config, layout), outages,
+    r = flt.run(epochs, start, _noise(u, base, spec, layout), inputs.aiding(config, layout), outages,
                 runner.gate_thresholds(gating), layout=layout)
     return r.loglik, r.n_rows
 
@@ -76,7 +77,7 @@ def _scored(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE):
     velocity: not differentiated)."""
     epochs, start, outages = drive
     noise = _noise(u, base, spec, layout)
-    r = flt.run(epochs, start, noise, flt.aiding(config, layout), outages, runner.gate_thresholds(gating),
+    r = flt.run(epochs, start, noise, inputs.aiding(config, layout), outages, runner.gate_thresholds(gating),
                 checkpoint=False, layout=layout)
     e = r.epochs
     p = flt.second_probs(noise, layout)[:2]
@@ -136,8 +137,8 @@ def drive_score_and_fisher(u, drive, base, spec: FitSpec, *, config, gating, lay
 
     d, (val, resp, fix, p) = jax.jacfwd(f, has_aux=True)(u)
     S, dz, dS, w = [val.S_used, val.S_gated], [d.z_used, d.z_gated], [d.S_used, d.S_gated], [None, None]
-    on = [(j, flt.ROWS[name]) for j, (name, block) in enumerate(_SECOND) if getattr(layout, block)]
-    eye = jnp.broadcast_to(jnp.eye(flt.N_ROWS), val.S_used.shape)
+    on = [(j, inputs.ROWS[name]) for j, (name, block) in enumerate(_SECOND) if getattr(layout, block)]
+    eye = jnp.broadcast_to(jnp.eye(inputs.N_ROWS), val.S_used.shape)
     zero_S = jnp.zeros_like(d.S_used)
     for j, r in on:  # the sensor's block at each epoch: applied (S_used) or gated (S_gated)
         S_b = val.S_used[:, r, r] + val.S_gated[:, r, r] - jnp.eye(3)
@@ -201,8 +202,8 @@ def make_loss(prob: Problem, u0, *, pad: bool = True) -> Loss:
     drives = _drives(prob, pad)
     base, keys = prob.base, prob.spec.keys
     prior = (prob.spec.prior_center, prob.spec.prior_sigma)  # arguments (data); the keys are static
-    # the state layout is static: decided by the starting values (navjax.filter.layout_for)
-    static = dict(keys=keys, config=prob.config, gating=prob.gating, layout=flt.layout_for(base))
+    # the state layout is static: decided by the starting values (navjax.noisemap.layout_for)
+    static = dict(keys=keys, config=prob.config, gating=prob.gating, layout=noisemap.layout_for(base))
     ll_j = functools.partial(_ll_j, **static)
     vg_j = functools.partial(_vg_j, **static)
     h_j = functools.partial(_h_j, **static)

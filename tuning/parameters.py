@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from navjax.errors import NavjaxError
+from navjax.inputs import configuration
 from navjax.params import FIELDS, OPTIONAL_STATES, SIGNED, Params, bounds_si
 
 # What `navjax fit` estimates by default: the noise densities and sigmas (Q and R) and the
@@ -73,14 +74,6 @@ def is_signed(spec: "FitSpec") -> np.ndarray:
     """(n,) bool: which of the spec's coordinates are SI values (signed keys), not logs."""
     return np.array([k in SIGNED for k in spec.keys], dtype=bool)
 
-# which keys each filter configuration can see at all
-_USES = {
-    "gnss_ins": ("imu__", "gnss__", "priors__"),
-    "gnss_ins_odo": ("imu__", "gnss__", "priors__", "odometer__"),
-    "gnss_ins_baro": ("imu__", "gnss__", "priors__", "barometer__"),
-    "full": ("imu__", "gnss__", "priors__", "odometer__", "barometer__"),
-}
-
 
 # a key that means something only while another is on (nonzero): fitted only then
 _NEEDS = {"gnss__pos_corr_tau_s": ("gnss__pos_corr_sigma_m",),
@@ -118,7 +111,7 @@ def make_spec(config: str, init: Params, *, keys=DEFAULT, freeze=(), prior_sigma
     (default: the initial values) with log-sigma ``prior_sigma`` (None: maximum likelihood);
     each key bounded by its physical range (``bounded=False``: unbounded)."""
     frozen = {parse_key(k) for k in freeze}
-    uses = _USES[config]
+    uses = tuple(f"{section}__" for section in configuration(config).sections)  # the keys it can see at all
     ks = tuple(k for k in keys if k not in frozen and k.startswith(uses) and (k in SIGNED or float(init[k]) > 0)
                and all(float(init[n]) > 0 for n in _NEEDS.get(k, ())))
     if not ks:

@@ -4,11 +4,11 @@
 with fixed parameters, once with the start values and once with the fitted ones, on each
 validation drive, and reports for each parameter set
 
-- the innovation log-likelihood of the whole run (the filter's own, :attr:`navjax.filter.Result.loglik`)
+- the innovation log-likelihood of the whole run (the filter's own, :attr:`navjax.inputs.Result.loglik`)
   and per row used;
 - per sensor (gnss_pos, gnss_vel, odo, baro) the log-likelihood of that sensor's innovations
   alone: the marginal of its block of each epoch's applied innovations ``z_used ~ N(0, S_used)``
-  (:class:`navjax.filter.EpochOut`) plus its terms outside them (``loglik_rest``: the density of
+  (:class:`navjax.inputs.EpochOut`) plus its terms outside them (``loglik_rest``: the density of
   each block the gate rejected, the GNSS jump mixture), with the rows it scored and the updates
   the gate rejected.  A
   sensor's marginal is not a part of the total: the rows of one update stage are correlated
@@ -53,15 +53,15 @@ def block_loglik(z, S, idx):
 
 def evaluate(folder, params, config: str, *, gating, settle: float = 180.0, prep=None) -> dict:
     """One parameter set on one validation drive (module docstring)."""
-    from navjax import filter as flt
+    from navjax import inputs
     from navjax import protocols, runner
 
     prep = prep or runner.prepare(folder)
     res = runner.run(prep, params, config, (), gating=gating)
     out = jax.tree_util.tree_map(np.asarray, res.epochs)
     by = {}
-    for j, name in enumerate(flt.SENSORS):
-        r = flt.ROWS[name]
+    for j, name in enumerate(inputs.SENSORS):
+        r = inputs.ROWS[name]
         ll, m = block_loglik(out.z_used, out.S_used, np.arange(r.start, r.stop))
         gated = out.gated[:, j]
         ll += float(np.sum(out.loglik_rest[:, j]))  # its gated blocks, the GNSS jump mixture

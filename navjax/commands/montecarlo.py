@@ -48,14 +48,13 @@ RUN_DEFINITION = ("one run = one seed and one outage placement (a simulated wind
 
 
 def parse_configs(text: str) -> tuple:
-    from navjax.filter import CONFIGS
+    from navjax.inputs import configuration
 
     names = tuple(x.strip() for x in text.split(",") if x.strip())
     if not names:
         raise NavjaxError("no configuration given", field="--configs")
     for n in names:
-        if n not in CONFIGS:
-            raise NavjaxError(f"unknown configuration {n!r} (choose from {', '.join(CONFIGS)})", field="--configs")
+        configuration(n, field="--configs")
     if len(set(names)) != len(names):
         raise NavjaxError(f"a configuration is repeated in {text!r}", field="--configs")
     return names

@@ -33,13 +33,13 @@ def parse_outage(text: str, t0: float):
 
 def summarize(res, prep, folder, windows):
     """The report's accuracy and consistency keys from a filter Result."""
-    from navjax import filter as flt
+    from navjax import inputs
     from navjax import metrics
 
     out = _numpy(res.epochs)
     used = out.used
     nis = {}
-    for j, name in enumerate(flt.SENSORS):
+    for j, name in enumerate(inputs.SENSORS):
         m = used[:, j]
         nis[name] = {
             "mean": float(out.nis[m, j].mean()) if m.any() else None,
@@ -47,7 +47,7 @@ def summarize(res, prep, folder, windows):
             "updates": int(m.sum()),
         }
     norm = out.nis[used] / np.maximum(out.nis_dof[used], 1)
-    gated = {name: int(out.gated[:, j].sum()) for j, name in enumerate(flt.SENSORS)}
+    gated = {name: int(out.gated[:, j].sum()) for j, name in enumerate(inputs.SENSORS)}
     from navjax.report import fault_summary
 
     faults = fault_summary(out.fault, out.t)
@@ -98,9 +98,10 @@ def sensor_events(out) -> dict:
     epoch times; under ``imu`` the flagged IMU samples by kind (:func:`imu_events`).  Detected
     and handled, so not failures (``faults`` counts those)."""
     from navjax import filter as flt
+    from navjax import inputs
 
     rep = {}
-    for j, name in enumerate(flt.SENSORS):
+    for j, name in enumerate(inputs.SENSORS):
         g = out.gated[:, j].astype(int)
         edges = np.diff(np.r_[0, g, 0])
         starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
@@ -113,17 +114,17 @@ def sensor_events(out) -> dict:
 
 
 def imu_events(out) -> dict:
-    """Per kind of IMU fault (navjax.filter.IMU_EVENTS: saturated or spiking gyro or accelerometer
+    """Per kind of IMU fault (navjax.inputs.IMU_EVENTS: saturated or spiking gyro or accelerometer
     samples, whose increments got their error's variance in Qd): how many samples, in how many
     epochs, and the first MAX_EVENTS runs of consecutive epochs with such samples as [first, last]
     epoch times."""
-    from navjax import filter as flt
+    from navjax import inputs
 
     flagged = getattr(out, "imu_flagged", None)
     n = len(out.t)
-    flagged = np.zeros((n, len(flt.IMU_EVENTS)), dtype=int) if flagged is None else np.asarray(flagged)
+    flagged = np.zeros((n, len(inputs.IMU_EVENTS)), dtype=int) if flagged is None else np.asarray(flagged)
     rep = {}
-    for j, kind in enumerate(flt.IMU_EVENTS):
+    for j, kind in enumerate(inputs.IMU_EVENTS):
         g = (flagged[:, j] > 0).astype(int)
         edges = np.diff(np.r_[0, g, 0])
         starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
@@ -206,12 +207,11 @@ def read_inputs(args, out_files):
     the parameters and the windows."""
     from navjax import params as prm
     from navjax.commands.common import check_outputs
-    from navjax.filter import CONFIGS
+    from navjax.inputs import configuration
     from navjax.io import read_drive
     from navjax.io.atomic import check_output_folder
 
-    if args.config not in CONFIGS:
-        raise NavjaxError(f"unknown configuration {args.config!r} (choose {', '.join(CONFIGS)})", field="--config")
+    configuration(args.config, field="--config")
     check_outputs(args, files=("report", "plot"))
     if args.out:
         check_output_folder(args.out, "--out", out_files)

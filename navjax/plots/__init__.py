@@ -4,7 +4,7 @@ Every function returns a :class:`matplotlib.figure.Figure` drawn on an Agg canva
 headless and in notebooks alike); :func:`save` writes it as a PNG atomically.  Axis labels carry
 units.  Inputs are NumPy or JAX arrays:
 
-- ``out``: the filter's per-epoch output (:class:`navjax.filter.EpochOut`, e.g. ``res.epochs``).
+- ``out``: the filter's per-epoch output (:class:`navjax.inputs.EpochOut`, e.g. ``res.epochs``).
 - ``truth``: anything with ``.t`` [s] and ``.lla`` [rad, rad, m] (:class:`navjax.io.Truth`, a
   simulated :class:`navjax.sim.trajectory.Trajectory`) or a tuple ``(t, lla)``.
 - ``gnss``: ``(t_fix, lla_fix)``, an object with ``.t`` and ``.lla`` (``SimDrive.gnss``) or a

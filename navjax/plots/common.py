@@ -8,13 +8,14 @@ from pathlib import Path
 
 import numpy as np
 
+from navjax.inputs import CONFIGURATIONS
+
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray")
 LINESTYLES = ("-", "--", "-.", ":")
 OUTAGE_COLOR = "tab:red"
 SENSOR_LABELS = {"gnss_pos": "GNSS position", "gnss_vel": "GNSS velocity", "odo": "odometer + NHC",
                  "baro": "barometer"}
-CONFIG_LABELS = {"gnss_ins": "GNSS/INS", "gnss_ins_odo": "GNSS/INS/odometer", "gnss_ins_baro": "GNSS/INS/barometer",
-                 "full": "full (19+1 states)"}
+CONFIG_LABELS = {c.name: c.label for c in CONFIGURATIONS.values()}
 
 
 def figure(nrows=1, ncols=1, *, size=(8.0, 5.0), **kw):

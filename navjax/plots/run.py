@@ -97,8 +97,8 @@ def height_profile(out, gnss=None, baro_height=None, outages=()):
 
 
 def _draw_nis(axes, out, sensors=None):
-    """NIS panels; ``sensors``: indices into navjax.filter.SENSORS, one per axis (default all)."""
-    from navjax.filter import SENSORS
+    """NIS panels; ``sensors``: indices into navjax.inputs.SENSORS, one per axis (default all)."""
+    from navjax.inputs import SENSORS
 
     t = np.asarray(out.t)
     nis, dof = np.asarray(out.nis), np.asarray(out.nis_dof).astype(int)
@@ -140,7 +140,7 @@ def _draw_nis(axes, out, sensors=None):
 def nis_over_time(out):
     """The prior NIS of each sensor block against time with its two-sided 95 % chi-square bounds
     for its degrees of freedom (log scale; gated updates as crosses)."""
-    from navjax.filter import SENSORS
+    from navjax.inputs import SENSORS
 
     out = _np(out)
     fig, ax = figure(len(SENSORS), 1, size=(9.0, 8.0), sharex=True)
@@ -159,10 +159,11 @@ def sensor_event_times(out) -> dict:
     (navjax.commands.run.sensor_events): per sensor the epochs of its runs of at least
     GATE_MAX_STREAK rejections, and (``imu``) the epochs with flagged IMU samples."""
     from navjax import filter as flt
+    from navjax import inputs
 
     t = np.asarray(out.t)
     marks = {}
-    for j, name in enumerate(flt.SENSORS):
+    for j, name in enumerate(inputs.SENSORS):
         g = np.asarray(out.gated)[:, j].astype(int)
         edges = np.diff(np.r_[0, g, 0])
         starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
