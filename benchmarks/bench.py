@@ -71,7 +71,7 @@ class Sizes(NamedTuple):
     mc_chunk: int = 128  # the fastest of 64/128/256/512 on the 2-core machine (benchmarks/README.md)
     mc_vehicle_s: float = 1200.0  # profile span the Monte Carlo windows are placed in
     fit_drive_s: float = 600.0
-    fit_steps: int | None = None  # None: tuning.fit.Options() default
+    fit_steps: int | None = None  # None: tuning.optimize.Options() default
     compile_lengths_s: tuple = (600.0, 3600.0, 10800.0)  # drives of the compile_by_length section
     seed: int = 0
 
@@ -563,7 +563,7 @@ def bench_montecarlo(runs: int, chunk: int, vehicle_s: float, seed: int = 0) -> 
     import jax
     import numpy as np
 
-    from navjax import montecarlo as mc
+    from navjax import mc
     from navjax import params as prm
     from navjax import runner, sim
     from navjax.inputs import CONFIGS
@@ -617,16 +617,16 @@ def fit_drive(duration_s: float, root: Path, seed: int = 1) -> Drive:
 
 
 def bench_fit(duration_s: float, root: Path, steps: int | None = None, seed: int = 1, optimizer: str | None = None) -> dict:
-    """A complete tuning.cli.fit_drives (compile included) on :func:`fit_drive`, fitted from the
+    """A complete tuning.fitting.fit_drives (compile included) on :func:`fit_drive`, fitted from the
     datasheet values with the default options of ``optimizer`` (None: the default one)."""
     from navjax import params as prm
-    from tuning import fit as fitmod
-    from tuning.cli import DEFAULT_OPTIMIZER, fit_drives
+    from tuning import optimize
+    from tuning.fitting import DEFAULT_OPTIMIZER, fit_drives
 
     optimizer = optimizer or DEFAULT_OPTIMIZER
 
     d = fit_drive(duration_s, root, seed)
-    options = fitmod.Options(optimizer=optimizer)
+    options = optimize.Options(optimizer=optimizer)
     if steps is not None:
         options = options._replace(steps=steps)
     last = [time.perf_counter()]

@@ -85,8 +85,8 @@ def run(duration, seeds, steps=30, optimizer="fisher", keys=None, mc_runs=0, rep
     from navjax import params as prm
     from navjax import sim
     from navjax.io import read_drive, write_drive
-    from tuning import fit as fm
-    from tuning.cli import fit_drives
+    from tuning import optimize as fm
+    from tuning.fitting import fit_drives
 
     from navjax import compilecache
 

@@ -7,7 +7,7 @@ stops from the Fisher-scoring optimum in nats of log-posterior.
         'default={}' 'fast={"learning_rate": 0.2, "steps": 60, "decay": 0.05}' \
         'mid={"learning_rate": 0.1, "steps": 100, "decay": 0.05}'
 
-Each NAME=JSON is a set of ``tuning.fit.Options`` fields over the defaults (Adam unless
+Each NAME=JSON is a set of ``tuning.optimize.Options`` fields over the defaults (Adam unless
 ``optimizer`` is given); Fisher scoring runs first as the reference.  Reported per setting: steps,
 stop reason, wall time (the first setting's includes the compile unless the persistent cache has
 it), final loss, and the gap to the reference after every 10 steps, in nats (loss x measurement
@@ -43,8 +43,8 @@ def main(argv=None) -> int:
     from navjax import params as prm
     from navjax.report import write_report
     from navjax import compilecache
-    from tuning import fit as fitmod
-    from tuning.cli import fit_drives
+    from tuning import optimize
+    from tuning.fitting import fit_drives
 
     compilecache.enable()
     a.workdir.mkdir(parents=True, exist_ok=True)
@@ -52,7 +52,7 @@ def main(argv=None) -> int:
     rows, ref = {}, None
     for name, fields in settings.items():
         t = time.perf_counter()
-        _, rep, hist = fit_drives([d.folder], prm.load(bench.SENSORS), bench.CONFIG, options=fitmod.Options(**fields))
+        _, rep, hist = fit_drives([d.folder], prm.load(bench.SENSORS), bench.CONFIG, options=optimize.Options(**fields))
         wall = time.perf_counter() - t
         rows[name] = {"options": fields, "steps": rep["iterations"], "stop_reason": rep["stop_reason"],
                       "wall_s": wall, "final_loss": rep["final_loss"], "loss": list(hist.loss),

@@ -57,8 +57,8 @@ def run(duration=1800.0, seed=0, mc_runs=200, outage=60, fit_keys="default", ste
     from navjax import params as prm
     from navjax import sim
     from navjax.io import read_drive, write_drive
-    from tuning import fit as fm
-    from tuning.cli import fit_drives
+    from tuning import optimize as fm
+    from tuning.fitting import fit_drives
 
     work = Path(workdir or tempfile.mkdtemp())
     work.mkdir(parents=True, exist_ok=True)

@@ -2,7 +2,7 @@
 
     python benchmarks/smoother_mc.py [--runs 100] [--configs gnss_ins,full] [--seed 1] [--report mc.json]
 
-Each run: navjax.montecarlo's campus window, 60 s GNSS-aided, a 20-s outage on a curve, 30 s
+Each run: navjax.mc's campus window, 60 s GNSS-aided, a 20-s outage on a curve, 30 s
 aided after it, the true parameters (the paper sensors); filtered with its tape and smoothed
 (navjax.smoother_mc).  Prints, per configuration, the mean smoothed and filtered NEES of
 position, velocity and attitude (3 dof each) 10 s before, in the middle of and 10 s after the
@@ -31,7 +31,7 @@ def main(argv=None) -> int:
     from scipy.stats import chi2
 
     import navjax  # noqa: F401
-    from navjax import montecarlo as mc
+    from navjax import mc
     from navjax import params as prm
     from navjax import protocols, runner
     from navjax import smoother_mc as smc

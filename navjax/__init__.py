@@ -23,6 +23,9 @@ Units and noise
 Numbers
     float64 everywhere: importing navjax turns on ``jax_enable_x64``.  Randomness always takes an
     explicit ``jax.random`` key.
+Library
+    ``navjax.simulate``, ``read_drive``, ``write_drive``, ``prepare``, ``run`` and ``montecarlo``
+    (:mod:`navjax.api`), and ``tuning.fit``: the commands' work with plain arguments.
 Names
     follow the maths: ``C_nb``, ``v_n``, ``P``, ``Phi``, ``Qd``, ``K``, ``S``, ``H``; the error-state
     indices live in one table, :mod:`navjax.states`.
@@ -36,3 +39,15 @@ jax.config.update("jax_enable_x64", True)
 timing.listen()  # count JAX's compile time from the first program on
 
 __version__ = "0.1.0"
+
+# The library (navjax.api), loaded on first use: `import navjax` stays as light as the command
+# line's start needs (navjax.timing).
+__all__ = ["simulate", "read_drive", "write_drive", "prepare", "run", "montecarlo", "Run", "MonteCarlo"]
+
+
+def __getattr__(name):
+    if name in __all__:
+        from navjax import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'navjax' has no attribute {name!r}")

@@ -20,7 +20,7 @@ linear analysis: every measurement is applied), and the IMU is taken within its 
 sum over the error sources (each source a disjoint set of variances): running the truth
 recursion with only source i on gives its term P_t,i, and ``sum_i P_t,i = P_t`` (to rounding).
 The outage-end horizontal variance is ``P_NN + P_EE`` and the vertical ``P_DD`` of the stage-B
-prior at the epoch whose end is the outage end (where navjax.montecarlo reads its errors); the
+prior at the epoch whose end is the outage end (where navjax.mc reads its errors); the
 RMS over the placements is the square root of their mean.
 
 **Sensitivities.** ``d sigma / d ln(spec)`` by reverse mode through the recursion: the spec is
@@ -29,7 +29,7 @@ bought and the filter told), in the filter too.  With the filter fixed, ``d sigm
 = term / sigma`` exactly (a term scales with the spec squared); with a matched filter the two
 agree, because the Joseph form is stationary in K at the optimal gain.
 
-The true start follows navjax.montecarlo: its position, velocity and attitude errors come from
+The true start follows navjax.mc: its position, velocity and attitude errors come from
 the *filter's* priors (montecarlo draws the start from the filter's P0); the barometer offset
 b_h has the variance of one fix's ``sigma_gnss_v^2 + sigma_baro^2`` in both (the filter's
 start-up takes it from the spread of the fixes it averages).
@@ -53,7 +53,7 @@ from navjax.ins import Mech, NavState
 
 # The error sources of the budget: a parameter key ("section.key", datasheet names) and the kind of
 # input it is.  The true values come from the sensors, except the start's position, velocity and
-# attitude (the filter's priors, as navjax.montecarlo draws them).
+# attitude (the filter's priors, as navjax.mc draws them).
 PROCESS = ("imu.accel_vrw_m_per_s_per_sqrt_h", "imu.gyro_arw_deg_per_sqrt_h", "imu.accel_bias_rw_mg_per_sqrt_h",
            "imu.gyro_bias_rw_deg_per_h_per_sqrt_h", "odometer.scale_factor_rw_per_sqrt_h",
            "barometer.scale_factor_rw_per_sqrt_h")
@@ -136,7 +136,7 @@ def total_truth(pt) -> Truth:
 
 def _window(vehicle, i0, win: Window):
     """The noise-free epochs of the window starting at sample i0 (GNSS and barometer at each epoch
-    end, the odometer's mean speed at mid-epoch, as navjax.montecarlo.window_epochs lays them out),
+    end, the odometer's mean speed at mid-epoch, as navjax.mc.window_epochs lays them out),
     the true navigation state at every sample, and the start."""
     K, nb = win.K, win.epochs
     n = nb * K
@@ -237,7 +237,7 @@ def window_run(vehicle, i0, aids, noise_f, h0var_f, truth: Truth, win: Window, p
                 Phi = mdl.Phi[j] * mask + jnp.diag(1.0 - act)  # expm of the masked F: 1 on the others
                 Qd_pj = Qd_p[:, j] * mask if proc else None
                 P_f = flt._propagate(P_f, Phi, mdl.Qd[j] * mask)
-                if j == 1:  # the stage-B prior, where navjax.montecarlo reads the outage-end error
+                if j == 1:  # the stage-B prior, where navjax.mc reads the outage-end error
                     d_t = jnp.einsum("ab,mbc,ac->ma", Phi[:3], P_t, Phi[:3])
                     if proc:
                         d_t = d_t.at[pidx].add(jnp.diagonal(Qd_pj, axis1=1, axis2=2)[:, :3])
@@ -296,7 +296,7 @@ def budget(vehicle, p_true, p_filter, starts_s, configs, win: Window, h0_var_fil
 
     ``h0_var_filter``: the filter's prior variance of b_h; default the true spread of one fix,
     ``sigma_gnss_v^2 + sigma_baro^2`` of the sensors (the start-up takes it from the data, as in
-    navjax.montecarlo), so that part of the filter's gains follows the sensors.  ``sources``: the
+    navjax.mc), so that part of the filter's gains follows the sensors.  ``sources``: the
     sources to compute (default: those with a nonzero true value, in SOURCES order)."""
     _check_layout(p_filter)
     p_true, p_filter = _strong(p_true), _strong(p_filter)

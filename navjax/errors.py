@@ -15,4 +15,4 @@ class NavjaxError(ValueError):
         prefix = " ".join(where)
         text = f"{prefix}: {message}" if prefix else message
         super().__init__(" ".join(text.split()))  # always one line
-        self.path, self.line, self.field = path, line, field
+        self.message, self.path, self.line, self.field = message, path, line, field

@@ -3,6 +3,8 @@
 Windows are data (arrays), never a new compiled program: the filter masks the GNSS rows that
 fall inside them (:func:`navjax.runner.outage_array`).
 
+- :func:`parse_outage`: a window as the command line writes it, ``START:END`` in GPS seconds or
+  ``+S:E`` from the drive's start; :func:`check_windows`: each ends inside the filtered drive.
 - :func:`single`: one window (start, length).
 - :func:`on_curves`: windows that start where the vehicle turns, as in the seed's experiment
   (the antenna was unplugged on a curve); chosen by the yaw rate of a reference trajectory.
@@ -20,6 +22,37 @@ import jax
 import numpy as np
 
 from navjax.errors import NavjaxError
+
+
+def parse_outage(text: str, t0: float):
+    """``START:END`` in GPS seconds, or ``+S:E`` in seconds from the drive's start."""
+    rel = text.startswith("+")
+    body = text[1:] if rel else text
+    try:
+        a, b = (float(x) for x in body.split(":"))
+    except ValueError:
+        raise NavjaxError(f"outage must be START:END or +S:E seconds, got {text!r}", field="--outage") from None
+    if rel:
+        a, b = a + t0, b + t0
+    if not b > a:
+        raise NavjaxError(f"outage end must follow its start, got {text!r}", field="--outage")
+    return a, b
+
+
+def check_windows(windows, texts, prep, folder) -> None:
+    """Each outage window must end inside the filtered drive, or its error cannot be measured
+    (it would be reported as ``"valid": false``): one-line errors before the run.  ``texts``:
+    how the user wrote each window (for the message); ``prep``: navjax.runner.Prepared."""
+    t0, t_last = float(folder.drive.t[0]), float(folder.drive.t[-1])
+    t_first = float(np.asarray(prep.epochs.t_end)[0])
+    for (a, b), text in zip(windows, texts):
+        if b > t_last + 1e-9:
+            raise NavjaxError(f"outage {text!r} ends at {b - t0:.1f} s from the drive start, after the drive's "
+                              f"last sample at {t_last - t0:.1f} s: the error at its end cannot be measured",
+                              field="--outage")
+        if b <= t_first:
+            raise NavjaxError(f"outage {text!r} ends at {b - t0:.1f} s from the drive start, before the filter "
+                              f"starts at {t_first - t0:.1f} s (after the start-up standstill)", field="--outage")
 
 
 def single(start: float, length: float):

@@ -1,7 +1,7 @@
-"""Monte Carlo of the smoother on simulated windows (navjax.montecarlo's runs, smoothed): the
+"""Monte Carlo of the smoother on simulated windows (navjax.mc's runs, smoothed): the
 smoothed NEES of position, velocity and attitude and the errors inside an outage, per run.
 
-A run is navjax.montecarlo's window (``pre`` s aided, a GNSS outage of ``length`` s, ``post`` s
+A run is navjax.mc's window (``pre`` s aided, a GNSS outage of ``length`` s, ``post`` s
 aided after it), filtered with its tape and smoothed (navjax.smoother).  The filter runs are one
 vmapped program, the smoother another (one batched LAPACK call per backward step).
 """
@@ -18,7 +18,7 @@ import numpy as np
 from navjax import earth
 from navjax import filter as flt
 from navjax import inputs, noisemap
-from navjax import montecarlo as mc
+from navjax import mc
 from navjax import smoother as sm
 from navjax.rotations import quat_conj, quat_from_euler, quat_mul, rotvec_from_quat
 

@@ -16,7 +16,7 @@ import navjax  # noqa: F401
 from navjax import budget as bd
 from navjax import filter as flt
 from navjax import inputs, noisemap
-from navjax import montecarlo as mc
+from navjax import mc
 from navjax import params as prm
 from navjax import runner
 from navjax import states as S
@@ -254,16 +254,11 @@ def test_optional_states_are_refused(tmp_path, capsys):
 @pytest.fixture(scope="module")
 def campus():
     """The montecarlo command's default campus set-up: its vehicle and curve placements."""
-    import types
+    from navjax import mcplan
 
-    from navjax.commands import montecarlo as mcc
-
-    ns = types.SimpleNamespace(runs=1000, chunk=256, configs=",".join(CONFIGS), outage_length="20", lengths=None,
-                               pre="60", min_yaw_rate=5.0, profile="campus", params="paper", sensors=None,
-                               duration=None, placement="curve")
-    setup = mcc.Setup(ns)
+    setup = mcplan.Setup(configs=CONFIGS, outage_length=20, pre=60)
     veh = trajectory.ideal_imu(setup.profile, duration_s=setup.duration, imu_rate_hz=50.0)
-    starts = mcc.placements(setup, ns, veh, jax.random.PRNGKey(1))
+    starts = mcplan.placements(setup, "curve", 1000, veh, jax.random.PRNGKey(1))
     return veh, starts, bd.Window(60, 20)
 
 

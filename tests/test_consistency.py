@@ -1,7 +1,7 @@
 """Statistical acceptance of the filter on simulated drives (issue 3 item 7), with error bars.
 
 Each run: a window of the campus drive, ``pre`` s of GNSS-aided filtering from a start drawn
-from the filter's own P0, then a 20-s outage on a curve (navjax.montecarlo).
+from the filter's own P0, then a 20-s outage on a curve (navjax.mc).
 """
 
 import jax
@@ -10,7 +10,7 @@ import pytest
 from scipy.stats import chi2
 
 import navjax  # noqa: F401
-from navjax import montecarlo as mc
+from navjax import mc
 from navjax import params as prm
 from navjax import protocols, runner
 from navjax.sim import profiles, trajectory

@@ -232,7 +232,7 @@ def test_fit_with_faults_at_the_initial_parameters_is_one_line(faulting_drive, t
 def test_montecarlo_with_a_faulted_run_exits_3(tmp_path, capsys, monkeypatch):
     """The study's fault count decides the exit code (a fault injected into the real study's
     metrics: the filter's healthy runs have none)."""
-    from navjax import montecarlo as mc
+    from navjax import mc
 
     real = mc.run_study
 
@@ -276,7 +276,7 @@ def adam_fit(drive, tmp_path_factory):
 
 
 def test_fit_checkpoint_is_data_and_stale_temporaries_are_cleaned(adam_fit):
-    from tuning import fit as fm
+    from tuning import optimize as fm
 
     root, ck, stale, live = adam_fit
     assert not stale.exists() and live.exists()
@@ -376,7 +376,7 @@ def test_fit_resumes_from_its_checkpoint(drive, adam_fit, tmp_path):
 
 
 def test_fisher_fit_writes_its_checkpoint_and_resumes(drive, tmp_path):
-    from tuning import fit as fm
+    from tuning import optimize as fm
 
     ck = tmp_path / "fisher.ckpt"
     freeze = "imu.gyro_arw_deg_per_sqrt_h,imu.accel_vrw_m_per_s_per_sqrt_h,imu.gyro_bias_rw_deg_per_h_per_sqrt_h," \

@@ -13,7 +13,7 @@ import pytest
 import navjax  # noqa: F401
 from navjax import params as prm
 from navjax.cli import main
-from tuning import fit as fm
+from tuning import optimize as fm
 from tuning import parameters as tp
 
 # a quadratic whose optimum (3, 0.2, -4) lies outside the box [-1, 1]^3 in two coordinates
@@ -101,7 +101,7 @@ def test_fit_cli_says_what_to_do_and_keeps_unidentifiable_keys_at_their_start(
     """A fit whose GNSS position sigma (true 0.5 m) is bounded below at 1 m ends on that bound; its
     velocity sigma started at 1.5 m/s (true 0.03) moves more than 30x; the bias random walks of a
     3-minute span are unidentifiable and are written at their start values (the data cannot tell
-    them from the fit's: tuning.cli.held_value)."""
+    them from the fit's: tuning.fitting.held_value)."""
     folder = simulated_folder(300.0, seed=5, sensors=tight_gnss)
     monkeypatch.setitem(prm.BOUNDS, "gnss__pos_sigma_h_m", (1.0, 100.0))
     init = _sensor_file(tmp_path_factory, {"gnss": {"vel_sigma_m_per_s": 1.5}})
@@ -139,10 +139,10 @@ def test_fit_cli_says_what_to_do_and_keeps_unidentifiable_keys_at_their_start(
 
 
 def test_an_unidentifiable_key_is_held_as_near_its_start_as_the_data_allow():
-    """tuning.cli.held_value on a loss that is flat below 0 and rises above it (a noise the data
+    """tuning.fitting.held_value on a loss that is flat below 0 and rises above it (a noise the data
     bound from above only): a start inside the flat part is kept; a start the data reject is
     replaced by the point where the log-likelihood has fallen by HOLD_NATS, found to 1e-3."""
-    from tuning.cli import HOLD_NATS, held_value
+    from tuning.fitting import HOLD_NATS, held_value
 
     rows = 100.0
 
@@ -160,7 +160,7 @@ def test_keep_unidentifiable_writes_the_fitted_values_and_a_start_outside_its_ra
         simulated_folder, tmp_path_factory, tmp_path, capsys):
     from navjax.io import read_drive
     from navjax.io.crop import apply_span
-    from tuning.cli import fit_drives, verdict_lines
+    from tuning.fitting import fit_drives, verdict_lines
 
     folder = simulated_folder(300.0, seed=5)
     bad = _sensor_file(tmp_path_factory, {"imu": {"gyro_arw_deg_per_sqrt_h": 1e-5}})  # below 1e-3

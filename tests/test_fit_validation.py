@@ -13,9 +13,9 @@ from navjax.cli import main
 from navjax.errors import NavjaxError
 from navjax.io import read_drive
 from navjax.io.crop import crop
-from tuning import fit as fm
+from tuning import optimize as fm
 from tuning import validate as val
-from tuning.cli import fit_drives
+from tuning.fitting import fit_drives, protocol_copies
 
 
 def test_sensor_marginals_rebuild_the_filters_likelihood(simulated_folder):
@@ -147,7 +147,11 @@ def test_objectives_innovation_outage_and_both(simulated_folder):
     assert len(got["both"]["drives"]) == 4
     # no gating (fit_drives' default), so the rows do not depend on the parameters
     rows = {k: r["measurement_rows"] for k, r in got.items()}
-    assert rows["outage"] < 3 * rows["innovation"]  # the held-out fixes are not in the likelihood
+    # the held-out fixes are not in the likelihood: each window drops its 60 fixes' position and
+    # velocity rows (6 each) from one of the three copies (within a fix at either end of a window)
+    _, windows = protocol_copies([folder], settle=30.0)
+    held = sum(len(w) for w in windows) * 60 * 6
+    assert rows["outage"] == pytest.approx(3 * rows["innovation"] - held, abs=6 * 3)
     assert rows["both"] == rows["innovation"] + rows["outage"]
     ll0 = {k: -r["initial_loss"] * rows[k] for k, r in got.items()}  # no prior: -loss * rows = log-likelihood
     assert ll0["both"] == pytest.approx(ll0["innovation"] + ll0["outage"], rel=1e-10)

@@ -165,7 +165,7 @@ def test_a_fit_with_the_outlier_hypothesis_finds_the_clean_velocity_sigma(vel_ou
     """Fitted on velocities with 6 % outliers, the white model takes a velocity sigma well above
     the clean 0.1 m/s; with the outlier hypothesis the fit finds the clean sigma, the outliers'
     share and their sigma (a 180-s drive: within a factor the data can tell)."""
-    from tuning import fit as fm
+    from tuning import optimize as fm
     from tuning.parameters import bounds, from_unconstrained
 
     prep, _ = vel_outliers

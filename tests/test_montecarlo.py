@@ -189,11 +189,15 @@ def test_no_curve_in_profile_is_an_error(capsys):
 
 
 def test_parsers():
-    assert mcc.parse_lengths("10, 20,60.0") == (10, 20, 60)
-    assert mcc.parse_configs("full,gnss_ins") == ("full", "gnss_ins")
-    for bad in ("", "10,-5", "1e400", "nan"):
-        with pytest.raises(NavjaxError):
-            mcc.parse_lengths(bad)
+    from navjax import mcplan
+
+    assert mcplan.parse_lengths("10, 20,60.0") == (10, 20, 60) == mcplan.parse_lengths([10, 20.0, "60"])
+    assert mcplan.parse_configs("full,gnss_ins") == ("full", "gnss_ins") == mcplan.parse_configs(["full", "gnss_ins"])
+    for bad in ("", "10,-5", "1e400", "nan", "10,10"):
+        with pytest.raises(NavjaxError, match="field 'lengths'"):
+            mcplan.parse_lengths(bad)
+    with pytest.raises(NavjaxError, match="field 'configs'.*unknown configuration 'odo'"):
+        mcplan.parse_configs("full,odo")
 
 
 # ------------------------------------------------------------------------------------ protocols

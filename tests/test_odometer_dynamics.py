@@ -105,7 +105,7 @@ def test_a_fit_finds_the_speed_time_error(lagged):
     """Fitted on the lagged drive: without the term the white speed sigma rises above the
     simulated 0.1 m/s; with it the fit finds the clean sigma and the time error (180 s of data:
     within what they can tell)."""
-    from tuning import fit as fm
+    from tuning import optimize as fm
     from tuning.parameters import bounds, from_unconstrained
 
     def fit(init, keys):

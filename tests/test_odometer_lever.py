@@ -168,7 +168,7 @@ def test_the_fit_finds_the_lever_arm(lever_folder):
     the yaw rate against its 0.1 m/s noise (standard error 0.1 m).  Each within 3 standard
     errors, and a better likelihood.  (With the rate of the interval before the sample instead
     of the rate at it, x came out at -0.97 +- 0.016: the half-sample lag on the bumps.)"""
-    from tuning.cli import fit_drives
+    from tuning.fitting import fit_drives
 
     init = prm.paper().replace(imu__accel_range_g=jnp.asarray(8.0 * 9.80665))
     fitted, report, _ = fit_drives([lever_folder], prm.with_states(init, ["odo_lever"]), "gnss_ins_odo",

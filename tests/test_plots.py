@@ -8,7 +8,7 @@ from matplotlib.image import imread
 
 import navjax  # noqa: F401
 from navjax import metrics, plots, runner
-from navjax import montecarlo as mc
+from navjax import mc
 from navjax import params as prm
 
 OUTAGE = (110.0, 130.0)

@@ -20,7 +20,7 @@ from navjax import inputs
 from navjax import metrics
 from navjax import params as prm
 from navjax import runner, sim
-from navjax.commands.run import sensor_events
+from navjax.summary import sensor_events
 from navjax.io import read_drive, write_drive
 from navjax.sim.profiles import Route
 

@@ -195,7 +195,7 @@ def test_smoother_is_differentiable():
 
 from scipy.stats import chi2  # noqa: E402
 
-from navjax import montecarlo as mc  # noqa: E402
+from navjax import mc  # noqa: E402
 from navjax import params as prm  # noqa: E402
 from navjax import protocols, runner  # noqa: E402
 from navjax import smoother_mc as smc  # noqa: E402

@@ -10,9 +10,9 @@ import navjax  # noqa: F401
 from navjax import params as prm
 from navjax.cli import main
 from navjax.errors import NavjaxError
-from tuning import fit as fm
+from tuning import optimize as fm
 from tuning import parameters as tp
-from tuning.cli import fit_drives
+from tuning.fitting import fit_drives
 
 # a fast recovery check: the measurement noises, which a 5-minute drive pins to a few percent
 FAST_FACTORS = {
@@ -267,10 +267,11 @@ def test_fit_cli_bad_input_is_one_line(tmp_path, capsys):
     assert not (tmp_path / "p.toml").exists()
 
 
+@pytest.mark.slow  # 260 s on 2 cores: two CLI fits; tests/test_fit_validation.py counts the same rows in the library
 def test_fit_with_the_outage_protocol_holds_the_gnss_out(simulated_folder, fast_truth, tmp_path):
     """--outage-protocol kfgins: the drive is fitted three times jointly, once per shift of the
     60-s windows, and the held-out fixes are not in the likelihood."""
-    from tuning.cli import protocol_copies
+    from tuning.fitting import protocol_copies
 
     path, _ = fast_truth
     folder = simulated_folder(300.0, seed=5, sensors=path)

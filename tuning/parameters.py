@@ -3,7 +3,7 @@
 Every fitted parameter but a signed one (:data:`navjax.params.SIGNED`: a lever arm) is positive,
 so its coordinate is ``u = ln(value_SI)``; a signed key's coordinate is its SI value.  It is kept inside
 the physical range of its key (:data:`navjax.params.BOUNDS`, in ``u``: ``FitSpec.lower/upper``):
-every optimizer of :mod:`tuning.fit` projects (clips) its steps into that box, and
+every optimizer of :mod:`tuning.optimize` projects (clips) its steps into that box, and
 :func:`bound_flags` says which fitted values ended on a bound or moved more than 30x.
 A log-normal prior centred on the datasheet value ``c`` with log-standard-deviation ``s`` is a
 Gaussian on ``u``: ``log p(u) = -1/2 ((u - ln c) / s)^2 - ln(s sqrt(2 pi))``.  With priors the fit

@@ -20,11 +20,10 @@ from __future__ import annotations
 import shlex
 import sys
 import time
-import types
 from pathlib import Path
 
-import numpy as np
 
+from navjax.budget_report import configs_report, markdown
 from navjax.errors import NavjaxError
 
 METHOD = ("covariance analysis along the true trajectory (navjax/budget.py, docs/budget.md): the filter's own Phi, "
@@ -34,15 +33,15 @@ METHOD = ("covariance analysis along the true trajectory (navjax/budget.py, docs
 
 def _setup(args):
     """The montecarlo command's validated set-up (the same placements), for one outage length."""
-    from navjax.commands import montecarlo as mcc
+    from navjax import mcplan
+    from navjax.commands.common import option_names
 
     if args.placements <= 0:
         raise NavjaxError(f"must be positive, got {args.placements}", field="--placements")
-    ns = types.SimpleNamespace(runs=args.placements, chunk=1, configs=args.configs, outage_length=args.outage_length,
-                               lengths=None, pre=args.pre, min_yaw_rate=args.min_yaw_rate, profile=args.profile,
-                               params=args.params, sensors=args.sensors, duration=args.duration,
-                               placement=args.placement)
-    return mcc.Setup(ns), ns
+    with option_names():
+        return mcplan.Setup(profile=args.profile, params=args.params, sensors=args.sensors, configs=args.configs,
+                            outage_length=args.outage_length, pre=args.pre, duration=args.duration,
+                            min_yaw_rate=args.min_yaw_rate)
 
 
 def run(args):
@@ -50,22 +49,22 @@ def run(args):
     import jax
 
     from navjax import budget as bd
-    from navjax.commands import montecarlo as mcc
-    from navjax.sim import trajectory
+    from navjax import mcplan
+    from navjax.commands.common import option_names
     from navjax.timing import stage
 
     t_all = time.perf_counter()
     with stage("read"):
-        setup, ns = _setup(args)
+        setup = _setup(args)
         for name, p in (("--params", setup.p_filter), ("--sensors", setup.p_true)):
             try:
                 bd._check_layout(p)
             except ValueError as e:
                 raise NavjaxError(str(e), field=name) from None
-    with stage("prepare"):
-        vehicle = jax.block_until_ready(trajectory.ideal_imu(setup.profile, duration_s=setup.duration,
-                                                             imu_rate_hz=setup.win.imu_rate_hz))
-        starts = mcc.placements(setup, ns, vehicle, jax.random.fold_in(jax.random.PRNGKey(args.seed), 1))
+    with stage("prepare"), option_names():
+        vehicle = setup.vehicle()
+        starts = mcplan.placements(setup, args.placement, args.placements, vehicle,
+                                   jax.random.fold_in(jax.random.PRNGKey(args.seed), 1))
         if args.placement == "curve" and len(starts) > args.placements and args.placements_given:
             starts = starts[: args.placements]
     win = bd.Window(setup.pre, setup.outage_length, setup.win.imu_rate_hz)
@@ -84,44 +83,6 @@ def run(args):
         report = build_report(args, setup, b, sens, starts, timing)
     report["wall_s"] = time.perf_counter() - t_all
     return report, b, setup
-
-
-def configs_report(b, sens) -> dict:
-    """``configs.<name>`` of the report: :func:`navjax.budget.summary` with every source listed and
-    the sensitivities (``sens``: navjax.budget.sensitivities's (keys, {config: (2, k)}), or None)."""
-    from navjax import budget as bd
-
-    configs = bd.summary(b)
-    for name, c in configs.items():
-        for s in bd.SOURCES:  # every source is listed; those with a true value of 0 add nothing
-            c["terms"].setdefault(s, {"horizontal_variance_m2": 0.0, "vertical_variance_m2": 0.0,
-                                      "horizontal_share": 0.0, "vertical_share": 0.0})
-        c["terms"] = {s: c["terms"][s] for s in bd.SOURCES}
-        sh, sv = c["horizontal_sigma_m"], c["vertical_sigma_m"]
-        out = {}
-        keys = sens[0] if sens is not None else b.sources
-        for i, k in enumerate(keys):
-            t = c["terms"][k]
-            row = {}
-            if sens is not None:
-                J = sens[1][name]
-                row = {"d_horizontal_sigma_d_ln": float(J[0, i]), "d_vertical_sigma_d_ln": float(J[1, i])}
-            # with the filter fixed, sigma^2 is linear in spec^2: d sigma / d ln spec = term / sigma
-            row["d_horizontal_sigma_d_ln_fixed_filter"] = t["horizontal_variance_m2"] / sh if sh > 0 else 0.0
-            row["d_vertical_sigma_d_ln_fixed_filter"] = t["vertical_variance_m2"] / sv if sv > 0 else 0.0
-            out[k] = row
-        c["sensitivities"] = out
-        c["placements"] = int(b.total.shape[1])
-    return configs
-
-
-def library_report(b, sens, outage_length_s: int, placement: str = "curve") -> dict:
-    """The part of the report that :func:`markdown` and navjax.plots.budget_overview read, for a
-    budget computed with the library (notebooks)."""
-    from navjax import budget as bd
-
-    return {"configs": configs_report(b, sens), "sources": list(bd.SOURCES), "outage_length_s": outage_length_s,
-            "placement": {"kind": placement, "count": int(b.total.shape[1])}}
 
 
 def build_report(args, setup, b, sens, starts, timing: dict) -> dict:
@@ -179,41 +140,6 @@ def command_line(args) -> str:
         if v:
             argv += ["--" + opt, str(v)]
     return shlex.join(argv)
-
-
-def markdown(report: dict, top: int = 6) -> str:
-    """Two tables: the sigmas per configuration, and the share of each source in the horizontal
-    (and vertical) outage-end variance (sources above 0.5 % in some configuration)."""
-    cfg = report["configs"]
-    L, n = report["outage_length_s"], next(iter(cfg.values()))["placements"]
-    lines = [f"**{L}-s GNSS outage, {n} {report['placement']['kind']} placements: true and predicted σ at the "
-             f"outage end (RMS over the placements)**", "",
-             "| configuration | σ_H true [m] | σ_H predicted [m] | σ_V true [m] | σ_V predicted [m] "
-             "| largest sources of σ_H² |",
-             "|:---|---:|---:|---:|---:|:---|"]
-    for name, c in cfg.items():
-        big = sorted(c["terms"].items(), key=lambda kv: -kv[1]["horizontal_share"])[:3]
-        lines.append(f"| {name} | {c['horizontal_sigma_m']:.3f} | {c['predicted_horizontal_sigma_m']:.3f} | "
-                     f"{c['vertical_sigma_m']:.3f} | {c['predicted_vertical_sigma_m']:.3f} | "
-                     + ", ".join(f"{k} {100 * v['horizontal_share']:.0f} %" for k, v in big) + " |")
-    lines += ["", "**Share of each source in the outage-end variance, horizontal / vertical [%]**", "",
-              "| source | " + " | ".join(cfg) + " |", "|:---|" + "---:|" * len(cfg)]
-    for s in report["sources"]:
-        shares = [(c["terms"][s]["horizontal_share"], c["terms"][s]["vertical_share"]) for c in cfg.values()]
-        if max(max(a, b) for a, b in shares) < 0.005:
-            continue
-        lines.append(f"| {s} | " + " | ".join(f"{100 * a:.1f} / {100 * b:.1f}" for a, b in shares) + " |")
-    has_sens = any("d_horizontal_sigma_d_ln" in r for c in cfg.values() for r in c["sensitivities"].values())
-    key = "d_horizontal_sigma_d_ln" if has_sens else "d_horizontal_sigma_d_ln_fixed_filter"
-    lines += ["", f"**Sensitivity d σ_H / d ln(spec) [m] ({'filter retuned' if has_sens else 'filter fixed'}); "
-              "halving a spec changes σ_H by about −0.69 × this**", "",
-              "| spec | " + " | ".join(cfg) + " |", "|:---|" + "---:|" * len(cfg)]
-    keys = next(iter(cfg.values()))["sensitivities"].keys()
-    ranked = sorted(keys, key=lambda k: -max(abs(c["sensitivities"][k].get(key, 0.0)) for c in cfg.values()))
-    for k in ranked[:top * 2]:
-        lines.append(f"| {k} | " + " | ".join(f"{c['sensitivities'][k].get(key, 0.0):.4f}" for c in cfg.values())
-                     + " |")
-    return "\n".join(lines) + "\n"
 
 
 def cmd_budget(args) -> int:

@@ -4,7 +4,10 @@ argument types."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
+
+from navjax.errors import NavjaxError
 
 EXIT_FAULTS = 3
 
@@ -51,3 +54,15 @@ def positive_float(text):
     if not v > 0:
         raise argparse.ArgumentTypeError(f"must be positive: {text!r}")
     return v
+
+
+@contextlib.contextmanager
+def option_names():
+    """A library error that names an argument (``field='outage_length'``) names the command's
+    option instead (``--outage-length``)."""
+    try:
+        yield
+    except NavjaxError as e:
+        if e.field and not str(e.field).startswith("-") and str(e.field).isidentifier():
+            raise NavjaxError(e.message, path=e.path, line=e.line, field="--" + e.field.replace("_", "-")) from None
+        raise

@@ -22,14 +22,9 @@ import numpy as np
 
 from navjax import timing
 from navjax.errors import NavjaxError
+from navjax.summary import numpy_tree
 
 SMOOTH_FILES = ("trajectory.csv", "trajectory.npz")
-
-
-def _numpy(tree):
-    import jax
-
-    return jax.tree_util.tree_map(np.asarray, tree)
 
 
 def reference_from(sm_full):
@@ -91,8 +86,8 @@ def evaluate_outages(prep, p, config, windows, ref, gating, shift=None):
     from navjax import smoother as smo
 
     res, sm = smo.run_and_smooth(prep, p, config, windows, gating)
-    out = _numpy(res.epochs)
-    sm = _numpy(sm)
+    out = numpy_tree(res.epochs)
+    sm = numpy_tree(sm)
     s_out = smo.as_epochs(sm, out)
     f_rows = metrics.outage_metrics(out, windows, ref, None) if ref is not None else []
     s_rows = metrics.outage_metrics(s_out, windows, ref, None) if ref is not None else []
@@ -159,7 +154,8 @@ def cmd_smooth(args) -> int:
     from navjax import smoother as smo
     from navjax.report import write_report
     from navjax.commands.common import fault_exit
-    from navjax.commands.run import prepare_checked, read_inputs, summarize
+    from navjax.commands.run import prepare_checked, read_inputs
+    from navjax.summary import summarize
 
     watch = timing.current()
     folder, p, windows = read_inputs(args, SMOOTH_FILES)
@@ -177,7 +173,7 @@ def cmd_smooth(args) -> int:
     sm_full = None
     with timing.stage("summary"):
         report, out = summarize(res, prep, folder, windows)
-        sm_np = _numpy(sm)
+        sm_np = numpy_tree(sm)
         s_out = smo.as_epochs(sm_np, out)
     if use_truth:
         ref, ref_info = folder.truth, {"source": "truth.nav"}
@@ -185,7 +181,7 @@ def cmd_smooth(args) -> int:
         with timing.stage("filter_smooth"):
             if windows:
                 _, sm_full = smo.run_and_smooth(prep, p, args.config, (), gating)
-                sm_full = _numpy(sm_full)
+                sm_full = numpy_tree(sm_full)
             else:
                 sm_full = sm_np
         ref = reference_from(sm_full)
@@ -214,7 +210,7 @@ def cmd_smooth(args) -> int:
         with timing.stage("filter_smooth"):
             if ref is None or (sm_full is None and not use_truth):
                 _, sm_full = smo.run_and_smooth(prep, p, args.config, (), gating)
-                sm_full = _numpy(sm_full)
+                sm_full = numpy_tree(sm_full)
                 ref = reference_from(sm_full)
             truth = folder.truth if (not use_truth and folder.truth is not None) else None
             report["protocol"] = protocol(prep, p, args.config, folder, ref, gating, args.settle, truth)

@@ -19,6 +19,7 @@ fall in one interval the last is kept; those dropped, and those outside the IMU 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -128,6 +129,9 @@ class DriveFolder:
     # the unit of the GNSS DOP factor: median reported (position, velocity) sigma, (3,) each, of
     # the drive as recorded (a cropped span keeps it); None: taken from ``drive``
     gnss_sigma_ref: tuple | None = None
+    # a drive made in memory (from_arrays): the tables and drive.toml dict it was made from, the
+    # keyword arguments of write_drive (navjax.write_drive writes them); None when read or cropped
+    tables: dict | None = None
 
 
 def gnss_sigma_reference(drive: Drive) -> tuple[np.ndarray, np.ndarray]:
@@ -169,30 +173,103 @@ def read_drive(path) -> DriveFolder:
     folder = Path(path)
     if not folder.is_dir():
         raise NavjaxError("drive folder not found (or not a folder)", path=folder)
-    config = read_config(folder)
+    return _assemble(_Files(folder), read_config(folder))
+
+
+def from_arrays(*, imu, gnss, odo=None, baro=None, truth=None, config=None, name: str = "memory") -> DriveFolder:
+    """A :class:`DriveFolder` from the per-sensor tables of a drive folder, in memory: the same
+    tables (file units) and drive.toml dict as :func:`write_drive` takes, validated and aligned
+    exactly as :func:`read_drive` reads them back from the folder written.  ``path`` is
+    ``<name>``, for messages (a row's "line" is its 1-based index)."""
+    from navjax.io.driveconfig import normalize_config
+
+    folder = Path(f"<{name}>")
+    tables = {"imu.txt": imu, "gnss.txt": gnss, "odo.txt": odo, "baro.txt": baro, "truth.nav": truth}
+    raw = _without_none(config or {})
+    made = _assemble(_Arrays(folder, tables), normalize_config(raw, folder / CONFIG_FILE))
+    kept = {"imu": imu, "gnss": gnss, "odo": odo, "baro": baro, "truth": truth, "config": config}
+    return dataclasses.replace(made, tables={k: v for k, v in kept.items() if v is not None})
+
+
+def _without_none(x):
+    if isinstance(x, dict):
+        return {k: _without_none(v) for k, v in x.items() if v is not None}
+    return x
+
+
+def _assemble(src, config: dict) -> DriveFolder:
+    """Read each sensor's table from ``src`` (:class:`_Files` or :class:`_Arrays`), check it and
+    align it onto the IMU grid."""
+    folder = src.folder
     with np.errstate(all="ignore"):
-        imu, median_dt = _read_imu(folder)
+        imu, median_dt = _read_imu(src)
         config = _with_rate(config, median_dt, folder / CONFIG_FILE)
         t = imu.data[:, 0]
-        gnss, counts_g = _align_gnss(t, _read_gnss(folder))
-        odo, counts_o = _align_scalar(t, _read_odo(folder, config), "odo", ("odo_speed",))
-        baro, counts_b = _align_scalar(t, _read_baro(folder), "baro", ("baro_pressure", "baro_temperature"))
-        truth = _read_truth(folder)
+        gnss, counts_g = _align_gnss(t, _read_gnss(src))
+        odo, counts_o = _align_scalar(t, _read_odo(src, config), "odo", ("odo_speed",))
+        baro, counts_b = _align_scalar(t, _read_baro(src), "baro", ("baro_pressure", "baro_temperature"))
+        truth = _read_truth(src)
     drive = Drive(t=t.copy(), dtheta=imu.data[:, 1:4].copy(), dvel=imu.data[:, 4:7].copy(), **gnss, **odo, **baro)
     counts = {"imu": len(t), "imu_file": imu.path.name, "imu_format": "binary" if imu.binary else "text",
               **counts_g, **counts_o, **counts_b, "truth": 0 if truth is None else len(truth.t)}
     return DriveFolder(path=folder, drive=drive, truth=truth, config=config, counts=counts)
 
 
-def _load(folder: Path, name: str, *, required: bool) -> _Table | None:
-    """Read one sensor file (None if optional and absent)."""
-    path = folder / name
-    if not path.exists() and not required:
-        return None
-    if not path.exists():
-        raise NavjaxError(f"missing required file {name}", path=path)
-    data, lines = read_table_lines(path, FILES[name][0], name=name)
-    return _Table(data, lines, path)
+class _Files:
+    """The tables of a drive folder on disk."""
+
+    def __init__(self, folder: Path):
+        self.folder = folder
+
+    def load(self, name: str, *, required: bool) -> _Table | None:
+        """Read one sensor file (None if optional and absent)."""
+        path = self.folder / name
+        if not path.exists() and not required:
+            return None
+        if not path.exists():
+            raise NavjaxError(f"missing required file {name}", path=path)
+        data, lines = read_table_lines(path, FILES[name][0], name=name)
+        return _Table(data, lines, path)
+
+    def load_imu(self) -> _Table:
+        """imu.txt (text, or binary as i2Nav ships it) or imu.bin, read but not yet checked."""
+        text, raw = self.folder / "imu.txt", self.folder / IMU_BINARY
+        if text.exists() and raw.exists():
+            raise NavjaxError(f"both imu.txt and {IMU_BINARY}: a drive has one IMU file, remove the other",
+                              path=self.folder)
+        path = raw if raw.exists() else text
+        if raw.exists() or binary.looks_binary(text):
+            data = binary.read_imu_binary(path)
+            return _Table(data, np.arange(1, len(data) + 1), path, binary=True)
+        if not text.exists():
+            raise NavjaxError(f"missing required file imu.txt (or {IMU_BINARY})", path=text)
+        return self.load("imu.txt", required=True)
+
+    @staticmethod
+    def header(table: _Table) -> str:
+        """The file's first line (a header comment, or the first row)."""
+        with open(table.path, "rb") as f:
+            return f.readline(4096).decode("utf-8", "replace").lstrip("\ufeff").strip()
+
+
+class _Arrays:
+    """The tables of a drive held in memory (:func:`from_arrays`): a row's "line" is its index + 1."""
+
+    def __init__(self, folder: Path, tables: dict):
+        self.folder, self.tables = folder, tables
+
+    def load(self, name: str, *, required: bool) -> _Table | None:
+        data = _as_table(self.tables.get(name), name, required=required)
+        if data is None:
+            return None
+        return _Table(data, np.arange(1, len(data) + 1), self.folder / name)
+
+    def load_imu(self) -> _Table:
+        return self.load("imu.txt", required=True)
+
+    @staticmethod
+    def header(table: _Table) -> str:
+        return ""
 
 
 def _require(table: _Table, ok: np.ndarray, message) -> None:
@@ -239,24 +316,10 @@ def _check_geodetic(table: _Table, col: int) -> None:
     _check_range(table, col + 2, -MAX_ABS_HEIGHT, MAX_ABS_HEIGHT, "height [m]")
 
 
-def _load_imu(folder: Path) -> _Table:
-    """imu.txt (text, or binary as i2Nav ships it) or imu.bin, read but not yet checked."""
-    text, raw = folder / "imu.txt", folder / IMU_BINARY
-    if text.exists() and raw.exists():
-        raise NavjaxError(f"both imu.txt and {IMU_BINARY}: a drive has one IMU file, remove the other", path=folder)
-    path = raw if raw.exists() else text
-    if raw.exists() or binary.looks_binary(text):
-        data = binary.read_imu_binary(path)
-        return _Table(data, np.arange(1, len(data) + 1), path, binary=True)
-    if not text.exists():
-        raise NavjaxError(f"missing required file imu.txt (or {IMU_BINARY})", path=text)
-    return _load(folder, "imu.txt", required=True)
-
-
-def _read_imu(folder: Path) -> tuple[_Table, float]:
+def _read_imu(src) -> tuple[_Table, float]:
     """imu.txt or imu.bin and its median dt: times, sample spacing, increments below 100 g and
     10000 deg/s."""
-    table = _load_imu(folder)
+    table = src.load_imu()
     if len(table.data) < 2:
         raise NavjaxError("need at least 2 IMU samples", path=table.path,
                           line=None if table.binary else int(table.lines[0]))
@@ -288,13 +351,13 @@ def _with_rate(config: dict, median_dt: float, path: Path) -> dict:
     return {**config, "imu": {**config["imu"], "rate_hz": rate if rate is not None else 1.0 / median_dt}}
 
 
-def _read_gnss(folder: Path) -> _Table:
+def _read_gnss(src) -> _Table:
     """gnss.txt (KF-GINS's column order): times, geodetic ranges, positive standard deviations, and
     a 13-column file in navjax's old order (velocity after the position sigma) refused by name."""
-    table = _load(folder, "gnss.txt", required=True)
+    table = src.load("gnss.txt", required=True)
     width = table.data.shape[1]
     if width == 13:
-        _refuse_old_order(table)
+        _refuse_old_order(table, src.header(table))
     _check_time(table)
     _check_geodetic(table, 1)
     sig = GNSS_POS_SIGMA[width]
@@ -305,10 +368,9 @@ def _read_gnss(folder: Path) -> _Table:
     return table
 
 
-def _refuse_old_order(table: _Table) -> None:
-    """A 13-column gnss.txt whose header says it is in navjax's old order (velocity after sigma)."""
-    with open(table.path, "rb") as f:
-        first = f.readline(4096).decode("utf-8", "replace").lstrip("\ufeff").strip()
+def _refuse_old_order(table: _Table, first: str) -> None:
+    """A 13-column gnss.txt whose header (``first``, its first line) says it is in navjax's old
+    order (velocity after sigma)."""
     if first.lstrip("#").strip() == OLD_GNSS_HEADER_13:
         raise NavjaxError(
             "13 columns in navjax's old order (t lat lon h sN sE sD vN vE vD ...; its header says so); gnss.txt "
@@ -348,9 +410,9 @@ def _check_velocity_columns(table: _Table) -> None:
             "(docs/formats.md)", path=table.path)
 
 
-def _read_odo(folder: Path, config: dict) -> tuple[np.ndarray, np.ndarray, int] | None:
+def _read_odo(src, config: dict) -> tuple[np.ndarray, np.ndarray, int] | None:
     """odo.txt as (t, speed, rows in file); pulses become N * pulse_factor / dt (first row dropped)."""
-    table = _load(folder, "odo.txt", required=False)
+    table = src.load("odo.txt", required=False)
     if table is None:
         return None
     t = _check_time(table)
@@ -367,9 +429,9 @@ def _read_odo(folder: Path, config: dict) -> tuple[np.ndarray, np.ndarray, int] 
     return t[first:], speed[first:, None], rows
 
 
-def _read_baro(folder: Path) -> tuple[np.ndarray, np.ndarray, int] | None:
+def _read_baro(src) -> tuple[np.ndarray, np.ndarray, int] | None:
     """baro.txt as (t, [pressure, temperature], rows in file)."""
-    table = _load(folder, "baro.txt", required=False)
+    table = src.load("baro.txt", required=False)
     if table is None:
         return None
     t = _check_time(table)
@@ -378,9 +440,9 @@ def _read_baro(folder: Path) -> tuple[np.ndarray, np.ndarray, int] | None:
     return t, table.data[:, 1:3], len(t)
 
 
-def _read_truth(folder: Path) -> Truth | None:
+def _read_truth(src) -> Truth | None:
     """truth.nav: times (seconds of week), geodetic and attitude ranges; angles to radians."""
-    table = _load(folder, "truth.nav", required=False)
+    table = src.load("truth.nav", required=False)
     if table is None:
         return None
     t = _check_time(table, 1)

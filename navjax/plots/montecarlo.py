@@ -58,7 +58,7 @@ def mc_cdfs(study_or_report_arrays, configs=None, *, length=None):
     """CDFs of the end-of-outage horizontal and height error of each configuration.
 
     Args:
-      study_or_report_arrays: a :class:`navjax.montecarlo.Study`, or ``{config:
+      study_or_report_arrays: a :class:`navjax.mc.Study`, or ``{config:
         {"horizontal_error_m": array, "vertical_error_m": array}}``.
       configs: the configurations to draw, in order (default: all).
       length: with a Study of several outage lengths, the runs of this length only.

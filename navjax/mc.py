@@ -17,6 +17,7 @@ chunk is sharded across all JAX devices along the run axis.
 
 from __future__ import annotations
 
+import math
 from functools import partial
 from typing import NamedTuple
 
@@ -289,3 +290,98 @@ def summarize(study: Study, length=None) -> dict:
             "faults": int(np.sum(m.faults)),
         }
     return out
+
+
+CONSISTENCY_TOLERANCE = 0.15
+
+
+def consistency(summary: dict, study=None, length=None) -> dict:
+    """Predicted sigma / Monte Carlo RMS per configuration, horizontal and vertical.
+
+    ``interval_if_consistent`` is where the ratio falls with 95 % probability for a consistent
+    filter: the sum of squared end errors over the runs is then a sum of sigma_i^2 chi-square(k)
+    terms (k = 2 horizontal, 1 vertical), taken as chi-square with the Satterthwaite degrees of
+    freedom ``k (sum sigma_i^2)^2 / sum sigma_i^4`` (``k x runs`` when every run has the same sigma).
+    With few runs a ratio outside the +-15 % tolerance can still be chance; a ratio inside the
+    tolerance but outside the interval is a real (if small) mismatch.
+    """
+    out = {}
+    for j, (name, s) in enumerate(summary.items()):
+        row = {}
+        for axis, dof, key_e, key_s in (("horizontal", 2, "horizontal_error_m", "predicted_horizontal_sigma_m"),
+                                         ("vertical", 1, "vertical_error_m", "predicted_vertical_sigma_m")):
+            rms = s[key_e]["rms"]
+            ratio = s[key_s] / rms if rms > 0 else float("inf")
+            k = dof * s["runs"]
+            if study is not None:
+                sel = study.lengths == length
+                var = np.asarray(getattr(study.metrics, key_s))[sel, study.configs.index(name)] ** 2
+                k = dof * float(np.sum(var)) ** 2 / max(float(np.sum(var**2)), 1e-300)
+            row[axis] = {
+                "predicted_sigma_m": s[key_s],
+                "mc_rms_m": rms,
+                "ratio": ratio,
+                "pass": bool(abs(ratio - 1.0) <= CONSISTENCY_TOLERANCE),
+                "interval_if_consistent": list(_ratio_interval(k)),
+                "effective_dof": k,
+            }
+        row["pass"] = row["horizontal"]["pass"] and row["vertical"]["pass"]
+        out[name] = row
+    return {"tolerance": CONSISTENCY_TOLERANCE, "definition": "ratio = predicted sigma (RMS over runs) / "
+            "Monte Carlo RMS error at the outage end; pass: |ratio - 1| <= tolerance",
+            "all_pass": all(r["pass"] for r in out.values()), "configs": out}
+
+
+_INTERVALS = {}
+
+
+def _ratio_interval(k: float):
+    """95 % interval of sqrt(k / X), X ~ chi-square(k) (k rounded to 0.01 for the cache)."""
+    k = max(round(float(k), 2), 0.01)
+    if k not in _INTERVALS:
+        from navjax.runner import chi2_quantile
+
+        lo, hi = chi2_quantile(0.025, k), chi2_quantile(0.975, k)
+        _INTERVALS[k] = (math.sqrt(k / hi), math.sqrt(k / lo))
+    return _INTERVALS[k]
+
+
+def fault_report(study) -> dict:
+    """Faulted epochs over the study, and where the first faulted run is (report keys)."""
+    f = np.asarray(study.metrics.faults)  # (windows, configs)
+    runs = np.argwhere(f != 0)
+    first = None
+    if runs.size:
+        i, j = (int(x) for x in runs[0])
+        first = {"window": i, "config": study.configs[j], "length_s": int(study.lengths[i]),
+                 "start_s": float(study.starts_s[i]), "epochs": int(f[i, j])}
+    return {"faulted_runs": int(runs.shape[0]), "first_faulted_run": first}
+
+
+def _f(x, nd=2):
+    return "n/a" if x is None or not np.isfinite(x) else f"{x:.{nd}f}"
+
+
+def markdown_table(summary: dict, *, title: str | None = None) -> str:
+    """A seed-Table-4-style table: one row per configuration (``summary``: navjax.mc.summarize).
+
+    Columns: horizontal error at the outage end (mean, RMS, p50, p95), height error (the same),
+    the maximum horizontal error inside the outage (mean over runs), the end error as % of the
+    distance travelled (mean), and the filter's predicted sigma at the end (RMS over runs).
+    """
+    head = ["configuration", "runs", "H mean [m]", "H RMS [m]", "H p50 [m]", "H p95 [m]",
+            "V mean [m]", "V RMS [m]", "V p50 [m]", "V p95 [m]", "max H in outage, mean [m]",
+            "H error [% of distance]", "predicted σ_H [m]", "predicted σ_V [m]"]
+    lines = []
+    if title:
+        lines += [f"**{title}**", ""]
+    lines.append("| " + " | ".join(head) + " |")
+    lines.append("|" + "|".join([":---"] + ["---:"] * (len(head) - 1)) + "|")
+    for name, s in summary.items():
+        h, v = s["horizontal_error_m"], s["vertical_error_m"]
+        row = [name, str(s["runs"]), *(_f(h[k]) for k in ("mean", "rms", "p50", "p95")),
+               *(_f(v[k]) for k in ("mean", "rms", "p50", "p95")), _f(s["max_horizontal_error_m"]["mean"]),
+               _f(s["error_percent_of_distance"]["mean"]), _f(s["predicted_horizontal_sigma_m"]),
+               _f(s["predicted_vertical_sigma_m"])]
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
