@@ -328,7 +328,8 @@ def montecarlo(params="paper", sensors=None, profile: str = "campus", *, runs: i
       placement: ``curve`` (outages start in curves, cycled over the runs) or ``random``.
       configs: configuration names (default: all four).
       seed: the runs' keys and the random placement come from ``jax.random.PRNGKey(seed)``.
-      chunk: runs per compiled batch (bounds the memory); progress: called with each chunk's run count.
+      chunk: runs per compiled batch (bounds the memory); progress: called with 0 once the plan and
+        the placements stand (the study starts), then with each chunk's run count.
     """
     from navjax import mc, mcplan
     from navjax import runner
@@ -343,6 +344,8 @@ def montecarlo(params="paper", sensors=None, profile: str = "campus", *, runs: i
     with timing.stage("prepare"):
         d = mcplan.draw(setup, runs, placement, seed)
     marks = []
+    if progress:
+        progress(0)
 
     def on_chunk(n):
         marks.append((time.perf_counter(), n))

@@ -16,7 +16,7 @@ Placements: ``curve`` cycles through the whole seconds where the profile's yaw r
 ``--seed``).  The profile is simulated for one full loop beyond the earliest start unless
 ``--duration`` says otherwise.
 
-Outputs (each written atomically): ``--report`` JSON (see :func:`build_report` for the keys),
+Outputs (each written atomically): ``--report`` JSON (:meth:`navjax.api.MonteCarlo.report` and :func:`run`),
 ``--table`` markdown (one table per length; also printed), ``--plot`` one PNG with the CDFs of
 the end-of-outage errors (top) and the error growth through the longest outage (bottom)
 (:func:`navjax.plots.mc_overview`), ``--save-runs`` the per-run metrics as ``.npz``
@@ -52,8 +52,9 @@ def setup_from(args):
     from navjax import mcplan
 
     with option_names():
-        if args.chunk <= 0:
-            raise NavjaxError(f"must be positive, got {args.chunk}", field="chunk")
+        for name in ("runs", "chunk"):
+            if getattr(args, name) <= 0:
+                raise NavjaxError(f"must be positive, got {getattr(args, name)}", field=name)
         return mcplan.Setup(profile=args.profile, params=args.params, sensors=args.sensors, configs=args.configs,
                             outage_length=args.outage_length, lengths=args.lengths, pre=args.pre,
                             duration=args.duration, min_yaw_rate=args.min_yaw_rate)
@@ -69,17 +70,27 @@ def run(args):
     t_all = time.perf_counter()
     with stage("read"):
         setup = setup_from(args)  # the options checked before any work
-    with option_names(), tqdm(total=max(args.runs, 0) * len(setup.lengths), unit="run", desc="montecarlo",
-                              file=sys.stderr, dynamic_ncols=True) as bar:
-        try:
+    bar = []  # the progress bar, from the moment the study starts (an error before it prints one line only)
+
+    def progress(n):
+        if not bar:
+            bar.append(tqdm(total=args.runs * len(setup.lengths), unit="run", desc="montecarlo", file=sys.stderr,
+                            dynamic_ncols=True))
+        bar[0].update(n)
+
+    try:
+        with option_names():
             mcr = api.montecarlo(args.params, args.sensors, args.profile, runs=args.runs,
                                  outage_length=args.outage_length, lengths=args.lengths, placement=args.placement,
                                  pre=args.pre, configs=args.configs, seed=args.seed, chunk=args.chunk,
-                                 duration=args.duration, min_yaw_rate=args.min_yaw_rate, progress=bar.update)
-        except ValueError as e:  # a window outside the profile (checked in the plan; kept as a guard)
-            if isinstance(e, NavjaxError):
-                raise
-            raise NavjaxError(str(e), field="--placement") from None
+                                 duration=args.duration, min_yaw_rate=args.min_yaw_rate, progress=progress)
+    except ValueError as e:  # a window outside the profile (checked in the plan; kept as a guard)
+        if isinstance(e, NavjaxError):
+            raise
+        raise NavjaxError(str(e), field="--placement") from None
+    finally:
+        if bar:
+            bar[0].close()
     with stage("summary"):
         report = {"command": "montecarlo", "command_line": command_line(args), "run_definition": RUN_DEFINITION,
                   **mcr.report(), "chunk": args.chunk, "params_source": str(args.params),
