@@ -7,7 +7,7 @@ commits can be compared side by side (A/B) on one machine in one session.
 Each call prints one JSON line: forward (``runner.run``, ``full``), value-and-gradient of the fit
 loss and the score + Fisher information (``tuning.loss``), in seconds per hour of drive, best of
 3 after the first call, on a 10-minute simulated campus drive with the paper sensors (simulated
-once into /tmp/navjax_ab_10min by the first tree that runs).  Alternate the trees and repeat:
+once per tree into /tmp/navjax_ab_10min/<tree hash>, in that tree's file format).  Alternate the trees and repeat:
 the machine's load moves absolute times by tens of percent.
 """
 
@@ -30,7 +30,9 @@ from tuning import parameters as tp  # noqa: E402
 from tuning.loss import Problem, make_loss  # noqa: E402
 
 assert navjax.__file__.startswith(tree), f"navjax imported from {navjax.__file__}, not from {tree}"
-DRIVE = Path("/tmp/navjax_ab_10min")
+# one drive folder per tree: the same simulated drive, written in each tree's own file format
+# (the 13-column gnss.txt changed order at 43c3698, and each reader refuses the other's)
+DRIVE = Path("/tmp/navjax_ab_10min") / __import__("hashlib").sha1(tree.encode()).hexdigest()[:12]
 
 
 def best(f, n=3):

@@ -7,15 +7,18 @@ import navjax  # noqa: F401  (turns on jax_enable_x64)
 
 jax.config.update("jax_numpy_dtype_promotion", "standard")
 
-# In a test worker, `navjax.cli.main` must not turn on JAX's persistent compilation cache for the
-# rest of the worker: twice (CI at 389e713, and a conftest that turned it on for the whole run) an
-# xdist worker died in the cache's (de)serialization of a large program (a `both`-layout filter,
-# the smoother, a Fisher fit) compiled after an in-process command had turned it on.  The commands
-# run as subprocesses (and `navjax bench`'s explicit cache folders) still use it as a user's do.
+# In a test worker JAX's persistent compilation cache stays off, whatever the code under test asks
+# for (`navjax.cli.main` turns it on for the rest of a process, `navjax bench --compile-cache` too).
+# Five times (CI at 389e713, two full local runs) an xdist worker died with SIGABRT inside jaxlib
+# 0.10.2 while a program was compiled on the cache's path or serialized into the cache (a
+# `both`-layout filter, the smoother's Monte Carlo, a Fisher fit), each time on the cache's code
+# path, which JAX takes whenever `jax_enable_compilation_cache` is on (its default), with or
+# without a folder (jax._src.compiler.compile_or_get_cached).  The commands that tests run as
+# subprocesses still use the cache, as a user's do (tests/test_buckets.py, test_bench.py).
 from navjax import compilecache  # noqa: E402
 
-_enable_cache = compilecache.enable
-compilecache.enable = lambda path=None: None if path is None else _enable_cache(path)
+jax.config.update("jax_enable_compilation_cache", False)
+compilecache.enable = lambda path=None: None
 
 # JIT compilation makes the first example of a test slow, so no per-example deadline.
 settings.register_profile("ci", deadline=None)
