@@ -1,4 +1,4 @@
-"""``navjax convert FORMAT SRC --out DIR``: real formats into a drive folder (DESIGN.md section 4).
+"""``navjax convert FORMAT SRC --out DIR``: real formats into a drive folder (docs/formats.md).
 
 Formats::
 

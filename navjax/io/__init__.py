@@ -1,4 +1,4 @@
-"""Drive-folder input and output (DESIGN.md section 4).
+"""Drive-folder input and output (docs/formats.md).
 
 :func:`read_drive` reads and validates a folder and aligns every sensor onto the IMU time grid;
 :func:`write_drive` writes one atomically from raw per-sensor arrays in file units, and

@@ -1,4 +1,4 @@
-"""The drive folder (DESIGN.md section 4): read it onto the IMU time grid, and write it.
+"""The drive folder (docs/formats.md): read it onto the IMU time grid, and write it.
 
 Files (whitespace- or comma-separated text, ``#`` comments; see :mod:`navjax.io.textfiles`)::
 
