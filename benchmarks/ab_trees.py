@@ -54,7 +54,7 @@ def main():
     prep = runner.prepare(read_drive(DRIVE))
     p = prm.paper()
     hours = float(np.sum(np.asarray(prep.epochs.dt))) / 3600.0
-    fwd = best(lambda: runner.run(prep, p, "full").loglik.block_until_ready())
+    fwd = best(lambda: runner.run(prep, p, "full").loglik.block_until_ready(), 7)
     spec = tp.make_spec("full", p)
     u0 = tp.to_unconstrained(p, spec)
     loss = make_loss(Problem((prep,), p, spec, "full", None), u0)

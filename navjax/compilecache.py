@@ -18,10 +18,8 @@ def enable(path=None):
     (``jax._src.lru_cache``): without it an entry is written in place, unlocked, while another
     navjax process may be reading it.
 
-    Known: jaxlib 0.10.2 on CPU has aborted the process (SIGABRT) inside ``executable.serialize()``
-    while writing a large program (a Fisher-scoring fit's) to the cache, three times in the test
-    suite's workers and never yet in a command; a run that meets it can go on with
-    ``NAVJAX_COMPILATION_CACHE=off`` (tests/conftest.py keeps the cache off in-process)."""
+    A process that compiles many programs can abort (SIGABRT) for another reason, the memory-map
+    limit: see :func:`release_if_many_maps`."""
     import jax
 
     env = os.environ.get("NAVJAX_COMPILATION_CACHE", "").strip()
@@ -43,3 +41,36 @@ def enable(path=None):
         jax.config.update("jax_compilation_cache_max_size", CACHE_MAX_BYTES)
     except Exception:  # a read-only home must not stop the run  # noqa: BLE001
         pass
+
+
+MAX_MAPS = 30000  # half of Linux's default vm.max_map_count (65530)
+
+
+def memory_maps() -> int:
+    """The number of memory maps this process holds (``/proc/self/maps``; 0 where there is none)."""
+    try:
+        with open("/proc/self/maps", "rb") as f:
+            return sum(1 for _ in f)
+    except OSError:  # not Linux
+        return 0
+
+
+def release_if_many_maps(max_maps: int = MAX_MAPS) -> bool:
+    """Clear JAX's in-memory caches of compiled programs when this process holds more than
+    ``max_maps`` memory maps; True when it did.
+
+    Each compiled CPU executable keeps some memory maps (a test worker gained about 4000 a minute),
+    and at Linux's ``vm.max_map_count`` (65530 by default) the next mmap fails and XLA aborts the
+    process (SIGABRT), late in a long session, in whatever program comes next.
+    ``jax.clear_caches()`` releases them; the programs used afterwards are compiled again (or
+    loaded from the persistent cache).  Call it between the steps of a long notebook or script that
+    runs many different fits or studies; tests/conftest.py calls it after every test."""
+    if memory_maps() <= max_maps:
+        return False
+    import gc
+
+    import jax
+
+    jax.clear_caches()
+    gc.collect()
+    return True

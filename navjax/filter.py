@@ -628,8 +628,15 @@ def initial_carry(start: Start, noise: Noise, aid: Aiding) -> Carry:
     return Carry(Mech(start.nav, z3, z3), z3, z3, z3, z, P0, z, z, z, jnp.zeros(4, dtype=jnp.int32), z3, z3, z3)
 
 
+def _empty_out(out_shape, n_rows: int):
+    """What an epoch that is not run writes (:func:`run`'s ``n_valid``): zeros, and unit
+    innovation covariances, as an epoch without a measurement writes (``_masked``)."""
+    out = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), out_shape)
+    return out._replace(S_used=jnp.eye(n_rows), S_gated=jnp.eye(n_rows))
+
+
 def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_chi2, *, checkpoint=True,
-        layout: S.Layout | None = None, tape: bool = False) -> Result:
+        layout: S.Layout | None = None, tape: bool = False, n_valid=None) -> Result:
     """Run the filter over all epochs (pure; jit it, vmap it, differentiate it).
 
     Args:
@@ -647,6 +654,10 @@ def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_c
         with the velocity's outlier hypothesis; the trajectory is the same either way.
       tape: also return each epoch's :class:`Tape` (``Result.tape``), what the RTS smoother
         needs (navjax.smoother.smooth); static.
+      n_valid: the number of real epochs (an integer scalar, traced) when the epochs after them
+        are padding (navjax.epochs.pad_epochs): those are not run (``lax.cond``), the carry
+        passes through them and their outputs are zeros (unit innovation covariances), so the
+        padding of a bucket costs no filter time.  Without a tape only.
     """
     n = aid.states.shape[-1]
     if noise.P0_diag.shape[-1] != n:
@@ -659,7 +670,13 @@ def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_c
                                  layout=layout, tape=tape)
     if checkpoint:
         body = jax.checkpoint(body)
-    final, outs = jax.lax.scan(body, initial_carry(start, noise, aid), epochs)
+    c0 = initial_carry(start, noise, aid)
+    if n_valid is not None and not tape:  # the padding after the real epochs is not run
+        empty = _empty_out(jax.eval_shape(body, c0, jax.tree_util.tree_map(lambda x: x[0], epochs))[1], N_ROWS)
+        real = body
+        body = lambda c, xs: jax.lax.cond(xs[1] < n_valid, real, lambda c, blk: (c, empty), c, xs[0])  # noqa: E731
+        epochs = (epochs, jnp.arange(epochs.t_end.shape[0]))
+    final, outs = jax.lax.scan(body, c0, epochs)
     if tape:
         outs, tp = outs
         return Result(outs, final.loglik, final.n_rows, final, tp)

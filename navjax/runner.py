@@ -145,5 +145,5 @@ def run(prep: Prepared, params, config: str = "full", outages=(), gating: float 
     noise = noisemap.noise_from_params(params, layout)
     epochs, nb = padded(prep.epochs, pad)
     res = _run_jit(epochs, prep.start, noise, inputs.aiding(config, layout), outage_array(outages),
-                   gate_thresholds(gating), layout=layout)
+                   gate_thresholds(gating), layout=layout, n_valid=np.int32(nb) if pad else None)
     return trim_result(res, nb)

@@ -9,7 +9,7 @@ jax.config.update("jax_numpy_dtype_promotion", "standard")
 
 # In a test worker JAX's persistent compilation cache stays off, whatever the code under test asks
 # for (`navjax.cli.main` turns it on for the rest of a process, `navjax bench --compile-cache` too):
-# the programs a worker compiled then go nowhere else, and the workers' aborts (see MAX_MAPS below)
+# the programs a worker compiled then go nowhere else, and the workers' aborts (see below)
 # are not mixed with the cache's serialization.  The commands that tests run as subprocesses still
 # use the cache, as a user's do (tests/test_buckets.py, tests/test_bench.py).
 from navjax import compilecache  # noqa: E402
@@ -17,34 +17,18 @@ from navjax import compilecache  # noqa: E402
 jax.config.update("jax_enable_compilation_cache", False)
 compilecache.enable = lambda path=None: None
 
-# A worker compiles hundreds of XLA programs, and each CPU executable keeps memory maps (a CI-like
-# run's workers gained about 4000 a minute).  At Linux's default vm.max_map_count of 65530 the next
-# mmap fails, and XLA aborts: the likeliest cause of the workers' SIGABRTs (CI at 389e713, three
-# local runs, always late in a worker's life, never in a test run alone).  So after a test that
-# leaves the worker above MAX_MAPS maps, JAX's caches are cleared (that releases the maps): the
-# next tests recompile what they use.
-MAX_MAPS = 30000
-
-
-def _maps() -> int:
-    try:
-        with open("/proc/self/maps", "rb") as f:
-            return sum(1 for _ in f)
-    except OSError:  # not Linux
-        return 0
-
-
+# A worker compiles hundreds of XLA programs, and each CPU executable keeps memory maps.  At
+# Linux's default vm.max_map_count the next mmap fails and XLA aborts: the likeliest cause of the
+# workers' SIGABRTs (CI at 389e713, three local runs, always late in a worker's life, never in a
+# test run alone).  So after each test JAX's caches are cleared once the worker holds more than
+# compilecache.MAX_MAPS maps; the next tests recompile what they use.
 import pytest  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
 def _bounded_memory_maps():
     yield
-    if _maps() > MAX_MAPS:
-        import gc
-
-        jax.clear_caches()
-        gc.collect()
+    compilecache.release_if_many_maps()
 
 
 # JIT compilation makes the first example of a test slow, so no per-example deadline.

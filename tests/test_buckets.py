@@ -106,7 +106,8 @@ def test_padded_smoother_equals_the_unpadded_one(prep):
 
 
 def test_padded_fit_loss_equals_the_unpadded_one(prep):
-    """The fit's loss and gradient (tuning.loss.make_loss) are those of the real epochs."""
+    """The fit's loss, gradient, score and Fisher information (tuning.loss.make_loss) are those of
+    the real epochs."""
     from tuning import parameters as tp
     from tuning.loss import Problem, make_loss
 
@@ -120,6 +121,9 @@ def test_padded_fit_loss_equals_the_unpadded_one(prep):
     vb, gb = b.value_and_grad(u0)
     assert float(va) == pytest.approx(float(vb), rel=1e-12)
     np.testing.assert_allclose(np.asarray(ga), np.asarray(gb), rtol=1e-9, atol=1e-14)
+    (sa, ia), (sb, ib) = a.score_and_fisher(u0), b.score_and_fisher(u0)  # the padding is not run
+    np.testing.assert_allclose(np.asarray(sa), np.asarray(sb), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(ia), np.asarray(ib), rtol=1e-9, atol=1e-9)
 
 
 def test_cli_second_length_hits_the_persistent_cache(tmp_path):

@@ -42,9 +42,14 @@ def _drives(prob: Problem, pad: bool = True):
     """The array part of each drive (a PyTree for jit): epochs, start, held-out GNSS windows.  The
     epochs are padded to their bucket (navjax.epochs.bucket; ``pad=False``: as they are), so drives
     of different lengths in one bucket share the compiled functions: the empty epochs add nothing
-    to the log-likelihood, the rows, the gradient or the Fisher information (no measurement)."""
-    return tuple((runner.padded(p.epochs, pad)[0], p.start, runner.outage_array(prob.outages[i] if prob.outages else ()))
-                 for i, p in enumerate(prob.preps))
+    to the log-likelihood, the rows, the gradient or the Fisher information (no measurement), and
+    the filter does not run them (the real epoch count, ``n_valid`` of navjax.filter.run)."""
+    drives = []
+    for i, p in enumerate(prob.preps):
+        epochs, nb = runner.padded(p.epochs, pad)
+        drives.append((epochs, p.start, runner.outage_array(prob.outages[i] if prob.outages else ()),
+                       np.int32(nb) if pad else None))
+    return tuple(drives)
 
 
 def _noise(u, base, spec: FitSpec, layout):
@@ -53,9 +58,9 @@ def _noise(u, base, spec: FitSpec, layout):
 
 def drive_loglik(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE):
     """(log-likelihood, rows used) of one drive."""
-    epochs, start, outages = drive
+    epochs, start, outages, n_valid = drive
     r = flt.run(epochs, start, _noise(u, base, spec, layout), inputs.aiding(config, layout), outages,
-                runner.gate_thresholds(gating), layout=layout)
+                runner.gate_thresholds(gating), layout=layout, n_valid=n_valid)
     return r.loglik, r.n_rows
 
 
@@ -75,10 +80,10 @@ def _scored(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE):
     """The filter run of one drive, reduced to :class:`_Scored`, and its epochs' constant parts
     (the responsibilities of the GNSS second hypotheses and which epochs had a GNSS position and
     velocity: not differentiated)."""
-    epochs, start, outages = drive
+    epochs, start, outages, n_valid = drive
     noise = _noise(u, base, spec, layout)
     r = flt.run(epochs, start, noise, inputs.aiding(config, layout), outages, runner.gate_thresholds(gating),
-                checkpoint=False, layout=layout)
+                checkpoint=False, layout=layout, n_valid=n_valid)
     e = r.epochs
     p = flt.second_probs(noise, layout)[:2]
     log_p = jnp.log(jnp.where(p > 0, p, 1.0))
