@@ -8,7 +8,7 @@ Inverse, relative to a reference (seed eq. 8, used by the filter)::
 
     dh = (T0 / L) (1 - (P / P0) ** (R L / g))       T0, P0: temperature and pressure at the reference
 
-with ``L = 0.0065 K/m``, ``R = 287.052 J/(kg K)``, ``g = 9.80665 m/s^2`` (FACTS.md).  The two are
+with ``L = 0.0065 K/m``, ``R = 287.052 J/(kg K)``, ``g = 9.80665 m/s^2`` (docs/facts.md).  The two are
 exact inverses: in this atmosphere ``T(h) = T0 - L h``, so with the reference at height ``h0``
 (temperature ``T0 - L h0``, pressure ``P(h0)``) ``relative_height(P(h), P(h0), T0 - L h0) == h - h0``.
 """

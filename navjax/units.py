@@ -1,4 +1,4 @@
-"""Datasheet units <-> SI, converted once at the edges (FACTS.md, "Noise units")."""
+"""Datasheet units <-> SI, converted once at the edges (docs/facts.md, "Noise units")."""
 
 import math
 

@@ -106,7 +106,7 @@ def gauss_markov(key, n: int, dt: float, sigma, tau, dim: int = 1):
     """A stationary first-order Gauss-Markov sequence (n, dim), exact discretisation.
 
     ``x_k = phi x_{k-1} + sigma sqrt(1 - phi^2) w_k`` with ``phi = exp(-dt/tau)``, ``x_{-1} ~ N(0, sigma^2)``
-    (FACTS.md: the driving PSD is ``2 sigma^2 / tau``).
+    (docs/facts.md: the driving PSD is ``2 sigma^2 / tau``).
     """
     w = _normal(key, (n + 1, dim))
     return _gauss_markov(w, dt, sigma, tau)

@@ -7,7 +7,7 @@ Kinematics of the vehicle frame (FRD, x along the velocity, no side slip)::
 
 The channels ``s, psi, theta, phi`` and their rates are analytic functions of time (the profile,
 :mod:`navjax.sim.profiles`); ``dv_n/dt`` follows analytically from ``ds/dt, dpsi/dt, dtheta/dt``.
-The position and the ideal sensor outputs are the ODE (FACTS.md; Groves 2013 ch. 5)::
+The position and the ideal sensor outputs are the ODE (docs/facts.md; Groves 2013 ch. 5)::
 
     d lla / dt = earth.lla_rate(lla, v_n)
     d dtheta/dt = omega_ib^b = omega_nb^b + C_bn (omega_ie^n + omega_en^n)
