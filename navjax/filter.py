@@ -40,7 +40,7 @@ Optional states (:class:`navjax.states.Layout`, a static choice: one program per
 scale-factor errors, compensated in the increments like the biases, and a Gauss-Markov GNSS
 position error, which the GNSS position rows see beside their white noise
 (``z = ... + e_hat``, ``H_e = -I``) and whose estimate decays as ``exp(-T / tau)`` between fixes.
-The layout is derived from the parameters (:func:`layout_for`): a nonzero
+The layout is derived from the parameters (:func:`navjax.noisemap.layout_for`): a nonzero
 ``gnss.pos_corr_sigma_m`` switches the Gauss-Markov block on, a nonzero
 ``imu.gyro_scale_factor_ppm`` or ``imu.accel_scale_factor_ppm`` the scale factors (their prior
 sigma).  Without them the program is the 19 + 1-state filter, unchanged.
@@ -650,7 +650,7 @@ def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_c
         one carry per epoch instead of one per IMU sample.
       layout: the state layout (navjax.states.Layout); default: the one of the arrays' size
         (``aid.states``), which must match ``noise.P0_diag``.  The size cannot tell
-        ``gnss_vel_outliers`` (no states): name the layout (:func:`layout_for`) for a likelihood
+        ``gnss_vel_outliers`` (no states): name the layout (:func:`navjax.noisemap.layout_for`) for a likelihood
         with the velocity's outlier hypothesis; the trajectory is the same either way.
       tape: also return each epoch's :class:`Tape` (``Result.tape``), what the RTS smoother
         needs (navjax.smoother.smooth); static.

@@ -175,7 +175,7 @@ class Stopwatch:
                 self.add(k, v)
 
     def timings(self, end: float | None = None) -> dict:
-        """The ``timings_s`` dict (module docstring) at ``end`` (default: now, or :meth:`stop`'s time)."""
+        """The ``timings_s`` dict (module docstring) at ``end`` (default: now, or :meth:`Stopwatch.stop`'s time)."""
         end = end if end is not None else (self.t_end if self.t_end is not None else time.perf_counter())
         total = end - self.t0
         now_c = self.compile_end if self.compile_end is not None and end == self.t_end else compile_seconds()

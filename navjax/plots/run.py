@@ -89,7 +89,7 @@ def _draw_height(ax, out, gnss=None, baro_height=None, outages=()):
 
 def height_profile(out, gnss=None, baro_height=None, outages=()):
     """GNSS height (dots), barometer height ``(t, h)`` and the filter height [m] against time
-    (seed Fig. 12-13).  ``baro_height`` e.g. :func:`baro_height` of the prepared drive."""
+    (seed Fig. 12-13).  ``baro_height`` e.g. :func:`navjax.plots.common.baro_height` of the prepared drive."""
     out = _np(out)
     fig, ax = figure(size=(9.0, 4.5))
     _draw_height(ax[0, 0], out, gnss, baro_height, outages)
