@@ -3,6 +3,7 @@ commits can be compared side by side (A/B) on one machine in one session.
 
     git worktree add /tmp/old <commit>
     for i in 1 2; do for T in /tmp/old .; do python benchmarks/ab_trees.py $T; done; done
+    python benchmarks/ab_trees.py TREE --forward-only --repeats 40     # the forward run alone, best of 40
 
 Each call prints one JSON line: forward (``runner.run``, ``full``), value-and-gradient of the fit
 loss and the score + Fisher information (``tuning.loss``), in seconds per hour of drive, best of
@@ -16,7 +17,15 @@ import sys
 import time
 from pathlib import Path
 
-tree = str(Path(sys.argv[1] if len(sys.argv) > 1 else ".").resolve())
+import argparse  # noqa: E402
+
+_ap = argparse.ArgumentParser(description="time one source tree's filter (module docstring)")
+_ap.add_argument("tree", nargs="?", default=".")
+_ap.add_argument("--repeats", type=int, default=7, help="forward runs timed after the first (best of)")
+_ap.add_argument("--forward-only", action="store_true", help="time the forward run only")
+_ap.add_argument("--cost", action="store_true", help="also XLA's cost analysis of the compiled forward program")
+ARGS = _ap.parse_args()
+tree = str(Path(ARGS.tree).resolve())
 sys.path.insert(0, tree)
 
 import jax  # noqa: E402
@@ -54,14 +63,45 @@ def main():
     prep = runner.prepare(read_drive(DRIVE))
     p = prm.paper()
     hours = float(np.sum(np.asarray(prep.epochs.dt))) / 3600.0
-    fwd = best(lambda: runner.run(prep, p, "full").loglik.block_until_ready(), 7)
+    fwd = best(lambda: runner.run(prep, p, "full").loglik.block_until_ready(), ARGS.repeats)
+    extra = forward_cost(prep, p) if ARGS.cost else {}
+    if ARGS.forward_only:
+        print(json.dumps({"tree": tree, "forward_s_per_h": fwd / hours, "repeats": ARGS.repeats, **extra}))
+        return
     spec = tp.make_spec("full", p)
     u0 = tp.to_unconstrained(p, spec)
     loss = make_loss(Problem((prep,), p, spec, "full", None), u0)
     grad = best(lambda: loss.value_and_grad(u0)[1].block_until_ready())
     fisher = best(lambda: loss.score_and_fisher(u0)[1].block_until_ready(), 2)
     print(json.dumps({"tree": tree, "forward_s_per_h": fwd / hours, "grad_s_per_h": grad / hours,
-                      "grad_over_forward": grad / fwd, "fisher_s_per_h": fisher / hours}))
+                      "grad_over_forward": grad / fwd, "fisher_s_per_h": fisher / hours, **extra}))
+
+
+def forward_cost(prep, p) -> dict:
+    """XLA's cost analysis (flops, bytes accessed: of the scan's body, once) of the compiled
+    forward program of ``runner.run(prep, p, "full")``, in this tree's own API (the parameter ->
+    noise map left filter.py at 414c427; the padding's n_valid came after 9b6a7e5)."""
+    import inspect
+
+    from navjax import filter as flt
+
+    if not (Path(tree) / "navjax" / "noisemap.py").exists():  # before the split (the editable
+        # install would find the current tree's module instead)
+        noise, aid, kw = flt.noise_from_params(p), flt.aiding("full"), {}
+    else:
+        from navjax import inputs, noisemap
+
+        layout = noisemap.layout_for(p)
+        noise, aid, kw = noisemap.noise_from_params(p, layout), inputs.aiding("full", layout), {"layout": layout}
+    epochs = prep.epochs
+    if "n_valid" in inspect.signature(flt.run).parameters:
+        epochs, nb = runner.padded(prep.epochs)
+        kw["n_valid"] = np.int32(nb)
+    compiled = runner._run_jit.lower(epochs, prep.start, noise, aid, runner.outage_array(()),
+                                     runner.gate_thresholds(runner.GATE_PROB), **kw).compile()
+    cost = compiled.cost_analysis()
+    cost = cost[0] if isinstance(cost, list) else cost
+    return {"forward_flops": cost.get("flops"), "forward_bytes_accessed": cost.get("bytes accessed")}
 
 
 if __name__ == "__main__":
