@@ -83,6 +83,8 @@ def test_run_gives_the_commands_numbers(tmp_path, simulated_folder):
     (lambda d: navjax.montecarlo(configs="full,odo"), "configs"),
     (lambda d: navjax.simulate(duration_s=0.0), "duration_s"),
     (lambda d: tuning.fit([d], config="gnss_ins", states=("nope",)), None),
+    (lambda d: tuning.fit([d], config="gnss_ins", optimizer="sgd"), "optimizer"),
+    (lambda d: tuning.fit([d], config="gnss_ins", optimizer=0.01), "optimizer"),
 ])
 def test_bad_arguments_name_themselves(simulated_folder, call, field):
     with pytest.raises(NavjaxError) as e:
@@ -90,3 +92,16 @@ def test_bad_arguments_name_themselves(simulated_folder, call, field):
     if field is not None:
         assert e.value.field == field, str(e.value)
     assert "\n" not in str(e.value)
+
+
+def test_fit_takes_an_optax_transformation(simulated_folder):
+    """tuning.fit(optimizer=...) takes any optax GradientTransformation: it steps in the fit's
+    ln-coordinates with the loop's rules; one with extra arguments (a line search) gets them."""
+    import optax
+
+    drive = simulated_folder(180.0, 1)
+    keys = ("gnss__pos_sigma_h_m", "odometer__speed_sigma_m_per_s")
+    for tx in (optax.sgd(0.05), optax.chain(optax.clip_by_global_norm(1.0), optax.lbfgs())):
+        fit = tuning.fit([drive], init="paper", config="gnss_ins_odo", keys=keys, optimizer=tx, steps=3)
+        assert fit.report()["optimizer"] == "optax"
+        assert len(fit.history.loss) >= 2 and fit.history.loss[-1] < fit.history.loss[0]

@@ -50,7 +50,7 @@ def _drive(value):
 
 
 def fit(drives, init="paper", config: str = "full", *, states=(), keys=None, freeze=(), prior_sigma=None,
-        optimizer: str | None = None, steps: int = 200, learning_rate: float = 0.05, gating: bool = True,
+        optimizer=None, steps: int = 200, learning_rate: float = 0.05, gating: bool = True,
         span: str | None = None, validate: str | None = None, validate_drives=(), objective: str = "innovation",
         settle: float = 180.0, keep_unidentifiable: bool = False, progress=None, checkpoint=None,
         resume=None) -> Fit:
@@ -66,8 +66,11 @@ def fit(drives, init="paper", config: str = "full", *, states=(), keys=None, fre
         uses, tuning.parameters.DEFAULT, plus the signed keys of ``states``).
       freeze: keys not to fit (``section.key`` or ``section__key``).
       prior_sigma: a log-normal prior on each fitted value around ``init``, sigma of ln (None: ML).
-      optimizer: ``fisher`` (the default, tuning.fitting.DEFAULT_OPTIMIZER), ``adam`` or ``lbfgs``;
-        steps, learning_rate: its iterations at most, Adam's step in ln.
+      optimizer: ``fisher`` (the default, tuning.fitting.DEFAULT_OPTIMIZER), ``adam`` or ``lbfgs``,
+        or any optax GradientTransformation (``optax.adam(1e-2)``, ``optax.chain(...)``: it steps
+        in the fit's ln-coordinates, inside the bounds, under the same stopping rules;
+        tuning.optimize.make_optimizer); steps, learning_rate: its iterations at most, the Adam
+        preset's step in ln.
       gating: the chi-square gate during the fit (navjax.runner.GATE_PROB), as the commands.
       span: fit only this span of each drive (``":1500"``); validate: hold out this span of each
         drive (``"1500:"``) and compare the start and fitted values on it; validate_drives: whole
@@ -95,7 +98,15 @@ def fit(drives, init="paper", config: str = "full", *, states=(), keys=None, fre
     p0 = init if isinstance(init, prm.Params) else prm.load(init)
     states = [states] if isinstance(states, str) else list(states)
     p0 = prm.with_states(p0, states)
-    options = optimize.Options(optimizer=optimizer or DEFAULT_OPTIMIZER, steps=int(steps), learning_rate=learning_rate,
+    optimizer = optimizer or DEFAULT_OPTIMIZER
+    if isinstance(optimizer, str) and optimizer not in ("fisher", "adam", "lbfgs"):
+        raise NavjaxError(f"unknown optimizer {optimizer!r}: fisher, adam, lbfgs or an optax GradientTransformation",
+                          field="optimizer")
+    if not isinstance(optimizer, str) and not (callable(getattr(optimizer, "init", None))
+                                               and callable(getattr(optimizer, "update", None))):
+        raise NavjaxError(f"optimizer must be fisher, adam, lbfgs or an optax GradientTransformation, not "
+                          f"{type(optimizer).__name__}", field="optimizer")
+    options = optimize.Options(optimizer=optimizer, steps=int(steps), learning_rate=learning_rate,
                              checkpoint=None if checkpoint is None else str(checkpoint))
     fitted, report, history = fit_drives(
         folders, p0, config, keys=tp.keys_for_states(states, keys or tp.DEFAULT), freeze=freeze,

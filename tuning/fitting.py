@@ -127,7 +127,8 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
     u_given = np.asarray(tp.to_unconstrained(init, spec))
     u0 = tp.project(u_given, spec)  # the start, clipped into the bounds
     start = tp.from_unconstrained(u0, init, spec)
-    identity = fit_identity(folders, init, config, spec, freeze, options.optimizer, gating, prior_sigma, outages)
+    identity = fit_identity(folders, init, config, spec, freeze, optimize.optimizer_name(options.optimizer), gating,
+                            prior_sigma, outages)
     if resume is not None:  # before the expensive part
         optimize.check_resume(resume, options, u0, identity)
     prob = Problem(preps, init, spec, config, gating, outages_t)
@@ -215,7 +216,7 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
     report = {
         "config": config,
         "drives": [str(f.path) for f in folders],
-        "optimizer": options.optimizer,
+        "optimizer": optimize.optimizer_name(options.optimizer),
         "objective": objective,
         "params": ds,
         "fitted": names,

@@ -45,7 +45,7 @@ from navjax.io.atomic import atomic_path
 
 
 class Options(NamedTuple):
-    optimizer: str = "adam"  # "adam" | "lbfgs" | "fisher"
+    optimizer: str | optax.GradientTransformation = "adam"  # "adam" | "lbfgs" | "fisher" | an optax transformation
     steps: int = 200
     learning_rate: float = 0.05  # Adam, in log-parameter units
     decay: float = 0.1  # Adam learning-rate factor at the last step (exponential decay)
@@ -77,7 +77,22 @@ class FitOutput(NamedTuple):
     newton_decrement: float | None = None  # Fisher scoring: nats a full Newton step would still gain
 
 
+def optimizer_name(optimizer) -> str:
+    """How an optimizer is named in reports and checkpoints: the preset's name, or ``optax`` for a
+    transformation passed in."""
+    return optimizer if isinstance(optimizer, str) else "optax"
+
+
 def make_optimizer(opt: Options):
+    """The optax transformation of ``opt.optimizer``: a preset by name (Adam with gradient-norm
+    clipping and an exponentially decaying step, or L-BFGS), or the transformation itself when
+    one is passed in (``Options(optimizer=optax.adam(1e-2))``; a
+    ``GradientTransformationExtraArgs`` gets ``value``, ``grad`` and ``value_fn``, as optax's
+    line searches need).  Fisher scoring has its own loop (:func:`minimize_fisher`)."""
+    if not isinstance(opt.optimizer, str):
+        if not callable(getattr(opt.optimizer, "update", None)) or not callable(getattr(opt.optimizer, "init", None)):
+            raise ValueError(f"optimizer must be a preset name or an optax GradientTransformation, not {opt.optimizer!r}")
+        return opt.optimizer
     if opt.optimizer == "adam":
         sched = optax.exponential_decay(opt.learning_rate, max(opt.steps, 1), opt.decay)
         return optax.chain(optax.clip_by_global_norm(opt.clip), optax.adam(sched))
@@ -231,7 +246,7 @@ def check_resume(resume: dict, opt: Options, u0, identity: dict | None = None) -
     tree from ``optimizer.init(u0)``): call it before the expensive set-up."""
     check_identity(resume, identity)
     ref = None if opt.optimizer == "fisher" else jax.tree_util.tree_leaves(make_optimizer(opt).init(jnp.asarray(u0)))
-    _check_resume(resume, opt.optimizer, np.asarray(u0), ref)
+    _check_resume(resume, optimizer_name(opt.optimizer), np.asarray(u0), ref)
 
 
 def _check_resume(resume: dict, optimizer: str, u0, ref_leaves=None) -> list:
@@ -381,7 +396,7 @@ def minimize(value_and_grad: Callable, value: Callable, u0, opt: Options, *, res
     if resume is not None:
         check_identity(resume, identity)
         ref = jax.tree_util.tree_leaves(state)
-        leaves = _check_resume(resume, opt.optimizer, np.asarray(u0), ref)
+        leaves = _check_resume(resume, optimizer_name(opt.optimizer), np.asarray(u0), ref)
         u = jnp.asarray(resume["u"])
         state = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(state), [jnp.asarray(x) for x in leaves])
         hist = History([float(x) for x in resume["loss"]], [float(x) for x in resume["grad_norm"]],
@@ -405,7 +420,8 @@ def minimize(value_and_grad: Callable, value: Callable, u0, opt: Options, *, res
         if opt.checkpoint:
             n = snap["n"]
             h = History(hist.loss[:n], hist.grad_norm[:n], hist.u[:n], snap["rejected"])
-            _save(opt.checkpoint, optimizer=opt.optimizer, identity=identity, u=snap["u"], hist=h, step=snap["step"],
+            _save(opt.checkpoint, optimizer=optimizer_name(opt.optimizer), identity=identity, u=snap["u"], hist=h,
+                  step=snap["step"],
                   small=snap["small"], scale=snap["scale"], leaves=snap["leaves"])
 
     snap = snapshot(step0)
@@ -414,7 +430,8 @@ def minimize(value_and_grad: Callable, value: Callable, u0, opt: Options, *, res
             if float(jnp.linalg.norm(jnp.where(_pinned(u, lo, hi, -g), 0.0, g))) < opt.gtol:
                 reason = "gradient_norm"
                 break
-            if opt.optimizer == "lbfgs":
+            if opt.optimizer == "lbfgs" or (not isinstance(opt.optimizer, str)  # a line search's arguments
+                                            and isinstance(tx, optax.GradientTransformationExtraArgs)):
                 updates, new_state = tx.update(g, state, u, value=loss, grad=g, value_fn=value)
             else:
                 updates, new_state = tx.update(g, state, u)
