@@ -317,7 +317,7 @@ class MonteCarlo:
 
 def montecarlo(params="paper", sensors=None, profile: str = "campus", *, runs: int = 100, outage_length=20,
                lengths=None, placement: str = "curve", pre=60, configs=None, seed: int = 0, chunk: int = 256,
-               duration=None, min_yaw_rate: float = 5.0, progress=None) -> MonteCarlo:
+               duration=None, min_yaw_rate: float = 5.0, progress=None, setup=None) -> MonteCarlo:
     """A vmap Monte Carlo of GNSS outages (``navjax montecarlo``): ``runs`` seeds, each with its
     own placement, filtered by every configuration on the same simulated data.
 
@@ -330,6 +330,9 @@ def montecarlo(params="paper", sensors=None, profile: str = "campus", *, runs: i
       seed: the runs' keys and the random placement come from ``jax.random.PRNGKey(seed)``.
       chunk: runs per compiled batch (bounds the memory); progress: called with 0 once the plan and
         the placements stand (the study starts), then with each chunk's run count.
+      setup: a plan already built (navjax.mcplan.Setup, e.g. to check the arguments before any
+        work, as ``navjax montecarlo`` does); it replaces params, sensors, profile, configs,
+        outage_length, lengths, pre, duration and min_yaw_rate.
     """
     from navjax import mc, mcplan
     from navjax import runner
@@ -337,10 +340,11 @@ def montecarlo(params="paper", sensors=None, profile: str = "campus", *, runs: i
     if int(chunk) <= 0:
         raise NavjaxError(f"must be positive, got {chunk}", field="chunk")
     with timing.stage("read"):
-        setup = mcplan.Setup(profile=profile, params=params, sensors=sensors,
-                             configs=mcplan.DEFAULT_CONFIGS if configs is None else configs,
-                             outage_length=outage_length, lengths=lengths, pre=pre, duration=duration,
-                             min_yaw_rate=min_yaw_rate)
+        if setup is None:
+            setup = mcplan.Setup(profile=profile, params=params, sensors=sensors,
+                                 configs=mcplan.DEFAULT_CONFIGS if configs is None else configs,
+                                 outage_length=outage_length, lengths=lengths, pre=pre, duration=duration,
+                                 min_yaw_rate=min_yaw_rate)
     with timing.stage("prepare"):
         d = mcplan.draw(setup, runs, placement, seed)
     marks = []

@@ -80,10 +80,8 @@ def run(args):
 
     try:
         with option_names():
-            mcr = api.montecarlo(args.params, args.sensors, args.profile, runs=args.runs,
-                                 outage_length=args.outage_length, lengths=args.lengths, placement=args.placement,
-                                 pre=args.pre, configs=args.configs, seed=args.seed, chunk=args.chunk,
-                                 duration=args.duration, min_yaw_rate=args.min_yaw_rate, progress=progress)
+            mcr = api.montecarlo(runs=args.runs, placement=args.placement, seed=args.seed, chunk=args.chunk,
+                                 progress=progress, setup=setup)
     except ValueError as e:  # a window outside the profile (checked in the plan; kept as a guard)
         if isinstance(e, NavjaxError):
             raise
