@@ -121,7 +121,14 @@ def test_padded_fit_loss_equals_the_unpadded_one(prep):
     vb, gb = b.value_and_grad(u0)
     assert float(va) == pytest.approx(float(vb), rel=1e-12)
     np.testing.assert_allclose(np.asarray(ga), np.asarray(gb), rtol=1e-9, atol=1e-14)
-    (sa, ia), (sb, ib) = a.score_and_fisher(u0), b.score_and_fisher(u0)  # the padding is not run
+    # the score and Fisher information, on three keys (one forward-mode column each): one GNSS,
+    # one odometer (stage A) and one IMU key
+    spec3 = tp.make_spec("full", p, keys=("gnss__pos_sigma_h_m", "odometer__speed_sigma_m_per_s",
+                                          "imu__gyro_arw_deg_per_sqrt_h"))
+    u3 = tp.to_unconstrained(p, spec3)
+    prob3 = Problem((prep,), p, spec3, "full", None)
+    (sa, ia), (sb, ib) = make_loss(prob3, u3).score_and_fisher(u3), make_loss(prob3, u3, pad=False).score_and_fisher(u3)
+    assert np.all(np.asarray(sa) != 0.0) and np.all(np.linalg.eigvalsh(np.asarray(ia)) > 0)
     np.testing.assert_allclose(np.asarray(sa), np.asarray(sb), rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(np.asarray(ia), np.asarray(ib), rtol=1e-9, atol=1e-9)
 
