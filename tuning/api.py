@@ -98,14 +98,8 @@ def fit(drives, init="paper", config: str = "full", *, states=(), keys=None, fre
     p0 = init if isinstance(init, prm.Params) else prm.load(init)
     states = [states] if isinstance(states, str) else list(states)
     p0 = prm.with_states(p0, states)
-    optimizer = optimizer or DEFAULT_OPTIMIZER
-    if isinstance(optimizer, str) and optimizer not in ("fisher", "adam", "lbfgs"):
-        raise NavjaxError(f"unknown optimizer {optimizer!r}: fisher, adam, lbfgs or an optax GradientTransformation",
-                          field="optimizer")
-    if not isinstance(optimizer, str) and not (callable(getattr(optimizer, "init", None))
-                                               and callable(getattr(optimizer, "update", None))):
-        raise NavjaxError(f"optimizer must be fisher, adam, lbfgs or an optax GradientTransformation, not "
-                          f"{type(optimizer).__name__}", field="optimizer")
+    optimizer = DEFAULT_OPTIMIZER if optimizer is None else optimizer
+    optimize.check_optimizer(optimizer)
     options = optimize.Options(optimizer=optimizer, steps=int(steps), learning_rate=learning_rate,
                              checkpoint=None if checkpoint is None else str(checkpoint))
     fitted, report, history = fit_drives(

@@ -83,15 +83,29 @@ def optimizer_name(optimizer) -> str:
     return optimizer if isinstance(optimizer, str) else "optax"
 
 
+PRESETS = ("fisher", "adam", "lbfgs")
+
+
+def check_optimizer(optimizer) -> None:
+    """Raise a NavjaxError (field ``optimizer``) unless ``optimizer`` is a preset's name or an
+    optax transformation (an ``init`` and an ``update``)."""
+    if isinstance(optimizer, str):
+        if optimizer not in PRESETS:
+            raise NavjaxError(f"unknown optimizer {optimizer!r}: {', '.join(PRESETS)} or an optax GradientTransformation",
+                              field="optimizer")
+    elif not (callable(getattr(optimizer, "init", None)) and callable(getattr(optimizer, "update", None))):
+        raise NavjaxError(f"optimizer must be {', '.join(PRESETS)} or an optax GradientTransformation, not "
+                          f"{type(optimizer).__name__}", field="optimizer")
+
+
 def make_optimizer(opt: Options):
     """The optax transformation of ``opt.optimizer``: a preset by name (Adam with gradient-norm
     clipping and an exponentially decaying step, or L-BFGS), or the transformation itself when
     one is passed in (``Options(optimizer=optax.adam(1e-2))``; a
     ``GradientTransformationExtraArgs`` gets ``value``, ``grad`` and ``value_fn``, as optax's
     line searches need).  Fisher scoring has its own loop (:func:`minimize_fisher`)."""
+    check_optimizer(opt.optimizer)
     if not isinstance(opt.optimizer, str):
-        if not callable(getattr(opt.optimizer, "update", None)) or not callable(getattr(opt.optimizer, "init", None)):
-            raise ValueError(f"optimizer must be a preset name or an optax GradientTransformation, not {opt.optimizer!r}")
         return opt.optimizer
     if opt.optimizer == "adam":
         sched = optax.exponential_decay(opt.learning_rate, max(opt.steps, 1), opt.decay)
