@@ -105,3 +105,21 @@ def test_fit_takes_an_optax_transformation(simulated_folder):
         fit = tuning.fit([drive], init="paper", config="gnss_ins_odo", keys=keys, optimizer=tx, steps=3)
         assert fit.report()["optimizer"] == "optax"
         assert len(fit.history.loss) >= 2 and fit.history.loss[-1] < fit.history.loss[0]
+
+
+def test_fit_takes_a_fisher_scoring_transformation(simulated_folder):
+    """``optimizer=fisher_scoring()`` is the preset ``"fisher"``, to the bit; its settings reach
+    the fit (``max_step=0.05``: no ln-coordinate moves more than 0.05 a step)."""
+    from tuning.optimize import fisher_scoring
+
+    drive = simulated_folder(180.0, 1)
+    keys = ("gnss__pos_sigma_h_m", "odometer__speed_sigma_m_per_s")
+    kw = dict(init="paper", config="gnss_ins_odo", keys=keys, steps=2)
+    preset = tuning.fit([drive], optimizer="fisher", **kw)
+    same = tuning.fit([drive], optimizer=fisher_scoring(), **kw)
+    assert same.report()["optimizer"] == "fisher"
+    np.testing.assert_array_equal(np.asarray(same.history.u), np.asarray(preset.history.u))
+    small = tuning.fit([drive], optimizer=fisher_scoring(max_step=0.05), **kw)
+    moves = np.abs(np.diff(np.asarray(small.history.u), axis=0))
+    assert moves.max() <= 0.05 + 1e-12 and small.history.loss[-1] < small.history.loss[0]
+    assert np.abs(np.diff(np.asarray(preset.history.u), axis=0)).max() > 0.05  # the bound did something

@@ -92,6 +92,33 @@ def test_fisher_scoring_converges_on_the_newton_decrement_and_reports_a_step_it_
     assert out.newton_decrement == pytest.approx(2.0)  # 1/2 s^T I^-1 s with s = (2, 2), I = 2 I
 
 
+
+def test_fisher_scoring_is_an_optax_transformation():
+    """``fisher_scoring`` on a quadratic with the exact information: the first update is the
+    damped Newton step (1 + lam)^-1 H^-1 g, the damping shrinks after the descent, a held
+    coordinate gets 0, and a loss that never descends gives a zero update, not accepted, with
+    the damping grown ``grow**tries`` times."""
+    h = np.array([[3.0, 1.0], [1.0, 2.0]])
+    target = np.array([0.4, -0.3])
+    loss = lambda u: float(0.5 * (u - target) @ h @ (u - target))  # noqa: E731
+    u = np.zeros(2)
+    grad = h @ (u - target)
+    tx = fm.fisher_scoring(max_step=10.0)
+    state = tx.init(u)
+    step, state = tx.update(grad, state, u, fisher=h, value=loss(u), value_fn=lambda d: loss(u + d))
+    d = np.diag(h) + 1e-9 * 3.0  # the diagonal, lifted by 1e-9 of its largest entry
+    np.testing.assert_allclose(step, np.linalg.solve(h + 1e-3 * np.diag(d), -grad), rtol=1e-14)
+    assert state.accepted and state.rejected == 0
+    assert state.lam == pytest.approx(1e-3 / 3.0) and state.value == pytest.approx(loss(u + step))
+
+    step, _ = tx.update(grad, tx.init(u), u, fisher=h, value=loss(u), value_fn=lambda d: loss(u + d),
+                        free=np.array([True, False]))
+    assert step[1] == 0.0 and step[0] == pytest.approx(-grad[0] / (h[0, 0] + 1e-3 * (h[0, 0] + 3e-9)), rel=1e-14)
+
+    step, state = tx.update(grad, tx.init(u), u, fisher=h, value=loss(u), value_fn=lambda d: np.nan)
+    np.testing.assert_array_equal(step, 0.0)
+    assert not state.accepted and state.rejected == 12 and state.lam == pytest.approx(1e-3 * 4.0 ** 12)
+
 def test_checkpoint_and_resume(tmp_path):
     import jax
 

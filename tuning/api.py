@@ -69,8 +69,9 @@ def fit(drives, init="paper", config: str = "full", *, states=(), keys=None, fre
       optimizer: ``fisher`` (the default, tuning.fitting.DEFAULT_OPTIMIZER), ``adam`` or ``lbfgs``,
         or any optax GradientTransformation (``optax.adam(1e-2)``, ``optax.chain(...)``: it steps
         in the fit's ln-coordinates, inside the bounds, under the same stopping rules;
-        tuning.optimize.make_optimizer); steps, learning_rate: its iterations at most, the Adam
-        preset's step in ln.
+        tuning.optimize.make_optimizer), or ``tuning.optimize.fisher_scoring(...)`` for Fisher
+        scoring with other settings than the preset's; steps, learning_rate: its iterations at
+        most, the Adam preset's step in ln.
       gating: the chi-square gate during the fit (navjax.runner.GATE_PROB), as the commands.
       span: fit only this span of each drive (``":1500"``); validate: hold out this span of each
         drive (``"1500:"``) and compare the start and fitted values on it; validate_drives: whole

@@ -134,7 +134,7 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
     prob = Problem(preps, init, spec, config, gating, outages_t)
     loss = make_loss(prob, u0)
     try:
-        if options.optimizer == "fisher":
+        if optimize.is_fisher(options.optimizer):
             out = optimize.minimize_fisher(loss.value, loss.score_and_fisher, u0, options, progress=progress,
                                          resume=resume, identity=identity, bounds=box)
         else:

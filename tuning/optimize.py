@@ -3,7 +3,9 @@
 Fisher scoring (``optimizer="fisher"``) is the classic method for variance parameters: a
 Levenberg-damped Newton step on the log-posterior with the expected Fisher information, both
 from one forward-mode pass (tuning.loss.score_and_fisher), with a backtracking line search.  It
-converges in a handful of iterations where Adam needs a hundred gradient steps.
+converges in a handful of iterations where Adam needs a hundred gradient steps.  Its update is
+an optax transformation (:func:`fisher_scoring`) that takes the information as an extra
+argument; :func:`minimize_fisher` is the loop that computes it.
 
 Bounds: with ``bounds=(lower, upper)`` (ln-bounds, tuning.parameters.FitSpec) every optimizer
 keeps ``u`` in that box.  The start is clipped into it, Adam's and L-BFGS's proposals are
@@ -80,7 +82,15 @@ class FitOutput(NamedTuple):
 def optimizer_name(optimizer) -> str:
     """How an optimizer is named in reports and checkpoints: the preset's name, or ``optax`` for a
     transformation passed in."""
+    if isinstance(optimizer, FisherScoring):
+        return "fisher"
     return optimizer if isinstance(optimizer, str) else "optax"
+
+
+def is_fisher(optimizer) -> bool:
+    """Whether ``optimizer`` is Fisher scoring: the preset ``"fisher"`` or a :func:`fisher_scoring`
+    transformation (both run in :func:`minimize_fisher`, which computes the information)."""
+    return optimizer == "fisher" if isinstance(optimizer, str) else isinstance(optimizer, FisherScoring)
 
 
 PRESETS = ("fisher", "adam", "lbfgs")
@@ -103,7 +113,8 @@ def make_optimizer(opt: Options):
     clipping and an exponentially decaying step, or L-BFGS), or the transformation itself when
     one is passed in (``Options(optimizer=optax.adam(1e-2))``; a
     ``GradientTransformationExtraArgs`` gets ``value``, ``grad`` and ``value_fn``, as optax's
-    line searches need).  Fisher scoring has its own loop (:func:`minimize_fisher`)."""
+    line searches need).  Fisher scoring (:func:`fisher_scoring`) needs the information, which
+    :func:`minimize_fisher` computes for it."""
     check_optimizer(opt.optimizer)
     if not isinstance(opt.optimizer, str):
         return opt.optimizer
@@ -259,7 +270,7 @@ def check_resume(resume: dict, opt: Options, u0, identity: dict | None = None) -
     running anything (the identity, the optimizer, the parameter vector, the optimizer state's
     tree from ``optimizer.init(u0)``): call it before the expensive set-up."""
     check_identity(resume, identity)
-    ref = None if opt.optimizer == "fisher" else jax.tree_util.tree_leaves(make_optimizer(opt).init(jnp.asarray(u0)))
+    ref = None if is_fisher(opt.optimizer) else jax.tree_util.tree_leaves(make_optimizer(opt).init(jnp.asarray(u0)))
     _check_resume(resume, optimizer_name(opt.optimizer), np.asarray(u0), ref)
 
 
@@ -287,6 +298,69 @@ def _check_resume(resume: dict, optimizer: str, u0, ref_leaves=None) -> list:
     return leaves
 
 
+class FisherScoring(optax.GradientTransformationExtraArgs):
+    """The transformation :func:`fisher_scoring` returns (a type of its own, so that a fit knows
+    to compute the Fisher information for it)."""
+
+    __slots__ = ()
+
+
+class FisherScoringState(NamedTuple):
+    """The state of :func:`fisher_scoring`: the Levenberg damping, and what its last update found."""
+
+    lam: float  # the damping, relative to the information's diagonal
+    value: float  # the loss at params + the last update (at params where it found no descent)
+    accepted: bool  # the last update lowers the loss
+    rejected: int  # proposals the last update tried and rejected
+
+
+def fisher_scoring(max_step: float = 1.0, damping: float = 1e-3, grow: float = 4.0, shrink: float = 3.0,
+                   floor: float = 1e-6, tries: int = 12) -> FisherScoring:
+    """Fisher scoring as an optax transformation: the Levenberg-damped Newton step with the Fisher
+    information, and its line search on the damping.
+
+    ``update(grads, state, params, *, fisher, value, value_fn, free=None)``: ``grads`` is the
+    gradient of the loss (minus the score), ``fisher`` the information at ``params``, ``value``
+    the loss there, ``value_fn(params + update)`` the loss of a proposal (the caller projects it
+    into its bounds), ``free`` a mask of the coordinates that may move (the others get 0).  The
+    step is ``clip((I_f + lam diag(I_f)) \\ s_f, +-max_step)``; while its loss is not below
+    ``value`` (or not finite) the damping grows ``grow`` times, at most ``tries`` times, and after
+    a descent it shrinks ``shrink`` times (not below ``floor``).  The damping and the line search
+    are one transformation because the search re-solves the Newton system with a new damping
+    rather than rescaling one direction.  It runs in NumPy, outside ``jit``: one update costs up
+    to ``tries`` loss evaluations and the information's solve.  Without descent the update is 0
+    and ``state.accepted`` is False.
+
+    ``tuning.fit(optimizer=fisher_scoring(max_step=0.5))`` runs a fit with it (the preset
+    ``"fisher"`` is ``fisher_scoring()``); the fit's loop supplies the information, the bounds and
+    the stopping rules (:func:`minimize_fisher`).  It is not chained with other transformations:
+    its line search must see the step that is taken."""
+
+    def init(params):
+        del params
+        return FisherScoringState(float(damping), float("nan"), False, 0)
+
+    def update(updates, state, params=None, *, fisher, value, value_fn, free=None, **extra):
+        del params, extra
+        s = -np.asarray(updates, dtype=np.float64)
+        free = np.ones(s.shape, bool) if free is None else np.asarray(free, bool)
+        sf, info_f = s[free], np.asarray(fisher)[np.ix_(free, free)]
+        d = np.diag(info_f).copy()
+        d = d + 1e-9 * max(float(d.max()), 1e-300)
+        lam, rejected = state.lam, 0
+        for _ in range(tries):
+            step = np.zeros_like(s)
+            step[free] = np.clip(np.linalg.solve(info_f + lam * np.diag(d), sf), -max_step, max_step)
+            l_new = float(value_fn(step))
+            if np.isfinite(l_new) and l_new <= value:
+                return step, FisherScoringState(max(lam / shrink, floor), l_new, True, rejected)
+            rejected += 1
+            lam *= grow
+        return np.zeros_like(s), FisherScoringState(lam, float(value), False, rejected)
+
+    return FisherScoring(init, update)
+
+
 def _box(bounds, n):
     """(lower, upper) as float arrays; +-inf without bounds."""
     if bounds is None:
@@ -303,8 +377,8 @@ def _pinned(u, lo, hi, descent):
 def minimize_fisher(value: Callable, score_and_fisher: Callable, u0, opt: Options, *,
                     progress: Callable | None = None, max_step: float = 1.0, resume: dict | None = None,
                     identity: dict | None = None, bounds=None) -> FitOutput:
-    """Fisher scoring with Levenberg damping; each coordinate moves at most ``max_step`` in ln;
-    ``bounds`` (lower, upper) keep u in a box (module docstring).
+    """Fisher scoring with Levenberg damping (:func:`fisher_scoring`, or ``opt.optimizer`` when it
+    is one); each coordinate moves at most ``max_step`` in ln; ``bounds`` (lower, upper) keep u in a box (module docstring).
 
     With ``opt.checkpoint`` the state after every accepted step is written (module docstring);
     ``resume`` (:func:`load_checkpoint`) continues from one.
@@ -313,7 +387,8 @@ def minimize_fisher(value: Callable, score_and_fisher: Callable, u0, opt: Option
     u = np.asarray(u0, dtype=np.float64)
     lo, hi = _box(bounds, u.shape[0])
     u = np.clip(u, lo, hi)
-    lam, small, reason, k0, remaining = 1e-3, 0, "max_steps", 0, None
+    tx = opt.optimizer if isinstance(opt.optimizer, FisherScoring) else fisher_scoring(max_step)
+    lam, small, reason, k0, remaining = tx.init(u).lam, 0, "max_steps", 0, None
     if resume is not None:
         check_identity(resume, identity)
         _check_resume(resume, "fisher", u)
@@ -356,25 +431,16 @@ def minimize_fisher(value: Callable, score_and_fisher: Callable, u0, opt: Option
             if remaining < opt.decrement_tol:
                 reason = "newton_decrement"
                 break
-            d = np.diag(info_f).copy()
-            d = d + 1e-9 * max(float(d.max()), 1e-300)
-            accepted = False
-            for _ in range(12):
-                step = np.zeros_like(u)
-                step[free] = np.clip(np.linalg.solve(info_f + lam * np.diag(d), sf), -max_step, max_step)
-                u_try = np.clip(u + step, lo, hi)
-                l_new = float(value(u_try))
-                if np.isfinite(l_new) and l_new <= loss:
-                    accepted = True
-                    break
-                hist = hist._replace(rejected=hist.rejected + 1)
-                lam *= 4.0
-            if not accepted:
+            step, state = tx.update(-s, FisherScoringState(lam, loss, False, 0), u, fisher=info, value=loss,
+                                    value_fn=lambda d_u: value(np.clip(u + d_u, lo, hi)), free=free)
+            hist = hist._replace(rejected=hist.rejected + state.rejected)
+            lam = state.lam
+            if not state.accepted:
                 reason = "no_descent"
                 break
+            u_try, l_new = np.clip(u + step, lo, hi), state.value
             rel = abs(l_new - loss) / max(abs(loss), 1.0)
             u, loss = u_try, l_new
-            lam = max(lam / 3.0, 1e-6)
             hist.loss.append(loss)
             hist.u.append(u.copy())
             small = small + 1 if rel < opt.rtol else 0
