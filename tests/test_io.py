@@ -632,3 +632,41 @@ def test_text_imu_with_one_stray_byte_keeps_the_text_error(tmp_path):
     raw[5] = b"1000.04 0 0 0 0 0 \x00"
     (folder / "imu.txt").write_bytes(b"\n".join(raw))
     _expect(folder, "imu.txt", 6, "binary", "NUL")
+
+
+# ------------------------------------------------------------------------------------ fast reader
+
+
+@pytest.mark.parametrize("block", [1, 2, 3, 5, 8, 13, 1 << 24])
+def test_fast_reader_across_scan_blocks(tmp_path, monkeypatch, block):
+    """The streaming scan finds every row's line wherever its blocks end (a BOM, comments, blank
+    lines, CRLF), and the table is the exact reader's, bit for bit."""
+    from navjax.io import textfiles
+
+    text = "\ufeff# t, v\r\n1.5 2\r\n\r\n# note\r\n-3e-7\t4 # tail\r\n5 6"
+    path = tmp_path / "t.txt"
+    path.write_bytes(text.encode("utf-8"))
+    exact = textfiles.read_exact(path, (2,), "t.txt")
+    monkeypatch.setattr(textfiles, "_BLOCK", block)
+    data, lines = textfiles.read_table_lines(path, 2)
+    assert lines.tolist() == [2, 5, 6] == exact[1].tolist()
+    assert data.tobytes() == exact[0].tobytes()
+
+
+def test_fast_reader_is_used_and_names_a_bad_line(tmp_path, monkeypatch):
+    """A plain table is read by numpy.loadtxt, not by the exact reader; a non-finite value is
+    named at its line by the fast path itself."""
+    from navjax.io import textfiles
+
+    path = tmp_path / "t.txt"
+    path.write_text("# t v\n" + "".join(f"{k} {k / 3!r}\n" for k in range(1000)) + "1000 inf\n")
+
+    def refuse(*args):
+        raise AssertionError("the exact reader ran")
+
+    monkeypatch.setattr(textfiles, "read_exact", refuse)
+    with pytest.raises(NavjaxError, match=r"t\.txt:1002: non-finite value inf in column 2"):
+        textfiles.read_table_lines(path, 2)
+    path.write_text("# t v\n" + "".join(f"{k} {k / 3!r}\n" for k in range(1000)))
+    data, lines = textfiles.read_table_lines(path, 2)
+    assert data.shape == (1000, 2) and lines[0] == 2 and lines[-1] == 1001 and data[3, 1] == 1.0

@@ -6,7 +6,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from navjax.errors import NavjaxError
@@ -179,3 +179,63 @@ def test_read_drive_arbitrary_times(times, sensor):
             rows[k][col] = repr(t)
         path.write_text("\n".join(" ".join(r) for r in rows))
         _check_drive(folder)
+
+
+def _outcome(read):
+    try:
+        data, lines = read()
+    except NavjaxError as exc:
+        return str(exc)
+    return data.tobytes(), data.shape, lines.tolist()
+
+
+def _fast_is_exact(path, ncols):
+    """The fast reader (numpy.loadtxt) gives what the exact one gives: the same bits, the same
+    line numbers, the same error."""
+    from navjax.io.textfiles import read_exact, read_table_lines
+
+    allowed = (ncols,) if isinstance(ncols, int) else tuple(ncols)
+    fast = _outcome(lambda: read_table_lines(path, ncols, name=path.name))
+    exact = _outcome(lambda: read_exact(path, allowed, path.name))
+    assert fast == exact
+
+
+NUMBERS = st.one_of(st.floats(allow_nan=False, allow_infinity=False).map(repr),
+                    st.integers(-10**20, 10**20).map(str), st.sampled_from(["1e400", "nan", "-inf", "+1.5", ".5",
+                                                                            "5.", "1E-3", "abc", "1_0"]))
+SEPARATORS = st.sampled_from([" ", "  ", "\t", ",", ", ", " ,"])
+ROW = st.builds(lambda xs, sep, lead, tail: lead + sep.join(xs) + tail, st.lists(NUMBERS, min_size=1, max_size=4),
+                SEPARATORS, st.sampled_from(["", " ", "\t"]), st.sampled_from(["", " ", " # note, here", "\r"]))
+OTHER_LINE = st.sampled_from(["# header, with a comma", "", " ", "  # indented comment", "\r", "#", "\t\t"])
+LAYOUT = st.builds(lambda rows, bom, end: ("\ufeff" if bom else "") + "\n".join(rows) + end,
+                   st.lists(st.one_of(ROW, ROW, ROW, OTHER_LINE), min_size=0, max_size=8), st.booleans(),
+                   st.sampled_from(["", "\n", "\n\n", "\r\n"]))
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(text=LAYOUT, ncols=st.sampled_from([1, 2, 3, (2, 3)]))
+@example(text="1 2\r3 4\n \n", ncols=2)  # a lone CR: a line break to loadtxt, whitespace to the exact reader
+@example(text="# t, x\n1 2\n", ncols=2)  # a comma in the header only
+def test_fast_reader_is_the_exact_reader_on_layouts(text, ncols):
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "t.txt"
+        path.write_bytes(text.encode("utf-8"))
+        _fast_is_exact(path, ncols)
+
+
+@FUZZ
+@given(text=TEXTS, ncols=st.sampled_from([1, 2, 3, (2, 3)]))
+def test_fast_reader_is_the_exact_reader_on_token_soup(text, ncols):
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "t.txt"
+        path.write_text(text, encoding="utf-8")
+        _fast_is_exact(path, ncols)
+
+
+@FUZZ
+@given(raw=st.binary(max_size=300), ncols=st.sampled_from([1, 2, (7, 13)]))
+def test_fast_reader_is_the_exact_reader_on_bytes(raw, ncols):
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "t.txt"
+        path.write_bytes(raw)
+        _fast_is_exact(path, ncols)

@@ -97,7 +97,7 @@ def cmd_run(args) -> int:
     with option_names():
         r = api.run(folder, p, args.config, outages=args.outage or [], gating=not args.no_gating,
                     outage_protocol=args.outage_protocol, settle=args.settle)
-    report = {"drive": str(args.drive), **r.report()}
+    report = {"drive": str(args.drive), "drive_cached_files": folder.counts.get("cached_files", []), **r.report()}
     out = r.trajectory
     if args.out:
         with timing.stage("write"):

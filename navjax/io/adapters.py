@@ -22,8 +22,9 @@ from navjax.errors import NavjaxError
 from navjax.io.atomic import atomic_dir, clean_stale
 from navjax.io.drive import FILES, IMU_BINARY, read_drive, write_drive
 from navjax.io.driveconfig import CONFIG_FILE
+from navjax.io.tablecache import CACHE_DIR
 
-DRIVE_FILES = frozenset(FILES) | {CONFIG_FILE, IMU_BINARY}
+DRIVE_FILES = frozenset(FILES) | {CONFIG_FILE, IMU_BINARY, CACHE_DIR}  # CACHE_DIR: navjax.io.tablecache
 
 
 def quiet_numpy(fn):

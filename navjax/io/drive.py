@@ -31,7 +31,8 @@ from navjax.errors import NavjaxError
 from navjax.io import binary
 from navjax.io.atomic import atomic_dir
 from navjax.io.driveconfig import CONFIG_FILE, config_toml, read_config
-from navjax.io.textfiles import format_table, read_table_lines
+from navjax.io.tablecache import read_table_cached
+from navjax.io.textfiles import table_blocks
 
 G0 = 9.80665
 MAX_SPECIFIC_FORCE = 100.0 * G0  # m/s^2
@@ -211,7 +212,8 @@ def _assemble(src, config: dict) -> DriveFolder:
         truth = _read_truth(src)
     drive = Drive(t=t.copy(), dtheta=imu.data[:, 1:4].copy(), dvel=imu.data[:, 4:7].copy(), **gnss, **odo, **baro)
     counts = {"imu": len(t), "imu_file": imu.path.name, "imu_format": "binary" if imu.binary else "text",
-              **counts_g, **counts_o, **counts_b, "truth": 0 if truth is None else len(truth.t)}
+              **counts_g, **counts_o, **counts_b, "truth": 0 if truth is None else len(truth.t),
+              "cached_files": src.cached}
     return DriveFolder(path=folder, drive=drive, truth=truth, config=config, counts=counts)
 
 
@@ -220,6 +222,7 @@ class _Files:
 
     def __init__(self, folder: Path):
         self.folder = folder
+        self.cached = []  # the files whose tables came from the cache (navjax.io.tablecache)
 
     def load(self, name: str, *, required: bool) -> _Table | None:
         """Read one sensor file (None if optional and absent)."""
@@ -228,7 +231,9 @@ class _Files:
             return None
         if not path.exists():
             raise NavjaxError(f"missing required file {name}", path=path)
-        data, lines = read_table_lines(path, FILES[name][0], name=name)
+        data, lines, cached = read_table_cached(path, FILES[name][0], name=name)
+        if cached:
+            self.cached.append(name)
         return _Table(data, lines, path)
 
     def load_imu(self) -> _Table:
@@ -256,7 +261,7 @@ class _Arrays:
     """The tables of a drive held in memory (:func:`from_arrays`): a row's "line" is its index + 1."""
 
     def __init__(self, folder: Path, tables: dict):
-        self.folder, self.tables = folder, tables
+        self.folder, self.tables, self.cached = folder, tables, []
 
     def load(self, name: str, *, required: bool) -> _Table | None:
         data = _as_table(self.tables.get(name), name, required=required)
@@ -554,7 +559,7 @@ def write_drive(path, *, imu, gnss, odo=None, baro=None, truth=None, config=None
         array = _as_table(data, name, required=name in ("imu.txt", "gnss.txt"))
         if array is not None:
             header = GNSS_HEADER_13 if name == "gnss.txt" and array.shape[1] == 13 else FILES[name][1]
-            texts[name] = format_table(array, header)
+            texts[name] = table_blocks(array, header)  # written block by block, never one string
     if config is not None:
         texts[CONFIG_FILE] = config_toml(config)
     raw = {}
@@ -591,6 +596,8 @@ def _as_table(data, name: str, *, required: bool) -> np.ndarray | None:
     return array
 
 
-def _write_file(path: Path, text: str) -> None:
-    """Write one file of the folder (a separate function so tests can interrupt it)."""
-    path.write_text(text, encoding="utf-8")
+def _write_file(path: Path, text) -> None:
+    """Write one file of the folder: a string, or its text in blocks (a separate function so tests
+    can interrupt it)."""
+    with open(path, "w", encoding="utf-8", newline="\n") as f:
+        f.writelines([text] if isinstance(text, str) else text)
