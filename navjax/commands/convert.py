@@ -11,6 +11,11 @@ Formats::
     navjax convert csv FILE... --sensor imu|gnss|odo|baro --map FIELD=COL,... (one pair per FILE)
     navjax convert csv MAP.toml --out DIR
     navjax convert obgins IMUFILE --gnss GNSSFILE [--truth NAV] --out DIR [--odo-average N]
+    navjax convert rosbag BAG --imu TOPIC --gnss TOPIC [--odom TOPIC] [--baro TOPIC] --out DIR
+                                          [--imu-frame flu|frd | --imu-axes x,-y,-z] [--stamp header|receive]
+                                          [--time-base sow|gps] [--leap-seconds N] [--gnss-sigma N,E,D]
+                                          [--temperature K] [--typestore ros2_humble] [--static-s S]
+      (BAG: a ROS 1 .bag file or a ROS 2 bag folder, sqlite3 or mcap; needs pip install 'navjax[ros]')
 
 Each writes the folder atomically (nothing half-written on an interrupt or an error), records the
 source, every conversion and the drop counts in ``drive.toml [source]``, prints a summary and,
@@ -26,7 +31,7 @@ from pathlib import Path
 
 from navjax.errors import NavjaxError
 
-FORMATS = ("kingston", "nmea", "csv", "obgins")
+FORMATS = ("kingston", "nmea", "csv", "obgins", "rosbag")
 
 
 def _vector(text: str, field: str) -> list[float]:
@@ -109,6 +114,18 @@ def _obgins(args) -> dict:
                           odometer=not args.no_odo)
 
 
+def _rosbag(args) -> dict:
+    from navjax.io.rosbag import convert_rosbag
+
+    sigma = None if args.gnss_sigma is None else _vector(args.gnss_sigma, "--gnss-sigma")
+    return convert_rosbag(_one_source(args), args.out, imu=args.imu, gnss=args.gnss, odom=args.odom,
+                          baro=args.baro, stamp=args.stamp, time_base=args.time_base, leap=args.leap_seconds,
+                          axes=args.imu_axes if args.imu_axes is not None else args.imu_frame,
+                          integration=args.integration, sigma_m=sigma, temperature=args.temperature,
+                          pressure_units=args.pressure_units, typestore=args.typestore,
+                          lever_arm=_vector(args.lever_arm, "--lever-arm"), static_s=args.static_s)
+
+
 def cmd_convert(args) -> int:
     """Run one conversion; print a summary; write the JSON report if asked."""
     from navjax.commands.common import check_outputs
@@ -120,7 +137,8 @@ def cmd_convert(args) -> int:
 
     start = time.perf_counter()
     with timing.stage("convert"):  # reading the sources, checking and writing the drive folder
-        summary = {"kingston": _kingston, "nmea": _nmea, "csv": _csv, "obgins": _obgins}[args.format](args)
+        summary = {"kingston": _kingston, "nmea": _nmea, "csv": _csv, "obgins": _obgins,
+                   "rosbag": _rosbag}[args.format](args)
     report = {"command": "convert", **summary, "sources": [str(p) for p in args.src],
               "wall_s": time.perf_counter() - start}
     if getattr(args, "report", None):
@@ -148,6 +166,12 @@ def _summary_line(r: dict) -> str:
     elif r["format"] == "nmea":
         parts.append(f"{k['lines']} lines: {k['checksum_failed']} bad checksums, {k['parse_failed']} unparseable, "
                      f"{k['not_nmea']} not NMEA, {k['bad_field']} bad fields skipped")
+    elif r["format"] == "rosbag":
+        drops = {"gnss": "dropped_no_fix", "odom": "dropped_outside_imu", "baro": "dropped_outside_imu"}
+        parts.append(f"{r['storage']}: " + "; ".join(
+            f"{v['topic']} {v['messages']} messages"
+            + (f" ({v[drops[s]]} {'NO_FIX' if s == 'gnss' else 'outside the IMU span'} dropped)"
+               if v.get(drops.get(s, ""), 0) else "") for s, v in k.items()))
     return ", ".join(parts) + f" in {r['wall_s']:.1f} s"
 
 
@@ -159,7 +183,7 @@ def _common(p) -> None:
 
 def add_parser(sub) -> None:
     """Register ``convert`` (with one sub-parser per format) on an argparse subparsers object."""
-    p = sub.add_parser("convert", help="convert Kingston .mat, NMEA, CSV or OB_GINS files into a drive folder",
+    p = sub.add_parser("convert", help="convert Kingston .mat, NMEA, CSV, OB_GINS files or ROS bags into a drive folder",
                        description="Convert real formats into a drive folder (written atomically; the source, "
                                    "conversions and drop counts go into drive.toml [source]).",
                        epilog="\n\n".join(__doc__.split("\n\n")[1:]),
@@ -231,7 +255,34 @@ def add_parser(sub) -> None:
     o.add_argument("--no-odo", action="store_true", help="ignore the 8th column")
     o.add_argument("--lever-arm", default="0,0,0", help="GNSS antenna in body FRD x,y,z [m]")
 
-    for q in (k, n, c, o):
+    r = fmt.add_parser("rosbag", help="a ROS 1 .bag or ROS 2 bag (sqlite3 .db3 or .mcap): Imu, NavSatFix, "
+                       "TwistStamped/Odometry, FluidPressure topics (pip install 'navjax[ros]')")
+    _common(r)
+    r.add_argument("--imu", required=True, metavar="TOPIC", help="sensor_msgs/msg/Imu topic (rates)")
+    r.add_argument("--gnss", required=True, metavar="TOPIC", help="sensor_msgs/msg/NavSatFix topic")
+    r.add_argument("--odom", metavar="TOPIC", help="geometry_msgs/msg/TwistStamped or nav_msgs/msg/Odometry topic "
+                   "(forward speed linear.x -> odo.txt)")
+    r.add_argument("--baro", metavar="TOPIC", help="sensor_msgs/msg/FluidPressure topic -> baro.txt")
+    r.add_argument("--imu-frame", choices=["flu", "frd"], default="flu",
+                   help="the Imu message's body axes: ROS REP-103 FLU (default; FRD = x,-y,-z) or FRD")
+    r.add_argument("--imu-axes", help="instead of --imu-frame: FRD x,y,z from the message axes, e.g. 'y,x,-z'")
+    r.add_argument("--stamp", choices=["header", "receive"], default="header",
+                   help="time of a message: header.stamp (default) or the bag's receive time")
+    r.add_argument("--time-base", choices=["sow", "gps"], default="sow",
+                   help="GPS seconds of week of the first IMU stamp (default) or since 1980-01-06")
+    r.add_argument("--leap-seconds", type=int, help="GPS - UTC [s] (default: the table by date, 18 since 2017)")
+    r.add_argument("--integration", choices=["rect", "trapezoid"], default="rect",
+                   help="rates to increments over (t[i-1], t[i]]: x[i] dt or the trapezoid rule")
+    r.add_argument("--gnss-sigma", help="position sigma N,E,D [m] for fixes whose covariance type is UNKNOWN")
+    r.add_argument("--temperature", type=float, help="baro.txt temperature [K] (default 293.15)")
+    r.add_argument("--pressure-units", choices=["Pa", "hPa", "mbar", "kPa"], default="Pa",
+                   help="of fluid_pressure (Pa by the message definition)")
+    r.add_argument("--typestore", default="ros2_humble",
+                   help="rosbags typestore for bags without message definitions (default ros2_humble)")
+    r.add_argument("--static-s", type=float, help="standstill at the start [s] (drive.toml [alignment])")
+    r.add_argument("--lever-arm", default="0,0,0", help="GNSS antenna in body FRD x,y,z [m]")
+
+    for q in (k, n, c, o, r):
         q.set_defaults(func=cmd_convert)
 
 

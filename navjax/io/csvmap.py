@@ -137,7 +137,7 @@ def _options(raw: dict, where: str) -> dict:
     for key in ("header", "skip_nonfinite"):
         if not isinstance(opts[key], bool):
             raise NavjaxError(f"must be true or false, got {opts[key]!r}", field=f"{where}.{key}")
-    opts["axes_matrix"] = _axes(opts["axes"], f"{where}.axes")
+    opts["axes_matrix"] = axes_matrix(opts["axes"], f"{where}.axes")
     for key in ("sigma_m", "vel_sigma_m_s"):
         if opts[key] is not None:
             opts[key] = parse_vector(opts[key], 3, f"{where}.{key}")
@@ -146,8 +146,9 @@ def _options(raw: dict, where: str) -> dict:
     return opts
 
 
-def _axes(spec, field: str) -> np.ndarray:
-    """``"y,x,-z"``: FRD x = source y, FRD y = source x, FRD z = -source z, as a signed permutation."""
+def axes_matrix(spec, field: str) -> np.ndarray:
+    """``"y,x,-z"``: FRD x = source y, FRD y = source x, FRD z = -source z, as a signed permutation
+    (``frd = M @ source``; also the ROS bag adapter's ``--imu-axes``)."""
     parts = [p.strip() for p in str(spec).split(",")]
     M = np.zeros((3, 3))
     seen = set()
