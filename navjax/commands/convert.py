@@ -183,7 +183,8 @@ def _common(p) -> None:
 
 def add_parser(sub) -> None:
     """Register ``convert`` (with one sub-parser per format) on an argparse subparsers object."""
-    p = sub.add_parser("convert", help="convert Kingston .mat, NMEA, CSV, OB_GINS files or ROS bags into a drive folder",
+    p = sub.add_parser("convert", help="convert Kingston .mat, NMEA, CSV, OB_GINS files or ROS bags into a "
+                       "drive folder",
                        description="Convert real formats into a drive folder (written atomically; the source, "
                                    "conversions and drop counts go into drive.toml [source]).",
                        epilog="\n\n".join(__doc__.split("\n\n")[1:]),
