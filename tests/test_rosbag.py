@@ -385,6 +385,19 @@ def test_unknown_covariance_needs_gnss_sigma(small, tmp_path, capsys):
     assert json.loads((tmp_path / "r.json").read_text())["counts"]["gnss"]["sigma_given"] == len(gnss)
 
 
+def test_bad_paths_and_options(small, tmp_path, capsys):
+    bag = write_bag(tmp_path / "b", "sqlite3", _messages("sqlite3", small))
+    err = _fails(capsys, bag, tmp_path / "d", "--typestore", "ros2_humbel")
+    assert err.startswith("navjax: error: field '--typestore': unknown typestore 'ros2_humbel' (known: latest, ")
+    db3 = next(bag.glob("*.db3"))  # the file inside the bag folder stands for the folder
+    assert convert(db3, tmp_path / "d") == 0 and read_drive(tmp_path / "d").counts["imu"] == len(small["imu"])
+    (bag / "metadata.yaml").unlink()
+    err = _fails(capsys, bag, tmp_path / "e")
+    assert err == f"navjax: error: {bag}: a folder that is not a ROS 2 bag (no metadata.yaml)"
+    err = _fails(capsys, db3, tmp_path / "e")
+    assert err == f"navjax: error: {db3}: a ROS 2 bag is a folder with metadata.yaml; this file has none beside it"
+
+
 def test_without_rosbags_the_error_says_how_to_install(small, tmp_path, capsys, monkeypatch):
     bag = write_bag(tmp_path / "b", "ros1", _messages("ros1", small))
     monkeypatch.setitem(sys.modules, "rosbags.highlevel", None)  # import fails as if not installed

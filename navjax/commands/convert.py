@@ -167,11 +167,13 @@ def _summary_line(r: dict) -> str:
         parts.append(f"{k['lines']} lines: {k['checksum_failed']} bad checksums, {k['parse_failed']} unparseable, "
                      f"{k['not_nmea']} not NMEA, {k['bad_field']} bad fields skipped")
     elif r["format"] == "rosbag":
-        drops = {"gnss": "dropped_no_fix", "odom": "dropped_outside_imu", "baro": "dropped_outside_imu"}
-        parts.append(f"{r['storage']}: " + "; ".join(
-            f"{v['topic']} {v['messages']} messages"
-            + (f" ({v[drops[s]]} {'NO_FIX' if s == 'gnss' else 'outside the IMU span'} dropped)"
-               if v.get(drops.get(s, ""), 0) else "") for s, v in k.items()))
+        def dropped(v):
+            d = [f"{v[key]} {what}" for key, what in (("dropped_no_fix", "NO_FIX"),
+                                                      ("dropped_outside_imu", "outside the IMU span")) if v.get(key)]
+            return f" ({', '.join(d)} dropped)" if d else ""
+
+        parts.append(f"{r['storage']}: " + "; ".join(f"{v['topic']} {v['messages']} messages{dropped(v)}"
+                                                     for v in k.values()))
     return ", ".join(parts) + f" in {r['wall_s']:.1f} s"
 
 

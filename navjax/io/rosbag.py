@@ -171,7 +171,7 @@ def read_bag(path, topics: dict, *, typestore: str = "ros2_humble", stamp: str =
     store = _typestore(typestore)
     where = bag_path(path)
     rows = {s: ([], []) for s in topics}
-    sensor_of, index, current = {}, dict.fromkeys(topics, 0), None
+    index, current = dict.fromkeys(topics, 0), None  # the message being read, for the error
     try:
         with AnyReader([where], default_typestore=store) as reader:
             conns = _connections(reader, path, topics)
