@@ -9,7 +9,8 @@
 3. Heading: from the course of the GNSS velocity once the vehicle moves (>= 5 m/s, mean of the
    first 5 such epochs), carried back to the end of the standstill with the gyro-integrated yaw
    change (a short free mechanization), since MEMS gyros cannot gyrocompass.  Without GNSS
-   velocity the course comes from successive GNSS positions.
+   velocity the course is the direction of the first straight track of fixes over 10-30 s
+   (:func:`_course_from_track`).  ``StartInfo.heading`` says which, and when.
 4. The barometer reference P0, T0 of seed eq. 8 are the mean pressure and temperature over the
    window, and the initial height h0 is the mean over its GNSS fixes of (GNSS height minus the
    barometric relative height), which is the seed's mean GNSS height at standstill and stays
@@ -42,6 +43,8 @@ from navjax.inputs import Start
 STATIC_SPEED = 0.3  # m/s
 HEADING_SPEED = 5.0  # m/s
 HEADING_EPOCHS = 5
+TRACK_S = 10.0  # s of fixes a fitted track spans (the course from noisy positions, _course_from_track)
+TRACK_YAW_SIGMA = np.deg2rad(1.0)  # the largest standard error of a fitted track's course
 # clear motion, to check a given [alignment] static_s: this many GNSS velocity fixes (or odometer
 # samples) in a row at >= 1 m/s, ten times the noise of a Doppler velocity
 MOVING_SPEED = 1.0  # m/s
@@ -65,6 +68,7 @@ class StartInfo(NamedTuple):
     moving_start: bool
     standstill: dict | None = None  # how the standstill was found: {"source": ..., ...}
     leveling: dict | None = None  # a start in motion: the acceleration compensated and its source
+    heading: dict | None = None  # where the initial heading came from: {"source": ..., "t": ...}
 
 
 def first_motion(drive, t_limit: float):
@@ -137,16 +141,26 @@ def _no_fix_overlap(folder) -> str:
     return f"{where}{fix_span}, {span}: the files do not overlap in time (check their time bases)"
 
 
-def _course(drive, i_from):
-    """Course [rad] and the sample index of the first HEADING_EPOCHS epochs at >= 5 m/s."""
+def _fixes_after(drive, i_from):
+    """The sample indices of the GNSS fixes from ``i_from`` on, and whether all have a velocity."""
     g = np.flatnonzero(drive.gnss_mask)
     g = g[g >= i_from]
-    if drive.gnss_vel_mask[g].all() and g.size:
-        v = drive.gnss_vel[g]
-    else:  # course from successive fixes
-        d = eager.dlla_to_ned(np.diff(drive.gnss_lla[g], axis=0), drive.gnss_lla[g[1:]])
-        v = d / np.diff(drive.t[g] - drive.gnss_dt[g])[:, None]
-        g = g[1:]
+    return g, bool(g.size) and bool(drive.gnss_vel_mask[g].all())
+
+
+def _course(drive, i_from):
+    """Course [rad] and the sample index it holds at: the first HEADING_EPOCHS GNSS velocities at
+    >= HEADING_SPEED on a straight stretch or, without GNSS velocity, the first straight track of
+    fixes (:func:`_course_from_track`; differences of successive fixes scatter too much: 1.5 m
+    of noise at 1 Hz gives 20 deg at 5 m/s)."""
+    g, with_velocity = _fixes_after(drive, i_from)
+    if not with_velocity:
+        found = _course_from_track(drive, g)
+        if found is None:
+            raise NavjaxError(f"no straight track of GNSS fixes at >= {HEADING_SPEED:g} m/s over {TRACK_S:g} to "
+                              f"{3 * TRACK_S:g} s to take the heading from (the drive has no GNSS velocity)", path=None)
+        return found
+    v = drive.gnss_vel[g]
     fast = np.linalg.norm(v[:, :2], axis=1) >= HEADING_SPEED
     for k in range(len(g) - HEADING_EPOCHS + 1):
         if fast[k : k + HEADING_EPOCHS].all():
@@ -156,6 +170,41 @@ def _course(drive, i_from):
                 yaw = float(alignment.heading_from_velocity(w))
                 return yaw, int(g[k + HEADING_EPOCHS // 2])
     raise NavjaxError("no 5 GNSS epochs at >= 5 m/s on a straight stretch to take the heading from", path=None)
+
+
+def _course_from_track(drive, g):
+    """Course [rad] and sample index of the first straight track of fixes ``g`` (no velocity).
+
+    From each fix, the windows of fixes over TRACK_S, 2 TRACK_S and 3 TRACK_S are fitted by a line
+    (the principal axis of the horizontal positions, oriented by the travel).  A window is taken
+    where the car covered it at >= HEADING_SPEED, the along-track positions advance fix by fix
+    (beyond 3 times the scatter across) and the course's standard error
+    ``rms(across) / (std(along) sqrt(n))`` is at most TRACK_YAW_SIGMA; its course is assigned to
+    its middle fix (on a gentle arc the chord is parallel to the tangent at the middle).  With
+    1.5 m of noise per 1-Hz fix a 20-s track at 5 m/s gives 0.65 deg, a 10-s track at 10 m/s
+    0.9 deg (tests/test_startup_numpy.py compares it with the truth).  None where no window passes."""
+    if g.size < 3:
+        return None
+    t = drive.t[g] - drive.gnss_dt[g]
+    ref = drive.gnss_lla[g[0]]
+    ne = eager.dlla_to_ned(drive.gnss_lla[g] - ref, np.broadcast_to(ref, (g.size, 3)))[:, :2]
+    for k in range(len(g)):
+        if t[-1] < t[k] + TRACK_S:
+            return None
+        for span in (TRACK_S, 2.0 * TRACK_S, 3.0 * TRACK_S):
+            j = int(np.searchsorted(t, t[k] + span))
+            if j >= len(g):
+                break
+            c = ne[k:j + 1] - ne[k:j + 1].mean(axis=0)
+            _, _, vt = np.linalg.svd(c, full_matrices=False)
+            axis = vt[0] if (c[-1] - c[0]) @ vt[0] >= 0 else -vt[0]
+            along, across = c @ axis, c @ vt[1]
+            scatter = float(np.sqrt(np.mean(across**2)))
+            if (along[-1] - along[0]) / (t[j] - t[k]) < HEADING_SPEED or np.diff(along).min() < -3.0 * scatter:
+                continue
+            if scatter / (float(np.std(along)) * np.sqrt(j + 1 - k)) <= TRACK_YAW_SIGMA:
+                return float(np.arctan2(axis[1], axis[0])), int(g[(k + j) // 2])
+    return None
 
 
 def initialize(folder) -> StartInfo:
@@ -187,6 +236,8 @@ def initialize(folder) -> StartInfo:
     lla0 = drive.gnss_lla[gwin].mean(axis=0) if not moving else drive.gnss_lla[i_end]
 
     yaw_gnss, i_h = _course(drive, i_end)
+    heading = {"source": "gnss_velocity" if _fixes_after(drive, i_end)[1] else "gnss_track",
+               "t": float(t[i_h]), "course_deg": float(np.rad2deg(yaw_gnss))}
     if moving:
         yaw0 = yaw_gnss if i_h == i_end else _carry_back(drive, roll, pitch, lla0, i_end, i_h, yaw_gnss)
         v0 = drive.gnss_vel[i_end] if drive.gnss_vel_mask[i_end] else np.zeros(3)
@@ -200,7 +251,8 @@ def initialize(folder) -> StartInfo:
     start = device_start(np.asarray(lla0, dtype=np.float64), np.asarray(v0, dtype=np.float64), q0, h0, lever,
                          h0_sigma, att_sigma)
     static_s = 0.0 if moving else float(t[i_end] - t[0] + dt[0])
-    return StartInfo(start, i_end + 1, baro_ref, static_s, np.array([roll, pitch, yaw0]), moving, how, leveling)
+    return StartInfo(start, i_end + 1, baro_ref, static_s, np.array([roll, pitch, yaw0]), moving, how, leveling,
+                     heading)
 
 
 def _span_mean(drive, t_a: float, t_b: float):

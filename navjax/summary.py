@@ -49,6 +49,7 @@ def summarize(res, prep, folder, windows):
             "standstill": prep.info.standstill,
             "rpy_deg": np.rad2deg(prep.info.rpy0).tolist(),
             "leveling_in_motion": prep.info.leveling,
+            "heading": prep.info.heading,
         },
     }
     report["states"] = optional_states(out)

@@ -175,15 +175,10 @@ def convert(bag, out, *extra, topics=TOPICS):
 
 
 @pytest.fixture(scope="module")
-def drive(simulated_folder, tmp_path_factory):
-    """A 3-minute campus drive whose GNSS position noise is 0.3 m (the paper's 1.5 m otherwise): a
-    7-column gnss.txt has no velocity, and the filter's start-up takes the heading from successive
-    fixes, which at 1.5 m are too noisy for a straight stretch of 5 epochs in these 3 minutes."""
-    from navjax import params as prm
-
-    sensors = tmp_path_factory.mktemp("sensors") / "gnss_0.3m.toml"
-    prm.dump(prm.from_datasheet({"gnss": {"pos_sigma_h_m": 0.3, "pos_sigma_v_m": 0.6}}), sensors)
-    folder = simulated_folder(DURATION_S, 3, sensors=str(sensors))
+def drive(simulated_folder):
+    """A 3-minute campus drive with the paper sensors: its bags carry no GNSS velocity (a
+    NavSatFix has none), so the start-up takes the heading from a fitted track of fixes."""
+    folder = simulated_folder(DURATION_S, 3)
     return folder, _tables(folder)
 
 

@@ -132,6 +132,36 @@ def test_course_from_positions_without_gnss_velocity(folder):
     assert abs(yaw - startup._course(d, i_end)[0]) < np.radians(5.0)  # near the course of the velocity
 
 
+@pytest.mark.parametrize("seed", [3, 5])
+def test_course_from_a_track_of_noisy_fixes(simulated_folder, seed):
+    """Without GNSS velocity the course is that of a fitted track of fixes with the paper's 1.5 m
+    of noise, within 3 of its largest standard error of the truth's course (seed 3: 1-s
+    differences of the fixes found no straight stretch in its 3 minutes)."""
+    f = simulated_folder(180.0, seed=seed)
+    d = f.drive._replace(gnss_vel_mask=np.zeros_like(f.drive.gnss_vel_mask))
+    i_end = startup._static_end(d, f.config, f.path)
+    yaw, i_h = startup._course(d, i_end)
+    v = f.truth.v_n[np.searchsorted(f.truth.t, d.t[i_h])]
+    err = np.angle(np.exp(1j * (yaw - np.arctan2(v[1], v[0]))))
+    assert abs(err) < 3.0 * startup.TRACK_YAW_SIGMA
+    assert d.t[i_h] - d.t[i_end] < 3.0 * startup.TRACK_S  # the first straight track after the standstill
+    info = startup.initialize(dataclasses.replace(f, drive=d))
+    assert info.heading["source"] == "gnss_track" and info.heading["t"] == d.t[i_h]
+    assert startup.initialize(f).heading["source"] == "gnss_velocity"
+
+
+def test_no_straight_track_is_a_clear_error(simulated_folder):
+    """A drive that never covers a straight track at >= 5 m/s (its fixes stop at the standstill's
+    end plus a few seconds) says so."""
+    f = simulated_folder(180.0, seed=3)
+    d = f.drive
+    i_end = startup._static_end(d, f.config, f.path)
+    keep = d.t <= d.t[i_end] + 8.0
+    d = d._replace(gnss_vel_mask=np.zeros_like(d.gnss_vel_mask), gnss_mask=d.gnss_mask & keep)
+    with pytest.raises(startup.NavjaxError, match="no straight track of GNSS fixes at >= 5 m/s over 10 to 30 s"):
+        startup._course(d, i_end)
+
+
 def test_prepare_compiles_nothing(simulated_folder):
     f = simulated_folder(200.0, seed=11)
     n = timing.programs_compiled()
