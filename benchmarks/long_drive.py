@@ -31,7 +31,7 @@ NAVJAX = [sys.executable, "-c", "import sys; from navjax.cli import main; sys.ex
 
 
 def measure(args: list[str], env: dict) -> dict:
-    """Run one navjax command; its wall time, exit code and peak RSS [GB]."""
+    """Run one navjax command; its wall time and peak RSS [GiB]."""
     t = time.perf_counter()
     proc = subprocess.Popen(NAVJAX + args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     out = proc.stdout.read().decode(errors="replace")
@@ -39,7 +39,8 @@ def measure(args: list[str], env: dict) -> dict:
     proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode != 0:
         raise SystemExit(f"navjax {' '.join(args)} failed ({proc.returncode}):\n{out}")
-    return {"wall_s": time.perf_counter() - t, "peak_rss_gb": usage.ru_maxrss / 1e6, "output": out.strip()}
+    # ru_maxrss is in KiB on Linux
+    return {"wall_s": time.perf_counter() - t, "peak_rss_gib": usage.ru_maxrss / 2**20, "output": out.strip()}
 
 
 def main(argv=None) -> int:
@@ -70,7 +71,7 @@ def main(argv=None) -> int:
         rep = json.loads(report.read_text())
         r["timings_s"] = rep["timings_s"]
         r["read_plus_prepare_s"] = rep["timings_s"]["read"] + rep["timings_s"]["prepare"]
-        r["drive_cached_files"] = rep["drive_cached_files"]
+        r["drive_cached_files"] = rep.get("drive_cached_files")  # absent before the parse cache
         runs[name] = r
     runs.pop("cached_first")  # writes the parse cache (as new_drive, plus the write)
     res["run"] = runs
@@ -78,7 +79,7 @@ def main(argv=None) -> int:
     tmp.write_text(json.dumps(res, indent=1))
     os.replace(tmp, a.out)
     for name, r in [("simulate", sim), *runs.items()]:
-        print(f"{name:10s} peak RSS {r['peak_rss_gb']:.2f} GB, wall {r['wall_s']:.1f} s"
+        print(f"{name:10s} peak RSS {r['peak_rss_gib']:.2f} GiB, wall {r['wall_s']:.1f} s"
               + (f", read+prepare {r['read_plus_prepare_s']:.1f} s" if "read_plus_prepare_s" in r else ""))
     return 0
 

@@ -59,6 +59,7 @@ def _main(argv, watch, start) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     compilecache.enable()
+    compilecache.trim_after_compiles()  # the compiler's freed memory goes back (peak RSS)
     watch.verbose, watch.command_name = bool(getattr(args, "verbose", False)), args.command
     watch.add("import", time.perf_counter() - start)
     try:

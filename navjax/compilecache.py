@@ -3,6 +3,8 @@ of compiling them (the command line turns it on, :func:`enable`)."""
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import os
 
 OFF = ("off", "0", "no", "false", "none")
@@ -74,3 +76,37 @@ def release_if_many_maps(max_maps: int = MAX_MAPS) -> bool:
     jax.clear_caches()
     gc.collect()
     return True
+
+
+TRIM_AFTER_S = 1.0  # a backend compile at least this long hands back the heap it freed
+_BACKEND_COMPILE = "/jax/core/compile/backend_compile_duration"
+_trimming = [False]
+
+
+def trim_heap() -> bool:
+    """Give the memory freed on the C heap back to the system (glibc's ``malloc_trim(0)``); False
+    where there is no glibc.  XLA's compiler frees its working memory (about 0.45 GB for the
+    filter) when it is done, but glibc keeps it in the process, so a command's peak was that
+    plus everything it allocated afterwards: 1.72 against 1.47 GB for `navjax run` on a
+    10-hour drive with a cold compilation cache (benchmarks/long_drive.py)."""
+    name = ctypes.util.find_library("c")
+    try:
+        ctypes.CDLL(name).malloc_trim(0)
+    except (OSError, AttributeError, TypeError):  # no C library found, or not glibc
+        return False
+    return True
+
+
+def _on_compile(event: str, start: float, end: float, **_kw) -> None:
+    if event == _BACKEND_COMPILE and end - start >= TRIM_AFTER_S:
+        trim_heap()
+
+
+def trim_after_compiles() -> None:
+    """From now on, :func:`trim_heap` after every XLA compile of at least TRIM_AFTER_S (the
+    command line turns it on; a short compile frees too little to be worth the call)."""
+    if not _trimming[0]:
+        import jax
+
+        jax.monitoring.register_event_time_span_listener(_on_compile)
+        _trimming[0] = True
