@@ -180,17 +180,11 @@ class ProcessNoise(NamedTuple):
 
 def noise_psd(q: ProcessNoise):
     """Q = G Qc G^T as a diagonal (20,).  The white IMU noise is isotropic, so C_nb drops out."""
-    o3 = jnp.ones(3)
-    return jnp.concatenate(
-        [
-            jnp.zeros(3),
-            q.vrw**2 * o3,
-            q.arw**2 * o3,
-            q.ba_rw**2 * o3,
-            q.bg_rw**2 * o3,
-            jnp.stack([q.kxo_rw**2, q.mis_rw**2, q.mis_rw**2, q.kzb_rw**2, jnp.asarray(q.bh_rw) ** 2]),
-        ]
-    )
+    return (jnp.zeros(S.N)
+            .at[S.VEL].set(q.vrw**2).at[S.ATT].set(q.arw**2)
+            .at[S.BA].set(q.ba_rw**2).at[S.BG].set(q.bg_rw**2)
+            .at[S.K_XO].set(q.kxo_rw**2).at[S.DPSI].set(q.mis_rw**2).at[S.DTHETA].set(q.mis_rw**2)
+            .at[S.K_ZB].set(q.kzb_rw**2).at[S.B_H].set(jnp.asarray(q.bh_rw) ** 2))
 
 
 def _series(F, Q, T):

@@ -590,7 +590,7 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
         v_n=mech.nav.v_n,
         rpy=euler_from_quat(mech.nav.q_nb),
         sigma=jnp.sqrt(jnp.maximum(jnp.diagonal(up.P), 0.0)),
-        P_nav=up.P[:9, :9],
+        P_nav=up.P[S.NAV, S.NAV],
         sensor_est=jnp.concatenate([b_a, b_g, odo, k_zb[None], b_h[None]]
                                    + ([c_new.s_a, c_new.s_g] if layout.imu_scale else [])
                                    + ([c_new.e_gnss] if layout.gnss_gm else [])),

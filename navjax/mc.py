@@ -29,6 +29,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from navjax import earth
 from navjax import filter as flt
 from navjax import inputs, noisemap
+from navjax import states as S
 from navjax.ins import NavState
 from navjax.rotations import quat_conj, quat_from_euler, quat_from_rotvec, quat_mul, rotvec_from_quat
 from navjax import barometer as baro
@@ -93,7 +94,7 @@ def _slice_traj(traj, i0, n):
 
 def _perturbed_start(key, lla, v, q, P0_diag):
     """True state plus a draw from N(0, P0) in the error-state coordinates of navjax.states."""
-    e = jax.random.normal(key, (9,)) * jnp.sqrt(P0_diag[:9])
+    e = jax.random.normal(key, (S.NAV.stop,)) * jnp.sqrt(P0_diag[S.NAV])
     lla_ins = lla + earth.ned_to_dlla(e[0:3], lla)  # dr = INS - truth
     v_ins = v + e[3:6]
     q_ins = quat_mul(quat_from_rotvec(-e[6:9]), q)  # C_ins = (I - [phi x]) C_true

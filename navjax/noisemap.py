@@ -33,29 +33,20 @@ def noise_from_params(p, layout: S.Layout | None = None) -> Noise:
         kzb_rw=g["barometer__scale_factor_rw_per_sqrt_h"],
         bh_rw=g["barometer__bias_rw_m_per_sqrt_h"],
     )
-    o3 = jnp.ones(3)
     rp, yaw = g["priors__roll_pitch_sigma_deg"], g["priors__yaw_sigma_deg"]
-    P0 = jnp.concatenate(
-        [
-            g["priors__pos_sigma_m"] ** 2 * o3,
-            g["priors__vel_sigma_m_per_s"] ** 2 * o3,
-            jnp.stack([rp**2, rp**2, yaw**2]),
-            g["imu__accel_bias_mg"] ** 2 * o3,
-            g["imu__gyro_bias_deg_per_h"] ** 2 * o3,
-            jnp.stack(
-                [
-                    g["odometer__scale_factor_error"] ** 2,
-                    g["odometer__yaw_misalignment_deg"] ** 2,
-                    g["odometer__pitch_misalignment_deg"] ** 2,
-                    g["barometer__scale_factor_error"] ** 2,
-                    g["barometer__bias_sigma_m"] ** 2,
-                ]
-            ),
-        ]
-        + ([g["imu__accel_scale_factor_ppm"] ** 2 * o3, g["imu__gyro_scale_factor_ppm"] ** 2 * o3]
-           if layout.imu_scale else [])
-        + ([g["gnss__pos_corr_sigma_m"] ** 2 * o3] if layout.gnss_gm else [])
-    )
+    P0 = (jnp.zeros(layout.n)
+          .at[S.POS].set(g["priors__pos_sigma_m"] ** 2).at[S.VEL].set(g["priors__vel_sigma_m_per_s"] ** 2)
+          .at[S.ATT].set(jnp.stack([rp**2, rp**2, yaw**2]))
+          .at[S.BA].set(g["imu__accel_bias_mg"] ** 2).at[S.BG].set(g["imu__gyro_bias_deg_per_h"] ** 2)
+          .at[S.K_XO].set(g["odometer__scale_factor_error"] ** 2)
+          .at[S.DPSI].set(g["odometer__yaw_misalignment_deg"] ** 2)
+          .at[S.DTHETA].set(g["odometer__pitch_misalignment_deg"] ** 2)
+          .at[S.K_ZB].set(g["barometer__scale_factor_error"] ** 2).at[S.B_H].set(g["barometer__bias_sigma_m"] ** 2))
+    if layout.imu_scale:
+        P0 = P0.at[layout.SA].set(g["imu__accel_scale_factor_ppm"] ** 2).at[layout.SG].set(
+            g["imu__gyro_scale_factor_ppm"] ** 2)
+    if layout.gnss_gm:
+        P0 = P0.at[layout.GM].set(g["gnss__pos_corr_sigma_m"] ** 2)
     return Noise(
         process=proc,
         gnss_pos_h=g["gnss__pos_sigma_h_m"],

@@ -141,7 +141,7 @@ def smooth_tape(tape: inputs.Tape):
 
 
 def _emit(d, Ps):
-    return d, jnp.sqrt(jnp.maximum(jnp.diagonal(Ps), 0.0)), Ps[:9, :9]
+    return d, jnp.sqrt(jnp.maximum(jnp.diagonal(Ps), 0.0)), Ps[S.NAV, S.NAV]
 
 
 def apply_correction(lla, v_n, rpy, sensor_est, d):
@@ -302,7 +302,7 @@ def smooth_blocked(prep, params, config: str = "full", outages=(), gating="defau
         cut = 0 if b > 0 else 1  # epoch -1, the start, is not an output
         d[sl], sigma[sl], P_nav[sl] = (np.asarray(x)[cut:] for x in (d_b, s_b, P_b))
     d[nblk * block - 1], sigma[nblk * block - 1] = 0.0, np.sqrt(np.maximum(np.diagonal(np.asarray(final.P)), 0.0))
-    P_nav[nblk * block - 1] = np.asarray(final.P)[:9, :9]
+    P_nav[nblk * block - 1] = np.asarray(final.P)[S.NAV, S.NAV]
     d, sigma, P_nav = d[:n], sigma[:n], P_nav[:n]
     lla, v, rpy, est = (np.asarray(x) for x in _apply_jit(out.lla, out.v_n, out.rpy, out.sensor_est, jnp.asarray(d)))
     res = inputs.Result(out, np.asarray(final.loglik), np.asarray(final.n_rows), jax.device_get(final))

@@ -39,6 +39,7 @@ VEL = slice(3, 6)
 ATT = slice(6, 9)
 BA = slice(9, 12)
 BG = slice(12, 15)
+NAV = slice(0, 9)  # position, velocity, attitude: the navigation states (EpochOut.P_nav)
 ODO = slice(15, 18)
 K_XO, DPSI, DTHETA = 15, 16, 17
 BARO = slice(18, 20)
