@@ -87,8 +87,9 @@ def trim_heap() -> bool:
     """Give the memory freed on the C heap back to the system (glibc's ``malloc_trim(0)``); False
     where there is no glibc.  XLA's compiler frees its working memory (about 0.45 GB for the
     filter) when it is done, but glibc keeps it in the process, so a command's peak was that
-    plus everything it allocated afterwards: 1.72 against 1.47 GB for `navjax run` on a
-    10-hour drive with a cold compilation cache (benchmarks/long_drive.py)."""
+    plus everything it allocated afterwards: `navjax run` on a 10-hour drive with a cold
+    compilation cache peaked at 1.81 GB without the trim and 1.56 GB with it
+    (benchmarks/long_drive.py, README "Long drives")."""
     name = ctypes.util.find_library("c")
     try:
         ctypes.CDLL(name).malloc_trim(0)
