@@ -21,7 +21,9 @@ TEXTS = st.lists(LINES, max_size=8).map("\n".join)
 
 
 def _read_table_outcome(path, ncols):
-    """read_table either returns a finite 2-D table of an allowed width or raises NavjaxError."""
+    """read_table either returns a finite 2-D table of an allowed width or raises NavjaxError;
+    and the fast reader gives what the exact one gives (:func:`_fast_is_exact`)."""
+    _fast_is_exact(path, ncols)
     try:
         data = read_table(path, ncols, name=path.name)
     except NavjaxError as exc:
@@ -220,22 +222,4 @@ def test_fast_reader_is_the_exact_reader_on_layouts(text, ncols):
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "t.txt"
         path.write_bytes(text.encode("utf-8"))
-        _fast_is_exact(path, ncols)
-
-
-@FUZZ
-@given(text=TEXTS, ncols=st.sampled_from([1, 2, 3, (2, 3)]))
-def test_fast_reader_is_the_exact_reader_on_token_soup(text, ncols):
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "t.txt"
-        path.write_text(text, encoding="utf-8")
-        _fast_is_exact(path, ncols)
-
-
-@FUZZ
-@given(raw=st.binary(max_size=300), ncols=st.sampled_from([1, 2, (7, 13)]))
-def test_fast_reader_is_the_exact_reader_on_bytes(raw, ncols):
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "t.txt"
-        path.write_bytes(raw)
         _fast_is_exact(path, ncols)
