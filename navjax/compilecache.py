@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import functools
 import os
 
 OFF = ("off", "0", "no", "false", "none")
@@ -90,12 +91,21 @@ def trim_heap() -> bool:
     plus everything it allocated afterwards: `navjax run` on a 10-hour drive with a cold
     compilation cache peaked at 1.81 GB without the trim and 1.56 GB with it
     (benchmarks/long_drive.py, README "Long drives")."""
-    name = ctypes.util.find_library("c")
-    try:
-        ctypes.CDLL(name).malloc_trim(0)
-    except (OSError, AttributeError, TypeError):  # no C library found, or not glibc
+    trim = _malloc_trim()
+    if trim is None:
         return False
+    trim(0)
     return True
+
+
+@functools.lru_cache(maxsize=1)
+def _malloc_trim():
+    """glibc's ``malloc_trim``, looked up once (``find_library`` may run ``ldconfig``); None
+    without it."""
+    try:
+        return ctypes.CDLL(ctypes.util.find_library("c")).malloc_trim
+    except (OSError, AttributeError, TypeError):  # no C library found, or not glibc
+        return None
 
 
 def _on_compile(event: str, start: float, end: float, **_kw) -> None:
