@@ -69,6 +69,10 @@ VARIANTS = {
     "fitted-gm-vout-vv-lever": (("--states", "gnss_gm,gnss_vel_outliers,gnss_vel_vertical,odo_lever"), ("gnss_ins_odo",)),
     "fitted-vout-vv-lever-both": (("--states", "gnss_vel_outliers,gnss_vel_vertical,odo_lever", "--objective", "both"),
                                   ("gnss_ins_odo",)),
+    # ... and a fitted correction to the GNSS antenna's lever arm (the drive's is unknown: written 0)
+    "fitted-vout-vv-lever-glever": (("--states", "gnss_vel_outliers,gnss_vel_vertical,odo_lever,gnss_lever"),
+                                    ("gnss_ins_odo",)),
+    "fitted-vout-vv-glever": (("--states", "gnss_vel_outliers,gnss_vel_vertical,gnss_lever"), ("gnss_ins",)),
 }
 FIXED_SETS = ("hand-set", "paper")
 RUNS = (("gnss_ins", "drive"), ("gnss_ins_odo", "drive"), ("full", "drive_baro"))

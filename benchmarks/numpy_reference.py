@@ -556,7 +556,8 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
     v = np.asarray(start.nav.v_n, dtype=np.float64).copy()
     q = np.asarray(start.nav.q_nb, dtype=np.float64).copy()
     h0 = float(np.asarray(start.h0))
-    lever_b = np.asarray(start.lever_b, dtype=np.float64)
+    # the drive's antenna lever arm plus its fitted correction (navjax.params gnss.lever_corr_*)
+    lever_b = np.asarray(start.lever_b, dtype=np.float64) + np.asarray(getattr(noise, "gnss_lever_db", np.zeros(3)), dtype=np.float64)
     nz = {name: float(np.asarray(getattr(noise, name))) for name in _NOISE_FIELDS}
     nz["odo_lever_b"] = np.asarray(noise.odo_lever_b, dtype=np.float64)
     n_x, n_c = lay.n, lay.n_core

@@ -286,10 +286,11 @@ def _stack(c: Carry, latches, blk: Epochs, start: Start, noise: Noise, layout: S
     GNSS position-error estimate at the fix (Layout.gnss_gm), ``a_odo`` the body acceleration at
     the odometer sample (:func:`_odometer_acceleration`)."""
     lg, lo, lb = latches
+    lever_b = start.lever_b + noise.gnss_lever_db  # the drive's antenna lever arm and its fitted correction
     sig_pos = jnp.stack([noise.gnss_pos_h, noise.gnss_pos_h, noise.gnss_pos_v]) * blk.gnss_scale
-    zp, Hp, Rp = meas.gnss_position(lg.lla, lg.v_n, lg.q_nb, blk.gnss_lla, blk.gnss_age, start.lever_b, sig_pos)
+    zp, Hp, Rp = meas.gnss_position(lg.lla, lg.v_n, lg.q_nb, blk.gnss_lla, blk.gnss_age, lever_b, sig_pos)
     w_eb = lg.w_ib - dcm_from_quat(lg.q_nb).T @ earth.omega_ie_n(lg.lla[0])  # body rate over the Earth
-    zv, Hv, Rv = meas.gnss_velocity(lg.v_n, lg.q_nb, w_eb, blk.gnss_vel, start.lever_b, gnss_velocity_sigma(noise) * blk.gnss_vel_scale)
+    zv, Hv, Rv = meas.gnss_velocity(lg.v_n, lg.q_nb, w_eb, blk.gnss_vel, lever_b, gnss_velocity_sigma(noise) * blk.gnss_vel_scale)
     w_eb_o = lo.w_ib - dcm_from_quat(lo.q_nb).T @ earth.omega_ie_n(lo.lla[0])
     zo, Ho, Ro = meas.odometer(lo.v_n, lo.q_nb, blk.odo_speed, c.odo, noise.odo_speed, noise.odo_nhc,
                                lo.w_ib, a_odo, noise.odo_lever, noise.odo_slip, noise.odo_speed_accel,
@@ -302,7 +303,7 @@ def _stack(c: Carry, latches, blk: Epochs, start: Start, noise: Noise, layout: S
         return z, H, R
     H = jnp.pad(H, ((0, 0), (0, layout.n - S.N)))
     if layout.imu_scale:  # the lever-arm velocity sees the gyro scale error through w_ib
-        H = H.at[ROWS["gnss_vel"], layout.SG].set(-dcm_from_quat(lg.q_nb) @ skew(start.lever_b) * lg.w_ib[None, :])
+        H = H.at[ROWS["gnss_vel"], layout.SG].set(-dcm_from_quat(lg.q_nb) @ skew(lever_b) * lg.w_ib[None, :])
         H = H.at[ROWS["odo"], layout.SG].set(-skew(noise.odo_lever_b) * lo.w_ib[None, :])
     if layout.gnss_gm:  # y = truth + e + white: z = h(x_ins) - y + e_hat = dr - (e - e_hat) + ...
         z = z.at[ROWS["gnss_pos"]].add(e_gnss)

@@ -118,6 +118,7 @@ class Noise(NamedTuple):
     gnss_vel_v: jnp.ndarray = 0.0  # m/s, the vertical GNSS velocity sigma (0: gnss_vel)
     odo_lever: jnp.ndarray = 0.0  # m, sigma of the odometer point's lever arm (navjax.measurements.odometer_dynamics_cov)
     odo_lever_b: jnp.ndarray = jnp.zeros(3)  # m, lever arm IMU -> odometer point, body axes (navjax.measurements.odometer)
+    gnss_lever_db: jnp.ndarray = jnp.zeros(3)  # m, correction to Start.lever_b (the drive's antenna lever arm)
     odo_slip: jnp.ndarray = 0.0  # s, lateral velocity sigma per m/s^2 of lateral acceleration (side slip)
     odo_speed_accel: jnp.ndarray = 0.0  # s, speed sigma per m/s^2 of longitudinal acceleration
 

@@ -19,7 +19,7 @@ def layout_for(p) -> S.Layout:
 def noise_from_params(p, layout: S.Layout | None = None) -> Noise:
     """Map the SI parameter set (navjax.params.Params) onto the filter's noise and priors, for
     ``layout`` (default: :func:`layout_for` of ``p``, which needs concrete values)."""
-    from navjax.params import odometer_lever
+    from navjax.params import gnss_lever_correction, odometer_lever
 
     layout = layout_for(p) if layout is None else layout
     g = p.values
@@ -67,6 +67,7 @@ def noise_from_params(p, layout: S.Layout | None = None) -> Noise:
         accel_range=g["imu__accel_range_g"],
         odo_lever=g["odometer__lever_sigma_m"],
         odo_lever_b=odometer_lever(p),
+        gnss_lever_db=gnss_lever_correction(p),
         odo_slip=g["odometer__slip_sigma_s"],
         odo_speed_accel=g["odometer__speed_accel_sigma_s"],
     )

@@ -103,6 +103,12 @@ TABLE = (
     _S("gnss", "pos_jump_prob", 0.0, _ident, _ident, False,
        "filter likelihood, with pos_jump_sigma_m: the probability that a fix's correlated error has "
        "jumped, the weight of the jump hypothesis N(0, S + J) beside N(0, S) in each fix's likelihood"),
+    _S("gnss", "lever_corr_x_m", 0.0, _ident, _ident, False,
+       "correction to the drive's GNSS antenna lever arm ([gnss] lever_arm_m of drive.toml), body x "
+       "(forward), signed: the filter's rows and the simulator's antenna use lever_arm_m + this; "
+       "0: the drive's lever arm is right (a drive whose lever is unknown writes [0, 0, 0])"),
+    _S("gnss", "lever_corr_y_m", 0.0, _ident, _ident, False, "the same correction, body y (right), signed"),
+    _S("gnss", "lever_corr_z_m", 0.0, _ident, _ident, False, "the same correction, body z (down), signed"),
     _S("gnss", "vel_outlier_sigma_m_per_s", 0.0, _ident, _ident, False,
        "filter likelihood: the sigma of a GNSS velocity outlier (multipath on the Doppler), per axis, "
        "at a median fix; nonzero, each velocity is scored by (1 - p) N(0, S) + p N(0, S + J_v); off by default"),
@@ -222,7 +228,8 @@ FILTER_ONLY = ("odometer.nhc_sigma_m_per_s", "odometer.misalignment_rw_deg_per_s
 
 # The keys that may be negative (a position, not a magnitude); every other key is >= 0.  The fit
 # (tuning.parameters) takes them in their SI value, the others in ln.
-SIGNED = frozenset({"odometer__lever_x_m", "odometer__lever_y_m", "odometer__lever_z_m"})
+SIGNED = frozenset({"odometer__lever_x_m", "odometer__lever_y_m", "odometer__lever_z_m",
+                    "gnss__lever_corr_x_m", "gnss__lever_corr_y_m", "gnss__lever_corr_z_m"})
 
 
 # Optional filter states (navjax.states.Layout) and the values that switch each on when a
@@ -246,6 +253,8 @@ OPTIONAL_STATES = {
     # not a state: the odometer point's lever arm, a fitted constant (signed; it starts at 0, so
     # switching it on changes no value: tuning.parameters fits a SIGNED key of an asked block)
     "odo_lever": {"odometer__lever_x_m": 0.0, "odometer__lever_y_m": 0.0, "odometer__lever_z_m": 0.0},
+    # not a state: a correction to the drive's GNSS antenna lever arm, a fitted constant (signed, from 0)
+    "gnss_lever": {"gnss__lever_corr_x_m": 0.0, "gnss__lever_corr_y_m": 0.0, "gnss__lever_corr_z_m": 0.0},
 }
 
 
@@ -343,6 +352,9 @@ BOUNDS = {
     "gnss__pos_corr_tau_s": (1.0, 3600.0),
     "gnss__pos_jump_sigma_m": (1e-2, 100.0),
     "gnss__pos_jump_prob": (1e-4, 0.5),
+    "gnss__lever_corr_x_m": (-5.0, 5.0),
+    "gnss__lever_corr_y_m": (-5.0, 5.0),
+    "gnss__lever_corr_z_m": (-5.0, 5.0),
     "gnss__vel_outlier_sigma_m_per_s": (1e-2, 20.0),
     "gnss__vel_outlier_prob": (1e-4, 0.5),
     "odometer__speed_sigma_m_per_s": (1e-3, 5.0),
@@ -380,6 +392,13 @@ def odometer_lever(p: Params):
     """(3,) the lever arm IMU -> odometer point, body FRD [m]: ``odometer.lever_{x,y,z}_m`` (the
     filter's rows and the simulator's IMU position read the same three keys)."""
     return jnp.stack([p["odometer__lever_x_m"], p["odometer__lever_y_m"], p["odometer__lever_z_m"]])
+
+
+def gnss_lever_correction(p: Params):
+    """(3,) the correction to the drive's GNSS antenna lever arm, body FRD [m]:
+    ``gnss.lever_corr_{x,y,z}_m`` (the filter's rows and the simulator's antenna add it to the
+    drive's ``lever_arm_m``)."""
+    return jnp.stack([p["gnss__lever_corr_x_m"], p["gnss__lever_corr_y_m"], p["gnss__lever_corr_z_m"]])
 
 
 def bounds_si(field: str) -> tuple[float, float]:

@@ -362,6 +362,19 @@ def test_odometer_lever_matches_numpy_reference(prep, layout_runs):
     assert _pos_diff_m(e.lla, e0.lla) > 1e3 * POS_TOL_M
 
 
+def test_gnss_lever_correction_matches_numpy_reference(prep, layout_runs):
+    """With a correction to the antenna's lever arm (``gnss.lever_corr_*_m``, added to the drive's
+    lever arm in the GNSS position and velocity rows and, on the IMU-scale layout, the velocity
+    rows' gyro scale columns), the filter and the reference agree to the same tolerances, and the
+    correction moves the answer far beyond them."""
+    p = _layout_params(LAYOUTS["imu_scale"]).replace(
+        gnss__lever_corr_x_m=jnp.asarray(0.7), gnss__lever_corr_y_m=jnp.asarray(-0.4), gnss__lever_corr_z_m=jnp.asarray(-0.9))
+    jx, e, rf, elapsed = _compare(prep, "full", p)
+    _assert_agree(jx, e, rf, elapsed, "GNSS lever correction, imu_scale, full")
+    _, e0, _, _ = layout_runs("imu_scale", "full")
+    assert _pos_diff_m(e.lla, e0.lla) > 1e3 * POS_TOL_M
+
+
 def test_imu_faults_match_numpy_reference(prep, full):
     """Saturated and flagged IMU samples (navjax/filter.py "IMU faults"): the accelerometer z at
     the paper's 2 g and the gyro y at 250 deg/s in single samples over one epoch (both segments), a

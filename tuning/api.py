@@ -61,7 +61,8 @@ def fit(drives, init="paper", config: str = "full", *, states=(), keys=None, fre
       init: the start: ``"paper"``, a TOML file or a navjax.params.Params.
       config: the configuration fitted (navjax.inputs.CONFIGURATIONS).
       states: optional model blocks to add and fit (navjax.params.OPTIONAL_STATES: ``gnss_gm``,
-        ``imu_scale``, ``gnss_vel_outliers``, ``gnss_vel_vertical``, ``odo_dynamics``, ``odo_lever``).
+        ``imu_scale``, ``gnss_vel_outliers``, ``gnss_vel_vertical``, ``odo_dynamics``, ``odo_lever``,
+        ``gnss_lever``).
       keys: the fitted keys (``section__key``; default: every noise and prior key ``config``
         uses, tuning.parameters.DEFAULT, plus the signed keys of ``states``).
       freeze: keys not to fit (``section.key`` or ``section__key``).

@@ -129,7 +129,8 @@ def add_parser(sub):
                         "velocity sigma of its own; no states), odo_dynamics (odometer and "
                         "constraint noise that grows with the dynamics: lever-arm, side-slip and "
                         "acceleration sigmas; no states), odo_lever (the lever arm from the IMU to the "
-                        "rear axle, x, y, z in metres, fitted from 0; no states)")
+                        "rear axle, x, y, z in metres, fitted from 0; no states), gnss_lever (a correction to the "
+                        "drive's GNSS antenna lever arm, x, y, z in metres, fitted from 0; no states)")
     p.add_argument("--steps", type=int, default=200)
     p.add_argument("--optimizer", choices=["fisher", "adam", "lbfgs"], default=DEFAULT_OPTIMIZER,
                    help="fisher (the default: Fisher scoring, a few forward-mode iterations; 41 s against "

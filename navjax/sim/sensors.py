@@ -30,6 +30,7 @@ import jax
 import jax.numpy as jnp
 
 from navjax import earth
+from navjax import params as _params
 from navjax import rotations as rot
 from navjax import barometer as baro
 
@@ -199,14 +200,16 @@ def gnss_measurements(key, traj, p, *, stride: int, dt: float, lever_arm, dop=No
         traj: the true :class:`~navjax.sim.trajectory.Trajectory` of the IMU body frame.
         p: sensor parameters (SI).
         stride: IMU samples per GNSS epoch; dt: the GNSS interval [s].
-        lever_arm: antenna position in the body frame (FRD) [m], (3,).
+        lever_arm: antenna position in the body frame (FRD) [m], (3,), as drive.toml writes it; the
+            antenna is at ``lever_arm + gnss.lever_corr_{x,y,z}_m`` of ``p``.
         dop: per-epoch DOP factor (K,), or None for 1.
     """
     idx = epoch_index(traj.t.shape[0], stride)
     K = idx.shape[0]
     lla, v_n, w_nb = traj.lla[idx], traj.v_n[idx], traj.w_nb_b[idx]
     C_nb = jax.vmap(rot.dcm_from_quat)(traj.q_nb[idx])
-    l_b = jnp.asarray(lever_arm, dtype=jnp.float64)
+    # the true antenna: the drive's lever arm plus the correction the drive.toml does not know
+    l_b = jnp.asarray(lever_arm, dtype=jnp.float64) + _params.gnss_lever_correction(p)
     lla_ant = lla + earth.ned_to_dlla(C_nb @ l_b, lla)
     w_en = jax.vmap(earth.omega_en_n)(lla, v_n)
     w_eb = w_nb + jnp.einsum("kji,kj->ki", C_nb, w_en)
