@@ -28,31 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-TRUE_FACTORS = {
-    ("imu", "gyro_arw_deg_per_sqrt_h"): 3.0,
-    ("imu", "accel_vrw_m_per_s_per_sqrt_h"): 3.0,
-    ("gnss", "pos_sigma_h_m"): 1 / 3,
-    ("gnss", "pos_sigma_v_m"): 1 / 3,
-    ("gnss", "vel_sigma_m_per_s"): 1 / 3,
-    ("odometer", "speed_sigma_m_per_s"): 3.0,
-    ("barometer", "height_sigma_m"): 1 / 3,
-}
+from navjax.bench.truth import TRUE_FACTORS, true_params  # the bench suite's fit drive uses them too
+
 CHECKED = [k for k in TRUE_FACTORS if k != ("gnss", "pos_sigma_v_m")]
-
-
-def _sections(pairs):
-    out = {}
-    for (sec, key), v in pairs.items():
-        out.setdefault(sec, {})[key] = v
-    return out
-
-
-def true_params():
-    """The "true" sensors: the datasheet (paper) values times TRUE_FACTORS."""
-    from navjax import params as prm
-
-    ds = prm.to_datasheet(prm.paper())
-    return prm.from_datasheet(_sections({k: ds[k[0]][k[1]] * f for k, f in TRUE_FACTORS.items()}))
 
 
 def tuned_vs_oracle(fitted_file, truth_file, runs: int, workdir: Path) -> dict:

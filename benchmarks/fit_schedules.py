@@ -37,8 +37,7 @@ def main(argv=None) -> int:
     except ValueError as exc:
         ap.error(f"settings are NAME=JSON: {exc}")
 
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    import bench  # noqa: E402
+    from navjax.bench import suite as bench
 
     from navjax import params as prm
     from navjax.report import write_report

@@ -81,8 +81,7 @@ def main(argv=None) -> int:
     if args.child:
         print(json.dumps(child(str(args.drives[0]))))
         return 0
-    sys.path.insert(0, str(HERE.parent))
-    from bench import machine  # noqa: E402  (benchmarks/bench.py)
+    from navjax.bench.suite import machine
 
     env = dict(os.environ)
     env.pop("JAX_COMPILATION_CACHE_DIR", None)

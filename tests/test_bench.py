@@ -1,4 +1,4 @@
-"""Smoke test of the speed benchmark (benchmarks/bench.py, ``navjax bench``): runs, not speeds.
+"""Smoke test of the speed benchmark (navjax.bench.suite, ``navjax bench``): runs, not speeds.
 
 The suite runs at its tiny size (a 120-s campus drive: 60 s standstill for the start-up, then
 driving) and the report must have every key, with positive numbers where a section ran.  No
@@ -17,9 +17,9 @@ from pathlib import Path
 
 import pytest
 
+from navjax.bench import suite as SUITE
 from navjax.commands import bench as bench_cmd
 
-SUITE = bench_cmd.load_suite()
 # the peer runs where pyins is installed (the `bench` extra); CI's test install has no pyins
 FAST = ("filter", "numpy") + (("pyins",) if importlib.util.find_spec("pyins") else ())
 
@@ -104,7 +104,7 @@ def test_importable_without_pyins():
     code = (
         "import sys; sys.modules['pyins'] = None\n"
         "from navjax.commands import bench\n"
-        "s = bench.load_suite()\n"
+        "from navjax.bench import suite as s\n"
         "r = s.bench_pyins(None)\n"
         "assert set(r) == {'error'} and 'python-ins' in r['error'], r\n"
         "print('ok')\n"

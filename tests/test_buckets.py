@@ -134,12 +134,12 @@ def test_padded_fit_loss_equals_the_unpadded_one(prep):
 
 
 def test_cli_second_length_hits_the_persistent_cache(tmp_path):
-    """``navjax run`` as fresh processes with one compilation cache (benchmarks/bench.py,
+    """``navjax run`` as fresh processes with one compilation cache (navjax.bench.suite,
     section compile_by_length, at 120 s): a drive of another length in the same bucket finds every
     program in the cache (it adds no entry), as the same drive run again does."""
-    from navjax.commands.bench import load_suite
+    from navjax.bench import suite
 
-    r = load_suite().bench_compile_by_length((120.0,), tmp_path)
+    r = suite.bench_compile_by_length((120.0,), tmp_path)
     row = r["lengths"][0]
     assert row["other_length"]["epochs"] != row["epochs"] and row["other_length_bucket"] == row["bucket"]
     assert row["cold"]["cache_entries_added"] > 0

@@ -1,6 +1,6 @@
 """The jit-compiled lax.scan filter against the independent per-sample NumPy reference.
 
-benchmarks/numpy_reference.py re-implements navjax.filter.run from the equations, sample by
+navjax/bench/numpy_reference.py re-implements navjax.filter.run from the equations, sample by
 sample in plain NumPy.  On a 3-minute simulated campus drive (60 s standstill, then 2 minutes of
 driving with a 30 s GNSS outage; white IMU noise and constant biases, GNSS position and
 velocity every second with a varying DOP and a fix age, odometer and barometer every second,
@@ -16,7 +16,6 @@ through ``navjax.noisemap.layout_for``; a perturbed parameter of each block must
 reference far beyond the tolerances.
 """
 
-import importlib.util
 import time
 from pathlib import Path
 
@@ -33,10 +32,7 @@ from navjax.io import Drive, DriveFolder, Truth
 from navjax.rotations import dcm_from_quat
 from navjax.sim import barometer, profiles, trajectory
 
-_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "numpy_reference.py"
-_spec = importlib.util.spec_from_file_location("numpy_reference", _PATH)
-ref = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(ref)
+from navjax.bench import numpy_reference as ref
 
 DURATION_S = 180.5  # not a whole number of epochs: the last one is padded with dt = 0 samples
 RATE_HZ = 50.0

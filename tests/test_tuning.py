@@ -1,6 +1,7 @@
 """Fitting the noise parameters: transforms, NaN safety, checkpoints, recovery, the CLI."""
 
 import json
+from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
@@ -331,9 +332,12 @@ def test_full_recovery_study(tmp_path):
     200`): every target noise term within 15 % on 20 seeds of 30 minutes, the truth within +-2
     standard errors for >= 85 % of the pairs, and the fitted filter within 10 % of the oracle on 200
     Monte Carlo outages."""
-    from navjax.commands.bench import load_suite
+    import importlib.util
 
-    study = load_suite().load_sibling("fit_recovery")
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "fit_recovery.py"
+    spec = importlib.util.spec_from_file_location("fit_recovery", path)
+    study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(study)
     rep = study.run(1800.0, 20, mc_runs=200, report=tmp_path / "recovery.json")
     assert all(rep["within_15_percent_checked"].values()), rep["within_15_percent_checked"]
     assert rep["fraction_within_2se"] >= 0.85

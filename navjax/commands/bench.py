@@ -1,34 +1,15 @@
 """``navjax bench --report bench.json [--hours 1.0] [--quick] [--profile] [--no-peers]``.
 
-A thin shell over the suite in ``benchmarks/bench.py`` of the source checkout (the benchmarks are
-not part of the installed package).  The pyins peer is optional: without ``python-ins`` installed
-its entry records the error and the rest of the suite runs.
+A thin shell over the suite in :mod:`navjax.bench.suite` (imported when the command runs: the
+suite imports the fit).  The pyins peer is optional: without ``python-ins`` installed its entry
+records the error and the rest of the suite runs.
 """
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 from navjax.errors import NavjaxError
-
-_SUITE = Path(__file__).resolve().parents[2] / "benchmarks" / "bench.py"
-
-
-def load_suite(path: Path = _SUITE):
-    """The benchmarks/bench.py module (loaded by file: benchmarks/ is not a package)."""
-    if not path.is_file():
-        raise NavjaxError("the benchmark suite is not here; run `navjax bench` from a source checkout "
-                          "(pip install -e .)", path=path)
-    name = "navjax_benchmarks_bench"
-    if name in sys.modules:
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, path)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[name] = mod
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def check_args(args, suite) -> None:
@@ -45,7 +26,8 @@ def check_args(args, suite) -> None:
 def cmd_bench(args) -> int:
     from navjax.commands.common import check_outputs
 
-    suite = load_suite()
+    from navjax.bench import suite
+
     check_args(args, suite)
     check_outputs(args, files=("report",))
     from navjax import timing
@@ -62,7 +44,7 @@ def cmd_bench(args) -> int:
 
 
 def add_arguments(p) -> None:
-    """The options of ``navjax bench`` (also those of ``python benchmarks/bench.py``)."""
+    """The options of ``navjax bench`` (also those of ``python -m navjax.bench.suite``)."""
     p.add_argument("--report", type=Path, required=True, help="JSON report (written atomically)")
     p.add_argument("--hours", type=float, default=1.0, help="length of the main simulated drive [h]")
     p.add_argument("--quick", action="store_true", help="a small version (minutes; not comparable to the targets)")
