@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from typing import NamedTuple
 
 from navjax import compilecache
 from navjax.commands.common import EXIT_FAULTS
@@ -41,6 +42,29 @@ def add_verbose(p) -> None:
                        help="print where the time went (the report's timings_s) on stderr at the end")
 
 
+# what the parser adds beside a subcommand's own options
+_NOT_OPTIONS = ("func", "command", "verbose", "format")
+
+
+class Parsed(NamedTuple):
+    """A parsed command line: the subcommand's name and function, the keyword arguments of that
+    function, and ``--verbose``."""
+
+    command: str
+    func: object
+    options: dict
+    verbose: bool
+
+
+def parse(argv=None) -> Parsed:
+    """Parse ``argv`` (None: ``sys.argv[1:]``).  Each subcommand is a plain function of keyword
+    arguments named after its options (``--save-runs``: ``save_runs``), so a script can call it
+    too; ``convert``'s format picks its function."""
+    args = vars(build_parser().parse_args(argv))
+    options = {k: v for k, v in args.items() if k not in _NOT_OPTIONS}
+    return Parsed(args["command"], args["func"], options, bool(args.get("verbose", False)))
+
+
 def main(argv=None) -> int:
     """The command line; ``argv`` None: ``sys.argv`` (the ``navjax`` program), whose ``import``
     timing then starts at the process start (navjax.timing)."""
@@ -56,14 +80,13 @@ def main(argv=None) -> int:
 
 
 def _main(argv, watch, start) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    cmd = parse(argv)
     compilecache.enable()
     compilecache.trim_after_compiles()  # the compiler's freed memory goes back (peak RSS)
-    watch.verbose, watch.command_name = bool(getattr(args, "verbose", False)), args.command
+    watch.verbose, watch.command_name = cmd.verbose, cmd.command
     watch.add("import", time.perf_counter() - start)
     try:
-        return int(args.func(args) or 0)
+        return int(cmd.func(**cmd.options) or 0)
     except NavjaxError as e:
         print(f"navjax: error: {e}", file=sys.stderr)
         return getattr(e, "exit_code", 2)

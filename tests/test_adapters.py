@@ -2,7 +2,6 @@
 
 import navjax  # noqa: F401  (x64)
 
-import argparse
 import json
 import math
 import tomllib
@@ -12,7 +11,6 @@ import numpy as np
 import pytest
 
 import navjax.io.drive as drive_module
-from navjax.commands import convert as convert_cmd
 from navjax.errors import NavjaxError
 from navjax.io import read_drive
 from navjax.io import csvmap, kingston, nmea, obgins
@@ -24,21 +22,10 @@ needs_kingston = pytest.mark.skipif(not KINGSTON.exists(), reason="Kingston data
 
 
 def cli(argv) -> int:
-    """``navjax.cli.main`` if it has ``convert``; else the same error handling around our parser."""
+    """``navjax.cli.main``: the exit code."""
     from navjax import cli as navcli
 
-    parser = navcli.build_parser()
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    if "convert" in sub.choices:
-        return navcli.main(argv)
-    args = convert_cmd.build_parser().parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except NavjaxError as e:
-        import sys
-
-        print(f"navjax: error: {e}", file=sys.stderr)
-        return 2
+    return navcli.main(argv)
 
 
 # ------------------------------------------------------------------------------------------ Kingston

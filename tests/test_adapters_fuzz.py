@@ -9,7 +9,6 @@ every one of them with exit code 2 and one line on stderr, no traceback.
 
 import navjax  # noqa: F401  (x64)
 
-import argparse
 import contextlib
 import datetime as dt
 import io
@@ -23,7 +22,6 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from navjax.commands import convert as convert_cmd
 from navjax.errors import NavjaxError
 from navjax.io import csvmap, kingston, nmea, obgins, read_drive
 
@@ -39,22 +37,12 @@ DAY = dt.date(2024, 3, 15)
 
 
 def cli(argv) -> tuple[int, str]:
-    """Exit code and stderr of ``navjax.cli.main`` (or, until convert is wired, the same handling)."""
+    """Exit code and stderr of ``navjax.cli.main``."""
     from navjax import cli as navcli
 
     err = io.StringIO()
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
-        parser = navcli.build_parser()
-        sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-        if "convert" in sub.choices:
-            rc = navcli.main(argv)
-        else:
-            args = convert_cmd.build_parser().parse_args(argv)
-            try:
-                rc = int(args.func(args) or 0)
-            except NavjaxError as e:
-                print(f"navjax: error: {e}", file=err)
-                rc = 2
+        rc = navcli.main(argv)
     return rc, err.getvalue()
 
 

@@ -10,7 +10,15 @@ from navjax.errors import NavjaxError
 from tuning.fitting import DEFAULT_OPTIMIZER, OBJECTIVES, verdict_lines
 
 
-def cmd_fit(args) -> int:
+def cmd_fit(*, drives, out: Path, init: str = "paper", config: str = "full", report: Path | None = None,
+            span: str | None = None, states: str | None = None, steps: int = 200, optimizer: str = DEFAULT_OPTIMIZER,
+            lr: float = 0.05, freeze: str | None = None, prior_sigma: float | None = None, no_gating: bool = False,
+            objective: str | None = None, outage_protocol: str | None = None, settle: float = 180.0,
+            validate: str | None = None, validate_drives=None, keep_unidentifiable: bool = False,
+            checkpoint: Path | None = None, resume: bool = False) -> int:
+    """``navjax fit``: fit the drive folders ``drives`` jointly from ``init`` (the options as
+    keyword arguments: ``--prior-sigma`` is ``prior_sigma``; ``states`` and ``freeze`` are
+    comma-separated); writes the parameter file ``out`` and the report (tuning.api.fit does the work)."""
     from navjax import params as prm
     from navjax.commands.common import option_names
     from navjax.inputs import configuration
@@ -19,65 +27,65 @@ def cmd_fit(args) -> int:
     from navjax.report import write_report
     from tuning import api, optimize
 
-    configuration(args.config, field="--config")
-    if args.resume and not args.checkpoint:
+    configuration(config, field="--config")
+    if resume and not checkpoint:
         raise NavjaxError("--resume needs --checkpoint FILE", field="--resume")
     from navjax.commands.common import check_outputs
     from navjax.io.atomic import clean_stale
 
-    check_outputs(args, files=("out", "report", "checkpoint"))
-    resume = None
-    if args.resume:
-        if not Path(args.checkpoint).is_file():
-            raise NavjaxError("no checkpoint to resume from", path=args.checkpoint)
-        resume = optimize.load_checkpoint(args.checkpoint)  # data only; a one-line error if it is not one
-    if args.checkpoint:
-        clean_stale(args.checkpoint)  # the temporary file of a killed fit
-    objective = args.objective or "innovation"
-    if args.outage_protocol:  # the older spelling of --objective outage
-        if args.objective not in (None, "outage"):
-            raise NavjaxError(f"--outage-protocol is --objective outage; it contradicts --objective {args.objective}",
+    check_outputs(files={"out": out, "report": report, "checkpoint": checkpoint})
+    state = None
+    if resume:
+        if not Path(checkpoint).is_file():
+            raise NavjaxError("no checkpoint to resume from", path=checkpoint)
+        state = optimize.load_checkpoint(checkpoint)  # data only; a one-line error if it is not one
+    if checkpoint:
+        clean_stale(checkpoint)  # the temporary file of a killed fit
+    chosen = objective or "innovation"
+    if outage_protocol:  # the older spelling of --objective outage
+        if objective not in (None, "outage"):
+            raise NavjaxError(f"--outage-protocol is --objective outage; it contradicts --objective {objective}",
                               field="--outage-protocol")
-        objective = "outage"
+        chosen = "outage"
     with timing.stage("read"):
-        drives = [read_drive(d) for d in args.drives]
-        folders = [apply_span(f, args.span) for f in drives] if getattr(args, "span", None) else drives
+        read = [read_drive(d) for d in drives]
+        folders = [apply_span(f, span) for f in read] if span else read
         # the held-out drives are checked before the fit starts, so bad input costs no fit
-        validate = [apply_span(f, args.validate, field="--validate") for f in drives] if args.validate else []
-        validate += [read_drive(d) for d in (args.validate_drives or [])]
-        init = prm.load(args.init)
-        states = [n.strip() for n in (args.states or "").split(",") if n.strip()]
-        prm.with_states(init, states)  # an unknown block fails before the fit
-    freeze = [k for k in (args.freeze or "").split(",") if k.strip()]
-    bar = _progress_bar(args.steps)
+        held_out = [apply_span(f, validate, field="--validate") for f in read] if validate else []
+        held_out += [read_drive(d) for d in (validate_drives or [])]
+        p0 = prm.load(init)
+        blocks = [n.strip() for n in (states or "").split(",") if n.strip()]
+        prm.with_states(p0, blocks)  # an unknown block fails before the fit
+    frozen = [k for k in (freeze or "").split(",") if k.strip()]
+    bar = _progress_bar(steps)
     try:
         with timing.stage("fit"), option_names():
-            result = api.fit(folders, init, args.config, states=states, freeze=freeze, prior_sigma=args.prior_sigma,
-                             optimizer=args.optimizer, steps=args.steps, learning_rate=args.lr,
-                             gating=not args.no_gating, validate_drives=validate, objective=objective,
-                             settle=args.settle, keep_unidentifiable=args.keep_unidentifiable,
-                             progress=bar.update if bar else None, checkpoint=args.checkpoint, resume=resume)
+            result = api.fit(folders, p0, config, states=blocks, freeze=frozen, prior_sigma=prior_sigma,
+                             optimizer=optimizer, steps=steps, learning_rate=lr,
+                             gating=not no_gating, validate_drives=held_out, objective=chosen,
+                             settle=settle, keep_unidentifiable=keep_unidentifiable,
+                             progress=bar.update if bar else None, checkpoint=checkpoint, resume=state)
     finally:
         if bar:
             bar.close()
-    fitted, report = result.params, result.report()
-    header = (f"navjax fit ({args.config}) of {', '.join(str(d) for d in args.drives)}\n"
-              f"converged: {report['converged']} ({report['stop_reason']}), iterations {report['iterations']}\n"
-              f"unidentifiable: {', '.join(report['unidentifiable']) or 'none'}")
-    if report["frozen_unidentifiable"]:
+    fitted, rep = result.params, result.report()
+    header = (f"navjax fit ({config}) of {', '.join(str(d) for d in drives)}\n"
+              f"converged: {rep['converged']} ({rep['stop_reason']}), iterations {rep['iterations']}\n"
+              f"unidentifiable: {', '.join(rep['unidentifiable']) or 'none'}")
+    if rep["frozen_unidentifiable"]:
         header += ("\nheld at the start value, or as near it as the data allow (unidentifiable): "
-                   + ", ".join(report["frozen_unidentifiable"]))
+                   + ", ".join(rep["frozen_unidentifiable"]))
     with timing.stage("write"):
-        prm.dump(fitted, args.out, header=header)
-    if args.report:
-        write_report(args.report, report, timing.current())
-    print(f"fit {args.config}: loss {report['initial_loss']:.4f} -> {report['final_loss']:.4f} in "
-          f"{report['iterations']} steps ({report['stop_reason']}), {report['wall_s']:.1f} s; wrote {args.out}")
-    if report["stop_reason"] == "no_descent":
+        prm.dump(fitted, out, header=header)
+    if report:
+        write_report(report, rep, timing.current())
+    print(f"fit {config}: loss {rep['initial_loss']:.4f} -> {rep['final_loss']:.4f} in "
+          f"{rep['iterations']} steps ({rep['stop_reason']}), {rep['wall_s']:.1f} s; wrote {out}")
+    if rep["stop_reason"] == "no_descent":
         print(f"  not converged: the line search found no lower loss while the Newton step still predicts "
-              f"{report['newton_decrement_nats']:.2g} nats (the loss is probably not smooth there, a chi-square "
+              f"{rep['newton_decrement_nats']:.2g} nats (the loss is probably not smooth there, a chi-square "
               "gate decision flipping); the file holds the best parameters found")
-    for line in verdict_lines(report):
+    for line in verdict_lines(rep):
         print(line)
     return 0
 

@@ -3,7 +3,7 @@
 pyins (N. Mayorov, https://github.com/nmayorov/pyins) is a NumPy/pandas/numba INS library.  Its
 closest configuration to navjax's ``gnss_ins`` (15 states: position, velocity, attitude, gyro and
 accelerometer biases, GNSS position + NED velocity) is the feedback (closed-loop, "EKF") filter
-:func:`pyins.filters.run_feedback_filter` with a bias(+random walk) ``EstimationModel`` for each
+``pyins.filters.run_feedback_filter`` with a bias(+random walk) ``EstimationModel`` for each
 sensor triad and the ``Position`` and ``NedVelocity`` measurements.
 
 Conversions from a navjax drive folder (the conventions of both packages were checked in the

@@ -954,7 +954,7 @@ def main(argv=None) -> int:
     add_arguments(ap)
     args = ap.parse_args(argv)
     try:
-        check_args(args, sys.modules[__name__])
+        check_args(args.hours, args.sections, sys.modules[__name__])
     except NavjaxError as exc:
         ap.error(str(exc))
     sizes = Sizes.tiny() if args.tiny else Sizes.for_run(args.hours, args.quick)

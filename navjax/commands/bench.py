@@ -12,34 +12,35 @@ from pathlib import Path
 from navjax.errors import NavjaxError
 
 
-def check_args(args, suite) -> None:
+def check_args(hours: float, sections, suite) -> None:
     """Raise a NavjaxError for a non-positive ``--hours`` or a section the suite does not have."""
-    if not args.hours > 0:
-        raise NavjaxError(f"--hours must be positive, got {args.hours:g}", field="--hours")
-    if args.sections is not None:
-        bad = [x for x in args.sections if x not in suite.SECTIONS] or ([] if args.sections else ["(none)"])
+    if not hours > 0:
+        raise NavjaxError(f"--hours must be positive, got {hours:g}", field="--hours")
+    if sections is not None:
+        bad = [x for x in sections if x not in suite.SECTIONS] or ([] if sections else ["(none)"])
         if bad:
             raise NavjaxError(f"unknown section(s) {', '.join(bad)}; choose from {', '.join(suite.SECTIONS)}",
                               field="--sections")
 
 
-def cmd_bench(args) -> int:
+def cmd_bench(*, report: Path, hours: float = 1.0, quick: bool = False, no_peers: bool = False, profile: bool = False,
+              workdir: Path | None = None, compile_cache: Path | None = None, sections=None) -> int:
+    """``navjax bench``: the suite (:func:`navjax.bench.suite.run_suite`) on a ``hours``-long drive,
+    written to ``report``; ``sections`` (None: all) picks the sections."""
+    from navjax import timing
+    from navjax.bench import suite
     from navjax.commands.common import check_outputs
 
-    from navjax.bench import suite
-
-    check_args(args, suite)
-    check_outputs(args, files=("report",))
-    from navjax import timing
-
-    sizes = suite.Sizes.for_run(args.hours, args.quick)
+    check_args(hours, sections, suite)
+    check_outputs(files={"report": report})
+    sizes = suite.Sizes.for_run(hours, quick)
     with timing.stage("bench"):
-        report = suite.run_suite(sizes, peers=not args.no_peers, profile=args.profile, workdir=args.workdir,
-                                 quick=args.quick, compile_cache=args.compile_cache, sections=args.sections)
-    suite.write_report(args.report, report, timing.current())
-    for line in suite.summary_lines(report):
+        rep = suite.run_suite(sizes, peers=not no_peers, profile=profile, workdir=workdir,
+                              quick=quick, compile_cache=compile_cache, sections=sections)
+    suite.write_report(report, rep, timing.current())
+    for line in suite.summary_lines(rep):
         print(line)
-    print(f"wrote {args.report}")
+    print(f"wrote {report}")
     return 0
 
 

@@ -21,7 +21,7 @@ import shlex
 import sys
 import time
 from pathlib import Path
-
+from typing import NamedTuple
 
 from navjax.budget_report import configs_report, markdown
 from navjax.errors import NavjaxError
@@ -31,12 +31,37 @@ METHOD = ("covariance analysis along the true trajectory (navjax/budget.py, docs
           "recursion per source, which add up to the total")
 
 
-def _setup(args):
+RANDOM_PLACEMENTS = 100  # --placement random without --placements
+
+
+class Options(NamedTuple):
+    """The options of ``navjax budget`` (``--outage-length``: ``outage_length``), with its
+    defaults; :func:`cmd_budget` takes them as keyword arguments."""
+
+    params: str = "paper"  # the filter's parameters: 'paper' or a TOML file
+    sensors: str | None = None  # the sensors' true parameters (None: params)
+    profile: str = "campus"
+    outage_length: str = "20"  # [whole s]
+    pre: str = "60"  # GNSS-aided seconds before each outage
+    placement: str = "curve"  # or "random"
+    placements: int | None = None  # random: how many (None: RANDOM_PLACEMENTS); curve: at most this many
+    min_yaw_rate: float = 5.0  # [deg/s], curve placement
+    configs: str = "gnss_ins,gnss_ins_odo,gnss_ins_baro,full"
+    seed: int = 0
+    duration: str | None = None  # seconds of profile (None: one loop beyond the first start)
+    no_sensitivities: bool = False
+    fixed_filter: bool = False  # sensitivities with the filter's parameters held
+    report: Path | None = None
+    plot: Path | None = None
+    table: Path | None = None
+
+
+def _setup(args: Options):
     """The montecarlo command's validated set-up (the same placements), for one outage length."""
     from navjax import mcplan
     from navjax.commands.common import option_names
 
-    if args.placements <= 0:
+    if args.placements is not None and args.placements <= 0:
         raise NavjaxError(f"must be positive, got {args.placements}", field="--placements")
     with option_names():
         return mcplan.Setup(profile=args.profile, params=args.params, sensors=args.sensors, configs=args.configs,
@@ -44,7 +69,7 @@ def _setup(args):
                             min_yaw_rate=args.min_yaw_rate)
 
 
-def run(args):
+def run(args: Options):
     """Set up, compute the budget and the sensitivities: (report dict, Budget, setup)."""
     import jax
 
@@ -63,9 +88,10 @@ def run(args):
                 raise NavjaxError(str(e), field=name) from None
     with stage("prepare"), option_names():
         vehicle = setup.vehicle()
-        starts = mcplan.placements(setup, args.placement, args.placements, vehicle,
+        count = RANDOM_PLACEMENTS if args.placements is None else args.placements
+        starts = mcplan.placements(setup, args.placement, count, vehicle,
                                    jax.random.fold_in(jax.random.PRNGKey(args.seed), 1))
-        if args.placement == "curve" and len(starts) > args.placements and args.placements_given:
+        if args.placement == "curve" and args.placements is not None and len(starts) > args.placements:
             starts = starts[: args.placements]
     win = bd.Window(setup.pre, setup.outage_length, setup.win.imu_rate_hz)
     t = time.perf_counter()
@@ -85,7 +111,7 @@ def run(args):
     return report, b, setup
 
 
-def build_report(args, setup, b, sens, starts, timing: dict) -> dict:
+def build_report(args: Options, setup, b, sens, starts, timing: dict) -> dict:
     from navjax import budget as bd
     from navjax import params as prm
     from navjax.commands.montecarlo import machine
@@ -123,13 +149,16 @@ def build_report(args, setup, b, sens, starts, timing: dict) -> dict:
     }
 
 
-def command_line(args) -> str:
+def command_line(args: Options) -> str:
+    """The canonical command line that reproduces the budget (every option spelled out)."""
     argv = ["navjax", "budget", "--params", str(args.params)]
     if args.sensors:
         argv += ["--sensors", str(args.sensors)]
     argv += ["--profile", args.profile, "--outage-length", str(args.outage_length), "--pre", str(args.pre),
-             "--placement", args.placement, "--placements", str(args.placements), "--configs", args.configs,
-             "--seed", str(args.seed), "--min-yaw-rate", f"{args.min_yaw_rate:g}"]
+             "--placement", args.placement]
+    if args.placements is not None:
+        argv += ["--placements", str(args.placements)]
+    argv += ["--configs", args.configs, "--seed", str(args.seed), "--min-yaw-rate", f"{args.min_yaw_rate:g}"]
     if args.duration is not None:
         argv += ["--duration", str(args.duration)]
     for flag in ("no_sensitivities", "fixed_filter"):
@@ -142,13 +171,16 @@ def command_line(args) -> str:
     return shlex.join(argv)
 
 
-def cmd_budget(args) -> int:
+def cmd_budget(**options) -> int:
+    """``navjax budget``: the budget of :class:`Options` (keyword arguments), its report, table
+    and plot."""
     from navjax import timing
     from navjax.report import write_report
     from navjax.commands.common import check_outputs
     from navjax.io.atomic import atomic_write_text
 
-    check_outputs(args, files=("report", "plot", "table"))
+    args = Options(**options)
+    check_outputs(files={"report": args.report, "plot": args.plot, "table": args.table})
     report, b, setup = run(args)
     with timing.stage("summary"):
         text = markdown(report)
@@ -194,11 +226,4 @@ def add_parser(sub):
     p.add_argument("--report", type=Path, help="JSON report")
     p.add_argument("--plot", type=Path, help="PNG: stacked bars of the budget and a tornado of the sensitivities")
     p.add_argument("--table", type=Path, help="markdown tables (also printed)")
-
-    def func(args):
-        args.placements_given = args.placements is not None
-        if args.placements is None:
-            args.placements = 100
-        return cmd_budget(args)
-
-    p.set_defaults(func=func)
+    p.set_defaults(func=cmd_budget)

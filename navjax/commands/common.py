@@ -32,18 +32,15 @@ def add_allow_faults(p) -> None:
                    help=f"exit 0 even when the filter had numerical faults (default: exit {EXIT_FAULTS})")
 
 
-def check_outputs(args, files=(), folders=()) -> None:
-    """Check the output paths of ``args`` (attribute names; None skipped) before any work."""
+def check_outputs(files: dict | None = None, folders: dict | None = None) -> None:
+    """Check the output paths before any work: ``files`` and ``folders`` map an option's name
+    (``save_runs``: ``--save-runs``) to its path; None is skipped."""
     from navjax.io.atomic import check_writable
 
-    for name in files:
-        v = getattr(args, name, None)
-        if v is not None:
-            check_writable(v, "--" + name.replace("_", "-"))
-    for name in folders:
-        v = getattr(args, name, None)
-        if v is not None:
-            check_writable(v, "--" + name.replace("_", "-"), folder=True)
+    for folder, paths in ((False, files or {}), (True, folders or {})):
+        for name, v in paths.items():
+            if v is not None:
+                check_writable(v, "--" + name.replace("_", "-"), folder=folder)
 
 
 def positive_float(text):

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import functools
 import time
 from pathlib import Path
 
@@ -49,103 +50,116 @@ def _date(text: str | None):
         raise NavjaxError(f"must be a date YYYY-MM-DD, got {text!r}", field="--date") from None
 
 
-def _one_source(args) -> Path:
-    if len(args.src) != 1:
-        raise NavjaxError(f"{args.format} takes one source, got {len(args.src)}", field="SRC")
-    return args.src[0]
+def _one_source(fmt: str, src) -> Path:
+    if len(src) != 1:
+        raise NavjaxError(f"{fmt} takes one source, got {len(src)}", field="SRC")
+    return src[0]
 
 
-def _kingston(args) -> dict:
+def _kingston(src, out, *, msl_offset=None, vel_sigma="0.1,0.1,0.15", min_sats=4, integration="rect",
+              synthetic_baro=False, baro_noise_m=0.5, baro_drift_m_per_h=1.0, baro_rw_m_per_sqrt_h=0.0,
+              seed=0) -> dict:
     from navjax.io.kingston import convert_kingston
 
     baro = None
-    if args.synthetic_baro:
-        baro = {"noise_m": args.baro_noise_m, "drift_m_per_h": args.baro_drift_m_per_h,
-                "rw_m_per_sqrt_h": args.baro_rw_m_per_sqrt_h, "seed": args.seed}
-    return convert_kingston(_one_source(args), args.out, msl_offset=args.msl_offset,
-                            vel_sigma=_vector(args.vel_sigma, "--vel-sigma"), min_sats=args.min_sats,
-                            integration=args.integration, baro=baro)
+    if synthetic_baro:
+        baro = {"noise_m": baro_noise_m, "drift_m_per_h": baro_drift_m_per_h,
+                "rw_m_per_sqrt_h": baro_rw_m_per_sqrt_h, "seed": seed}
+    return convert_kingston(_one_source("kingston", src), out, msl_offset=msl_offset,
+                            vel_sigma=_vector(vel_sigma, "--vel-sigma"), min_sats=min_sats,
+                            integration=integration, baro=baro)
 
 
-def _nmea(args) -> dict:
+def _nmea(src, out, *, imu=None, date=None, leap_seconds=None, time_base="sow", uere_h=2.5, uere_v=2.5,
+          vdop_ratio=1.5, vel_sigma=0.3, vel_sigma_down=1.0, min_sats=4, geoid_sep=0.0, velocity="auto",
+          lever_arm="0,0,0", odo_average=1) -> dict:
     from navjax.io.nmea import convert_nmea
 
-    return convert_nmea(_one_source(args), args.out, imu_path=args.imu, date=_date(args.date),
-                        leap=args.leap_seconds, lever_arm=_vector(args.lever_arm, "--lever-arm"),
-                        odo_average=args.odo_average, uere_h=args.uere_h, uere_v=args.uere_v,
-                        vdop_ratio=args.vdop_ratio, vel_sigma=args.vel_sigma, vel_sigma_down=args.vel_sigma_down,
-                        min_sats=args.min_sats, geoid_sep=args.geoid_sep, time_base=args.time_base,
-                        velocity=args.velocity)
+    return convert_nmea(_one_source("nmea", src), out, imu_path=imu, date=_date(date),
+                        leap=leap_seconds, lever_arm=_vector(lever_arm, "--lever-arm"),
+                        odo_average=odo_average, uere_h=uere_h, uere_v=uere_v,
+                        vdop_ratio=vdop_ratio, vel_sigma=vel_sigma, vel_sigma_down=vel_sigma_down,
+                        min_sats=min_sats, geoid_sep=geoid_sep, time_base=time_base,
+                        velocity=velocity)
 
 
-def _csv(args) -> dict:
+def _csv(src, out, *, sensor=None, map=None, delimiter=None, no_header=False, time_scale=None, time_offset=None,
+         skip_nonfinite=False, imu_kind=None, angle_units=None, accel_units=None, imu_axes=None, latlon_units=None,
+         gnss_sigma=None, gnss_vel_sigma=None, pressure_units=None, temperature_units=None, temperature=None,
+         lever_arm="0,0,0") -> dict:
     from navjax.io import csvmap
 
     entries = []
-    files = [p for p in args.src if p.suffix.lower() != ".toml"]
-    for p in args.src:
+    files = [p for p in src if p.suffix.lower() != ".toml"]
+    for p in src:
         if p.suffix.lower() == ".toml":
             entries += csvmap.load_map_file(p)
-    sensors, maps = args.sensor or [], args.map or []
+    sensors, maps = sensor or [], map or []
     if len(sensors) != len(files) or len(maps) != len(files):
         raise NavjaxError(f"give one --sensor and one --map per CSV file ({len(files)} files, {len(sensors)} "
                           f"--sensor, {len(maps)} --map), or a TOML map file", field="--sensor")
-    options = {"delimiter": args.delimiter, "header": not args.no_header, "time_scale": args.time_scale,
-               "time_offset_s": args.time_offset, "skip_nonfinite": args.skip_nonfinite, "kind": args.imu_kind,
-               "angle_units": args.angle_units, "accel_units": args.accel_units, "axes": args.imu_axes,
-               "latlon_units": args.latlon_units, "pressure_units": args.pressure_units,
-               "temperature_units": args.temperature_units, "temperature": args.temperature,
-               "sigma_m": args.gnss_sigma, "vel_sigma_m_s": args.gnss_vel_sigma}
+    options = {"delimiter": delimiter, "header": not no_header, "time_scale": time_scale,
+               "time_offset_s": time_offset, "skip_nonfinite": skip_nonfinite, "kind": imu_kind,
+               "angle_units": angle_units, "accel_units": accel_units, "axes": imu_axes,
+               "latlon_units": latlon_units, "pressure_units": pressure_units,
+               "temperature_units": temperature_units, "temperature": temperature,
+               "sigma_m": gnss_sigma, "vel_sigma_m_s": gnss_vel_sigma}
     options = {k: v for k, v in options.items() if v is not None}
-    for path, sensor, spec in zip(files, sensors, maps):
-        entries.append((path, sensor, csvmap.parse_map(spec, sensor), options))
+    for path, name, spec in zip(files, sensors, maps):
+        entries.append((path, name, csvmap.parse_map(spec, name), options))
     if not entries:
         raise NavjaxError("no CSV file given", field="SRC")
-    return csvmap.convert_csv(entries, args.out, lever_arm=_vector(args.lever_arm, "--lever-arm"))
+    return csvmap.convert_csv(entries, out, lever_arm=_vector(lever_arm, "--lever-arm"))
 
 
-def _obgins(args) -> dict:
+def _obgins(src, out, *, gnss=None, truth=None, odo_average=1, no_odo=False, lever_arm="0,0,0") -> dict:
     from navjax.io.obgins import convert_obgins
 
-    if args.gnss is None:
+    if gnss is None:
         raise NavjaxError("OB_GINS conversion needs the GNSS file: give --gnss FILE", field="--gnss")
-    return convert_obgins(_one_source(args), args.out, gnss_path=args.gnss, truth_path=args.truth,
-                          odo_average=args.odo_average, lever_arm=_vector(args.lever_arm, "--lever-arm"),
-                          odometer=not args.no_odo)
+    return convert_obgins(_one_source("obgins", src), out, gnss_path=gnss, truth_path=truth,
+                          odo_average=odo_average, lever_arm=_vector(lever_arm, "--lever-arm"),
+                          odometer=not no_odo)
 
 
-def _rosbag(args) -> dict:
+def _rosbag(src, out, *, imu, gnss, odom=None, baro=None, imu_frame="flu", imu_axes=None, stamp="header",
+            time_base="sow", leap_seconds=None, integration="rect", gnss_sigma=None, temperature=None,
+            pressure_units="Pa", typestore="ros2_humble", static_s=None, lever_arm="0,0,0") -> dict:
     from navjax.io.rosbag import convert_rosbag
 
-    sigma = None if args.gnss_sigma is None else _vector(args.gnss_sigma, "--gnss-sigma")
-    return convert_rosbag(_one_source(args), args.out, imu=args.imu, gnss=args.gnss, odom=args.odom,
-                          baro=args.baro, stamp=args.stamp, time_base=args.time_base, leap=args.leap_seconds,
-                          axes=args.imu_axes if args.imu_axes is not None else args.imu_frame,
-                          integration=args.integration, sigma_m=sigma, temperature=args.temperature,
-                          pressure_units=args.pressure_units, typestore=args.typestore,
-                          lever_arm=_vector(args.lever_arm, "--lever-arm"), static_s=args.static_s)
+    sigma = None if gnss_sigma is None else _vector(gnss_sigma, "--gnss-sigma")
+    return convert_rosbag(_one_source("rosbag", src), out, imu=imu, gnss=gnss, odom=odom,
+                          baro=baro, stamp=stamp, time_base=time_base, leap=leap_seconds,
+                          axes=imu_axes if imu_axes is not None else imu_frame,
+                          integration=integration, sigma_m=sigma, temperature=temperature,
+                          pressure_units=pressure_units, typestore=typestore,
+                          lever_arm=_vector(lever_arm, "--lever-arm"), static_s=static_s)
 
 
-def cmd_convert(args) -> int:
-    """Run one conversion; print a summary; write the JSON report if asked."""
+CONVERTERS = {"kingston": _kingston, "nmea": _nmea, "csv": _csv, "obgins": _obgins, "rosbag": _rosbag}
+
+
+def cmd_convert(fmt: str, *, src, out: Path, report: Path | None = None, **options) -> int:
+    """``navjax convert FMT SRC... --out DIR``: run one conversion (``options``: the format's own,
+    the keyword arguments of its function in CONVERTERS); print a summary; write the JSON
+    ``report`` if asked."""
     from navjax.commands.common import check_outputs
     from navjax.io.adapters import check_out
 
-    check_outputs(args, files=("report",), folders=("out",))
-    check_out(args.out)  # replaced whole: only a drive folder may be there
+    check_outputs(files={"report": report}, folders={"out": out})
+    check_out(out)  # replaced whole: only a drive folder may be there
     from navjax import timing
 
     start = time.perf_counter()
     with timing.stage("convert"):  # reading the sources, checking and writing the drive folder
-        summary = {"kingston": _kingston, "nmea": _nmea, "csv": _csv, "obgins": _obgins,
-                   "rosbag": _rosbag}[args.format](args)
-    report = {"command": "convert", **summary, "sources": [str(p) for p in args.src],
-              "wall_s": time.perf_counter() - start}
-    if getattr(args, "report", None):
+        summary = CONVERTERS[fmt](src, out, **options)
+    rep = {"command": "convert", **summary, "sources": [str(p) for p in src],
+           "wall_s": time.perf_counter() - start}
+    if report:
         from navjax.report import write_report
 
-        write_report(args.report, report, timing.current())
-    print(_summary_line(report))
+        write_report(report, rep, timing.current())
+    print(_summary_line(rep))
     return 0
 
 
@@ -285,8 +299,8 @@ def add_parser(sub) -> None:
     r.add_argument("--static-s", type=float, help="standstill at the start [s] (drive.toml [alignment])")
     r.add_argument("--lever-arm", default="0,0,0", help="GNSS antenna in body FRD x,y,z [m]")
 
-    for q in (k, n, c, o, r):
-        q.set_defaults(func=cmd_convert)
+    for name, q in zip(FORMATS, (k, n, c, o, r)):
+        q.set_defaults(func=functools.partial(cmd_convert, name))
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -48,43 +48,46 @@ DEMO_FILES = ("true_sensors.toml", "commands.sh", "drive", "simulate.json", "par
               "run.json", "run.png", "run_gnss_ins.json", "mc.json", "mc.png", "mc.md", "fit.png", "report.md")
 
 
-def cmd_demo(args) -> int:
+def cmd_demo(*, out: Path = Path("demo"), quick: bool = False, report: Path | None = None,
+             allow_faults: bool = False) -> int:
+    """``navjax demo``: simulate, fit, run with an outage, Monte Carlo, and the report and plots
+    in the folder ``out`` (written whole, atomically); ``quick``: the small version."""
     from navjax import timing
     from navjax.report import write_report
     from navjax.commands.common import check_outputs
     from navjax.io.atomic import atomic_dir, check_output_folder
 
-    final = Path(args.out).absolute()
+    final = Path(out).absolute()
     check_output_folder(final, "--out", DEMO_FILES)
-    check_outputs(args, files=("report",))
-    report_path = None if args.report is None else Path(args.report).absolute()
+    check_outputs(files={"report": report})
+    report_path = None if report is None else Path(report).absolute()
     cwd = os.getcwd()
     t0 = time.perf_counter()
     with atomic_dir(final) as tmp:
         os.chdir(tmp)
         try:
-            steps = _demo(Path(), args)
+            steps = _demo(Path(), quick, allow_faults)
         finally:
             os.chdir(cwd)
     if report_path is not None:
         # the steps' own reports, as written (their timings_s each); this report's timings_s adds
         # up the stages of all steps (navjax.timing: a command run inside a command)
-        report = {"command": "demo", "out": str(args.out), "quick": bool(args.quick),
-                  "wall_s": time.perf_counter() - t0, "steps": steps}
-        write_report(report_path, report, timing.current())
-    print(f"wrote {args.out} ({args.out / 'report.md'})")
+        rep = {"command": "demo", "out": str(out), "quick": bool(quick),
+               "wall_s": time.perf_counter() - t0, "steps": steps}
+        write_report(report_path, rep, timing.current())
+    print(f"wrote {out} ({Path(out) / 'report.md'})")
     return 0
 
 
-def _demo(out: Path, args) -> None:
+def _demo(out: Path, quick: bool, allow_faults: bool) -> list:
     """The demo's steps, writing under ``out`` (relative to the current folder)."""
     from navjax import plots
     from navjax.commands.common import EXIT_FAULTS
     from navjax.cli import main as navjax_main
     from navjax.io.atomic import atomic_write_text
 
-    duration = 420 if args.quick else 900
-    runs = 64 if args.quick else 400
+    duration = 420 if quick else 900
+    runs = 64 if quick else 400
     truth_file = out / "true_sensors.toml"
     changed = _true_sensors(truth_file)
     steps = [
@@ -102,7 +105,7 @@ def _demo(out: Path, args) -> None:
          "--configs", "gnss_ins,gnss_ins_odo,gnss_ins_baro,full", "--report", str(out / "mc.json"),
          "--plot", str(out / "mc.png"), "--table", str(out / "mc.md")],
     ]
-    if args.allow_faults:
+    if allow_faults:
         steps = [s + ["--allow-faults"] if s[0] in ("run", "montecarlo") else s for s in steps]
     atomic_write_text(out / "commands.sh", "# run from inside this folder (the paths are relative to it)\n"
                       + "".join("navjax " + shlex.join(s) + "\n" for s in steps))

@@ -31,6 +31,7 @@ import shlex
 import sys
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -46,7 +47,31 @@ RUN_DEFINITION = ("one run = one seed and one outage placement (a simulated wind
 # ---------------------------------------------------------------------------------------- study
 
 
-def setup_from(args):
+class Options(NamedTuple):
+    """The options of ``navjax montecarlo`` (``--outage-length``: ``outage_length``), with its
+    defaults; :func:`cmd_montecarlo` takes them as keyword arguments."""
+
+    params: str = "paper"  # the filter's fixed parameters: 'paper' or a TOML file
+    sensors: str | None = None  # the simulator's true parameters (None: params)
+    profile: str = "campus"
+    runs: int = 100
+    outage_length: str = "20"  # [whole s]
+    lengths: str | None = None  # several outage lengths, "10,20,60"
+    placement: str = "curve"  # or "random"
+    min_yaw_rate: float = 5.0  # [deg/s], curve placement
+    pre: str = "60"  # GNSS-aided seconds before each outage
+    configs: str = "gnss_ins,gnss_ins_odo,gnss_ins_baro,full"
+    seed: int = 0
+    chunk: int = 256  # runs per compiled batch
+    duration: str | None = None  # seconds of profile (None: one loop beyond the first start)
+    report: Path | None = None
+    plot: Path | None = None
+    table: Path | None = None
+    save_runs: Path | None = None
+    allow_faults: bool = False
+
+
+def setup_from(args: Options):
     """The study's plan (:class:`navjax.mcplan.Setup`) from the command's options; a bad value's
     error names its option."""
     from navjax import mcplan
@@ -60,7 +85,7 @@ def setup_from(args):
                             duration=args.duration, min_yaw_rate=args.min_yaw_rate)
 
 
-def run(args):
+def run(args: Options):
     """Simulate, run the study, summarize: (report dict, navjax.api.MonteCarlo)."""
     from tqdm import tqdm
 
@@ -111,7 +136,7 @@ def machine() -> dict:
     }
 
 
-def command_line(args) -> str:
+def command_line(args: Options) -> str:
     """The canonical command line that reproduces the study (every option spelled out)."""
     argv = ["navjax", "montecarlo", "--params", str(args.params)]
     if args.sensors:
@@ -167,14 +192,17 @@ def load_runs(path):
         return mc.Study(m, tuple(str(c) for c in z["configs"]), z["lengths"], z["starts_s"])
 
 
-def cmd_montecarlo(args) -> int:
+def cmd_montecarlo(**options) -> int:
+    """``navjax montecarlo``: the study of :class:`Options` (keyword arguments), its report,
+    table, plot and per-run metrics."""
     from navjax import timing
     from navjax.mc import CONSISTENCY_TOLERANCE
     from navjax.report import write_report
     from navjax.commands.common import check_outputs, fault_exit
     from navjax.io.atomic import atomic_write_text
 
-    check_outputs(args, files=("report", "plot", "table", "save_runs"))
+    args = Options(**options)
+    check_outputs(files={"report": args.report, "plot": args.plot, "table": args.table, "save_runs": args.save_runs})
     report, mcr = run(args)
     study, setup = mcr.study, mcr.setup
     with timing.stage("summary"):

@@ -34,18 +34,10 @@ def write_trajectory(out_dir: Path, out) -> None:
             np.savez_compressed(f, **out._asdict())
 
 
-def run_protocol(prep, p, args, folder, gating):
-    """The KF-GINS schedule (navjax.protocols.evaluate_kfgins): one run per shift, pooled metrics."""
-    from navjax import protocols
-
-    return protocols.evaluate_kfgins(prep, p, args.config, folder, gating=gating, settle=args.settle,
-                                     name=args.outage_protocol)
-
-
-def read_inputs(args, out_files):
+def read_inputs(drive, params, config, span, outage, out, out_files, report, plot):
     """What ``navjax run`` and ``navjax smooth`` share before the filter: the configuration and
-    the output paths checked (``--out`` may hold ``out_files``), the drive read (cropped to
-    ``--span``), the parameters loaded and the ``--outage`` windows parsed.  Returns the folder,
+    the output paths checked (``out`` may hold ``out_files``), the drive read (cropped to
+    ``span``), the parameters loaded and the ``outage`` windows parsed.  Returns the folder,
     the parameters and the windows."""
     from navjax import params as prm
     from navjax.commands.common import check_outputs
@@ -53,84 +45,91 @@ def read_inputs(args, out_files):
     from navjax.io import read_drive
     from navjax.io.atomic import check_output_folder
 
-    configuration(args.config, field="--config")
-    check_outputs(args, files=("report", "plot"))
-    if args.out:
-        check_output_folder(args.out, "--out", out_files)
+    configuration(config, field="--config")
+    check_outputs(files={"report": report, "plot": plot})
+    if out:
+        check_output_folder(out, "--out", out_files)
     with timing.stage("read"):
-        folder = read_drive(args.drive)
-        if getattr(args, "span", None):
+        folder = read_drive(drive)
+        if span:
             from navjax.io.crop import apply_span
 
-            folder = apply_span(folder, args.span)
-        p = prm.load(args.params)
+            folder = apply_span(folder, span)
+        p = prm.load(params)
     from navjax.protocols import parse_outage
 
-    windows = [parse_outage(o, float(folder.drive.t[0])) for o in (args.outage or [])]
+    windows = [parse_outage(o, float(folder.drive.t[0])) for o in (outage or [])]
     return folder, p, windows
 
 
-def prepare_checked(folder, windows, args):
-    """The start-up and epochs (the "prepare" stage), with the ``--outage`` windows checked."""
+def prepare_checked(folder, windows, outage):
+    """The start-up and epochs (the "prepare" stage), with the windows parsed from the
+    ``--outage`` texts ``outage`` checked."""
     from navjax import runner
     from navjax.protocols import check_windows
 
     with timing.stage("prepare"):
         prep = runner.prepare(folder)
-        check_windows(windows, args.outage or [], prep, folder)
+        check_windows(windows, outage or [], prep, folder)
     return prep
 
 
-def cmd_run(args) -> int:
+def cmd_run(*, drive: Path, params: str = "paper", config: str = "full", span: str | None = None, outage=None,
+            outage_protocol: str | None = None, settle: float = 180.0, no_gating: bool = False,
+            out: Path | None = None, report: Path | None = None, export=None, plot: Path | None = None,
+            allow_faults: bool = False) -> int:
+    """``navjax run``: the fixed-parameter filter on the drive folder ``drive`` (the options as
+    keyword arguments: ``--outage-protocol`` is ``outage_protocol``; ``outage`` and ``export`` are
+    lists); writes the trajectory, the report, the exports and the plot."""
     from navjax import api
     from navjax.commands.common import fault_exit, option_names
     from navjax.report import write_report
 
     watch = timing.current()
-    for path in args.export or []:
-        from navjax.io import export
+    for path in export or []:
+        from navjax.io import export as exporter
         from navjax.io.atomic import check_writable
 
-        export.export_format(path)
+        exporter.export_format(path)
         check_writable(path, "--export")
-    folder, p, windows = read_inputs(args, RUN_FILES)
+    folder, p, windows = read_inputs(drive, params, config, span, outage, out, RUN_FILES, report, plot)
     with option_names():
-        r = api.run(folder, p, args.config, outages=args.outage or [], gating=not args.no_gating,
-                    outage_protocol=args.outage_protocol, settle=args.settle)
-    report = {"drive": str(args.drive), "drive_cached_files": folder.counts.get("cached_files", []), **r.report()}
-    out = r.trajectory
-    if args.out:
+        r = api.run(folder, p, config, outages=outage or [], gating=not no_gating,
+                    outage_protocol=outage_protocol, settle=settle)
+    rep = {"drive": str(drive), "drive_cached_files": folder.counts.get("cached_files", []), **r.report()}
+    traj = r.trajectory
+    if out:
         with timing.stage("write"):
-            write_trajectory(args.out, out)
-    if args.export:
-        from navjax.io import export
+            write_trajectory(out, traj)
+    if export:
+        from navjax.io import export as exporter
 
         with timing.stage("write"):
-            for path in args.export:
-                export.write(path, out.t, out.lla, windows, f"navjax {args.config}: {args.drive}")
-    if args.plot:
+            for path in export:
+                exporter.write(path, traj.t, traj.lla, windows, f"navjax {config}: {drive}")
+    if plot:
         with timing.stage("plot"):
-            r.plot(args.plot)
-    if args.report:
-        write_report(args.report, report, watch)
-    rms = report["position_rms_m"]
-    msg = f"{args.config}: {len(out.t)} epochs, log-likelihood {report['log_likelihood']:.1f}"
+            r.plot(plot)
+    if report:
+        write_report(report, rep, watch)
+    rms = rep["position_rms_m"]
+    msg = f"{config}: {len(traj.t)} epochs, log-likelihood {rep['log_likelihood']:.1f}"
     if rms:
         msg += f", RMS horizontal {rms['horizontal']:.2f} m, vertical {rms['vertical']:.2f} m"
     print(msg)
-    for o in report["outages"]:
+    for o in rep["outages"]:
         if o.get("valid"):
             print(f"  outage {o['start_s']:.0f}-{o['end_s']:.0f} s: horizontal {o['horizontal_error_m']:.2f} m "
                   f"(sigma {o['predicted_horizontal_sigma_m']:.2f}), vertical {o['vertical_error_m']:.2f} m")
         else:
             print(f"  outage {o['start_s']:.0f}-{o['end_s']:.0f} s: not measured ({o.get('why', 'no data')})")
-    n_faults, first = report["faults"], report["first_fault_t"]
-    if args.outage_protocol:
-        n_faults += report["protocol"]["faults"]
-        firsts = [x for x in (first, report["protocol"]["first_fault_t"]) if x is not None]
+    n_faults, first = rep["faults"], rep["first_fault_t"]
+    if outage_protocol:
+        n_faults += rep["protocol"]["faults"]
+        firsts = [x for x in (first, rep["protocol"]["first_fault_t"]) if x is not None]
         first = min(firsts) if firsts else None
     where = "" if first is None else f"the first at t = {first:.3f} s ({first - float(folder.drive.t[0]):.1f} s from the drive start)"
-    return fault_exit(n_faults, where, args.allow_faults)
+    return fault_exit(n_faults, where, allow_faults)
 
 
 def add_parser(sub):

@@ -9,46 +9,49 @@ from navjax.commands.common import check_outputs, positive_float
 from navjax.report import write_report
 
 
-def cmd_simulate(args) -> int:
+def cmd_simulate(*, out: Path, profile: str = "campus", sensors: str = "paper", duration: float = 600.0,
+                 imu_rate: float = 50.0, seed: int = 0, imu_format: str = "txt", report: Path | None = None) -> int:
+    """``navjax simulate``: simulate ``duration`` seconds of ``profile`` with the ``sensors``
+    (a name or a parameter TOML), write the drive folder ``out`` and the JSON ``report``."""
     import jax
 
     from navjax import params as prm
     from navjax import sim
     from navjax.io import write_drive
 
-    check_outputs(args, files=("report",))
+    check_outputs(files={"report": report})
     from navjax.io.adapters import check_out
 
-    check_out(args.out)  # replaced whole: only a drive folder may be there
-    check_outputs(args, folders=("out",))
+    check_out(out)  # replaced whole: only a drive folder may be there
+    check_outputs(folders={"out": out})
     from navjax import timing
 
     with timing.stage("read"):
-        p = prm.load(args.sensors)
-        profile = sim.profiles.get(args.profile)
+        p = prm.load(sensors)
+        trajectory = sim.profiles.get(profile)
     t = time.perf_counter()
     with timing.stage("simulate"):
-        drive = sim.simulate(profile, p, jax.random.PRNGKey(args.seed), duration_s=args.duration,
-                             imu_rate_hz=args.imu_rate)
-        arrays = sim.to_folder_arrays(drive, profile=args.profile, seed=args.seed, sensors_name=str(args.sensors))
+        drive = sim.simulate(trajectory, p, jax.random.PRNGKey(seed), duration_s=duration,
+                             imu_rate_hz=imu_rate)
+        arrays = sim.to_folder_arrays(drive, profile=profile, seed=seed, sensors_name=str(sensors))
     cfg = arrays.pop("config")
-    cfg.setdefault("source", {}).update({"seed": args.seed, "sensors": str(args.sensors)})
+    cfg.setdefault("source", {}).update({"seed": seed, "sensors": str(sensors)})
     with timing.stage("write"):
-        write_drive(args.out, config=cfg, imu_binary=args.imu_format == "bin", **arrays)
-    report = {
-        "out": str(args.out),
-        "profile": args.profile,
-        "duration_s": args.duration,
-        "imu_rate_hz": args.imu_rate,
-        "imu_file": "imu.bin" if args.imu_format == "bin" else "imu.txt",
-        "seed": args.seed,
+        write_drive(out, config=cfg, imu_binary=imu_format == "bin", **arrays)
+    rep = {
+        "out": str(out),
+        "profile": profile,
+        "duration_s": duration,
+        "imu_rate_hz": imu_rate,
+        "imu_file": "imu.bin" if imu_format == "bin" else "imu.txt",
+        "seed": seed,
         "samples": int(arrays["imu"].shape[0]),
         "wall_s": time.perf_counter() - t,
         "params": prm.to_datasheet(p),
     }
-    if args.report:
-        write_report(args.report, report, timing.current())
-    print(f"wrote {args.out} ({report['samples']} IMU samples, {args.duration:g} s) in {report['wall_s']:.1f} s")
+    if report:
+        write_report(report, rep, timing.current())
+    print(f"wrote {out} ({rep['samples']} IMU samples, {duration:g} s) in {rep['wall_s']:.1f} s")
     return 0
 
 

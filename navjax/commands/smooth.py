@@ -147,7 +147,13 @@ def write_smoothed(out_dir: Path, s_out, out, sm) -> None:
             np.savez_compressed(f, **arrays)
 
 
-def cmd_smooth(args) -> int:
+def cmd_smooth(*, drive: Path, params: str = "paper", config: str = "full", span: str | None = None, outage=None,
+               outage_protocol: str | None = None, settle: float = 180.0, reference: str = "auto",
+               no_gating: bool = False, out: Path | None = None, report: Path | None = None,
+               plot: Path | None = None, allow_faults: bool = False) -> int:
+    """``navjax smooth``: the forward filter and the RTS smoother on the drive folder ``drive``
+    (the options as keyword arguments, as :func:`navjax.commands.run.cmd_run`); the outage metrics
+    of both against ``reference``; writes the smoothed trajectory, the report and the plot."""
     from navjax import metrics
     from navjax import params as prm
     from navjax import runner
@@ -158,85 +164,85 @@ def cmd_smooth(args) -> int:
     from navjax.summary import summarize
 
     watch = timing.current()
-    folder, p, windows = read_inputs(args, SMOOTH_FILES)
-    if args.reference == "truth" and folder.truth is None:
-        raise NavjaxError("--reference truth: the drive has no truth.nav", path=Path(args.drive) / "truth.nav",
+    folder, p, windows = read_inputs(drive, params, config, span, outage, out, SMOOTH_FILES, report, plot)
+    if reference == "truth" and folder.truth is None:
+        raise NavjaxError("--reference truth: the drive has no truth.nav", path=Path(drive) / "truth.nav",
                           field="--reference")
-    gating = None if args.no_gating else runner.GATE_PROB
+    gating = None if no_gating else runner.GATE_PROB
     t = time.perf_counter()
-    prep = prepare_checked(folder, windows, args)
+    prep = prepare_checked(folder, windows, outage)
     with timing.stage("filter_smooth"):
-        res, sm = smo.run_and_smooth(prep, p, args.config, windows, gating)
+        res, sm = smo.run_and_smooth(prep, p, config, windows, gating)
     wall = time.perf_counter() - t
-    use_truth = folder.truth is not None and args.reference in ("auto", "truth")
-    need_ref = bool(windows) or bool(args.outage_protocol)
+    use_truth = folder.truth is not None and reference in ("auto", "truth")
+    need_ref = bool(windows) or bool(outage_protocol)
     sm_full = None
     with timing.stage("summary"):
-        report, out = summarize(res, prep, folder, windows)
+        rep, traj = summarize(res, prep, folder, windows)
         sm_np = numpy_tree(sm)
-        s_out = smo.as_epochs(sm_np, out)
+        s_out = smo.as_epochs(sm_np, traj)
     if use_truth:
         ref, ref_info = folder.truth, {"source": "truth.nav"}
     elif need_ref:
         with timing.stage("filter_smooth"):
             if windows:
-                _, sm_full = smo.run_and_smooth(prep, p, args.config, (), gating)
+                _, sm_full = smo.run_and_smooth(prep, p, config, (), gating)
                 sm_full = numpy_tree(sm_full)
             else:
                 sm_full = sm_np
         ref = reference_from(sm_full)
-        ref_info = {"source": "smoothed_full_drive", "config": args.config,
+        ref_info = {"source": "smoothed_full_drive", "config": config,
                     "note": "the smoothed solution of the whole drive without outages (navjax smooth); "
                             "its sigma over the outage windows is sigma_in_windows"}
     else:
         ref, ref_info = None, {"source": None}
     with timing.stage("summary"):
-        smoothed = {"log_likelihood_of_filter": report["log_likelihood"]}
+        smoothed = {"log_likelihood_of_filter": rep["log_likelihood"]}
         if folder.truth is not None:
-            smoothed["position_rms_m"] = metrics.position_rms(out.t, sm_np.lla, folder.truth)
-        f_rows = metrics.outage_metrics(out, windows, ref, None) if ref is not None else []
+            smoothed["position_rms_m"] = metrics.position_rms(traj.t, sm_np.lla, folder.truth)
+        f_rows = metrics.outage_metrics(traj, windows, ref, None) if ref is not None else []
         s_rows = metrics.outage_metrics(s_out, windows, ref, None) if ref is not None else []
         if ref is not None:
-            report["outages"] = f_rows
+            rep["outages"] = f_rows
         smoothed["outages"] = s_rows
-        report["outages_compared"] = compare_outages(f_rows, s_rows)
+        rep["outages_compared"] = compare_outages(f_rows, s_rows)
         if sm_full is not None and windows:
             ref_info["sigma_in_windows"] = _ref_sigma(sm_full, windows)
             if folder.truth is not None and windows:
-                report["against_truth"] = compare_outages(metrics.outage_metrics(out, windows, folder.truth, None),
+                rep["against_truth"] = compare_outages(metrics.outage_metrics(traj, windows, folder.truth, None),
                                                           metrics.outage_metrics(s_out, windows, folder.truth, None))
-        report["smoothed"] = smoothed
-    if args.outage_protocol:
+        rep["smoothed"] = smoothed
+    if outage_protocol:
         with timing.stage("filter_smooth"):
             if ref is None or (sm_full is None and not use_truth):
-                _, sm_full = smo.run_and_smooth(prep, p, args.config, (), gating)
+                _, sm_full = smo.run_and_smooth(prep, p, config, (), gating)
                 sm_full = numpy_tree(sm_full)
                 ref = reference_from(sm_full)
             truth = folder.truth if (not use_truth and folder.truth is not None) else None
-            report["protocol"] = protocol(prep, p, args.config, folder, ref, gating, args.settle, truth)
+            rep["protocol"] = protocol(prep, p, config, folder, ref, gating, settle, truth)
         if sm_full is not None:
-            schedules = _kfgins_windows(prep, folder, args.settle)
+            schedules = _kfgins_windows(prep, folder, settle)
             ref_info["sigma_in_protocol_windows"] = _ref_sigma(sm_full, schedules)
-    report = {"drive": str(args.drive), "config": args.config, "gating": not args.no_gating, "reference": ref_info,
-              **report, "wall_s": wall, "params": prm.to_datasheet(p)}
-    if args.out:
+    rep = {"drive": str(drive), "config": config, "gating": not no_gating, "reference": ref_info,
+           **rep, "wall_s": wall, "params": prm.to_datasheet(p)}
+    if out:
         with timing.stage("write"):
-            write_smoothed(args.out, s_out, out, sm_np)
-    if args.plot:
+            write_smoothed(out, s_out, traj, sm_np)
+    if plot:
         with timing.stage("plot"):
             from navjax import plots
             from navjax.plots.smooth import smoothed_errors
 
-            fig = smoothed_errors(out, s_out, ref, outages=windows, reference_label=ref_info["source"])
-            plots.save(fig, args.plot)
-    if args.report:
-        write_report(args.report, report, watch)
-    _print(args, report, out)
-    n_faults, first = report["faults"], report["first_fault_t"]
-    if args.outage_protocol:
-        n_faults += report["protocol"]["faults"]
+            fig = smoothed_errors(traj, s_out, ref, outages=windows, reference_label=ref_info["source"])
+            plots.save(fig, plot)
+    if report:
+        write_report(report, rep, watch)
+    _print(config, rep, traj)
+    n_faults, first = rep["faults"], rep["first_fault_t"]
+    if outage_protocol:
+        n_faults += rep["protocol"]["faults"]
     where = "" if first is None else f"the first at t = {first:.3f} s ({first - float(folder.drive.t[0]):.1f} s from the drive start)"
-    return fault_exit(n_faults, where, args.allow_faults)
+    return fault_exit(n_faults, where, allow_faults)
 
 
 def _kfgins_windows(prep, folder, settle):
@@ -245,9 +251,9 @@ def _kfgins_windows(prep, folder, settle):
     return [w for s in protocols.kfgins(float(np.asarray(prep.epochs.t_end)[0]), float(folder.drive.t[-1]), settle=settle) for w in s]
 
 
-def _print(args, report, out):
+def _print(config, report, out):
     rms = report["position_rms_m"]
-    msg = f"{args.config}: {len(out.t)} epochs smoothed, reference {report['reference']['source']}"
+    msg = f"{config}: {len(out.t)} epochs smoothed, reference {report['reference']['source']}"
     if rms:
         s = report["smoothed"]["position_rms_m"]
         msg += (f", RMS horizontal {rms['horizontal']:.2f} m filtered, {s['horizontal']:.2f} m smoothed"
