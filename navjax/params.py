@@ -401,6 +401,12 @@ def gnss_lever_correction(p: Params):
     return jnp.stack([p["gnss__lever_corr_x_m"], p["gnss__lever_corr_y_m"], p["gnss__lever_corr_z_m"]])
 
 
+def datasheet_value(field: str, value_si) -> float:
+    """The SI value of ``field`` ("section__key") in the datasheet units its name says."""
+    spec = _BY_KEY[tuple(field.split("__", 1))]
+    return float(spec.from_si(float(value_si)))
+
+
 def bounds_si(field: str) -> tuple[float, float]:
     """The physical range of ``field`` ("section__key") in SI."""
     spec = _BY_KEY[tuple(field.split("__", 1))]

@@ -179,16 +179,14 @@ def test_keep_unidentifiable_writes_the_fitted_values_and_a_start_outside_its_ra
     assert r["start_clipped"]["imu.gyro_arw_deg_per_sqrt_h"]["given"] == pytest.approx(1e-5)
     assert r["start_clipped"]["imu.gyro_arw_deg_per_sqrt_h"]["used"] == pytest.approx(1e-3, rel=1e-9)
     assert "imu.gyro_arw_deg_per_sqrt_h: the start 1e-05 is outside its physical range" in text
-    assert r["param_path"]["imu.gyro_arw_deg_per_sqrt_h"][0] == pytest.approx(
-        prm.bounds_si("imu__gyro_arw_deg_per_sqrt_h")[0], rel=1e-9)
+    assert r["param_path"]["imu.gyro_arw_deg_per_sqrt_h"][0] == pytest.approx(1e-3, rel=1e-9)  # deg/sqrt(h)
     assert r["unidentifiable"] and not r["frozen_unidentifiable"] and r["refit"] is None
     written = prm.to_datasheet(fitted)
     start = prm.to_datasheet(init)
     moved = 0
     for key in r["unidentifiable"]:  # written where the fit ended, not at the start
         sec, k = key.split(".")
-        end = prm.to_datasheet(prm.paper().replace(**{f"{sec}__{k}": r["param_path"][key][-1]}))[sec][k]
-        assert written[sec][k] == pytest.approx(end, rel=1e-9)
+        assert written[sec][k] == pytest.approx(r["param_path"][key][-1], rel=1e-9)
         moved += written[sec][k] != pytest.approx(start[sec][k], rel=1e-6)
     assert moved
     for f in r["flags"].values():

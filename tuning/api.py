@@ -26,7 +26,7 @@ class Fit:
 
     def report(self) -> dict:
         """The report of ``navjax fit``: fitted keys, standard errors, flags, the held-out
-        comparison, the loss history (datasheet units; ``param_path`` in SI)."""
+        comparison, the loss history (datasheet units, ``param_path`` too)."""
         return {**self._report, "history": {"loss": self.history.loss, "grad_norm": self.history.grad_norm}}
 
     def verdict(self) -> list:

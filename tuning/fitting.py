@@ -244,7 +244,8 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
         "hessian_positive_definite": hessian_pd,
         "prior_sigma_ln": prior_sigma,
         "outage_windows": [len(w) for w in outages] if outages is not None else None,
-        "param_path": {k.replace("__", "."): [float(tp.values(u, spec)[i]) for u in out.history.u]
+        # each fitted key along the iterations, in the datasheet units its name says
+        "param_path": {k.replace("__", "."): [prm.datasheet_value(k, tp.values(u, spec)[i]) for u in out.history.u]
                        for i, k in enumerate(spec.keys)},
         "validation": None,
     }
