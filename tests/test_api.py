@@ -7,6 +7,7 @@ import json
 import re
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 
@@ -96,15 +97,31 @@ def test_bad_arguments_name_themselves(simulated_folder, call, field):
 
 def test_fit_takes_an_optax_transformation(simulated_folder):
     """tuning.fit(optimizer=...) takes any optax GradientTransformation: it steps in the fit's
-    ln-coordinates with the loop's rules; one with extra arguments (a line search) gets them."""
+    ln-coordinates with the loop's rules; one with extra arguments (a line search's) gets the
+    loss, the gradient and the loss function at the current point, chained behind a clip.  (The
+    L-BFGS preset, optax's own line search, runs in tests/test_fit_bounds.py and
+    tests/test_tuning.py.)"""
     import optax
 
     drive = simulated_folder(180.0, 1)
     keys = ("gnss__pos_sigma_h_m", "odometer__speed_sigma_m_per_s")
-    for tx in (optax.sgd(0.05), optax.chain(optax.clip_by_global_norm(1.0), optax.lbfgs())):
+    seen = []
+
+    def update(g, state, params=None, *, value=None, grad=None, value_fn=None, **extra):
+        seen.append((float(value), float(value_fn(params)), float(np.linalg.norm(g)), float(np.linalg.norm(grad))))
+        return jax.tree_util.tree_map(lambda x: -x, g), state
+
+    probe = optax.GradientTransformationExtraArgs(lambda params: optax.EmptyState(), update)
+    for tx in (optax.sgd(0.05), optax.chain(optax.clip_by_global_norm(0.01), probe)):
         fit = tuning.fit([drive], init="paper", config="gnss_ins_odo", keys=keys, optimizer=tx, steps=3)
         assert fit.report()["optimizer"] == "optax"
         assert len(fit.history.loss) >= 2 and fit.history.loss[-1] < fit.history.loss[0]
+    assert len(seen) == len(fit.history.loss) - 1
+    for (value, at_params, g_norm, grad_norm), loss, norm in zip(seen, fit.history.loss, fit.history.grad_norm):
+        assert value == loss and at_params == pytest.approx(loss, rel=1e-12)  # value_fn is the loss
+        assert grad_norm == pytest.approx(norm, rel=1e-12)  # grad: the loop's gradient
+        assert g_norm <= min(0.01, grad_norm) + 1e-12  # g: the clip's output, chained before the probe
+    assert max(s[3] for s in seen) > 0.01  # so the clip did something
 
 
 def test_fit_takes_a_fisher_scoring_transformation(simulated_folder):
