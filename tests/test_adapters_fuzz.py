@@ -193,9 +193,18 @@ def test_nmea_bad_checksums_are_counted_exactly(n_good, bad):
         assert summary["counts"]["checksum_failed"] == len(bad)
         assert summary["counts"]["first_bad_lines"] == sorted(b + 1 for b in bad)[:10]
         # the velocity (RMC or VTG) decides the columns: if half the fixes or more have one, only
-        # those are written (13 columns), else every fix (7 columns; navjax/io/nmea.py)
+        # those are written (13 columns), else every fix (7 columns; navjax/io/nmea.py).  The
+        # untimed VTG belongs to the epoch of the last intact timed sentence (RMC, GGA) before it,
+        # or the first one after it: with both of epoch k's timed sentences broken, its VTG is
+        # the previous epoch's
         fixes = [k for k in range(n_good) if 4 * k + 1 not in bad]
-        moving = [k for k in fixes if 4 * k not in bad or 4 * k + 3 not in bad]
+        moving = {k for k in range(n_good) if 4 * k not in bad}  # an intact RMC
+        timed = [k for k in range(n_good) if 4 * k not in bad or 4 * k + 1 not in bad]
+        for k in range(n_good):
+            if 4 * k + 3 not in bad and timed:
+                before = [j for j in timed if j <= k]
+                moving.add(before[-1] if before else timed[0])
+        moving = [k for k in fixes if k in moving]
         assert summary["counts"]["written"] == (len(moving) if 2 * len(moving) >= len(fixes) else len(fixes))
 
 
