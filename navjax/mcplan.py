@@ -89,10 +89,14 @@ class Setup:
       pre: GNSS-aided seconds before each outage [whole s, >= 3].
       duration: seconds of profile to simulate (None: one loop of the profile beyond the first start).
       min_yaw_rate: the curve placement's yaw-rate threshold [deg/s].
+      drive: instead of the profile, a recorded drive folder (navjax.io.DriveFolder) with a
+        reference: its true motion (navjax.vehicle.from_drive) is the trajectory, and ``duration``
+        (None: all of it) counts from its first IMU sample.  Only the covariance analysis
+        (navjax budget) walks a drive; a Monte Carlo simulates its sensors along a profile.
     """
 
     def __init__(self, *, profile="campus", params="paper", sensors=None, configs=DEFAULT_CONFIGS,
-                 outage_length=20, lengths=None, pre=60, duration=None, min_yaw_rate: float = 5.0):
+                 outage_length=20, lengths=None, pre=60, duration=None, min_yaw_rate: float = 5.0, drive=None):
         from navjax.mc import Window
         from navjax.sim import profiles
 
@@ -105,34 +109,51 @@ class Setup:
         if not min_yaw_rate > 0:
             raise NavjaxError(f"must be positive, got {min_yaw_rate:g}", field="min_yaw_rate")
         self.min_yaw_rate = float(min_yaw_rate)
-        self.profile_name = profile
-        self.profile = profiles.get(profile)
         self.p_filter = _params(params)
         self.p_true = _params(sensors) if sensors is not None else self.p_filter
-        self.win = Window(pre=self.pre, length=max(self.lengths))
-        lead = sum(s.duration_s for s in self.profile.lead)
-        loop = sum(s.duration_s for s in self.profile.loop)
+        self.drive, self._vehicle = drive, None
         # the window starts once the car has left its standstill: the filter's own start-up never
         # begins at rest with an unknown heading (it takes the heading when the car moves), and a
         # window that did would start the odometer/NHC updates on a yaw error of several degrees
-        self.first_start = int(math.ceil(lead)) + self.pre + 1
-        self.last_start_min = self.first_start + lead + loop  # one loop of starts beyond the first
-        if duration is None:
-            self.duration = float(math.ceil(self.last_start_min + self.win.length + self.win.post + 1))
+        if drive is not None:
+            from navjax import vehicle
+
+            self.profile_name, self.profile = None, None
+            self.win = Window(pre=self.pre, length=max(self.lengths), imu_rate_hz=vehicle.imu_rate(drive))
+            self._vehicle = vehicle.from_drive(drive)
+            # the whole second in which the car starts to move, as a profile's lead ends on one
+            self.first_start = int(math.floor(vehicle.first_moving_s(self._vehicle))) + self.pre + 1
+            recorded = float(np.floor(float(self._vehicle.t[-1]) + 1e-6))
+            self.duration = recorded if duration is None else min(float(whole_seconds(duration, "duration")), recorded)
+            self.last_start_min = self.first_start
         else:
-            self.duration = float(whole_seconds(duration, "duration"))
+            self.profile_name = profile
+            self.profile = profiles.get(profile)
+            self.win = Window(pre=self.pre, length=max(self.lengths))
+            lead = sum(s.duration_s for s in self.profile.lead)
+            loop = sum(s.duration_s for s in self.profile.loop)
+            self.first_start = int(math.ceil(lead)) + self.pre + 1
+            self.last_start_min = self.first_start + lead + loop  # one loop of starts beyond the first
+            if duration is None:
+                self.duration = float(math.ceil(self.last_start_min + self.win.length + self.win.post + 1))
+            else:
+                self.duration = float(whole_seconds(duration, "duration"))
         self.last_start = int(math.floor(self.duration - self.win.length - self.win.post))
         if self.last_start < self.first_start:
+            where = "of profile" if drive is None else "of the drive after it first moves"
             raise NavjaxError(
                 f"a {self.win.seconds}-s window (pre {self.pre} s, outage {self.win.length} s, post {self.win.post} s) "
-                f"does not fit in {self.duration:g} s of profile", field="duration")
+                f"does not fit in {self.duration:g} s {where}", field="duration")
 
     def vehicle(self):
-        """The profile's ideal trajectory over ``duration`` (navjax.sim.trajectory.ideal_imu)."""
+        """The true trajectory over ``duration``: the profile's ideal one
+        (navjax.sim.trajectory.ideal_imu) or the drive's (navjax.vehicle.from_drive)."""
         import jax
 
         from navjax.sim import trajectory
 
+        if self._vehicle is not None:
+            return self._vehicle
         return jax.block_until_ready(trajectory.ideal_imu(self.profile, duration_s=self.duration,
                                                           imu_rate_hz=self.win.imu_rate_hz))
 

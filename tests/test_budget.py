@@ -240,6 +240,48 @@ def test_bad_input_is_one_line_exit_2(extra, needle, capsys, tmp_path):
     assert rc == 2 and needle in err and len(err.splitlines()) == 1 and err.startswith("navjax: error:")
 
 
+def test_budget_along_a_drive_is_the_profile_budget(simulated_folder, tmp_path):
+    """``--drive``: along a simulated drive's reference (truth.nav) with its own noisy IMU, the
+    budget draws the profile's random placements and finds its sigmas: horizontal within 2 %,
+    vertical within 5 % (the real increments carry the sensor errors; measured on 18 curve
+    placements of a 400-s drive: 0.4 % and 2.7 % for gnss_ins, 0.05 % with the odometer).  The
+    curve placements follow the gyro's yaw rate, so a start at a threshold may differ."""
+    folder = simulated_folder(300.0, 3)
+    common = ["--outage-length", "20", "--pre", "30", "--duration", "300", "--configs", "gnss_ins,gnss_ins_odo",
+              "--no-sensitivities", "--placement", "random", "--placements", "8", "--seed", "1"]
+    assert main(["budget", "--drive", str(folder.path), *common, "--report", str(tmp_path / "d.json")]) == 0
+    assert main(["budget", "--profile", "campus", *common, "--report", str(tmp_path / "p.json")]) == 0
+    d, p = (json.loads((tmp_path / f).read_text()) for f in ("d.json", "p.json"))
+    assert d["placement"]["starts_s"] == p["placement"]["starts_s"] and len(d["placement"]["starts_s"]) == 8
+    assert d["drive"] == str(folder.path) and d["profile"]["name"] is None and "--drive" in d["command_line"]
+    for c in ("gnss_ins", "gnss_ins_odo"):
+        dc, pc = d["configs"][c], p["configs"][c]
+        assert dc["horizontal_sigma_m"] == pytest.approx(pc["horizontal_sigma_m"], rel=0.02), c
+        assert dc["vertical_sigma_m"] == pytest.approx(pc["vertical_sigma_m"], rel=0.05), c
+        assert dc["predicted_horizontal_sigma_m"] == pytest.approx(pc["predicted_horizontal_sigma_m"], rel=0.02), c
+
+
+def test_budget_along_a_drive_needs_its_reference(simulated_folder, tmp_path, capsys):
+    """A drive without truth.nav, or with an uneven IMU rate, is one line naming the file or folder."""
+    import shutil
+
+    src = simulated_folder(300.0, 3).path
+    bare = tmp_path / "bare"
+    shutil.copytree(src, bare)
+    (bare / "truth.nav").unlink()
+    rc = main(["budget", "--drive", str(bare), "--duration", "300", "--no-sensitivities"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "truth.nav" in err and len(err.splitlines()) == 1
+    uneven = tmp_path / "uneven"
+    shutil.copytree(src, uneven)
+    rows = np.loadtxt(uneven / "imu.txt")
+    rows[1::2, 0] += 0.004  # the intervals alternate 24 and 16 ms: a 20 % jitter the reader takes
+    np.savetxt(uneven / "imu.txt", rows, fmt="%.12f")
+    rc = main(["budget", "--drive", str(uneven), "--duration", "300", "--no-sensitivities"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "uniform IMU rate" in err and len(err.splitlines()) == 1
+
+
 def test_optional_states_are_refused(tmp_path, capsys):
     f = tmp_path / "gm.toml"
     f.write_text("[gnss]\npos_corr_sigma_m = 1.0\n")

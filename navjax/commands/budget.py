@@ -41,6 +41,7 @@ class Options(NamedTuple):
     params: str = "paper"  # the filter's parameters: 'paper' or a TOML file
     sensors: str | None = None  # the sensors' true parameters (None: params)
     profile: str = "campus"
+    drive: Path | None = None  # instead of the profile: a drive folder with truth.nav (navjax.vehicle)
     outage_length: str = "20"  # [whole s]
     pre: str = "60"  # GNSS-aided seconds before each outage
     placement: str = "curve"  # or "random"
@@ -48,7 +49,7 @@ class Options(NamedTuple):
     min_yaw_rate: float = 5.0  # [deg/s], curve placement
     configs: str = "gnss_ins,gnss_ins_odo,gnss_ins_baro,full"
     seed: int = 0
-    duration: str | None = None  # seconds of profile (None: one loop beyond the first start)
+    duration: str | None = None  # seconds of profile (None: one loop beyond the first start; a drive: all)
     no_sensitivities: bool = False
     fixed_filter: bool = False  # sensitivities with the filter's parameters held
     report: Path | None = None
@@ -57,16 +58,22 @@ class Options(NamedTuple):
 
 
 def _setup(args: Options):
-    """The montecarlo command's validated set-up (the same placements), for one outage length."""
+    """The montecarlo command's validated set-up (the same placements), for one outage length;
+    along the profile, or along the drive ``--drive`` (its reference trajectory)."""
     from navjax import mcplan
     from navjax.commands.common import option_names
 
     if args.placements is not None and args.placements <= 0:
         raise NavjaxError(f"must be positive, got {args.placements}", field="--placements")
+    folder = None
+    if args.drive is not None:
+        from navjax.io import read_drive
+
+        folder = read_drive(args.drive)
     with option_names():
         return mcplan.Setup(profile=args.profile, params=args.params, sensors=args.sensors, configs=args.configs,
                             outage_length=args.outage_length, pre=args.pre, duration=args.duration,
-                            min_yaw_rate=args.min_yaw_rate)
+                            min_yaw_rate=args.min_yaw_rate, drive=folder)
 
 
 def run(args: Options):
@@ -135,7 +142,8 @@ def build_report(args: Options, setup, b, sens, starts, timing: dict) -> dict:
         "not_modelled": list(bd.UNMODELLED),
         "timing": timing,
         "window": {"pre_s": setup.pre, "outage_s": setup.outage_length, "imu_rate_hz": setup.win.imu_rate_hz},
-        "profile": {"name": args.profile, "duration_s": setup.duration},
+        "profile": {"name": setup.profile_name, "duration_s": setup.duration},
+        "drive": None if args.drive is None else str(args.drive),
         "placement": {"kind": args.placement, "count": int(len(starts)),
                       "min_yaw_rate_deg_s": args.min_yaw_rate if args.placement == "curve" else None,
                       "starts_s": [float(x) for x in starts]},
@@ -154,7 +162,8 @@ def command_line(args: Options) -> str:
     argv = ["navjax", "budget", "--params", str(args.params)]
     if args.sensors:
         argv += ["--sensors", str(args.sensors)]
-    argv += ["--profile", args.profile, "--outage-length", str(args.outage_length), "--pre", str(args.pre),
+    argv += ["--profile", args.profile] if args.drive is None else ["--drive", str(args.drive)]
+    argv += ["--outage-length", str(args.outage_length), "--pre", str(args.pre),
              "--placement", args.placement]
     if args.placements is not None:
         argv += ["--placements", str(args.placements)]
@@ -209,6 +218,9 @@ def add_parser(sub):
     p.add_argument("--params", default="paper", help="the filter's parameters: 'paper' or a TOML file")
     p.add_argument("--sensors", help="the sensors' true parameters: 'paper' or a TOML file (default: --params)")
     p.add_argument("--profile", default="campus", help="trajectory profile (campus, static)")
+    p.add_argument("--drive", type=Path, metavar="DIR",
+                   help="instead of --profile: a drive folder with truth.nav; the budget walks its reference "
+                        "trajectory with its own IMU increments (placements in seconds from its start)")
     p.add_argument("--outage-length", default="20", help="outage length [whole s]")
     p.add_argument("--pre", default="60", help="GNSS-aided seconds before each outage [whole s]")
     p.add_argument("--placement", choices=("curve", "random"), default="curve",
@@ -219,7 +231,8 @@ def add_parser(sub):
     p.add_argument("--configs", default="gnss_ins,gnss_ins_odo,gnss_ins_baro,full",
                    help="comma-separated filter configurations")
     p.add_argument("--seed", type=int, default=0, help="the random placements' seed (as navjax montecarlo)")
-    p.add_argument("--duration", help="seconds of profile to simulate (default: one loop beyond the first start)")
+    p.add_argument("--duration", help="seconds of profile to simulate (default: one loop beyond the first start; "
+                   "with --drive: the first seconds of the drive, default all)")
     p.add_argument("--no-sensitivities", action="store_true", help="skip the reverse-mode sensitivities")
     p.add_argument("--fixed-filter", action="store_true",
                    help="sensitivities with the filter's parameters held (default: the filter follows the spec)")
