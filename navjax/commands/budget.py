@@ -57,26 +57,26 @@ class Options(NamedTuple):
     table: Path | None = None
 
 
-def _setup(args: Options):
+def _setup(opts: Options):
     """The montecarlo command's validated set-up (the same placements), for one outage length;
     along the profile, or along the drive ``--drive`` (its reference trajectory)."""
     from navjax import mcplan
     from navjax.commands.common import option_names
 
-    if args.placements is not None and args.placements <= 0:
-        raise NavjaxError(f"must be positive, got {args.placements}", field="--placements")
+    if opts.placements is not None and opts.placements <= 0:
+        raise NavjaxError(f"must be positive, got {opts.placements}", field="--placements")
     folder = None
-    if args.drive is not None:
+    if opts.drive is not None:
         from navjax.io import read_drive
 
-        folder = read_drive(args.drive)
+        folder = read_drive(opts.drive)
     with option_names():
-        return mcplan.Setup(profile=args.profile, params=args.params, sensors=args.sensors, configs=args.configs,
-                            outage_length=args.outage_length, pre=args.pre, duration=args.duration,
-                            min_yaw_rate=args.min_yaw_rate, drive=folder)
+        return mcplan.Setup(profile=opts.profile, params=opts.params, sensors=opts.sensors, configs=opts.configs,
+                            outage_length=opts.outage_length, pre=opts.pre, duration=opts.duration,
+                            min_yaw_rate=opts.min_yaw_rate, drive=folder)
 
 
-def run(args: Options):
+def run(opts: Options):
     """Set up, compute the budget and the sensitivities: (report dict, Budget, setup)."""
     import jax
 
@@ -87,7 +87,7 @@ def run(args: Options):
 
     t_all = time.perf_counter()
     with stage("read"):
-        setup = _setup(args)
+        setup = _setup(opts)
         for name, p in (("--params", setup.p_filter), ("--sensors", setup.p_true)):
             try:
                 bd._check_layout(p)
@@ -95,30 +95,30 @@ def run(args: Options):
                 raise NavjaxError(str(e), field=name) from None
     with stage("prepare"), option_names():
         vehicle = setup.vehicle()
-        count = RANDOM_PLACEMENTS if args.placements is None else args.placements
-        starts = mcplan.placements(setup, args.placement, count, vehicle,
-                                   jax.random.fold_in(jax.random.PRNGKey(args.seed), 1))
-        if args.placement == "curve" and args.placements is not None and len(starts) > args.placements:
-            starts = starts[: args.placements]
+        count = RANDOM_PLACEMENTS if opts.placements is None else opts.placements
+        starts = mcplan.placements(setup, opts.placement, count, vehicle,
+                                   jax.random.fold_in(jax.random.PRNGKey(opts.seed), 1))
+        if opts.placement == "curve" and opts.placements is not None and len(starts) > opts.placements:
+            starts = starts[: opts.placements]
     win = bd.Window(setup.pre, setup.outage_length, setup.win.imu_rate_hz)
     t = time.perf_counter()
     with stage("budget"):
         b = bd.budget(vehicle, setup.p_true, setup.p_filter, starts, setup.configs, win)
     timing = {"budget_s": time.perf_counter() - t}
     sens = None
-    if not args.no_sensitivities:
+    if not opts.no_sensitivities:
         t = time.perf_counter()
         with stage("sensitivities"):
             sens = bd.sensitivities(vehicle, setup.p_true, setup.p_filter, starts, setup.configs, win,
-                                    retune=not args.fixed_filter)
+                                    retune=not opts.fixed_filter)
         timing["sensitivities_s"] = time.perf_counter() - t
     with stage("summary"):
-        report = build_report(args, setup, b, sens, starts, timing)
+        report = build_report(opts, setup, b, sens, starts, timing)
     report["wall_s"] = time.perf_counter() - t_all
     return report, b, setup
 
 
-def build_report(args: Options, setup, b, sens, starts, timing: dict) -> dict:
+def build_report(opts: Options, setup, b, sens, starts, timing: dict) -> dict:
     from navjax import budget as bd
     from navjax import params as prm
     from navjax.commands.montecarlo import machine
@@ -126,14 +126,14 @@ def build_report(args: Options, setup, b, sens, starts, timing: dict) -> dict:
     configs = configs_report(b, sens)
     return {
         "command": "budget",
-        "command_line": command_line(args),
+        "command_line": command_line(opts),
         "method": METHOD,
         "outage_length_s": setup.outage_length,
         "configs_used": list(setup.configs),
         "configs": configs,
         "sensitivities_definition": (
             "d sigma / d ln(spec) at the outage end, by reverse mode through the recursion; the spec is scaled in "
-            "the sensors and " + ("not in the filter (--fixed-filter)" if args.fixed_filter else
+            "the sensors and " + ("not in the filter (--fixed-filter)" if opts.fixed_filter else
                                   "in the filter too (a better sensor, and the filter told)")
             + "; *_fixed_filter: the sensor alone (term / sigma)") if sens is not None else None,
         "sources": list(bd.SOURCES),
@@ -143,13 +143,13 @@ def build_report(args: Options, setup, b, sens, starts, timing: dict) -> dict:
         "timing": timing,
         "window": {"pre_s": setup.pre, "outage_s": setup.outage_length, "imu_rate_hz": setup.win.imu_rate_hz},
         "profile": {"name": setup.profile_name, "duration_s": setup.duration},
-        "drive": None if args.drive is None else str(args.drive),
-        "placement": {"kind": args.placement, "count": int(len(starts)),
-                      "min_yaw_rate_deg_s": args.min_yaw_rate if args.placement == "curve" else None,
+        "drive": None if opts.drive is None else str(opts.drive),
+        "placement": {"kind": opts.placement, "count": int(len(starts)),
+                      "min_yaw_rate_deg_s": opts.min_yaw_rate if opts.placement == "curve" else None,
                       "starts_s": [float(x) for x in starts]},
-        "seed": args.seed,
-        "params_source": str(args.params),
-        "sensors_source": str(args.sensors or args.params),
+        "seed": opts.seed,
+        "params_source": str(opts.params),
+        "sensors_source": str(opts.sensors or opts.params),
         "params": prm.to_datasheet(setup.p_filter),
         "sensors": prm.to_datasheet(setup.p_true),
         "machine": machine(),
@@ -157,24 +157,24 @@ def build_report(args: Options, setup, b, sens, starts, timing: dict) -> dict:
     }
 
 
-def command_line(args: Options) -> str:
+def command_line(opts: Options) -> str:
     """The canonical command line that reproduces the budget (every option spelled out)."""
-    argv = ["navjax", "budget", "--params", str(args.params)]
-    if args.sensors:
-        argv += ["--sensors", str(args.sensors)]
-    argv += ["--profile", args.profile] if args.drive is None else ["--drive", str(args.drive)]
-    argv += ["--outage-length", str(args.outage_length), "--pre", str(args.pre),
-             "--placement", args.placement]
-    if args.placements is not None:
-        argv += ["--placements", str(args.placements)]
-    argv += ["--configs", args.configs, "--seed", str(args.seed), "--min-yaw-rate", f"{args.min_yaw_rate:g}"]
-    if args.duration is not None:
-        argv += ["--duration", str(args.duration)]
+    argv = ["navjax", "budget", "--params", str(opts.params)]
+    if opts.sensors:
+        argv += ["--sensors", str(opts.sensors)]
+    argv += ["--profile", opts.profile] if opts.drive is None else ["--drive", str(opts.drive)]
+    argv += ["--outage-length", str(opts.outage_length), "--pre", str(opts.pre),
+             "--placement", opts.placement]
+    if opts.placements is not None:
+        argv += ["--placements", str(opts.placements)]
+    argv += ["--configs", opts.configs, "--seed", str(opts.seed), "--min-yaw-rate", f"{opts.min_yaw_rate:g}"]
+    if opts.duration is not None:
+        argv += ["--duration", str(opts.duration)]
     for flag in ("no_sensitivities", "fixed_filter"):
-        if getattr(args, flag):
+        if getattr(opts, flag):
             argv.append("--" + flag.replace("_", "-"))
     for opt in ("report", "plot", "table"):
-        v = getattr(args, opt)
+        v = getattr(opts, opt)
         if v:
             argv += ["--" + opt, str(v)]
     return shlex.join(argv)
@@ -188,23 +188,23 @@ def cmd_budget(**options) -> int:
     from navjax.commands.common import check_outputs
     from navjax.io.atomic import atomic_write_text
 
-    args = Options(**options)
-    check_outputs(files={"report": args.report, "plot": args.plot, "table": args.table})
-    report, b, setup = run(args)
+    opts = Options(**options)
+    check_outputs(files={"report": opts.report, "plot": opts.plot, "table": opts.table})
+    report, b, setup = run(opts)
     with timing.stage("summary"):
         text = markdown(report)
     with timing.stage("write"):
-        if args.table:
-            atomic_write_text(args.table, text)
-    if args.plot:
+        if opts.table:
+            atomic_write_text(opts.table, text)
+    if opts.plot:
         with timing.stage("plot"):
             from navjax import plots
 
-            title = (f"{report['outage_length_s']}-s outage, {report['placement']['count']} {args.placement} "
-                     f"placements; filter {args.params}, sensors {args.sensors or args.params}")
-            plots.save(plots.budget_overview(report, title=title), args.plot)
-    if args.report:
-        write_report(args.report, report, timing.current())
+            title = (f"{report['outage_length_s']}-s outage, {report['placement']['count']} {opts.placement} "
+                     f"placements; filter {opts.params}, sensors {opts.sensors or opts.params}")
+            plots.save(plots.budget_overview(report, title=title), opts.plot)
+    if opts.report:
+        write_report(opts.report, report, timing.current())
     print(text, end="")
     tm = report["timing"]
     extra = f", sensitivities {tm['sensitivities_s']:.1f} s" if "sensitivities_s" in tm else ""

@@ -71,21 +71,21 @@ class Options(NamedTuple):
     allow_faults: bool = False
 
 
-def setup_from(args: Options):
+def setup_from(opts: Options):
     """The study's plan (:class:`navjax.mcplan.Setup`) from the command's options; a bad value's
     error names its option."""
     from navjax import mcplan
 
     with option_names():
         for name in ("runs", "chunk"):
-            if getattr(args, name) <= 0:
-                raise NavjaxError(f"must be positive, got {getattr(args, name)}", field=name)
-        return mcplan.Setup(profile=args.profile, params=args.params, sensors=args.sensors, configs=args.configs,
-                            outage_length=args.outage_length, lengths=args.lengths, pre=args.pre,
-                            duration=args.duration, min_yaw_rate=args.min_yaw_rate)
+            if getattr(opts, name) <= 0:
+                raise NavjaxError(f"must be positive, got {getattr(opts, name)}", field=name)
+        return mcplan.Setup(profile=opts.profile, params=opts.params, sensors=opts.sensors, configs=opts.configs,
+                            outage_length=opts.outage_length, lengths=opts.lengths, pre=opts.pre,
+                            duration=opts.duration, min_yaw_rate=opts.min_yaw_rate)
 
 
-def run(args: Options):
+def run(opts: Options):
     """Simulate, run the study, summarize: (report dict, navjax.api.MonteCarlo)."""
     from tqdm import tqdm
 
@@ -94,18 +94,18 @@ def run(args: Options):
 
     t_all = time.perf_counter()
     with stage("read"):
-        setup = setup_from(args)  # the options checked before any work
+        setup = setup_from(opts)  # the options checked before any work
     bar = []  # the progress bar, from the moment the study starts (an error before it prints one line only)
 
     def progress(n):
         if not bar:
-            bar.append(tqdm(total=args.runs * len(setup.lengths), unit="run", desc="montecarlo", file=sys.stderr,
+            bar.append(tqdm(total=opts.runs * len(setup.lengths), unit="run", desc="montecarlo", file=sys.stderr,
                             dynamic_ncols=True))
         bar[0].update(n)
 
     try:
         with option_names():
-            mcr = api.montecarlo(runs=args.runs, placement=args.placement, seed=args.seed, chunk=args.chunk,
+            mcr = api.montecarlo(runs=opts.runs, placement=opts.placement, seed=opts.seed, chunk=opts.chunk,
                                  progress=progress, setup=setup)
     except ValueError as e:  # a window outside the profile (checked in the plan; kept as a guard)
         if isinstance(e, NavjaxError):
@@ -115,9 +115,9 @@ def run(args: Options):
         if bar:
             bar[0].close()
     with stage("summary"):
-        report = {"command": "montecarlo", "command_line": command_line(args), "run_definition": RUN_DEFINITION,
-                  **mcr.report(), "chunk": args.chunk, "params_source": str(args.params),
-                  "sensors_source": str(args.sensors or args.params), "machine": machine()}
+        report = {"command": "montecarlo", "command_line": command_line(opts), "run_definition": RUN_DEFINITION,
+                  **mcr.report(), "chunk": opts.chunk, "params_source": str(opts.params),
+                  "sensors_source": str(opts.sensors or opts.params), "machine": machine()}
     report["wall_s"] = time.perf_counter() - t_all
     return report, mcr
 
@@ -136,20 +136,20 @@ def machine() -> dict:
     }
 
 
-def command_line(args: Options) -> str:
+def command_line(opts: Options) -> str:
     """The canonical command line that reproduces the study (every option spelled out)."""
-    argv = ["navjax", "montecarlo", "--params", str(args.params)]
-    if args.sensors:
-        argv += ["--sensors", str(args.sensors)]
-    argv += ["--profile", args.profile, "--runs", str(args.runs), "--outage-length", str(args.outage_length)]
-    if args.lengths:
-        argv += ["--lengths", args.lengths]
-    argv += ["--placement", args.placement, "--pre", str(args.pre), "--configs", args.configs, "--seed", str(args.seed),
-             "--chunk", str(args.chunk), "--min-yaw-rate", f"{args.min_yaw_rate:g}"]
-    if args.duration is not None:
-        argv += ["--duration", str(args.duration)]
+    argv = ["navjax", "montecarlo", "--params", str(opts.params)]
+    if opts.sensors:
+        argv += ["--sensors", str(opts.sensors)]
+    argv += ["--profile", opts.profile, "--runs", str(opts.runs), "--outage-length", str(opts.outage_length)]
+    if opts.lengths:
+        argv += ["--lengths", opts.lengths]
+    argv += ["--placement", opts.placement, "--pre", str(opts.pre), "--configs", opts.configs, "--seed", str(opts.seed),
+             "--chunk", str(opts.chunk), "--min-yaw-rate", f"{opts.min_yaw_rate:g}"]
+    if opts.duration is not None:
+        argv += ["--duration", str(opts.duration)]
     for opt in ("report", "plot", "table", "save_runs"):
-        v = getattr(args, opt)
+        v = getattr(opts, opt)
         if v:
             argv += ["--" + opt.replace("_", "-"), str(v)]
     return shlex.join(argv)
@@ -201,26 +201,26 @@ def cmd_montecarlo(**options) -> int:
     from navjax.commands.common import check_outputs, fault_exit
     from navjax.io.atomic import atomic_write_text
 
-    args = Options(**options)
-    check_outputs(files={"report": args.report, "plot": args.plot, "table": args.table, "save_runs": args.save_runs})
-    report, mcr = run(args)
+    opts = Options(**options)
+    check_outputs(files={"report": opts.report, "plot": opts.plot, "table": opts.table, "save_runs": opts.save_runs})
+    report, mcr = run(opts)
     study, setup = mcr.study, mcr.setup
     with timing.stage("summary"):
         text = tables(report)
     with timing.stage("write"):
-        if args.table:
-            atomic_write_text(args.table, text)
-        if args.save_runs:
-            save_runs(args.save_runs, study)
-    if args.plot:
+        if opts.table:
+            atomic_write_text(opts.table, text)
+        if opts.save_runs:
+            save_runs(opts.save_runs, study)
+    if opts.plot:
         with timing.stage("plot"):
             from navjax import plots
 
-            title = (f"{args.runs} runs, {args.placement} placement, {setup.main_length}-s outage "
-                     f"(growth: {setup.win.length} s); filter {args.params}, sensors {args.sensors or args.params}")
-            plots.save(plots.mc_overview(study, setup.configs, length=setup.main_length, title=title), args.plot)
-    if args.report:  # last, so that its timings_s covers the other outputs
-        write_report(args.report, report, timing.current())
+            title = (f"{opts.runs} runs, {opts.placement} placement, {setup.main_length}-s outage "
+                     f"(growth: {setup.win.length} s); filter {opts.params}, sensors {opts.sensors or opts.params}")
+            plots.save(plots.mc_overview(study, setup.configs, length=setup.main_length, title=title), opts.plot)
+    if opts.report:  # last, so that its timings_s covers the other outputs
+        write_report(opts.report, report, timing.current())
     print(text, end="")
     c = report["consistency"]
     ratios = ", ".join(f"{k} {v['horizontal']['ratio']:.2f}/{v['vertical']['ratio']:.2f}"
@@ -233,7 +233,7 @@ def cmd_montecarlo(**options) -> int:
     where = "" if first is None else (
         f"in {report['faulted_runs']} runs; the first in window {first['window']} ({first['config']}, "
         f"{first['length_s']}-s outage starting at t = {first['start_s']:.0f} s of the profile)")
-    return fault_exit(report["faults"], where, args.allow_faults)
+    return fault_exit(report["faults"], where, opts.allow_faults)
 
 
 def add_parser(sub):
