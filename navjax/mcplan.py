@@ -111,7 +111,7 @@ class Setup:
         self.min_yaw_rate = float(min_yaw_rate)
         self.p_filter = _params(params)
         self.p_true = _params(sensors) if sensors is not None else self.p_filter
-        self.drive, self._vehicle = drive, None
+        self._vehicle = None  # a drive's trajectory, made once (navjax.vehicle.from_drive)
         # the window starts once the car has left its standstill: the filter's own start-up never
         # begins at rest with an unknown heading (it takes the heading when the car moves), and a
         # window that did would start the odometer/NHC updates on a yaw error of several degrees
