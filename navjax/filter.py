@@ -235,6 +235,19 @@ def _imu_errors(blk: Epochs, sat, spike, hold0, run0):
     return blk._replace(dtheta=x[:, :3], dvel=x[:, 3:]), var, held[-1], run[-1]
 
 
+def _imu_clean(blk: Epochs, hold0, run0):
+    """What :func:`_imu_errors` gives for an epoch without a flagged sample, without its work: the
+    increments as they are, no variance, the hold rate of the last sample and a run of 0 (the
+    earlier ones if the epoch has no sample), bit for bit."""
+    dt = blk.dt[:, None]
+    x = jnp.concatenate([blk.dtheta, blk.dvel], axis=1)
+    k = jnp.arange(x.shape[0])
+    last = jnp.max(jnp.where(blk.dt > 0, k, -1))
+    at = jnp.maximum(last, 0)
+    held = jnp.where(last >= 0, x[at] / jnp.where(dt[at] > 0, dt[at], 1.0), hold0)
+    return blk, jnp.zeros_like(x), held, jnp.where(last >= 0, 0.0 * run0, run0)
+
+
 def _imu_noise(Phi, Qd, nav0: NavState, navs: NavState, seg, var, flagged):
     """Qd of each segment with the flagged samples' increment errors: the body-axis variances
     ``var`` (K, 6) rotated to n at each sample, summed over the segment's samples ``seg`` (2, K)
@@ -250,6 +263,12 @@ def _imu_noise(Phi, Qd, nav0: NavState, navs: NavState, seg, var, flagged):
     Qd_x = Qd + jnp.einsum("jab,jbc,jdc->jad", G, Qx, G)
     any_j = jnp.any(flagged[None, :] & (seg > 0), axis=1)
     return jnp.where(any_j[:, None, None], Qd_x, Qd)
+
+
+def _imu_noise_if_flagged(Phi, Qd, nav0, navs, seg, var, flagged):
+    """:func:`_imu_noise` where a sample of the epoch is flagged; else Qd as it is, without the
+    work (most epochs: ``lax.cond`` runs one branch; under vmap both, as a select)."""
+    return jax.lax.cond(jnp.any(flagged), lambda: _imu_noise(Phi, Qd, nav0, navs, seg, var, flagged), lambda: Qd)
 
 
 def _transitions(lin: error_model.Linearization, T, noise: Noise, active, layout: S.Layout, gnss_scale):
@@ -527,7 +546,7 @@ def epoch_model(c: Carry, blk: Epochs, navs: NavState, dth_c, dv_c, *, start, no
     Phi, Qd = _transitions(lin, T, noise, aid.states, layout, blk.gnss_scale)
     if imu_var is not None:
         seg = jnp.stack([jnp.arange(K) <= split, jnp.arange(K) > split]).astype(blk.dt.dtype)
-        Qd = _imu_noise(Phi, Qd, c.mech.nav, navs, seg, imu_var, imu_flagged)
+        Qd = _imu_noise_if_flagged(Phi, Qd, c.mech.nav, navs, seg, imu_var, imu_flagged)
     # the GNSS error estimate decays to the epoch end, where the fix is (navjax.epochs)
     e_gnss = c.e_gnss * jnp.exp(-jnp.sum(T) / noise.gnss_gm_tau) if layout.gnss_gm else c.e_gnss
     a_odo = _odometer_acceleration(c.mech.nav.v_n, latches[1], T[0])
@@ -539,7 +558,9 @@ def epoch_model(c: Carry, blk: Epochs, navs: NavState, dth_c, dv_c, *, start, no
 
 def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layout, tape=False):
     sat, spike = _imu_flags(blk, noise)
-    blk, imu_var, imu_hold, imu_run = _imu_errors(blk, sat, spike, c.imu_hold, c.imu_run)
+    blk, imu_var, imu_hold, imu_run = jax.lax.cond(
+        jnp.any(sat | spike), lambda: _imu_errors(blk, sat, spike, c.imu_hold, c.imu_run),
+        lambda: _imu_clean(blk, c.imu_hold, c.imu_run))
     m, navs, dth_c, dv_c = _mechanize_epoch(c, blk, layout)
     Phi, Qd, z, H, R, rows, e_gnss, *_ = epoch_model(c, blk, navs, dth_c, dv_c, start=start, noise=noise, aid=aid,
                                                        outages=outages, layout=layout, imu_var=imu_var,

@@ -432,3 +432,23 @@ def test_the_run_plot_marks_every_sensor_event(rough, tmp_path):
     assert any(lab.startswith("odometer rejected") for lab in labels), labels
     path = plots.save(fig, tmp_path / "run.png")
     assert path.stat().st_size > 10_000
+
+
+def test_an_epoch_without_flags_skips_the_fault_terms_bit_for_bit():
+    """The filter runs the IMU-fault terms only in an epoch with a flagged sample (``lax.cond``):
+    for an epoch without one, the short path gives what the full one does, bit for bit, also
+    with padded samples at its end, an epoch of padding only, and a run carried in."""
+    from collections import namedtuple
+
+    Blk = namedtuple("Blk", "dt dtheta dvel")
+    rng = np.random.default_rng(4)
+    hold0, run0 = rng.normal(size=6), np.array([0.0, 0.02, 0.0, 0.3, 0.0, 0.04])
+    for n_real in (50, 37, 0):
+        dt = np.where(np.arange(50) < n_real, 0.02, 0.0)
+        blk = Blk(jnp.asarray(dt), jnp.asarray(rng.normal(size=(50, 3)) * 1e-3 * (dt[:, None] > 0)),
+                  jnp.asarray(rng.normal(size=(50, 3)) * 1e-2 * (dt[:, None] > 0)))
+        none = jnp.zeros((50, 6), dtype=bool)
+        full = flt._imu_errors(blk, none, none, jnp.asarray(hold0), jnp.asarray(run0))
+        short = flt._imu_clean(blk, jnp.asarray(hold0), jnp.asarray(run0))
+        for a, b in zip(jax.tree_util.tree_leaves(full), jax.tree_util.tree_leaves(short)):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=f"{n_real} real samples")
