@@ -13,9 +13,10 @@ simulator profile's:
 - the speed is the reference velocity along the body x axis, the distance its integral (the
   odometer's view of it).
 
-Times are seconds from the drive's first IMU sample, on the profile's convention ``t[i] = (i + 1)
-dt``, so an outage placement is "seconds from the drive start".  The IMU rate must be uniform
-(within 5 %); the part of the drive outside the reference's span is left out.
+Times are seconds from the first IMU sample the reference covers (the drive's first, where the
+reference starts with it), on the profile's convention ``t[i] = (i + 1) dt``, so an outage
+placement is "seconds from the drive start".  The IMU rate must be uniform (within 5 %); the part
+of the drive outside the reference's span is left out.
 """
 
 from __future__ import annotations
