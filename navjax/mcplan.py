@@ -119,13 +119,13 @@ class Setup:
             from navjax import vehicle
 
             self.profile_name, self.profile = None, None
-            self.win = Window(pre=self.pre, length=max(self.lengths), imu_rate_hz=vehicle.imu_rate(drive))
             self._vehicle = vehicle.from_drive(drive)
+            rate = float(round(1.0 / float(self._vehicle.t[0])))  # t[0] = dt (navjax.vehicle)
+            self.win = Window(pre=self.pre, length=max(self.lengths), imu_rate_hz=rate)
             # the whole second in which the car starts to move, as a profile's lead ends on one
             self.first_start = int(math.floor(vehicle.first_moving_s(self._vehicle))) + self.pre + 1
             recorded = float(np.floor(float(self._vehicle.t[-1]) + 1e-6))
             self.duration = recorded if duration is None else min(float(whole_seconds(duration, "duration")), recorded)
-            self.last_start_min = self.first_start
         else:
             self.profile_name = profile
             self.profile = profiles.get(profile)

@@ -277,7 +277,8 @@ def to_datasheet(p: Params) -> dict:
     """``{section: {key: value}}`` in datasheet units (plain floats), for files and reports."""
     out = {sec: {} for sec in SECTIONS}
     for s in TABLE:
-        out[s.section][s.key] = float(s.from_si(float(p.values[f"{s.section}__{s.key}"])))
+        field = f"{s.section}__{s.key}"
+        out[s.section][s.key] = datasheet_value(field, p.values[field])
     return out
 
 

@@ -9,7 +9,7 @@ simulator profile's:
 - position, velocity and attitude are the reference's, interpolated to the IMU times (linearly; the
   yaw unwrapped first), so a 1-Hz reference serves as well as one at the IMU rate;
 - the body rate over the navigation frame is the gyro's minus the Earth and transport rates,
-  ``w_nb = w_ib - C_bn (w_ie + w_en)`` (docs/facts.md), the curve placement's yaw rate;
+  ``w_nb = w_ib - C_bn (w_ie + w_en)`` (navjax.earth; docs/facts.md), the curve placement's yaw rate;
 - the speed is the reference velocity along the body x axis, the distance its integral (the
   odometer's view of it).
 
@@ -27,27 +27,6 @@ from navjax import earth
 from navjax.errors import NavjaxError
 
 RATE_TOLERANCE = 0.05  # the largest IMU interval may differ from the nominal by this fraction
-
-
-def _dcm_from_euler(rpy):
-    """(N, 3, 3) C_nb of ZYX Euler angles (N, 3): ``Rz(yaw) Ry(pitch) Rx(roll)``."""
-    r, p, y = rpy[:, 0], rpy[:, 1], rpy[:, 2]
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    return np.stack([
-        np.stack([cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy], -1),
-        np.stack([cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy], -1),
-        np.stack([-sp, sr * cp, cr * cp], -1),
-    ], -2)
-
-
-def _quat_from_euler(rpy):
-    """(N, 4) q_nb, scalar first and >= 0, of ZYX Euler angles (navjax.rotations.quat_from_euler)."""
-    h = 0.5 * rpy
-    cr, sr, cp, sp, cy, sy = (f(h[:, i]) for i in range(3) for f in (np.cos, np.sin))
-    q = np.stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-                  cr * cp * sy - sr * sp * cy], -1)
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    return np.where(q[:, :1] < 0.0, -q, q)
 
 
 def _interp(t, tr):
@@ -76,8 +55,10 @@ def imu_rate(folder) -> float:
 def from_drive(folder):
     """The :class:`navjax.sim.trajectory.Trajectory` of a drive folder with a reference (module
     docstring); a NavjaxError names ``truth.nav`` when there is none, or too little overlap."""
+    import jax
     import jax.numpy as jnp
 
+    from navjax import rotations as rot
     from navjax.sim.trajectory import Trajectory
 
     tr = folder.truth
@@ -93,22 +74,20 @@ def from_drive(folder):
     keep = np.arange(keep[0], keep[-1] + 1)
     t = t_imu[keep]
     lla, v_n, rpy = _interp(t, tr)
-    C_nb = _dcm_from_euler(rpy)
-    lat, h = lla[:, 0], lla[:, 2]
-    w = 1.0 - earth.E2 * np.sin(lat) ** 2  # navjax.earth.radii, in NumPy
-    R_N, R_E = earth.A * (1.0 - earth.E2) / w**1.5, earth.A / np.sqrt(w)
-    w_ie = earth.OMEGA_IE * np.column_stack([np.cos(lat), 0.0 * lat, -np.sin(lat)])
-    w_en = np.column_stack([v_n[:, 1] / (R_E + h), -v_n[:, 0] / (R_N + h), -v_n[:, 1] * np.tan(lat) / (R_E + h)])
+    C_nb = np.asarray(jax.vmap(rot.dcm_from_euler)(rpy))
+    w_ie = np.asarray(jax.vmap(earth.omega_ie_n)(lla[:, 0]))
+    w_en = np.asarray(jax.vmap(earth.omega_en_n)(lla, v_n))
     dtheta, dvel = np.asarray(d.dtheta)[keep], np.asarray(d.dvel)[keep]
     w_nb = dtheta / np.diff(t_imu, prepend=t_imu[0] - dt)[keep, None] - np.einsum("nji,nj->ni", C_nb, w_ie + w_en)
     speed = np.einsum("nji,nj->ni", C_nb, v_n)[:, 0]  # along the body x axis
     dist = np.cumsum(0.5 * (speed + np.concatenate([speed[:1], speed[:-1]])) * dt)
-    lla0, v0, rpy0 = (x[0] for x in _interp(np.array([t[0] - dt]), tr))  # held at the reference's first row
+    # one sample before the first: the reference's first row where it starts with that sample
+    lla0, v0, rpy0 = (x[0] for x in _interp(np.array([t[0] - dt]), tr))
     f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
     return Trajectory(
-        t=f((np.arange(t.size) + 1.0) * dt), lla=f(lla), v_n=f(v_n), q_nb=f(_quat_from_euler(rpy)), rpy=f(rpy),
-        dtheta=f(dtheta), dvel=f(dvel), speed=f(speed), dist=f(dist), w_nb_b=f(w_nb),
-        lla0=f(lla0), v0=f(v0), q0=f(_quat_from_euler(rpy0[None])[0]), rpy0=f(rpy0),
+        t=f((np.arange(t.size) + 1.0) * dt), lla=f(lla), v_n=f(v_n), q_nb=jax.vmap(rot.quat_from_euler)(f(rpy)),
+        rpy=f(rpy), dtheta=f(dtheta), dvel=f(dvel), speed=f(speed), dist=f(dist), w_nb_b=f(w_nb),
+        lla0=f(lla0), v0=f(v0), q0=rot.quat_from_euler(f(rpy0)), rpy0=f(rpy0),
     )
 
 

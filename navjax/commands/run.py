@@ -34,7 +34,7 @@ def write_trajectory(out_dir: Path, out) -> None:
             np.savez_compressed(f, **out._asdict())
 
 
-def read_inputs(drive, params, config, span, outage, out, out_files, report, plot):
+def read_inputs(*, drive, params, config, span, outage, out, out_files, report, plot):
     """What ``navjax run`` and ``navjax smooth`` share before the filter: the configuration and
     the output paths checked (``out`` may hold ``out_files``), the drive read (cropped to
     ``span``), the parameters loaded and the ``outage`` windows parsed.  Returns the folder,
@@ -92,7 +92,8 @@ def cmd_run(*, drive: Path, params: str = "paper", config: str = "full", span: s
 
         exporter.export_format(path)
         check_writable(path, "--export")
-    folder, p, windows = read_inputs(drive, params, config, span, outage, out, RUN_FILES, report, plot)
+    folder, p, windows = read_inputs(drive=drive, params=params, config=config, span=span, outage=outage, out=out,
+                                     out_files=RUN_FILES, report=report, plot=plot)
     with option_names():
         r = api.run(folder, p, config, outages=outage or [], gating=not no_gating,
                     outage_protocol=outage_protocol, settle=settle)

@@ -164,7 +164,8 @@ def cmd_smooth(*, drive: Path, params: str = "paper", config: str = "full", span
     from navjax.summary import summarize
 
     watch = timing.current()
-    folder, p, windows = read_inputs(drive, params, config, span, outage, out, SMOOTH_FILES, report, plot)
+    folder, p, windows = read_inputs(drive=drive, params=params, config=config, span=span, outage=outage, out=out,
+                                     out_files=SMOOTH_FILES, report=report, plot=plot)
     if reference == "truth" and folder.truth is None:
         raise NavjaxError("--reference truth: the drive has no truth.nav", path=Path(drive) / "truth.nav",
                           field="--reference")
