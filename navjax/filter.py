@@ -96,7 +96,8 @@ from navjax import measurements as meas
 from navjax import states as S
 from navjax.inputs import (FAULT_NONFINITE_P, FAULT_NONFINITE_STATE, FAULT_S_NOT_PD, IMU_FLAG_CLIP, IMU_FLAG_SPIKE,
                            IMU_HOLD_S, IMU_RANGE_FRACTION, IMU_SPIKE,
-                           N_ROWS, ROWS, SENSORS, Aiding, Carry, EpochOut, Epochs, Noise, Result, Start, Tape)
+                           LIKELIHOOD_TERMS, N_ROWS, ROWS, SENSORS, Aiding, Carry, EpochOut, Epochs, Noise, Result,
+                           Start, Tape)
 from navjax.ins import Mech, NavState, mech_step
 from navjax.rotations import dcm_from_quat, euler_from_quat, quat_from_rotvec, quat_mul, skew
 
@@ -556,7 +557,7 @@ def epoch_model(c: Carry, blk: Epochs, navs: NavState, dth_c, dv_c, *, start, no
     return EpochModel(Phi, Qd, z, H, R, rows, e_gnss, lin, T, a_odo)
 
 
-def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layout, tape=False):
+def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layout, tape=False, likelihood_terms=True):
     sat, spike = _imu_flags(blk, noise)
     blk, imu_var, imu_hold, imu_run = jax.lax.cond(
         jnp.any(sat | spike), lambda: _imu_errors(blk, sat, spike, c.imu_hold, c.imu_run),
@@ -634,6 +635,8 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
         imu_flagged=jnp.stack([jnp.sum(jnp.any(sat[:, :3], 1)), jnp.sum(jnp.any(sat[:, 3:], 1)),
                                jnp.sum(jnp.any(spike[:, :3], 1)), jnp.sum(jnp.any(spike[:, 3:], 1))]).astype(jnp.int32),
     )
+    if not likelihood_terms:  # not produced at all (run's likelihood_terms)
+        out = out._replace(**dict.fromkeys(LIKELIHOOD_TERMS))
     if tape:
         st = aid.states
         return c_new, (out, Tape(Phi, jnp.stack([P_a, P]), jnp.stack([up_a.P, P_new]),
@@ -654,11 +657,35 @@ def _empty_out(out_shape, n_rows: int):
     """What an epoch that is not run writes (:func:`run`'s ``n_valid``): zeros, and unit
     innovation covariances, as an epoch without a measurement writes (``_masked``)."""
     out = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), out_shape)
+    if out.S_used is None:  # run without its likelihood terms
+        return out
     return out._replace(S_used=jnp.eye(n_rows), S_gated=jnp.eye(n_rows))
 
 
+def _scan_real(body, c0, epochs: Epochs, n_valid, empty):
+    """The scan over all epochs, each after the first ``n_valid`` passing the carry through and
+    writing ``empty`` (``lax.cond``): reverse mode differentiates it."""
+    real = lambda c, xs: jax.lax.cond(xs[1] < n_valid, body, lambda c, blk: (c, empty), c, xs[0])  # noqa: E731
+    return jax.lax.scan(real, c0, (epochs, jnp.arange(epochs.t_end.shape[0])))
+
+
+def _loop_real(body, c0, epochs: Epochs, n_valid, empty):
+    """The same as :func:`_scan_real` as a loop over the first ``n_valid`` epochs alone, into
+    outputs that start as ``empty`` (no per-epoch branch; not reverse-differentiable)."""
+    nb = epochs.t_end.shape[0]
+    outs0 = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (nb,) + x.shape), empty)
+
+    def step(k, state):
+        c, outs = state
+        c, out = body(c, jax.tree_util.tree_map(lambda x: x[k], epochs))
+        return c, jax.tree_util.tree_map(lambda a, x: a.at[k].set(x), outs, out)
+
+    return jax.lax.fori_loop(0, n_valid, step, (c0, outs0))
+
+
 def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_chi2, *, checkpoint=True,
-        layout: S.Layout | None = None, tape: bool = False, n_valid=None) -> Result:
+        layout: S.Layout | None = None, tape: bool = False, n_valid=None, likelihood_terms: bool = True,
+        differentiable: bool = True) -> Result:
     """Run the filter over all epochs (pure; jit it, vmap it, differentiate it).
 
     Args:
@@ -677,9 +704,18 @@ def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_c
       tape: also return each epoch's :class:`Tape` (``Result.tape``), what the RTS smoother
         needs (navjax.smoother.smooth); static.
       n_valid: the number of real epochs (an integer scalar, traced) when the epochs after them
-        are padding (navjax.epochs.pad_epochs): those are not run (``lax.cond``), the carry
-        passes through them and their outputs are zeros (unit innovation covariances), so the
+        are padding (navjax.epochs.pad_epochs): those are not run (a ``lax.cond`` per epoch, or
+        not visited with ``differentiable=False``), the carry passes through them and their outputs are zeros (unit innovation covariances), so the
         padding of a bucket costs no filter time.  Without a tape only.
+      likelihood_terms: produce the EpochOut fields that only the likelihood's analysis reads
+        (navjax.inputs.LIKELIHOOD_TERMS: the applied and gated innovation blocks with their
+        covariances, the jump covariances, ``loglik_rest``); False: they are None and not
+        computed, which a plain run does not need (the trajectory, ``loglik`` and ``nis`` are the
+        same bit for bit); static.
+      differentiable: with ``n_valid``, False runs a loop over the real epochs alone
+        (``lax.fori_loop``: the padding is not visited, where the scan's per-epoch ``lax.cond``
+        costs about 2 % of a forward run); the same bits, and forward mode and vmap still work,
+        but reverse mode cannot differentiate it; static.
     """
     n = aid.states.shape[-1]
     if noise.P0_diag.shape[-1] != n:
@@ -689,16 +725,16 @@ def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_c
     if layout.n != n:
         raise ValueError(f"layout {layout} has {layout.n} states, the aiding flags {n}")
     body = lambda c, blk: _epoch(c, blk, start=start, noise=noise, aid=aid, outages=outages, gate_chi2=gate_chi2,  # noqa: E731
-                                 layout=layout, tape=tape)
+                                 layout=layout, tape=tape, likelihood_terms=likelihood_terms)
     if checkpoint:
         body = jax.checkpoint(body)
     c0 = initial_carry(start, noise, aid)
-    if n_valid is not None and not tape:  # the padding after the real epochs is not run
+    if n_valid is None or tape:
+        final, outs = jax.lax.scan(body, c0, epochs)
+    else:  # the padding after the real epochs is not run
         empty = _empty_out(jax.eval_shape(body, c0, jax.tree_util.tree_map(lambda x: x[0], epochs))[1], N_ROWS)
-        real = body
-        body = lambda c, xs: jax.lax.cond(xs[1] < n_valid, real, lambda c, blk: (c, empty), c, xs[0])  # noqa: E731
-        epochs = (epochs, jnp.arange(epochs.t_end.shape[0]))
-    final, outs = jax.lax.scan(body, c0, epochs)
+        final, outs = (_scan_real(body, c0, epochs, n_valid, empty) if differentiable
+                       else _loop_real(body, c0, epochs, n_valid, empty))
     if tape:
         outs, tp = outs
         return Result(outs, final.loglik, final.n_rows, final, tp)

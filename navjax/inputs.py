@@ -208,6 +208,12 @@ class EpochOut(NamedTuple):
     imu_flagged: jnp.ndarray = None  # (4,) int samples of the epoch flagged, by IMU_EVENTS
 
 
+# the EpochOut fields only the likelihood's analysis reads (the score and Fisher information of
+# tuning.loss, the per-sensor held-out likelihood of tuning.validate): navjax.filter.run makes them
+# only when asked (``likelihood_terms``), a plain run leaves them None
+LIKELIHOOD_TERMS = ("z_used", "S_used", "z_gated", "S_gated", "jump_J", "loglik_rest")
+
+
 class Tape(NamedTuple):
     """What the backward (RTS) pass needs of each epoch (``run(..., tape=True)``,
     navjax.smoother; docs/smoother.md): the epoch's two nodes, a = the odometer sample after stage

@@ -118,7 +118,7 @@ def _advance(drive, info, i0):
     return info._replace(start=start, start_index=i0)
 
 
-_run_jit = jax.jit(flt.run, static_argnames=("checkpoint", "layout"))
+_run_jit = jax.jit(flt.run, static_argnames=("checkpoint", "layout", "likelihood_terms", "differentiable"))
 
 
 def padded(epochs: inputs.Epochs, pad: bool = True) -> tuple[inputs.Epochs, int]:
@@ -137,13 +137,16 @@ def trim_result(res: inputs.Result, nb: int) -> inputs.Result:
 
 
 def run(prep: Prepared, params, config: str = "full", outages=(), gating: float | None = GATE_PROB,
-        *, pad: bool = True) -> inputs.Result:
+        *, pad: bool = True, likelihood_terms: bool = False) -> inputs.Result:
     """Run one configuration with fixed parameters (navjax.params.Params).  The epochs run padded
     to their bucket (module docstring; ``pad=False``: as they are, a program for this epoch
-    count); ``Result.epochs`` holds the real epochs only, as NumPy arrays."""
+    count); ``Result.epochs`` holds the real epochs only, as NumPy arrays.  The fields of
+    navjax.inputs.LIKELIHOOD_TERMS are None unless ``likelihood_terms`` (what the held-out
+    likelihood per sensor reads, tuning.validate); a run does not need them, and they cost time."""
     layout = noisemap.layout_for(params)
     noise = noisemap.noise_from_params(params, layout)
     epochs, nb = padded(prep.epochs, pad)
     res = _run_jit(epochs, prep.start, noise, inputs.aiding(config, layout), outage_array(outages),
-                   gate_thresholds(gating), layout=layout, n_valid=np.int32(nb) if pad else None)
+                   gate_thresholds(gating), layout=layout, n_valid=np.int32(nb) if pad else None,
+                   likelihood_terms=likelihood_terms, differentiable=False)
     return trim_result(res, nb)

@@ -51,6 +51,9 @@ def test_pad_epochs_adds_empty_epochs(prep):
 def _assert_same_result(a, b, rtol=1e-12):
     assert a.epochs.t.shape == b.epochs.t.shape
     for name, x, y in zip(a.epochs._fields, a.epochs, b.epochs):
+        if x is None or y is None:  # a field not made (navjax.inputs.LIKELIHOOD_TERMS): by both
+            assert x is None and y is None, name
+            continue
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=rtol, atol=0, err_msg=name)
     assert float(a.loglik) == pytest.approx(float(b.loglik), rel=1e-12, abs=0)
     assert int(a.n_rows) == int(b.n_rows)
@@ -65,8 +68,8 @@ def test_padded_run_equals_the_unpadded_one(prep, config, gating):
     t = np.asarray(prep.epochs.t_end)
     w = [(float(t[40]), float(t[60]))]
     p = prm.paper()
-    padded = runner.run(prep, p, config, w, gating=gating)
-    plain = runner.run(prep, p, config, w, gating=gating, pad=False)
+    padded = runner.run(prep, p, config, w, gating=gating, likelihood_terms=True)  # the padding's unit S too
+    plain = runner.run(prep, p, config, w, gating=gating, pad=False, likelihood_terms=True)
     _assert_same_result(padded, plain)
     assert padded.epochs.t.shape == (nb,) and isinstance(padded.epochs.lla, np.ndarray)
     assert int(padded.n_rows) > 0 and np.isfinite(float(padded.loglik))

@@ -25,7 +25,7 @@ def test_sensor_marginals_rebuild_the_filters_likelihood(simulated_folder):
     rows add up to its row count."""
     folder = crop(simulated_folder(300.0, seed=5), None, 150.0)
     prep = runner.prepare(folder)
-    res = runner.run(prep, prm.paper(), "full")
+    res = runner.run(prep, prm.paper(), "full", likelihood_terms=True)
     z, S = np.asarray(res.epochs.z_used), np.asarray(res.epochs.S_used)
     a = val.block_loglik(z, S, np.arange(6, 9))
     b = val.block_loglik(z, S, np.r_[0:6, 9])

@@ -26,6 +26,11 @@ def preps(simulated_folder):
     return clean, clean._replace(epochs=clean.epochs._replace(gnss_lla=jnp.asarray(lla)))
 
 
+def _run(prep, p, config="gnss_ins"):
+    """runner.run with the per-epoch likelihood terms (navjax.inputs.LIKELIHOOD_TERMS)."""
+    return runner.run(prep, p, config, likelihood_terms=True)
+
+
 def _gm(p_jump=0.0, jump=0.0):
     return prm.paper().replace(gnss__pos_corr_sigma_m=jnp.asarray(1.0), gnss__pos_corr_tau_s=jnp.asarray(30.0),
                                gnss__pos_jump_sigma_m=jnp.asarray(jump), gnss__pos_jump_prob=jnp.asarray(p_jump))
@@ -40,7 +45,7 @@ def _pos_block(res):
 @pytest.mark.parametrize("params", [prm.paper(), _gm()], ids=["base", "gnss_gm"])
 def test_a_gated_fix_scores_its_density(preps, params):
     clean, bad = preps
-    rc, rb = runner.run(clean, params, "gnss_ins"), runner.run(bad, params, "gnss_ins")
+    rc, rb = _run(clean, params), _run(bad, params)
     assert bool(rb.epochs.gated[K, 0]) and not bool(rc.epochs.gated[K, 0])
     assert not np.any(np.asarray(rc.epochs.gated[:, 0]))
     nis = float(rb.epochs.nis[K, 0])
@@ -63,8 +68,8 @@ def test_the_jump_mixture_scores_every_fix(preps):
     Gaussian (never below it by more than log(1 - p))."""
     clean, bad = preps
     p, jump = 0.05, 20.0
-    rc_gauss = runner.run(clean, _gm(), "gnss_ins")
-    rb_mix = runner.run(bad, _gm(p, jump), "gnss_ins")
+    rc_gauss = _run(clean, _gm())
+    rb_mix = _run(bad, _gm(p, jump))
     assert bool(rb_mix.epochs.gated[K, 0])
     S_pos = _pos_block(rc_gauss)
     z = np.asarray(rb_mix.epochs.innovation[K, :3])
@@ -125,7 +130,7 @@ def test_the_velocity_outlier_mixture_scores_each_velocity(vel_outliers):
     the one without the hypothesis (it is the likelihood's only), the outliers get a high
     responsibility and the clean velocities a low one."""
     prep, hit = vel_outliers
-    r0, r1 = runner.run(prep, prm.paper(), "gnss_ins"), runner.run(prep, _vel_out(), "gnss_ins")
+    r0, r1 = _run(prep, prm.paper()), _run(prep, _vel_out())
     np.testing.assert_array_equal(np.asarray(r0.epochs.lla), np.asarray(r1.epochs.lla))
     e = r1.epochs
     vel = np.asarray(e.used[:, 1] | e.gated[:, 1])
@@ -185,3 +190,22 @@ def test_a_fit_with_the_outlier_hypothesis_finds_the_clean_velocity_sigma(vel_ou
     assert abs(float(mixed["gnss__vel_sigma_m_per_s"]) / true_sigma - 1.0) < 0.15
     assert 0.3 * VEL_OUT_PROB < float(mixed["gnss__vel_outlier_prob"]) < 3.0 * VEL_OUT_PROB
     assert 0.5 * VEL_OUT_SIGMA < float(mixed["gnss__vel_outlier_sigma_m_per_s"]) < 2.0 * VEL_OUT_SIGMA
+
+
+@pytest.mark.parametrize("config", ["gnss_ins", "full"])
+def test_a_run_without_the_likelihood_terms_is_the_same_run(preps, config):
+    """runner.run leaves navjax.inputs.LIKELIHOOD_TERMS out unless asked (they are not computed);
+    every other output, the log-likelihood and the rows scored are the same bits, with a gated fix
+    in the drive."""
+    from navjax import inputs
+
+    _, bad = preps
+    lean, full = runner.run(bad, prm.paper(), config), _run(bad, prm.paper(), config)
+    assert np.any(np.asarray(full.epochs.gated))
+    for name in inputs.EpochOut._fields:
+        x, y = getattr(lean.epochs, name), getattr(full.epochs, name)
+        if name in inputs.LIKELIHOOD_TERMS:
+            assert x is None and y is not None, name
+        else:
+            assert np.array_equal(np.asarray(x), np.asarray(y)), name
+    assert float(lean.loglik) == float(full.loglik) and int(lean.n_rows) == int(full.n_rows)

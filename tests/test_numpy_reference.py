@@ -143,7 +143,7 @@ def _pos_diff_m(lla_a, lla_b):
 
 def _compare(prep, config, p=None):
     p = params.paper() if p is None else p
-    jx = runner.run(prep, p, config, outages=[OUTAGE])
+    jx = runner.run(prep, p, config, outages=[OUTAGE], likelihood_terms=True)
     t0 = time.perf_counter()
     rf = _reference(prep, p, config)
     elapsed = time.perf_counter() - t0

@@ -78,8 +78,9 @@ def test_the_noise_grows_only_where_the_car_turns_or_accelerates(lagged):
     """Run on the drive: the odometer rows' innovation sigma is the seed's where the car drives
     straight at a constant speed, and larger in the turns and speed changes; the trajectory
     changes (the gain follows R), and it stays finite."""
-    r0 = runner.run(lagged, prm.paper(), "gnss_ins_odo")
-    r1 = runner.run(lagged, _on(lever_sigma_m=0.5, slip_sigma_s=0.05, speed_accel_sigma_s=SPEED_ACCEL_S), "gnss_ins_odo")
+    r0 = runner.run(lagged, prm.paper(), "gnss_ins_odo", likelihood_terms=True)
+    r1 = runner.run(lagged, _on(lever_sigma_m=0.5, slip_sigma_s=0.05, speed_accel_sigma_s=SPEED_ACCEL_S), "gnss_ins_odo",
+                    likelihood_terms=True)
     e0, e1, ep = r0.epochs, r1.epochs, lagged.epochs
     used = np.asarray(e0.used[:, 2] & e1.used[:, 2])
     k = np.clip(np.asarray(ep.odo_idx), 0, None)

@@ -101,7 +101,7 @@ def test_the_filter_with_the_true_lever_arm_explains_the_constraints(lever_folde
     prep = runner.prepare(lever_folder)
     outage = [(150.0, 210.0)]
     p0 = prm.paper().replace(imu__accel_range_g=jnp.asarray(8.0 * 9.80665))
-    e0, e1 = (runner.run(prep, p, "gnss_ins_odo", outages=outage).epochs
+    e0, e1 = (runner.run(prep, p, "gnss_ins_odo", outages=outage, likelihood_terms=True).epochs
               for p in (p0, _with_lever(p0, LEVER)))
 
     tr = lever_folder.truth

@@ -60,7 +60,7 @@ def drive_loglik(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE
     """(log-likelihood, rows used) of one drive."""
     epochs, start, outages, n_valid = drive
     r = flt.run(epochs, start, _noise(u, base, spec, layout), inputs.aiding(config, layout), outages,
-                runner.gate_thresholds(gating), layout=layout, n_valid=n_valid)
+                runner.gate_thresholds(gating), layout=layout, n_valid=n_valid, likelihood_terms=False)
     return r.loglik, r.n_rows
 
 

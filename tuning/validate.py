@@ -57,7 +57,7 @@ def evaluate(folder, params, config: str, *, gating, settle: float = 180.0, prep
     from navjax import protocols, runner
 
     prep = prep or runner.prepare(folder)
-    res = runner.run(prep, params, config, (), gating=gating)
+    res = runner.run(prep, params, config, (), gating=gating, likelihood_terms=True)
     out = jax.tree_util.tree_map(np.asarray, res.epochs)
     by = {}
     for j, name in enumerate(inputs.SENSORS):

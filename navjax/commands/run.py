@@ -18,7 +18,7 @@ RUN_FILES = ("trajectory.csv", "trajectory.npz")  # what --out DIR holds
 
 
 def write_trajectory(out_dir: Path, out) -> None:
-    """trajectory.csv (degrees, metres) and trajectory.npz (every filter output, with the fault
+    """trajectory.csv (degrees, metres) and trajectory.npz (every filter output of a run, with the fault
     flags), written as a set: into a temporary folder beside ``out_dir`` that then replaces it
     whole (navjax.io.atomic.atomic_dir), so the two files always come from the same run."""
     from navjax.io.atomic import atomic_dir
@@ -31,7 +31,7 @@ def write_trajectory(out_dir: Path, out) -> None:
     with atomic_dir(out_dir) as tmp:
         np.savetxt(tmp / RUN_FILES[0], cols, fmt="%.10f", header=TRAJECTORY_HEADER)
         with open(tmp / RUN_FILES[1], "wb") as f:
-            np.savez_compressed(f, **out._asdict())
+            np.savez_compressed(f, **{k: v for k, v in out._asdict().items() if v is not None})
 
 
 def read_inputs(*, drive, params, config, span, outage, out, out_files, report, plot):

@@ -137,7 +137,7 @@ def write_smoothed(out_dir: Path, s_out, out, sm) -> None:
     cols = np.column_stack(
         [s_out.t, deg(s_out.lla[:, 0]), deg(s_out.lla[:, 1]), s_out.lla[:, 2], s_out.v_n, deg(s_out.rpy),
          s_out.sigma[:, 0:6], deg(s_out.sigma[:, 6:9])])
-    arrays = dict(s_out._asdict())
+    arrays = {k: v for k, v in s_out._asdict().items() if v is not None}
     for k in ("lla", "lla_prior", "v_n", "rpy", "sigma", "sigma_pos_prior", "P_pos_prior", "P_nav", "sensor_est"):
         arrays[f"filtered_{k}"] = getattr(out, k)
     arrays["smoothed_dx"] = np.asarray(sm.dx)
