@@ -8,7 +8,9 @@ real Kingston fixes show, docs/kingston.md).  One campus drive of ``--duration``
 simulated with them and fitted twice from the datasheet values (``full``, Fisher scoring):
 
 - **white**: the seed's model (no correlated state), as every fit before the Gauss-Markov block;
-- **gm**: ``--states gnss_gm`` (start sigma 1 m, tau 60 s), which also fits sigma and tau.
+- **gm**: ``--states gnss_gm`` (start sigma 1 m, tau 60 s), which also fits sigma and tau;
+- **gm_auto** (``--gm-tau-auto``): the same with tau held at the correlation time of the white
+  start's GNSS position innovations (``navjax fit --gm-tau auto``, tuning/whiteness.py).
 
 Each fitted file and the true one (oracle) then go through the same paired
 ``navjax montecarlo --sensors TRUE --params P --runs N --configs full --outage-length 60``, and
@@ -51,7 +53,7 @@ def _mc(sensors, params, runs, outage, workdir: Path, name: str) -> dict:
 
 
 def run(duration=1800.0, seed=0, mc_runs=200, outage=60, fit_keys="default", steps=30, workdir=None,
-        config="full") -> dict:
+        config="full", gm_tau_auto=False) -> dict:
     import jax
 
     from navjax import params as prm
@@ -78,9 +80,18 @@ def run(duration=1800.0, seed=0, mc_runs=200, outage=60, fit_keys="default", ste
     truth_file = work / "truth.toml"
     prm.dump(truth, truth_file)
     rep = {"duration_s": duration, "seed": seed, "true_gnss": TRUE_GNSS, "fit_keys": fit_keys, "fits": {}, "mc": {}}
+    if gm_tau_auto:
+        inits["gm_auto"] = inits["gm"]
     for name, init in inits.items():
-        fitted, fr, _ = fit_drives([folder], init, config, keys=keys, gating=0.9999,
-                                   options=fm.Options(optimizer="fisher", steps=steps))
+        if name == "gm_auto":  # the same fit through tuning.api.fit, which holds tau (gm_tau="auto")
+            from tuning import api
+
+            f = api.fit([folder], init, config, keys=keys, optimizer="fisher", steps=steps, gm_tau="auto",
+                        keep_unidentifiable=True)
+            fitted, fr = f.params, f.report()
+        else:
+            fitted, fr, _ = fit_drives([folder], init, config, keys=keys, gating=0.9999,
+                                       options=fm.Options(optimizer="fisher", steps=steps))
         prm.dump(fitted, work / f"{name}.toml")
         g = fr["params"]["gnss"]
         rep["fits"][name] = {"gnss": {k: g[k] for k in TRUE_GNSS}, "std_errors_ln": fr["std_errors"].get("gnss"),
@@ -91,9 +102,10 @@ def run(duration=1800.0, seed=0, mc_runs=200, outage=60, fit_keys="default", ste
     gm = rep["fits"]["gm"]["gnss"]
     rep["recovery"] = {k: gm[k] / TRUE_GNSS[k] - 1.0 for k in ("pos_corr_sigma_m", "pos_corr_tau_s")}
     if mc_runs:
-        for name, params in (("oracle", truth_file), ("white", work / "white.toml"), ("gm", work / "gm.toml")):
+        fits = [n for n in inits]
+        for name, params in (("oracle", truth_file), *((n, work / f"{n}.toml") for n in fits)):
             rep["mc"][name] = _mc(truth_file, params, mc_runs, outage, work, name)
-        for name in ("white", "gm"):
+        for name in fits:
             rep["mc"][f"{name}_over_oracle"] = rep["mc"][name]["horizontal_rms_m"] / rep["mc"]["oracle"]["horizontal_rms_m"]
     return rep
 
@@ -106,13 +118,15 @@ def main(argv=None) -> int:
     ap.add_argument("--outage", type=int, default=60, help="outage length [s]")
     ap.add_argument("--fit-keys", choices=("default", "gnss"), default="default")
     ap.add_argument("--config", default="full", help="the fitted configuration")
+    ap.add_argument("--gm-tau-auto", action="store_true", help="also the gm fit with tau held at the innovations' time")
     ap.add_argument("--work", type=Path)
     ap.add_argument("--report", type=Path)
     a = ap.parse_args(argv)
     from navjax import compilecache
 
     compilecache.enable()
-    rep = run(a.duration, a.seed, a.mc_runs, a.outage, a.fit_keys, workdir=a.work, config=a.config)
+    rep = run(a.duration, a.seed, a.mc_runs, a.outage, a.fit_keys, workdir=a.work, config=a.config,
+              gm_tau_auto=a.gm_tau_auto)
     from navjax.report import strict_json, write_report
 
     if a.report:

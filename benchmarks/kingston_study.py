@@ -73,6 +73,12 @@ VARIANTS = {
     "fitted-vout-vv-lever-glever": (("--states", "gnss_vel_outliers,gnss_vel_vertical,odo_lever,gnss_lever"),
                                     ("gnss_ins_odo",)),
     "fitted-vout-vv-glever": (("--states", "gnss_vel_outliers,gnss_vel_vertical,gnss_lever"), ("gnss_ins",)),
+    # the Gauss-Markov error with its correlation time held at the start's innovations' (--gm-tau auto:
+    # the free tau runs off to minutes on this drive, docs/whiteness.md)
+    "fitted-gm-vout-vv-lever-tauauto": (("--states", "gnss_gm,gnss_vel_outliers,gnss_vel_vertical,odo_lever",
+                                         "--gm-tau", "auto"), ("gnss_ins_odo",)),
+    "fitted-gm-vout-vv-tauauto": (("--states", "gnss_gm,gnss_vel_outliers,gnss_vel_vertical", "--gm-tau", "auto"),
+                                  ("gnss_ins",)),
 }
 FIXED_SETS = ("hand-set", "paper")
 RUNS = (("gnss_ins", "drive"), ("gnss_ins_odo", "drive"), ("full", "drive_baro"))

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from navjax.errors import NavjaxError
 
 
@@ -53,7 +55,7 @@ def fit(drives, init="paper", config: str = "full", *, states=(), keys=None, fre
         optimizer=None, steps: int = 200, learning_rate: float = 0.05, gating: bool = True,
         span: str | None = None, validate: str | None = None, validate_drives=(), objective: str = "innovation",
         settle: float = 180.0, keep_unidentifiable: bool = False, progress=None, checkpoint=None,
-        resume=None) -> Fit:
+        resume=None, gm_tau="fit") -> Fit:
     """Fit the filter's noise parameters and priors by maximum likelihood (or MAP), as ``navjax fit``.
 
     Args:
@@ -82,6 +84,10 @@ def fit(drives, init="paper", config: str = "full", *, states=(), keys=None, fre
         back at the start value, the others refitted).
       progress: ``progress(step, loss, score_norm)`` after each step; checkpoint: a file written
         every few steps; resume: a checkpoint to continue from (tuning.optimize.load_checkpoint).
+      gm_tau: the Gauss-Markov GNSS error's correlation time (with ``gnss_gm``): ``"fit"`` fits it
+        with the others; ``"auto"`` sets it to the correlation time of the GNSS position
+        innovations of ``init`` with the block off, on the fitted drives (tuning.whiteness), and
+        holds it; a number [s] sets it and holds it.  The report's ``gm_tau`` says which.
     """
     from navjax import params as prm
     from navjax.io.crop import apply_span
@@ -100,6 +106,7 @@ def fit(drives, init="paper", config: str = "full", *, states=(), keys=None, fre
     p0 = init if isinstance(init, prm.Params) else prm.load(init)
     states = [states] if isinstance(states, str) else list(states)
     p0 = prm.with_states(p0, states)
+    p0, freeze, gm = _gm_tau(gm_tau, folders, p0, config, _gate(gating), list(freeze))
     optimizer = DEFAULT_OPTIMIZER if optimizer is None else optimizer
     optimize.check_optimizer(optimizer)
     options = optimize.Options(optimizer=optimizer, steps=int(steps), learning_rate=learning_rate,
@@ -108,7 +115,38 @@ def fit(drives, init="paper", config: str = "full", *, states=(), keys=None, fre
         folders, p0, config, keys=tp.keys_for_states(states, keys or tp.DEFAULT), freeze=freeze,
         prior_sigma=prior_sigma, options=options, gating=_gate(gating), progress=progress, objective=objective,
         settle=settle, validate=held or None, freeze_unidentifiable=not keep_unidentifiable, resume=resume)
-    return Fit(fitted, history, report)
+    return Fit(fitted, history, {**report, "gm_tau": gm})
+
+
+def _gm_tau(gm_tau, folders, p0, config: str, gating, freeze: list):
+    """The start, the frozen keys and the report's ``gm_tau`` entry for :func:`fit`'s ``gm_tau``."""
+    import jax.numpy as jnp
+
+    from navjax import runner
+    from tuning import whiteness
+
+    if gm_tau in (None, "fit"):
+        return p0, freeze, {"mode": "fit"}
+    if not float(p0["gnss__pos_corr_sigma_m"]) > 0:
+        raise NavjaxError("a correlation time needs the Gauss-Markov GNSS block: add --states gnss_gm (or an "
+                          "--init with gnss.pos_corr_sigma_m > 0)", field="--gm-tau")
+    if gm_tau == "auto":
+        gm = {"mode": "auto", **whiteness.gnss_correlation([runner.prepare(f) for f in folders], p0, config, gating)}
+        if gm["tau_s"] is None:
+            raise NavjaxError(f"the GNSS position innovations of the start are white (lag-1 autocorrelation "
+                              f"{gm['acf'][1]:.2f} over {gm['fixes']} fixes): no correlation time to set; "
+                              "fit without gnss_gm, or give --gm-tau SECONDS", field="--gm-tau")
+        tau = gm["tau_s"]
+    else:
+        try:
+            tau = float(gm_tau)
+        except (TypeError, ValueError):
+            raise NavjaxError(f"{gm_tau!r} is not 'fit', 'auto' or a number of seconds", field="--gm-tau") from None
+        if not (np.isfinite(tau) and tau > 0):
+            raise NavjaxError(f"{gm_tau!r}: a correlation time is positive and finite", field="--gm-tau")
+        gm = {"mode": "given"}
+    gm["tau_s"] = tau
+    return p0.replace(gnss__pos_corr_tau_s=jnp.asarray(tau)), [*freeze, "gnss.pos_corr_tau_s"], gm
 
 
 def _gate(gating: bool):

@@ -15,7 +15,7 @@ def cmd_fit(*, drives, out: Path, init: str = "paper", config: str = "full", rep
             lr: float = 0.05, freeze: str | None = None, prior_sigma: float | None = None, no_gating: bool = False,
             objective: str | None = None, outage_protocol: str | None = None, settle: float = 180.0,
             validate: str | None = None, validate_drives=None, keep_unidentifiable: bool = False,
-            checkpoint: Path | None = None, resume: bool = False) -> int:
+            checkpoint: Path | None = None, resume: bool = False, gm_tau: str = "fit") -> int:
     """``navjax fit``: fit the drive folders ``drives`` jointly from ``init`` (the options as
     keyword arguments: ``--prior-sigma`` is ``prior_sigma``; ``states`` and ``freeze`` are
     comma-separated); writes the parameter file ``out`` and the report (tuning.api.fit does the work)."""
@@ -64,7 +64,8 @@ def cmd_fit(*, drives, out: Path, init: str = "paper", config: str = "full", rep
                              optimizer=optimizer, steps=steps, learning_rate=lr,
                              gating=not no_gating, validate_drives=held_out, objective=chosen,
                              settle=settle, keep_unidentifiable=keep_unidentifiable,
-                             progress=bar.update if bar else None, checkpoint=checkpoint, resume=state)
+                             progress=bar.update if bar else None, checkpoint=checkpoint, resume=state,
+                             gm_tau=gm_tau)
     finally:
         if bar:
             bar.close()
@@ -79,6 +80,10 @@ def cmd_fit(*, drives, out: Path, init: str = "paper", config: str = "full", rep
         prm.dump(fitted, out, header=header)
     if report:
         write_report(report, rep, timing.current())
+    if rep["gm_tau"]["mode"] == "auto":
+        g = rep["gm_tau"]
+        print(f"gnss.pos_corr_tau_s held at {g['tau_s']:.2f} s: the e-folding time of the start's GNSS position "
+              f"innovations (lag-1 autocorrelation {g['acf'][1]:.2f}, {g['fixes']} fixes)")
     print(f"fit {config}: loss {rep['initial_loss']:.4f} -> {rep['final_loss']:.4f} in "
           f"{rep['iterations']} steps ({rep['stop_reason']}), {rep['wall_s']:.1f} s; wrote {out}")
     if rep["stop_reason"] == "no_descent":
@@ -139,6 +144,10 @@ def add_parser(sub):
                         "acceleration sigmas; no states), odo_lever (the lever arm from the IMU to the "
                         "rear axle, x, y, z in metres, fitted from 0; no states), gnss_lever (a correction to the "
                         "drive's GNSS antenna lever arm, x, y, z in metres, fitted from 0; no states)")
+    p.add_argument("--gm-tau", default="fit", metavar="fit|auto|SECONDS",
+                   help="with gnss_gm, the correlation time of the GNSS error: fit (the default) fits it; auto sets "
+                        "it to the e-folding time of the start's GNSS position innovations with the block off "
+                        "(tuning/whiteness.py) and holds it; a number of seconds sets it and holds it")
     p.add_argument("--steps", type=int, default=200)
     p.add_argument("--optimizer", choices=["fisher", "adam", "lbfgs"], default=DEFAULT_OPTIMIZER,
                    help="fisher (the default: Fisher scoring, a few forward-mode iterations; 41 s against "
