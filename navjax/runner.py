@@ -146,6 +146,7 @@ def run(prep: Prepared, params, config: str = "full", outages=(), gating: float 
     layout = noisemap.layout_for(params)
     noise = noisemap.noise_from_params(params, layout)
     epochs, nb = padded(prep.epochs, pad)
+    epochs = jax.device_put(epochs)  # the padded NumPy copy is not held through the compile
     res = _run_jit(epochs, prep.start, noise, inputs.aiding(config, layout), outage_array(outages),
                    gate_thresholds(gating), layout=layout, n_valid=np.int32(nb) if pad else None,
                    likelihood_terms=likelihood_terms, differentiable=False)
