@@ -557,7 +557,8 @@ def epoch_model(c: Carry, blk: Epochs, navs: NavState, dth_c, dv_c, *, start, no
     return EpochModel(Phi, Qd, z, H, R, rows, e_gnss, lin, T, a_odo)
 
 
-def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layout, tape=False, likelihood_terms=True):
+def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layout, tape=False,
+           likelihood_terms=True):
     sat, spike = _imu_flags(blk, noise)
     blk, imu_var, imu_hold, imu_run = jax.lax.cond(
         jnp.any(sat | spike), lambda: _imu_errors(blk, sat, spike, c.imu_hold, c.imu_run),
@@ -705,8 +706,9 @@ def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_c
         needs (navjax.smoother.smooth); static.
       n_valid: the number of real epochs (an integer scalar, traced) when the epochs after them
         are padding (navjax.epochs.pad_epochs): those are not run (a ``lax.cond`` per epoch, or
-        not visited with ``differentiable=False``), the carry passes through them and their outputs are zeros (unit innovation covariances), so the
-        padding of a bucket costs no filter time.  Without a tape only.
+        not visited with ``differentiable=False``), the carry passes through them and their
+        outputs are zeros (unit innovation covariances), so the padding of a bucket costs no
+        filter time.  Without a tape only.
       likelihood_terms: produce the EpochOut fields that only the likelihood's analysis reads
         (navjax.inputs.LIKELIHOOD_TERMS: the applied and gated innovation blocks with their
         covariances, the jump covariances, ``loglik_rest``); False: they are None and not

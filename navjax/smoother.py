@@ -179,7 +179,8 @@ def as_epochs(sm: Smoothed, out: inputs.EpochOut) -> inputs.EpochOut:
                         P_nav=sm.P_nav, sensor_est=sm.sensor_est)
 
 
-_run_tape = jax.jit(partial(flt.run, tape=True, checkpoint=False, likelihood_terms=False), static_argnames=("layout",))
+_run_tape = jax.jit(partial(flt.run, tape=True, checkpoint=False, likelihood_terms=False),
+                    static_argnames=("layout",))
 _smooth_jit = jax.jit(smooth)
 
 
