@@ -176,7 +176,8 @@ def prepare(drive):
 
 
 def run(drive, params="paper", config: str = "full", *, outages=(), span: str | None = None, gating: bool = True,
-        outage_protocol: str | None = None, settle: float = 180.0, prepared=None) -> Run:
+        outage_protocol: str | None = None, settle: float = 180.0, prepared=None,
+        likelihood_terms: bool = False) -> Run:
     """Run the fixed-parameter filter on a drive (``navjax run``).
 
     Args:
@@ -189,6 +190,9 @@ def run(drive, params="paper", config: str = "full", *, outages=(), span: str | 
       outage_protocol: ``"kfgins"``: also the KF-GINS evaluation (60-s outages every 180 s, three
         shifts, after ``settle`` seconds), in ``Run.protocol``.
       prepared: :func:`prepare` of this drive (and span), reused instead of preparing it again.
+      likelihood_terms: the trajectory also holds the applied and gated innovations with their
+        covariances (navjax.inputs.LIKELIHOOD_TERMS, ``z_used``, ``S_used``, ...); by default they
+        are None (a run does not need them, and they cost time).
     """
     from navjax import runner
     from navjax.inputs import configuration
@@ -212,7 +216,7 @@ def run(drive, params="paper", config: str = "full", *, outages=(), span: str | 
         prep = runner.prepare(folder) if prepared is None else prepared
         check_windows(windows, texts, prep, folder)
     with timing.stage("filter"):
-        res = runner.run(prep, p, config, windows, gating=gate)
+        res = runner.run(prep, p, config, windows, gating=gate, likelihood_terms=likelihood_terms)
         res.loglik.block_until_ready()
     wall = time.perf_counter() - t
     with timing.stage("summary"):
