@@ -104,8 +104,10 @@ from navjax.rotations import dcm_from_quat, euler_from_quat, quat_from_rotvec, q
 # A sensor rejected by the gate this many epochs in a row is not forced in (that took a 300-m GNSS
 # jump, a dead odometer or a barometer step into the navigation state); instead each further
 # rejection multiplies the sigma of the states it measures (INFLATED_STATES: the GNSS position
-# inflates position and velocity, since a filter that drifted that far has a velocity error too)
-# by INFLATE_SIGMA, so:
+# inflates position and velocity, since a filter that drifted that far has a velocity error too;
+# the GNSS velocity inflates velocity and attitude, since a velocity the constraints hold in the
+# body frame is wrong in the navigation frame when the heading is: a start 10 deg off in yaw with
+# a tight NHC sigma otherwise rejects the GNSS velocity for good) by INFLATE_SIGMA, so:
 # - a filter that has drifted away (a bad start, a long outage) takes the sensor back after about
 #   log2(discrepancy / sigma) more epochs, with a sigma that has grown honestly to cover the error;
 # - a short fault of the sensor itself stays rejected (a 300-m GNSS jump for 10 s: sigma 1 m grows
@@ -118,8 +120,8 @@ from navjax.rotations import dcm_from_quat, euler_from_quat, quat_from_rotvec, q
 # epochs (stuck, dead, slipping) is not let in; the GNSS brings the INS back when it returns.
 GATE_MAX_STREAK = 5
 INFLATE_SIGMA = 2.0
-INFLATED_STATES = {"gnss_pos": slice(S.POS.start, S.VEL.stop), "gnss_vel": S.VEL, "odo": None,
-                   "baro": slice(S.B_H, S.B_H + 1)}
+INFLATED_STATES = {"gnss_pos": slice(S.POS.start, S.VEL.stop), "gnss_vel": slice(S.VEL.start, S.ATT.stop),
+                   "odo": None, "baro": slice(S.B_H, S.B_H + 1)}
 
 
 class Latch(NamedTuple):

@@ -452,3 +452,24 @@ def test_an_epoch_without_flags_skips_the_fault_terms_bit_for_bit():
         short = flt._imu_clean(blk, jnp.asarray(hold0), jnp.asarray(run0))
         for a, b in zip(jax.tree_util.tree_leaves(full), jax.tree_util.tree_leaves(short)):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=f"{n_real} real samples")
+
+
+def test_a_long_gnss_velocity_rejection_inflates_the_attitude_too():
+    """A start drawn from the filter's own prior (yaw sigma 5 deg) on the campus curve at 633 s,
+    with a tight NHC sigma (1.4 mm/s, what a fit on the simulator's slip-free car gives): where the
+    constraints hold a wrong heading, the GNSS velocity was rejected for good while it inflated only
+    the velocity (4 of these 64 runs ended 30-140 m off after a 20-s outage, at a predicted sigma of
+    2 m). Inflating the attitude with it lets the GNSS velocity back in: one run of 64 stays
+    beyond 10 m (31 m)."""
+    from navjax import mc, sim
+
+    win = mc.Window(pre=60, length=20, imu_rate_hz=50.0)
+    vehicle = sim.ideal_imu(sim.profiles.get("campus"), duration_s=900.0, imu_rate_hz=50.0)
+    p_filter = prm.paper().replace(odometer__nhc_sigma_m_per_s=jnp.asarray(0.0014))
+    n = 64
+    keys = jax.random.split(jax.random.PRNGKey(5), n)
+    s = mc.run_study(vehicle, prm.paper(), p_filter, keys, np.full(n, 633.0), np.full(n, 20), ("gnss_ins_odo",),
+                     win, gate=runner.gate_thresholds(runner.GATE_PROB), chunk=64)
+    h = np.asarray(s.metrics.horizontal_error_m)[:, 0]
+    assert (h > 10.0).sum() <= 1 and h.max() < 50.0, np.sort(h)[-5:]
+    assert np.median(h) < 2.0
