@@ -105,9 +105,10 @@ from navjax.rotations import dcm_from_quat, euler_from_quat, quat_from_rotvec, q
 # jump, a dead odometer or a barometer step into the navigation state); instead each further
 # rejection multiplies the sigma of the states it measures (INFLATED_STATES: the GNSS position
 # inflates position and velocity, since a filter that drifted that far has a velocity error too;
-# the GNSS velocity inflates velocity and attitude, since a velocity the constraints hold in the
-# body frame is wrong in the navigation frame when the heading is: a start 10 deg off in yaw with
-# a tight NHC sigma otherwise rejects the GNSS velocity for good) by INFLATE_SIGMA, so:
+# with the non-holonomic constraints on, the GNSS velocity inflates velocity and attitude
+# (INFLATED_WITH_NHC), since the constraints hold the velocity in the body frame, so a velocity
+# wrong in the navigation frame is a wrong heading: a start drawn from a 5-deg yaw prior with a
+# tight NHC sigma otherwise rejected the GNSS velocity for good) by INFLATE_SIGMA, so:
 # - a filter that has drifted away (a bad start, a long outage) takes the sensor back after about
 #   log2(discrepancy / sigma) more epochs, with a sigma that has grown honestly to cover the error;
 # - a short fault of the sensor itself stays rejected (a 300-m GNSS jump for 10 s: sigma 1 m grows
@@ -120,8 +121,10 @@ from navjax.rotations import dcm_from_quat, euler_from_quat, quat_from_rotvec, q
 # epochs (stuck, dead, slipping) is not let in; the GNSS brings the INS back when it returns.
 GATE_MAX_STREAK = 5
 INFLATE_SIGMA = 2.0
-INFLATED_STATES = {"gnss_pos": slice(S.POS.start, S.VEL.stop), "gnss_vel": slice(S.VEL.start, S.ATT.stop),
-                   "odo": None, "baro": slice(S.B_H, S.B_H + 1)}
+INFLATED_STATES = {"gnss_pos": slice(S.POS.start, S.VEL.stop), "gnss_vel": S.VEL, "odo": None,
+                   "baro": slice(S.B_H, S.B_H + 1)}
+# ... and where the configuration applies the odometer's constraints (Aiding.nhc), these too
+INFLATED_WITH_NHC = {"gnss_vel": S.ATT}
 
 
 class Latch(NamedTuple):
@@ -499,15 +502,15 @@ def _masked(S, drop):
     return S * jnp.outer(a, a) + jnp.diag(1.0 - a)
 
 
-def _inflate(P, inflate, n):
+def _inflate(P, inflate, n, nhc=False):
     """P with the sigma of the states each sensor in ``inflate`` (4,) measures multiplied by
-    INFLATE_SIGMA (D P D: the correlations are kept, P stays positive definite)."""
+    INFLATE_SIGMA (D P D: the correlations are kept, P stays positive definite); ``nhc``: the
+    configuration applies the constraints, which adds INFLATED_WITH_NHC."""
     d = jnp.ones(n)
     for i, name in enumerate(SENSORS):
-        sl = INFLATED_STATES[name]
-        if sl is None:
-            continue
-        d = d.at[sl].set(jnp.where(inflate[i], INFLATE_SIGMA, 1.0) * d[sl])
+        for sl, on in ((INFLATED_STATES[name], inflate[i]), (INFLATED_WITH_NHC.get(name), inflate[i] & nhc)):
+            if sl is not None:
+                d = d.at[sl].set(jnp.where(on, INFLATE_SIGMA, 1.0) * d[sl])
     return d[:, None] * P * d[None, :]
 
 
@@ -604,7 +607,7 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
         P_new = P_new.at[layout.GM, layout.GM].add(jnp.diag(jump))
     inflates = jnp.array([INFLATED_STATES[name] is not None for name in SENSORS])
     inflate = present & ~ok & (streak >= GATE_MAX_STREAK) & inflates  # (4,) a long run of rejections
-    P_new = _inflate(P_new, inflate, layout.n)
+    P_new = _inflate(P_new, inflate, layout.n, aid.nhc)
     c_new = Carry(mech, b_a, b_g, odo, k_zb, P_new, c.loglik + loglik, c.n_rows + n_used, b_h, streak,
                   c.s_a, c.s_g, c.e_gnss, imu_hold, imu_run)._replace(**extra)
     out = EpochOut(

@@ -455,7 +455,9 @@ def test_an_epoch_without_flags_skips_the_fault_terms_bit_for_bit():
 
 
 def test_a_long_gnss_velocity_rejection_inflates_the_attitude_too():
-    """A start drawn from the filter's own prior (yaw sigma 5 deg) on the campus curve at 633 s,
+    """With the constraints on (gnss_ins_odo), a long run of GNSS velocity rejections inflates the
+    attitude too (navjax.filter.INFLATED_WITH_NHC).  A start drawn from the filter's own prior (yaw
+    sigma 5 deg) on the campus curve at 633 s,
     with a tight NHC sigma (1.4 mm/s, what a fit on the simulator's slip-free car gives): where the
     constraints hold a wrong heading, the GNSS velocity was rejected for good while it inflated only
     the velocity (4 of these 64 runs ended 30-140 m off after a 20-s outage, at a predicted sigma of

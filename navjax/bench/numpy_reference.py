@@ -769,10 +769,11 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
         if lay.gnss_gm and present[0] and not use[0]:  # a gated fix: the GNSS error may have jumped
             P[lay.GM, lay.GM] += np.diag(gm_jump**2 * np.asarray(ep["gnss_scale"][k]) ** 2)
         # five or more rejections in a row: the sigma of what the sensor measures doubles
-        # (navjax.filter.INFLATED_STATES: GNSS position -> position and velocity, GNSS velocity -> velocity
-        # and attitude, barometer -> its height offset; the odometer inflates nothing)
+        # (navjax.filter.INFLATED_STATES: GNSS position -> position and velocity, GNSS velocity -> velocity,
+        # and attitude too where the constraints are on, barometer -> its height offset; the odometer
+        # inflates nothing)
         d = np.ones(n_x)
-        for s, states in ((0, slice(0, 6)), (1, slice(3, 9)), (3, slice(19, 20))):
+        for s, states in ((0, slice(0, 6)), (1, slice(3, 9) if flags["nhc"] else slice(3, 6)), (3, slice(19, 20))):
             if present[s] and not use[s] and streak[s] >= 5:
                 d[states] *= 2.0
         P = d[:, None] * P * d[None, :]
