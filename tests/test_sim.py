@@ -362,3 +362,38 @@ def test_bad_arguments_raise():
         profiles.get("moon")
     with pytest.raises(ValueError):
         profiles.Route().accelerate(5.0).standstill(3.0)
+
+
+def test_the_staged_simulator_draws_what_one_program_draws():
+    """navjax.sim.simulate runs its stages as separate programs (a 10-h drive's peak memory): the
+    same keys and draws as the whole drive in one program (sensors.imu_measurements, the order
+    the Monte Carlo's windows use), so every table a drive folder holds is the same bits."""
+    from functools import partial
+
+    from navjax.sim import mount, odometer_mounting, offset
+
+    prof, p = profiles.get("campus"), params.paper()
+    lever = jnp.array([0.3, -0.2, -1.0])
+
+    @partial(jax.jit, static_argnums=0)
+    def one_program(prof, key):
+        k_c, k_i, k_g, k_o, k_b = jax.random.split(key, 5)
+        c = sensors.draw_constants(k_c, p)
+        truth = offset(mount(sim.ideal_imu(prof, duration_s=120.0), odometer_mounting(c.dpsi, c.dtheta)),
+                       -params.odometer_lever(p))
+        imu = sensors.imu_measurements(k_i, truth.t, truth.dtheta, truth.dvel, p, c, 0.02)
+        g = sensors.gnss_measurements(k_g, truth, p, stride=50, dt=1.0, lever_arm=lever, dop=None)
+        o = sensors.odometer_measurements(k_o, truth, p, c, stride=50, dt=1.0)
+        b = sensors.barometer_measurements(k_b, truth, p, c, stride=50, dt=1.0)
+        return truth, imu, g, o, b
+
+    key = jax.random.PRNGKey(11)
+    d = sim.simulate(prof, p, key, duration_s=120.0, lever_arm=lever)
+    ref = one_program(prof, key)
+    for name, a, b in zip(("truth", "imu", "gnss", "odo", "baro"), (d.truth, d.imu, d.gnss, d.odo, d.baro), ref):
+        for field, x, y in zip(a._fields, a, b):
+            if name == "imu" and field.startswith("bias"):
+                # the bias histories are not in the folder; a fused sum may round them 1 ulp apart
+                np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-13, atol=1e-20)
+            else:
+                np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=f"{name}.{field}")

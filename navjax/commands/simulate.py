@@ -34,6 +34,7 @@ def cmd_simulate(*, out: Path, profile: str = "campus", sensors: str = "paper", 
         drive = sim.simulate(trajectory, p, jax.random.PRNGKey(seed), duration_s=duration,
                              imu_rate_hz=imu_rate)
         arrays = sim.to_folder_arrays(drive, profile=profile, seed=seed, sensors_name=str(sensors))
+        del drive  # its device arrays: the folder's tables are copies (a 10-h drive: 0.5 GB)
     cfg = arrays.pop("config")
     cfg.setdefault("source", {}).update({"seed": seed, "sensors": str(sensors)})
     with timing.stage("write"):

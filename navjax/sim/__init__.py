@@ -98,24 +98,44 @@ def simulate(profile: Profile, sensor_params, key, *, duration_s: float, imu_rat
                      baro_rate_hz=float(baro_rate_hz), t0=float(t0), lever_arm=lever, dop=dop)
 
 
-@partial(jax.jit, static_argnums=(0,), static_argnames=(
-    "duration_s", "imu_rate_hz", "gnss_rate_hz", "odo_rate_hz", "baro_rate_hz", "t0"))
 def _simulate(profile, p, key, *, duration_s, imu_rate_hz, gnss_rate_hz, odo_rate_hz, baro_rate_hz, t0,
               lever_arm, dop):
+    """Programs in turn -- the truth, the IMU's draw, the IMU, the aiding sensors -- so that none holds
+    the temporaries of another: a 10-h drive peaks at what one stage needs beside its inputs
+    (docs/formats.md "Long drives"), not at all of them at once.  Same keys, same draws, same bits
+    as one program."""
     dt = 1.0 / imu_rate_hz
     k_const, k_imu, k_gnss, k_odo, k_baro = jax.random.split(key, 5)
+    truth, c = _truth(profile, p, k_const, duration_s=duration_s, imu_rate_hz=imu_rate_hz, t0=t0)
+    w = _normals(k_imu, (truth.t.shape[0], 12))  # the draw of sensors.imu_measurements, on its own
+    imu = _imu(w, truth.t, truth.dtheta, truth.dvel, p, c, dt=dt)
+    del w
+    gs, os_, bs = (_stride(imu_rate_hz, r, "rate") for r in (gnss_rate_hz, odo_rate_hz, baro_rate_hz))
+    gnss, odo, bar = _aiding(k_gnss, k_odo, k_baro, truth, p, c, lever_arm, dop, dt=dt, strides=(gs, os_, bs))
+    return SimDrive(truth, imu, gnss, odo, bar, c, lever_arm, jnp.asarray(profile.static_s(duration_s)))
+
+
+@partial(jax.jit, static_argnums=(0,), static_argnames=("duration_s", "imu_rate_hz", "t0"))
+def _truth(profile, p, k_const, *, duration_s, imu_rate_hz, t0):
+    """The drive's random constants and the true motion of the IMU body frame."""
     c = sensors.draw_constants(k_const, p)
     vehicle = ideal_imu(profile, duration_s=duration_s, imu_rate_hz=imu_rate_hz, t0=t0)
     axle = mount(vehicle, odometer_mounting(c.dpsi, c.dtheta))
     # the IMU sits at -l_o from the odometer point (odometer.lever_*_m; 0: on it, the same values)
-    truth = offset(axle, -_params.odometer_lever(p))
-    imu = sensors.imu_measurements(k_imu, truth.t, truth.dtheta, truth.dvel, p, c, dt)
-    gs, os_, bs = (_stride(imu_rate_hz, r, "rate") for r in (gnss_rate_hz, odo_rate_hz, baro_rate_hz))
+    return offset(axle, -_params.odometer_lever(p)), c
+
+
+_normals = jax.jit(sensors._normal, static_argnums=(1,))
+_imu = jax.jit(sensors.imu_from_normals, static_argnames=("dt",))
+
+
+@partial(jax.jit, static_argnames=("dt", "strides"))
+def _aiding(k_gnss, k_odo, k_baro, truth, p, c, lever_arm, dop, *, dt, strides):
+    gs, os_, bs = strides
     gnss = sensors.gnss_measurements(k_gnss, truth, p, stride=gs, dt=gs * dt, lever_arm=lever_arm, dop=dop)
     odo = sensors.odometer_measurements(k_odo, truth, p, c, stride=os_, dt=os_ * dt)
     bar = sensors.barometer_measurements(k_baro, truth, p, c, stride=bs, dt=bs * dt)
-    return SimDrive(truth, imu, gnss, odo, bar, c, lever_arm,
-                    jnp.asarray(profile.static_s(duration_s)))
+    return gnss, odo, bar
 
 
 def true_constants_datasheet(c: TrueConstants) -> dict:

@@ -167,8 +167,12 @@ def imu_measurements(key, t, dtheta, dvel, p, c: TrueConstants, dt: float) -> Im
         c: the drive's random constants.
         dt: the IMU sample interval [s].
     """
-    n = dtheta.shape[0]
-    w = _normal(key, (n, 12))
+    return imu_from_normals(_normal(key, (dtheta.shape[0], 12)), t, dtheta, dvel, p, c, dt)
+
+
+def imu_from_normals(w, t, dtheta, dvel, p, c: TrueConstants, dt: float) -> ImuData:
+    """:func:`imu_measurements` from its standard normals ``w`` (N, 12): columns 0-2 drive the
+    gyro bias walk, 3-5 the accelerometer's, 6-8 the ARW, 9-11 the VRW."""
     b_g = c.gyro_bias + _random_walk(w[:, 0:3], dt, p["imu__gyro_bias_rw_deg_per_h_per_sqrt_h"])
     b_a = c.accel_bias + _random_walk(w[:, 3:6], dt, p["imu__accel_bias_rw_mg_per_sqrt_h"])
     sq = jnp.sqrt(dt)
