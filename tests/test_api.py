@@ -140,3 +140,24 @@ def test_fit_takes_a_fisher_scoring_transformation(simulated_folder):
     moves = np.abs(np.diff(np.asarray(small.history.u), axis=0))
     assert moves.max() <= 0.05 + 1e-12 and small.history.loss[-1] < small.history.loss[0]
     assert np.abs(np.diff(np.asarray(preset.history.u), axis=0)).max() > 0.05  # the bound did something
+
+
+def test_a_run_after_prepare_needs_only_the_fixes_of_the_drive(simulated_folder):
+    """navjax run drops the per-sample sensor arrays once the drive is prepared (navjax.io.drive.
+    fixes_only, the 10-h drive's memory): the run, its summary and the KF-GINS protocol read only
+    AFTER_PREPARE (a dropped array is None, so a read of one would fail, not pass unseen)."""
+    from navjax import runner
+    from navjax.io.drive import AFTER_PREPARE, fixes_only
+
+    folder = simulated_folder(180.0, 1)
+    slim = fixes_only(folder)
+    kept = [f for f in slim.drive._fields if getattr(slim.drive, f) is not None]
+    assert sorted(kept) == sorted(AFTER_PREPARE)
+    assert folder.drive.dtheta is not None  # the folder given is left as it was
+    prep = runner.prepare(folder)
+    t0 = float(folder.drive.t[0])
+    a = navjax.run(folder, config="gnss_ins_odo", outages=[(t0 + 100.0, t0 + 130.0)], prepared=prep)
+    b = navjax.run(slim, config="gnss_ins_odo", outages=[(t0 + 100.0, t0 + 130.0)], prepared=prep,
+                   outage_protocol="kfgins", settle=20.0)
+    assert a.report()["outages"] == b.report()["outages"]
+    assert b.protocol is not None

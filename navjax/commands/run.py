@@ -83,6 +83,7 @@ def cmd_run(*, drive: Path, params: str = "paper", config: str = "full", span: s
     lists); writes the trajectory, the report, the exports and the plot."""
     from navjax import api
     from navjax.commands.common import fault_exit, option_names
+    from navjax.io.drive import fixes_only
     from navjax.report import write_report
 
     watch = timing.current()
@@ -95,8 +96,10 @@ def cmd_run(*, drive: Path, params: str = "paper", config: str = "full", span: s
     folder, p, windows = read_inputs(drive=drive, params=params, config=config, span=span, outage=outage, out=out,
                                      out_files=RUN_FILES, report=report, plot=plot)
     with option_names():
+        prep = prepare_checked(folder, windows, outage)
+        folder = fixes_only(folder)  # the per-sample sensor arrays are in the epochs now
         r = api.run(folder, p, config, outages=outage or [], gating=not no_gating,
-                    outage_protocol=outage_protocol, settle=settle)
+                    outage_protocol=outage_protocol, settle=settle, prepared=prep)
     rep = {"drive": str(drive), "drive_cached_files": folder.counts.get("cached_files", []), **r.report()}
     traj = r.trajectory
     if out:

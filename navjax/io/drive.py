@@ -135,6 +135,22 @@ class DriveFolder:
     tables: dict | None = None
 
 
+# what a run reads of the drive once it is prepared (the epochs hold the rest): the report's GNSS
+# fixes and the drive's time span (navjax.summary, navjax.protocols, navjax.plots)
+AFTER_PREPARE = ("t", "gnss_mask", "gnss_dt", "gnss_lla")
+
+
+def fixes_only(folder: DriveFolder) -> DriveFolder:
+    """The folder with only the per-sample arrays of AFTER_PREPARE (the others None), for a
+    command that has prepared the drive (navjax.runner.prepare) and now runs it: a 10-h drive at
+    50 Hz frees 0.3 GB of per-sample sensor arrays before the filter's compile, whose working
+    set comes on top (docs/formats.md).  Not for another prepare."""
+    d = folder.drive
+    slim = Drive(**{f: (getattr(d, f) if f in AFTER_PREPARE else None) for f in Drive._fields})
+    ref = folder.gnss_sigma_ref if folder.gnss_sigma_ref is not None else gnss_sigma_reference(d)
+    return dataclasses.replace(folder, drive=slim, gnss_sigma_ref=ref, tables=None)
+
+
 def gnss_sigma_reference(drive: Drive) -> tuple[np.ndarray, np.ndarray]:
     """Median reported GNSS position and velocity sigma (N, E, D) over the drive's fixes (ones
     where it has none): the filter's DOP factor is the reported sigma over this."""
