@@ -61,7 +61,7 @@ INITIAL = ("priors.pos_sigma_m", "priors.vel_sigma_m_per_s", "priors.roll_pitch_
            "imu.accel_bias_mg", "imu.gyro_bias_deg_per_h", "odometer.scale_factor_error",
            "odometer.yaw_misalignment_deg", "odometer.pitch_misalignment_deg", "barometer.scale_factor_error")
 MEASUREMENT = ("gnss.pos_sigma_h_m", "gnss.pos_sigma_v_m", "gnss.vel_sigma_m_per_s", "odometer.speed_sigma_m_per_s",
-               "barometer.height_sigma_m")
+               "odometer.nhc_sigma_m_per_s", "barometer.height_sigma_m")
 SOURCES = PROCESS + INITIAL + MEASUREMENT
 PRIORS = INITIAL[:4]
 # filter-side terms the simulated truth does not have (0 in the truth): navjax.params.FILTER_ONLY

@@ -219,10 +219,11 @@ def from_datasheet(sections: dict, *, source="parameters") -> Params:
     return Params(values)
 
 
-# The keys only the filter reads: the simulator draws no such error (its car has no side slip and
-# no dynamic constraint noise, its odometer mounting and barometer bias are constants), so a
-# simulated drive's true value of each is 0 (navjax.budget's truth, the demo report's "true").
-FILTER_ONLY = ("odometer.nhc_sigma_m_per_s", "odometer.misalignment_rw_deg_per_sqrt_h",
+# The keys only the filter reads: the simulator draws no such error (its car has no constraint
+# noise that grows with the dynamics, its odometer mounting and barometer bias are constants), so a
+# simulated drive's true value of each is 0 (navjax.budget's truth, the demo report's "true").  The
+# NHC sigma is not one of them: the simulated car slips by it (navjax.sim.trajectory.slip).
+FILTER_ONLY = ("odometer.misalignment_rw_deg_per_sqrt_h",
                "odometer.lever_sigma_m", "odometer.slip_sigma_s",
                "barometer.bias_rw_m_per_sqrt_h", "barometer.bias_sigma_m")
 

@@ -76,12 +76,12 @@ def test_one_source_alone_is_its_term(vehicle, mismatched):
 
 
 def test_matched_filter_sees_its_own_truth(vehicle, mismatched):
-    """Filter and truth the same (the filter-only NHC noise and offset terms at 0 in both): P_t = P_f."""
+    """Filter and truth the same: P_t = P_f in every configuration (the simulated car slips by the
+    NHC sigma, so the NHC rows' noise is in the truth too; the filter-only terms are 0 in both)."""
     p = prm.paper().replace(odometer__nhc_sigma_m_per_s=jnp.asarray(1e-3, dtype=jnp.float64))
+    assert "odometer.nhc_sigma_m_per_s" in mismatched.sources
     b = bd.budget(vehicle, p, p, STARTS, CONFIGS, WIN, sources=mismatched.sources)
-    j = CONFIGS.index("gnss_ins")  # no NHC rows: exactly matched
-    np.testing.assert_allclose(b.total[j], b.predicted[j], rtol=1e-9)
-    np.testing.assert_allclose(b.total, b.predicted, rtol=0.02)  # NHC 1e-3 (filter) against 0 (truth)
+    np.testing.assert_allclose(b.total, b.predicted, rtol=1e-9)
 
 
 def test_unknown_worse_gyro_is_worse_than_the_filter_thinks(mismatched):

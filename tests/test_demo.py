@@ -25,6 +25,6 @@ def test_demo_quick_writes_the_report_and_plots(tmp_path, check_timings):
     report = (out / "report.md").read_text()
     assert "## Fitted noise parameters" in report and "## Monte Carlo outage study" in report
     assert "nan" not in report.lower()
-    # the "true" column is what the simulator used: it draws no NHC noise (its car has no side slip)
+    # the "true" column is what the simulator used: its car slips by the paper's NHC sigma
     nhc = next(line for line in report.splitlines() if line.startswith("| odometer.nhc_sigma_m_per_s |"))
-    assert nhc.split("|")[3].strip() == "0", nhc
+    assert float(nhc.split("|")[3]) == pytest.approx(0.02), nhc

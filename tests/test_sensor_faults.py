@@ -468,9 +468,10 @@ def test_a_long_gnss_velocity_rejection_inflates_the_attitude_too():
     win = mc.Window(pre=60, length=20, imu_rate_hz=50.0)
     vehicle = sim.ideal_imu(sim.profiles.get("campus"), duration_s=900.0, imu_rate_hz=50.0)
     p_filter = prm.paper().replace(odometer__nhc_sigma_m_per_s=jnp.asarray(0.0014))
+    p_true = prm.paper().replace(odometer__nhc_sigma_m_per_s=jnp.asarray(0.0))  # the slip-free car
     n = 64
     keys = jax.random.split(jax.random.PRNGKey(5), n)
-    s = mc.run_study(vehicle, prm.paper(), p_filter, keys, np.full(n, 633.0), np.full(n, 20), ("gnss_ins_odo",),
+    s = mc.run_study(vehicle, p_true, p_filter, keys, np.full(n, 633.0), np.full(n, 20), ("gnss_ins_odo",),
                      win, gate=runner.gate_thresholds(runner.GATE_PROB), chunk=64)
     h = np.asarray(s.metrics.horizontal_error_m)[:, 0]
     assert (h > 10.0).sum() <= 1 and h.max() < 50.0, np.sort(h)[-5:]

@@ -204,8 +204,13 @@ def test_same_key_same_drive_vmap_gives_different_noise(campus_batch, static_pro
         for j in range(i):
             assert np.abs(noise[i] - noise[j]).max() > 1e-4
     assert len(set(np.asarray(batch.constants.K_xo).tolist())) == 4
-    # the trajectory is the same for every key up to the mounting; positions identical
-    np.testing.assert_array_equal(np.asarray(batch.truth.lla[0]), np.asarray(batch.truth.lla[3]))
+    # the slip-free car's trajectory is the same for every key up to the mounting: positions identical
+    still = campus_batch(_paper(odometer__nhc_sigma_m_per_s=0.0), KEYS)
+    np.testing.assert_array_equal(np.asarray(still.truth.lla[0]), np.asarray(still.truth.lla[3]))
+    # the slipping car's differ by each key's slip (a random walk of 0.3 m RMS over these 600 s)
+    d = np.asarray(earth.lla_to_ned(batch.truth.lla[0], batch.truth.lla0[0])
+                   - earth.lla_to_ned(batch.truth.lla[3], batch.truth.lla0[0]))
+    assert 1e-3 < np.abs(d).max() < 2.0
     # each member depends on its own key only: permuting the keys permutes the drives
     perm = campus_batch(params.paper(), KEYS[np.array([2, 0, 3, 1])])
     for a, b in zip(jax.tree_util.tree_leaves(perm), jax.tree_util.tree_leaves(batch)):
@@ -217,7 +222,8 @@ def test_same_key_same_drive_vmap_gives_different_noise(campus_batch, static_pro
 
 
 def test_odometer_scale_factor_and_pulse_quantization(campus_batch):
-    p = _paper(odometer__speed_sigma_m_per_s=0.0, odometer__scale_factor_error=0.05)
+    # the slip-free car (nhc sigma 0): the body velocity is along the odometer axis exactly
+    p = _paper(odometer__speed_sigma_m_per_s=0.0, odometer__scale_factor_error=0.05, odometer__nhc_sigma_m_per_s=0.0)
     d = _first(campus_batch(p, KEYS))
     K = float(d.constants.K_xo)
     assert abs(K) > 0.005
@@ -239,10 +245,38 @@ def test_odometer_scale_factor_and_pulse_quantization(campus_batch):
     np.testing.assert_allclose(v_b[fast, 2] / v_b[fast, 0], -float(d.constants.dtheta), atol=1e-5)
     # the white noise, isolated with the same key: its std is speed_sigma
     sigma = 0.1
-    dn = _first(campus_batch(_paper(odometer__speed_sigma_m_per_s=sigma, odometer__scale_factor_error=0.05), KEYS))
+    dn = _first(campus_batch(_paper(odometer__speed_sigma_m_per_s=sigma, odometer__scale_factor_error=0.05,
+                                    odometer__nhc_sigma_m_per_s=0.0), KEYS))
     noise = (np.asarray(dn.odo.speed) - speed)[np.asarray(d.odo.pulses) > 100]
     assert len(noise) > 300
     np.testing.assert_allclose(noise.std(), sigma, rtol=0.15)
+
+
+def test_the_car_slips_by_the_nhc_sigma(campus_batch):
+    """The simulated car's odometer point moves sideways and vertically by a Gauss-Markov velocity
+    of sigma odometer.nhc_sigma_m_per_s (navjax.sim.trajectory.slip), what the filter's NHC rows
+    assume: in the vehicle frame its lateral and vertical velocity has that sigma when moving,
+    decorrelates within a second (the 1-s odometer epochs see white noise), and is 0 standing;
+    a slip of 0 is the slip-free car, the same values."""
+    from navjax.sim import mount, odometer_mounting, slip
+
+    sigma = 0.05
+    d = _first(campus_batch(_paper(odometer__nhc_sigma_m_per_s=sigma), KEYS))
+    C_bo = np.asarray(odometer_mounting(d.constants.dpsi, d.constants.dtheta))
+    C_nb = np.asarray(jax.vmap(rot.dcm_from_quat)(d.truth.q_nb))
+    v_o = np.einsum("ij,kj->ki", C_bo.T, np.einsum("kji,kj->ki", C_nb, np.asarray(d.truth.v_n)))  # vehicle frame
+    speed = np.asarray(d.truth.speed)
+    fast, standing = speed > 2.0, speed == 0.0
+    np.testing.assert_allclose(v_o[fast, 1:].std(axis=0), sigma, rtol=0.1)
+    assert np.abs(v_o[standing, 1:]).max() < 1e-9 and standing.sum() > 1000
+    lag = v_o[fast][::50, 1:]  # 1 s apart
+    r = np.mean(lag[1:] * lag[:-1], axis=0) / np.mean(lag**2, axis=0)
+    assert np.all(np.abs(r) < 0.1), r
+    # u = 0: the same trajectory, bit for bit
+    tj = mount(sim.ideal_imu(profiles.get("campus"), duration_s=60.0), C_bo)
+    same = slip(tj, C_bo, jnp.zeros((tj.t.shape[0] + 1, 2)))
+    for a, b in zip(same, tj):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_barometer_inverse_and_isa():
@@ -370,7 +404,7 @@ def test_the_staged_simulator_draws_what_one_program_draws():
     the Monte Carlo's windows use), so every table a drive folder holds is the same bits."""
     from functools import partial
 
-    from navjax.sim import mount, odometer_mounting, offset
+    from navjax.sim import mount, odometer_mounting, offset, slip
 
     prof, p = profiles.get("campus"), params.paper()
     lever = jnp.array([0.3, -0.2, -1.0])
@@ -379,8 +413,10 @@ def test_the_staged_simulator_draws_what_one_program_draws():
     def one_program(prof, key):
         k_c, k_i, k_g, k_o, k_b = jax.random.split(key, 5)
         c = sensors.draw_constants(k_c, p)
-        truth = offset(mount(sim.ideal_imu(prof, duration_s=120.0), odometer_mounting(c.dpsi, c.dtheta)),
-                       -params.odometer_lever(p))
+        vehicle = sim.ideal_imu(prof, duration_s=120.0)
+        C_bo = odometer_mounting(c.dpsi, c.dtheta)
+        u = sensors.slip_velocity(jax.random.fold_in(key, 5), vehicle.speed, p, 0.02)
+        truth = offset(slip(mount(vehicle, C_bo), C_bo, u), -params.odometer_lever(p))
         imu = sensors.imu_measurements(k_i, truth.t, truth.dtheta, truth.dvel, p, c, 0.02)
         g = sensors.gnss_measurements(k_g, truth, p, stride=50, dt=1.0, lever_arm=lever, dop=None)
         o = sensors.odometer_measurements(k_o, truth, p, c, stride=50, dt=1.0)

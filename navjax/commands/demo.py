@@ -153,7 +153,7 @@ def _write_report(out: Path, changed: dict, fit: dict, wall: float) -> None:
              "|---|---|---|---|---|---|"]
     for sec, kv in fit["std_errors"].items():
         for key, se in kv.items():
-            # a filter-only key (the NHC noise: the simulated car has no side slip) is 0 in the truth
+            # a filter-only key (navjax.params.FILTER_ONLY) is 0 in the truth
             true = 0.0 if f"{sec}.{key}" in prm.FILTER_ONLY else changed.get(sec, {}).get(key, paper[sec][key])
             ident = "no" if f"{sec}.{key}" in fit["unidentifiable"] else "yes"
             held = fit.get("frozen_unidentifiable", {}).get(f"{sec}.{key}")

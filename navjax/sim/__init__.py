@@ -4,8 +4,10 @@
     batch = jax.vmap(lambda k: simulate(prof, p, k, duration_s=600.0))(jax.random.split(key, 4))
     arrays = to_folder_arrays(drive, profile="campus", seed=0)   # -> navjax.io.write_drive(path, **arrays)
 
-Frames.  The profile moves the *vehicle* frame o (x along the velocity: the odometer axis, no
-side slip).  The IMU body frame b is mounted with the drive's random misalignment
+Frames.  The profile moves the *vehicle* frame o (x along the velocity: the odometer axis).  The
+car slips: its odometer point also moves sideways and vertically in o, a Gauss-Markov velocity of
+sigma ``odometer.nhc_sigma_m_per_s`` (what the filter's non-holonomic rows assume;
+:func:`trajectory.slip`, :func:`sensors.slip_velocity`; 0 gives the slip-free car).  The IMU body frame b is mounted with the drive's random misalignment
 ``C_bo = Ry(dtheta) Rz(dpsi)`` (seed eq. 4), so the true body velocity is
 ``C_bo [s, 0, 0] ~ s [1, dpsi, -dtheta]`` and the truth (``SimDrive.truth``) is that of b.
 The profile's point is the odometer point (the rear axle's centre); the IMU sits at the lever
@@ -36,7 +38,7 @@ from navjax import barometer  # eq. 8 lives beside the other physical models; re
 from navjax.sim import profiles, sensors, trajectory
 from navjax.sim.profiles import Profile, Route, Segment
 from navjax.sim.sensors import BaroData, GnssData, ImuData, OdoData, TrueConstants
-from navjax.sim.trajectory import Trajectory, ideal_imu, mount, odometer_mounting, offset
+from navjax.sim.trajectory import Trajectory, ideal_imu, mount, odometer_mounting, offset, slip
 
 SIMULATOR = "navjax.sim"
 
@@ -106,7 +108,8 @@ def _simulate(profile, p, key, *, duration_s, imu_rate_hz, gnss_rate_hz, odo_rat
     as one program."""
     dt = 1.0 / imu_rate_hz
     k_const, k_imu, k_gnss, k_odo, k_baro = jax.random.split(key, 5)
-    truth, c = _truth(profile, p, k_const, duration_s=duration_s, imu_rate_hz=imu_rate_hz, t0=t0)
+    k_slip = jax.random.fold_in(key, 5)  # a sixth stream; the first five are as they were
+    truth, c = _truth(profile, p, k_const, k_slip, duration_s=duration_s, imu_rate_hz=imu_rate_hz, t0=t0)
     w = _normals(k_imu, (truth.t.shape[0], 12))  # the draw of sensors.imu_measurements, on its own
     imu = _imu(w, truth.t, truth.dtheta, truth.dvel, p, c, dt=dt)
     del w
@@ -116,11 +119,13 @@ def _simulate(profile, p, key, *, duration_s, imu_rate_hz, gnss_rate_hz, odo_rat
 
 
 @partial(jax.jit, static_argnums=(0,), static_argnames=("duration_s", "imu_rate_hz", "t0"))
-def _truth(profile, p, k_const, *, duration_s, imu_rate_hz, t0):
+def _truth(profile, p, k_const, k_slip, *, duration_s, imu_rate_hz, t0):
     """The drive's random constants and the true motion of the IMU body frame."""
     c = sensors.draw_constants(k_const, p)
     vehicle = ideal_imu(profile, duration_s=duration_s, imu_rate_hz=imu_rate_hz, t0=t0)
-    axle = mount(vehicle, odometer_mounting(c.dpsi, c.dtheta))
+    C_bo = odometer_mounting(c.dpsi, c.dtheta)
+    u = sensors.slip_velocity(k_slip, vehicle.speed, p, 1.0 / imu_rate_hz)
+    axle = slip(mount(vehicle, C_bo), C_bo, u)
     # the IMU sits at -l_o from the odometer point (odometer.lever_*_m; 0: on it, the same values)
     return offset(axle, -_params.odometer_lever(p)), c
 
@@ -199,6 +204,6 @@ def to_folder_arrays(sim_drive: SimDrive, *, profile: str | None = None, seed=No
 
 __all__ = [
     "simulate", "SimDrive", "to_folder_arrays", "true_constants_datasheet", "ideal_imu", "mount",
-    "odometer_mounting", "Trajectory", "TrueConstants", "ImuData", "GnssData", "OdoData", "BaroData",
+    "odometer_mounting", "slip", "Trajectory", "TrueConstants", "ImuData", "GnssData", "OdoData", "BaroData",
     "Profile", "Route", "Segment", "profiles", "sensors", "trajectory", "barometer",
 ]

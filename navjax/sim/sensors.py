@@ -133,6 +133,24 @@ def _gauss_markov(w, dt, sigma, tau, scale=None):
     return jax.lax.scan(step, x0, e)[1]
 
 
+# The car's slip (navjax.sim.trajectory.slip): a Gauss-Markov velocity of this correlation time,
+# short against the 1-s odometer epochs, so that the filter's white NHC rows describe it; its
+# sigma grows with the speed up to SLIP_FULL_SPEED_M_S (a standing car does not slip)
+SLIP_TAU_S = 0.2
+SLIP_FULL_SPEED_M_S = 1.0
+
+
+def slip_velocity(key, speed, p, dt: float):
+    """The lateral and vertical velocity of the odometer point in the vehicle frame (N + 1, 2)
+    [m/s], row 0 at t0 and then at each of the N samples (``speed`` (N,), the vehicle's):
+    first-order Gauss-Markov of sigma ``odometer.nhc_sigma_m_per_s`` and ``SLIP_TAU_S``, times
+    ``min(1, |speed| / SLIP_FULL_SPEED_M_S)``.  Sigma 0: zeros (the seed's slip-free car)."""
+    n = speed.shape[0]
+    u = gauss_markov(key, n + 1, dt, p["odometer__nhc_sigma_m_per_s"], SLIP_TAU_S, dim=2)
+    s = jnp.concatenate([speed[:1], speed])
+    return u * jnp.minimum(1.0, jnp.abs(s) / SLIP_FULL_SPEED_M_S)[:, None]
+
+
 def random_walk(key, n: int, dt: float, density, dim: int = 1):
     """A random walk (n, dim) starting at 0 before the first sample: ``x_k = x_{k-1} + density sqrt(dt) w_k``."""
     return _random_walk(_normal(key, (n, dim)), dt, density)

@@ -1,6 +1,6 @@
 """Vehicle trajectory and ideal strapdown IMU increments from a profile.
 
-Kinematics of the vehicle frame (FRD, x along the velocity, no side slip)::
+Kinematics of the vehicle frame (FRD, x along the velocity; the car's slip comes on top, :func:`slip`)::
 
     v_n = s [cos(theta) cos(psi), cos(theta) sin(psi), -sin(theta)]
     C_nb = Rz(psi) Ry(theta) Rx(phi)                     (ZYX, rotations.dcm_from_euler)
@@ -281,8 +281,8 @@ def mount(traj: Trajectory, C_bo) -> Trajectory:
 
 def offset(traj: Trajectory, r_b) -> Trajectory:
     """The trajectory of the point at ``r_b`` (body axes, [m]) from the trajectory's point on the
-    same rigid body: the IMU of a car whose odometer point (the rear axle's centre, which has no
-    side slip) is ``traj``'s, with ``r_b = -l_o`` (``odometer.lever_*_m``).  Rigid-body kinematics:
+    same rigid body: the IMU of a car whose odometer point (the rear axle's centre, whose only
+    constraint violation is :func:`slip`) is ``traj``'s, with ``r_b = -l_o`` (``odometer.lever_*_m``).  Rigid-body kinematics:
 
     - position ``p + C_nb r``; velocity ``v_n + C_nb (w_eb x r)`` (w_eb the rate over the Earth);
     - specific force ``f + dw/dt x r + w x (w x r)`` (w the inertial rate ``w_ib``), so each
@@ -309,6 +309,33 @@ def offset(traj: Trajectory, r_b) -> Trajectory:
     return traj._replace(lla=lla, v_n=v_n, dvel=dvel, lla0=lla0, v0=v0)
 
 
+def slip(traj: Trajectory, C_bo, u) -> Trajectory:
+    """The trajectory of a car whose odometer point also moves sideways and up and down: the
+    constraint noise that the filter's non-holonomic rows model (``odometer.nhc_sigma_m_per_s``;
+    the draw is :func:`navjax.sim.sensors.slip_velocity`).  ``u`` (N + 1, 2) [m/s] is the lateral
+    and vertical velocity in the vehicle frame o, row 0 at t0 and then at each sample, linear
+    between them.  Kinematics (N, E, D; ``w = 2 w_ie + w_en``)::
+
+        dv_b = C_bo [0, u_y, u_z],   dv_n = C_nb dv_b
+        v_n += dv_n,   position += the trapezoid integral of dv_n
+        dvel_i += C_bn(mid) (dv_n(t_i) - dv_n(t_(i-1)) + w x mean(dv_n) dt)
+
+    (the specific force gains the rate of change of dv_n and its Coriolis term; the change of
+    ``w_en`` and of gravity with it, below 1e-6 m/s^2, are left out).  Attitude, angle increments,
+    ``speed`` (the wheels', along the vehicle axis) and ``dist`` are unchanged; ``u = 0`` returns
+    the same values."""
+    uo = jnp.concatenate([jnp.zeros_like(u[:, :1]), u], axis=1)  # (N + 1, 3) in the vehicle frame
+    C_nb = jax.vmap(rot.dcm_from_quat)(jnp.concatenate([traj.q0[None], traj.q_nb]))  # t0, then each sample
+    dv_n = jnp.einsum("kij,kj->ki", C_nb, uo @ jnp.asarray(C_bo).T)
+    dt = jnp.diff(traj.t, prepend=2.0 * traj.t[0] - traj.t[1])
+    mean = 0.5 * (dv_n[1:] + dv_n[:-1])
+    lla = traj.lla + jax.vmap(earth.ned_to_dlla)(jnp.cumsum(mean * dt[:, None], axis=0), traj.lla)
+    w = 2.0 * jax.vmap(earth.omega_ie_n)(traj.lla[:, 0]) + jax.vmap(earth.omega_en_n)(traj.lla, traj.v_n)
+    C_bn_mid = 0.5 * (C_nb[1:] + C_nb[:-1]).transpose(0, 2, 1)
+    dvel = traj.dvel + jnp.einsum("kij,kj->ki", C_bn_mid, dv_n[1:] - dv_n[:-1] + jnp.cross(w, mean) * dt[:, None])
+    return traj._replace(lla=lla, v_n=traj.v_n + dv_n[1:], dvel=dvel, v0=traj.v0 + dv_n[0])
+
+
 def odometer_mounting(dpsi, dtheta):
     """``C_bo = Ry(dtheta) Rz(dpsi)`` (seed eq. 4): vehicle (odometer) frame o to IMU body b.
 
@@ -329,5 +356,5 @@ def week_sow(t):
     return week, t - week * 604800.0
 
 
-__all__ = ["Trajectory", "ideal_imu", "mount", "odometer_mounting", "compile_profile", "channels",
+__all__ = ["Trajectory", "ideal_imu", "mount", "slip", "odometer_mounting", "compile_profile", "channels",
            "kinematics", "step_shape", "n_samples", "week_sow"]
