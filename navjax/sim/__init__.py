@@ -7,7 +7,8 @@
 Frames.  The profile moves the *vehicle* frame o (x along the velocity: the odometer axis).  The
 car slips: its odometer point also moves sideways and vertically in o, a Gauss-Markov velocity of
 sigma ``odometer.nhc_sigma_m_per_s`` (what the filter's non-holonomic rows assume;
-:func:`trajectory.slip`, :func:`sensors.slip_velocity`; 0 gives the slip-free car).  The IMU body frame b is mounted with the drive's random misalignment
+:func:`trajectory.slip`, :func:`sensors.slip_velocity`; 0 gives the slip-free car).  The IMU
+body frame b is mounted with the drive's random misalignment
 ``C_bo = Ry(dtheta) Rz(dpsi)`` (seed eq. 4), so the true body velocity is
 ``C_bo [s, 0, 0] ~ s [1, dpsi, -dtheta]`` and the truth (``SimDrive.truth``) is that of b.
 The profile's point is the odometer point (the rear axle's centre); the IMU sits at the lever

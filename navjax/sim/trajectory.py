@@ -1,6 +1,6 @@
 """Vehicle trajectory and ideal strapdown IMU increments from a profile.
 
-Kinematics of the vehicle frame (FRD, x along the velocity; the car's slip comes on top, :func:`slip`)::
+Kinematics of the vehicle frame (FRD, x along the velocity; the car's slip, :func:`slip`, on top)::
 
     v_n = s [cos(theta) cos(psi), cos(theta) sin(psi), -sin(theta)]
     C_nb = Rz(psi) Ry(theta) Rx(phi)                     (ZYX, rotations.dcm_from_euler)
@@ -282,7 +282,8 @@ def mount(traj: Trajectory, C_bo) -> Trajectory:
 def offset(traj: Trajectory, r_b) -> Trajectory:
     """The trajectory of the point at ``r_b`` (body axes, [m]) from the trajectory's point on the
     same rigid body: the IMU of a car whose odometer point (the rear axle's centre, whose only
-    constraint violation is :func:`slip`) is ``traj``'s, with ``r_b = -l_o`` (``odometer.lever_*_m``).  Rigid-body kinematics:
+    constraint violation is :func:`slip`) is ``traj``'s, with ``r_b = -l_o``
+    (``odometer.lever_*_m``).  Rigid-body kinematics:
 
     - position ``p + C_nb r``; velocity ``v_n + C_nb (w_eb x r)`` (w_eb the rate over the Earth);
     - specific force ``f + dw/dt x r + w x (w x r)`` (w the inertial rate ``w_ib``), so each
@@ -325,14 +326,16 @@ def slip(traj: Trajectory, C_bo, u) -> Trajectory:
     ``speed`` (the wheels', along the vehicle axis) and ``dist`` are unchanged; ``u = 0`` returns
     the same values."""
     uo = jnp.concatenate([jnp.zeros_like(u[:, :1]), u], axis=1)  # (N + 1, 3) in the vehicle frame
-    C_nb = jax.vmap(rot.dcm_from_quat)(jnp.concatenate([traj.q0[None], traj.q_nb]))  # t0, then each sample
-    dv_n = jnp.einsum("kij,kj->ki", C_nb, uo @ jnp.asarray(C_bo).T)
+    q = jnp.concatenate([traj.q0[None], traj.q_nb])  # t0, then each sample
+    rotate = jax.vmap(rot.quat_rotate)  # quaternions, not (N, 3, 3) matrices: a 10-h drive's memory
+    dv_n = rotate(q, uo @ jnp.asarray(C_bo).T)
     dt = jnp.diff(traj.t, prepend=2.0 * traj.t[0] - traj.t[1])
     mean = 0.5 * (dv_n[1:] + dv_n[:-1])
     lla = traj.lla + jax.vmap(earth.ned_to_dlla)(jnp.cumsum(mean * dt[:, None], axis=0), traj.lla)
     w = 2.0 * jax.vmap(earth.omega_ie_n)(traj.lla[:, 0]) + jax.vmap(earth.omega_en_n)(traj.lla, traj.v_n)
-    C_bn_mid = 0.5 * (C_nb[1:] + C_nb[:-1]).transpose(0, 2, 1)
-    dvel = traj.dvel + jnp.einsum("kij,kj->ki", C_bn_mid, dv_n[1:] - dv_n[:-1] + jnp.cross(w, mean) * dt[:, None])
+    x = dv_n[1:] - dv_n[:-1] + jnp.cross(w, mean) * dt[:, None]
+    q_bn = jax.vmap(rot.quat_conj)(q)
+    dvel = traj.dvel + 0.5 * (rotate(q_bn[1:], x) + rotate(q_bn[:-1], x))  # C_bn at the interval's middle
     return traj._replace(lla=lla, v_n=traj.v_n + dv_n[1:], dvel=dvel, v0=traj.v0 + dv_n[0])
 
 
