@@ -118,8 +118,8 @@ TABLE = (
     # --- odometer (seed Table 2, eq. 1-7) -------------------------------------------------------
     _S("odometer", "speed_sigma_m_per_s", 0.1, _ident, _ident, True, "OBD speed noise"),
     _S("odometer", "nhc_sigma_m_per_s", 0.02, _ident, _ident, True,
-       "non-holonomic constraint noise (sideways and vertical body speed), filter only; the "
-       "simulated car has no side slip, and 0.1 made the outage sigma 15 % pessimistic (MC)"),
+       "non-holonomic constraint noise (sideways and vertical body speed); the simulated car "
+       "slips by it (navjax.sim.trajectory.slip)"),
     _S("odometer", "lever_sigma_m", 0.0, _ident, _ident, False,
        "filter: sigma (per axis) of the lever arm from the IMU to the point the odometer and the "
        "constraints describe (the rear axle's centre); nonzero, the rows' noise grows with the body "
