@@ -34,7 +34,6 @@ from navjax.ins import NavState
 from navjax.rotations import quat_conj, quat_from_euler, quat_from_rotvec, quat_mul, rotvec_from_quat
 from navjax import barometer as baro
 from navjax.sim import sensors
-from navjax.sim.trajectory import mount, odometer_mounting, slip
 
 GNSS_STRIDE = 50  # samples per second at 50 Hz: epochs are 1 s
 
@@ -108,9 +107,7 @@ def simulate_window(vehicle, p, key, i0, win: Window, lever_arm):
     c = sensors.draw_constants(k_c, p)
     traj = _slice_traj(vehicle, i0, n)
     dt = 1.0 / win.imu_rate_hz
-    C_bo = odometer_mounting(c.dpsi, c.dtheta)
-    u = sensors.slip_velocity(jax.random.fold_in(key, 5), traj.speed, p, dt)  # the car's slip, as navjax.sim
-    traj = slip(mount(traj, C_bo), C_bo, u)
+    traj = sensors.true_motion(traj, p, c, key, dt)  # mounted and slipping, as navjax.sim
     imu = sensors.imu_measurements(k_i, traj.t, traj.dtheta, traj.dvel, p, c, dt)
     g = sensors.gnss_measurements(k_g, traj, p, stride=win.K, dt=1.0, lever_arm=lever_arm)
     o = sensors.odometer_measurements(k_o, traj, p, c, stride=win.K, dt=1.0)

@@ -147,8 +147,7 @@ def fixes_only(folder: DriveFolder) -> DriveFolder:
     set comes on top (docs/formats.md).  Not for another prepare."""
     d = folder.drive
     slim = Drive(**{f: (getattr(d, f) if f in AFTER_PREPARE else None) for f in Drive._fields})
-    ref = folder.gnss_sigma_ref if folder.gnss_sigma_ref is not None else gnss_sigma_reference(d)
-    return dataclasses.replace(folder, drive=slim, gnss_sigma_ref=ref, tables=None)
+    return dataclasses.replace(folder, drive=slim, tables=None)
 
 
 def gnss_sigma_reference(drive: Drive) -> tuple[np.ndarray, np.ndarray]:

@@ -109,8 +109,7 @@ def _simulate(profile, p, key, *, duration_s, imu_rate_hz, gnss_rate_hz, odo_rat
     as one program."""
     dt = 1.0 / imu_rate_hz
     k_const, k_imu, k_gnss, k_odo, k_baro = jax.random.split(key, 5)
-    k_slip = jax.random.fold_in(key, 5)  # a sixth stream; the first five are as they were
-    truth, c = _truth(profile, p, k_const, k_slip, duration_s=duration_s, imu_rate_hz=imu_rate_hz, t0=t0)
+    truth, c = _truth(profile, p, k_const, key, duration_s=duration_s, imu_rate_hz=imu_rate_hz, t0=t0)
     w = _normals(k_imu, (truth.t.shape[0], 12))  # the draw of sensors.imu_measurements, on its own
     imu = _imu(w, truth.t, truth.dtheta, truth.dvel, p, c, dt=dt)
     del w
@@ -120,13 +119,12 @@ def _simulate(profile, p, key, *, duration_s, imu_rate_hz, gnss_rate_hz, odo_rat
 
 
 @partial(jax.jit, static_argnums=(0,), static_argnames=("duration_s", "imu_rate_hz", "t0"))
-def _truth(profile, p, k_const, k_slip, *, duration_s, imu_rate_hz, t0):
-    """The drive's random constants and the true motion of the IMU body frame."""
+def _truth(profile, p, k_const, key, *, duration_s, imu_rate_hz, t0):
+    """The drive's random constants and the true motion of the IMU body frame (``key``: the
+    drive's, for the slip's stream)."""
     c = sensors.draw_constants(k_const, p)
     vehicle = ideal_imu(profile, duration_s=duration_s, imu_rate_hz=imu_rate_hz, t0=t0)
-    C_bo = odometer_mounting(c.dpsi, c.dtheta)
-    u = sensors.slip_velocity(k_slip, vehicle.speed, p, 1.0 / imu_rate_hz)
-    axle = slip(mount(vehicle, C_bo), C_bo, u)
+    axle = sensors.true_motion(vehicle, p, c, key, 1.0 / imu_rate_hz)
     # the IMU sits at -l_o from the odometer point (odometer.lever_*_m; 0: on it, the same values)
     return offset(axle, -_params.odometer_lever(p)), c
 

@@ -33,6 +33,7 @@ from navjax import earth
 from navjax import params as _params
 from navjax import rotations as rot
 from navjax import barometer as baro
+from navjax.sim.trajectory import mount, odometer_mounting, slip
 
 
 class TrueConstants(NamedTuple):
@@ -138,6 +139,9 @@ def _gauss_markov(w, dt, sigma, tau, scale=None):
 # sigma grows with the speed up to SLIP_FULL_SPEED_M_S (a standing car does not slip)
 SLIP_TAU_S = 0.2
 SLIP_FULL_SPEED_M_S = 1.0
+# the slip's key is jax.random.fold_in(key, SLIP_STREAM) of a drive's (or a Monte Carlo window's)
+# key: a sixth stream beside the five of jax.random.split(key, 5), which stay as they were
+SLIP_STREAM = 5
 
 
 def slip_velocity(key, speed, p, dt: float):
@@ -149,6 +153,16 @@ def slip_velocity(key, speed, p, dt: float):
     u = gauss_markov(key, n + 1, dt, p["odometer__nhc_sigma_m_per_s"], SLIP_TAU_S, dim=2)
     s = jnp.concatenate([speed[:1], speed])
     return u * jnp.minimum(1.0, jnp.abs(s) / SLIP_FULL_SPEED_M_S)[:, None]
+
+
+def true_motion(vehicle, p, c: TrueConstants, key, dt: float):
+    """The slip-free ``vehicle`` trajectory as the car really moves and its IMU sees it: the IMU
+    mounted with the drive's misalignment ``c`` (navjax.sim.trajectory.mount), the odometer point
+    slipping by :func:`slip_velocity` drawn from ``fold_in(key, SLIP_STREAM)``.  What navjax.sim
+    and navjax.mc's windows both simulate."""
+    C_bo = odometer_mounting(c.dpsi, c.dtheta)
+    u = slip_velocity(jax.random.fold_in(key, SLIP_STREAM), vehicle.speed, p, dt)
+    return slip(mount(vehicle, C_bo), C_bo, u)
 
 
 def random_walk(key, n: int, dt: float, density, dim: int = 1):
