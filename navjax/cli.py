@@ -7,6 +7,7 @@ Every subcommand exits 0 on success and 2 with one line ``navjax: error: ...`` o
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from typing import NamedTuple
@@ -43,7 +44,7 @@ def add_verbose(p) -> None:
 
 
 # what the parser adds beside a subcommand's own options
-_NOT_OPTIONS = ("func", "command", "verbose", "format")
+_NOT_OPTIONS = ("func", "command", "verbose", "format", "processes")
 
 
 class Parsed(NamedTuple):
@@ -54,6 +55,7 @@ class Parsed(NamedTuple):
     func: object
     options: dict
     verbose: bool
+    processes: int | None = None  # --processes (navjax.distributed): the shell's, not the function's
 
 
 def parse(argv=None) -> Parsed:
@@ -62,7 +64,7 @@ def parse(argv=None) -> Parsed:
     too; ``convert``'s format picks its function."""
     args = vars(build_parser().parse_args(argv))
     options = {k: v for k, v in args.items() if k not in _NOT_OPTIONS}
-    return Parsed(args["command"], args["func"], options, bool(args.get("verbose", False)))
+    return Parsed(args["command"], args["func"], options, bool(args.get("verbose", False)), args.get("processes"))
 
 
 def main(argv=None) -> int:
@@ -80,7 +82,37 @@ def main(argv=None) -> int:
 
 
 def _main(argv, watch, start) -> int:
+    from navjax import distributed
+
     cmd = parse(argv)
+    if cmd.processes is not None and cmd.processes < 1:
+        print(f"navjax: error: {NavjaxError(f'must be positive, got {cmd.processes}', field='--processes')}",
+              file=sys.stderr)
+        return 2
+    if (cmd.processes or 1) > 1 and not distributed.requested():  # this process only starts the workers
+        return distributed.launch(list(sys.argv[1:] if argv is None else argv), cmd.processes)
+    if distributed.requested():
+        try:
+            n = distributed.initialize()
+        except NavjaxError as e:
+            print(f"navjax: error: {e}", file=sys.stderr)
+            return 2
+        if cmd.processes not in (None, n):
+            e = NavjaxError(f"{cmd.processes} given, but the distributed run has {n} processes", field="--processes")
+            print(f"navjax: error: {e}", file=sys.stderr)
+            os._exit(2)
+        if distributed.PROCESS_ID in os.environ:
+            distributed.watch_parent()
+        rc = _run(cmd, watch, start)
+        if rc != 0:  # not through JAX's shutdown barrier, which would wait for the other processes
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(rc)
+        return rc
+    return _run(cmd, watch, start)
+
+
+def _run(cmd, watch, start) -> int:
     compilecache.enable()
     compilecache.trim_after_compiles()  # the compiler's freed memory goes back (peak RSS)
     watch.verbose, watch.command_name = cmd.verbose, cmd.command

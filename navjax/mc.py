@@ -220,6 +220,16 @@ def shard_batch(x, mesh: Mesh):
     return jax.device_put(x, NamedSharding(mesh, spec))
 
 
+def _host(x) -> np.ndarray:
+    """A batch as a NumPy array on this host; sharded over several processes (navjax.distributed),
+    every process gets all of it."""
+    if x.is_fully_addressable:
+        return np.asarray(x)
+    from jax.experimental import multihost_utils
+
+    return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+
+
 class Study(NamedTuple):
     metrics: RunMetrics  # numpy, (runs, configs, ...)
     configs: tuple
@@ -258,7 +268,7 @@ def run_study(vehicle, p_true, p_filter, keys, outage_starts_s, lengths, configs
         sel = np.concatenate([np.arange(a, b), np.full(pad, b - 1)])
         args = [shard_batch(jnp.asarray(x[sel]), mesh) for x in (np.asarray(keys), i0, lens)]
         m = run_chunk(vehicle, p_true, noise, aids, gate, *args, win=win)
-        m = jax.tree_util.tree_map(lambda x: np.asarray(x)[: b - a], m)
+        m = jax.tree_util.tree_map(lambda x: _host(x)[: b - a], m)
         outs.append(m)
         if progress:
             progress(b - a)

@@ -41,21 +41,24 @@ def _env(devices: int):
 
 @pytest.fixture(scope="module")
 def studies(tmp_path_factory):
-    """The same study with 1 and with 2 devices (in parallel); {devices: (folder, stdout)}."""
+    """The same study with 1 and with 2 devices, and as 2 processes of one jax.distributed run
+    (``--processes 2``, one device each), in parallel; {1 | 2 | "processes": (folder, stdout, stderr)}."""
     root = tmp_path_factory.mktemp("mc")
     procs = {}
-    for n in (1, 2):
+    for n in (1, 2, "processes"):
         d = root / f"dev{n}"
         argv = [sys.executable, "-m", "navjax.cli", *STUDY, "--report", str(d / "mc.json"),
                 "--save-runs", str(d / "runs.npz")]
         if n == 1:
             argv += ["--table", str(d / "mc.md"), "--plot", str(d / "mc.png")]
-        procs[n] = (d, subprocess.Popen(argv, env=_env(n), cwd=ROOT, stdout=subprocess.PIPE,
+        if n == "processes":
+            argv += ["--table", str(d / "mc.md"), "--processes", "2"]
+        procs[n] = (d, subprocess.Popen(argv, env=_env(n if n != "processes" else 1), cwd=ROOT, stdout=subprocess.PIPE,
                                         stderr=subprocess.PIPE, text=True))
     out = {}
     for n, (d, p) in procs.items():
         try:
-            stdout, stderr = p.communicate(timeout=240)
+            stdout, stderr = p.communicate(timeout=400)
         except subprocess.TimeoutExpired:
             p.kill()
             raise
@@ -103,6 +106,41 @@ def test_report_keys(studies, check_timings):
     assert r["command_line"].startswith("navjax montecarlo ") and "--lengths 10,20" in r["command_line"]
     assert r["placement"]["kind"] == "curve" and r["placement"]["count"] >= 1
     assert "montecarlo" in stderr  # the progress bar
+
+
+def _floats(d, path=""):
+    if isinstance(d, dict):
+        for k, v in d.items():
+            yield from _floats(v, f"{path}.{k}")
+    elif isinstance(d, list):
+        for i, v in enumerate(d):
+            yield from _floats(v, f"{path}[{i}]")
+    elif isinstance(d, (int, float)) and not isinstance(d, bool):
+        yield path, float(d)
+
+
+def test_two_processes_give_the_table_of_one(studies):
+    """``--processes 2`` (navjax.distributed: the runs sharded over the devices of two processes)
+    gives the one-process study: every summary figure to 1e-9, the per-run metrics too, the
+    same table; process 0 alone prints and writes."""
+    d1, _, _ = studies[1]
+    dp, stdout, stderr = studies["processes"]
+    r1, rp = (json.loads((d / "mc.json").read_text()) for d in (d1, dp))
+    assert r1["processes"] == 1 and rp["processes"] == 2
+    assert rp["machine"]["device_count"] == 2  # the global devices: one per process
+    for key in ("configs", "lengths", "consistency"):
+        a, b = dict(_floats(r1[key])), dict(_floats(rp[key]))
+        assert a.keys() == b.keys() and len(a) > 20
+        for k in a:
+            assert b[k] == pytest.approx(a[k], rel=1e-9, abs=1e-12), (key, k)
+    runs1, runsp = (np.load(d / "runs.npz") for d in (d1, dp))
+    for k in runs1.files:
+        if runs1[k].dtype.kind == "f":
+            np.testing.assert_allclose(runsp[k], runs1[k], rtol=1e-9, atol=1e-12, err_msg=k)
+    assert (dp / "mc.md").read_text() == (d1 / "mc.md").read_text()
+    assert stdout.count("| configuration |") == 2  # the two lengths' tables, printed once (by process 0)
+    assert "Traceback" not in stderr
+    assert sorted(p.name for p in dp.iterdir()) == ["mc.json", "mc.md", "runs.npz"]
 
 
 def test_table_and_plot(studies):

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 
-from navjax import timing
+from navjax import distributed, timing
 from navjax.errors import NavjaxError
 from tuning.fitting import DEFAULT_OPTIMIZER, OBJECTIVES, verdict_lines
 
@@ -57,19 +57,24 @@ def cmd_fit(*, drives, out: Path, init: str = "paper", config: str = "full", rep
         blocks = [n.strip() for n in (states or "").split(",") if n.strip()]
         prm.with_states(p0, blocks)  # an unknown block fails before the fit
     frozen = [k for k in (freeze or "").split(",") if k.strip()]
-    bar = _progress_bar(steps)
+    main = distributed.is_main()  # several processes (--processes): only process 0 prints and writes
+    bar = _progress_bar(steps) if main else None
     try:
         with timing.stage("fit"), option_names():
             result = api.fit(folders, p0, config, states=blocks, freeze=frozen, prior_sigma=prior_sigma,
                              optimizer=optimizer, steps=steps, learning_rate=lr,
                              gating=not no_gating, validate_drives=held_out, objective=chosen,
                              settle=settle, keep_unidentifiable=keep_unidentifiable,
-                             progress=bar.update if bar else None, checkpoint=checkpoint, resume=state,
+                             progress=bar.update if bar else None, checkpoint=checkpoint if main else None,
+                             resume=state,
                              gm_tau=gm_tau)
     finally:
         if bar:
             bar.close()
     fitted, rep = result.params, result.report()
+    rep["processes"] = distributed.count()
+    if not main:
+        return 0
     header = (f"navjax fit ({config}) of {', '.join(str(d) for d in drives)}\n"
               f"converged: {rep['converged']} ({rep['stop_reason']}), iterations {rep['iterations']}\n"
               f"unidentifiable: {', '.join(rep['unidentifiable']) or 'none'}")
@@ -174,4 +179,7 @@ def add_parser(sub):
                         "and refit the others)")
     p.add_argument("--checkpoint", type=Path, help="checkpoint file, written every few steps and on Ctrl-C")
     p.add_argument("--resume", action="store_true", help="continue from --checkpoint")
+    from navjax.commands.common import add_processes
+
+    add_processes(p, "the drives shared out, each prepared and filtered by one process; process 0 writes")
     p.set_defaults(func=cmd_fit)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from navjax import timing
+from navjax import distributed, timing
 from navjax.errors import NavjaxError
 
 OBJECTIVES = ("innovation", "outage", "both")
@@ -111,12 +111,18 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
             folders, outages = copies, windows
         else:
             folders, outages = list(folders) + copies, [[] for _ in folders] + windows
+    # several processes (navjax.distributed): each prepares and filters its own drives only
+    shared = distributed.count() > 1
+    if shared and distributed.count() > len(folders):
+        raise NavjaxError(f"{distributed.count()} processes for {len(folders)} drives to fit: give at most one "
+                          "process per drive", field="--processes")
+    own = distributed.mine(len(folders)) if shared else list(range(len(folders)))
     prepared = {}  # a folder given several times (protocol_copies) is prepared once
     with timing.stage("prepare"):
-        for f in folders:
-            if id(f) not in prepared:
-                prepared[id(f)] = runner.prepare(f, K=K)
-        preps = tuple(prepared[id(f)] for f in folders)
+        for i in own:
+            if id(folders[i]) not in prepared:
+                prepared[id(folders[i])] = runner.prepare(folders[i], K=K)
+        preps = tuple(prepared[id(folders[i])] for i in own)
         validate = list(validate or [])
         val_preps = [runner.prepare(f, K=K) for f in validate]  # before the fit: a drive that cannot start fails now
     outages_t = tuple(outages) if outages is not None else ()
@@ -131,7 +137,8 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
                             prior_sigma, outages)
     if resume is not None:  # before the expensive part
         optimize.check_resume(resume, options, u0, identity)
-    prob = Problem(preps, init, spec, config, gating, outages_t)
+    prob = Problem(preps, init, spec, config, gating, tuple(outages_t[i] for i in own) if outages_t else (),
+                   n_drives=len(folders) if shared else None)
     loss = make_loss(prob, u0)
     try:
         if optimize.is_fisher(options.optimizer):
@@ -141,7 +148,9 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
             out = optimize.minimize(loss.value_and_grad, loss.value, u0, options, resume=resume, progress=progress,
                                   identity=identity, bounds=box)
     except FloatingPointError as e:
-        raise NavjaxError(f"{e}{_initial_faults(preps, folders, init, config, gating, outages)}: "
+        mine = [folders[i] for i in own]
+        held_out = [outages[i] for i in own] if outages is not None else None
+        raise NavjaxError(f"{e}{_initial_faults(preps, mine, init, config, gating, held_out)}: "
                           "check the initial parameters and the drive") from None
     u_fit = np.asarray(out.u, dtype=np.float64)
     unc = uncertainty.from_information(loss.fisher(u_fit), signed=tp.is_signed(spec))

@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from navjax import distributed
 from navjax import filter as flt
 from navjax import inputs, noisemap
 from navjax import runner
@@ -36,6 +37,9 @@ class Problem(NamedTuple):
     config: str
     gating: float | None
     outages: tuple = ()  # per drive: windows held out of the GNSS during the fit (usually none)
+    # None: ``preps`` are all the drives.  Several processes (navjax.distributed): the number of
+    # drives of the whole fit, of which ``preps`` are this process's (navjax.distributed.mine)
+    n_drives: int | None = None
 
 
 def _drives(prob: Problem, pad: bool = True):
@@ -217,8 +221,12 @@ def make_loss(prob: Problem, u0, *, pad: bool = True) -> Loss:
     lp_vg = functools.partial(_lp_vg_j, keys=keys)
     lp_h = functools.partial(_lp_h_j, keys=keys)
 
+    def every(fn):  # each drive's term, in the drives' order (several processes: gathered from all)
+        parts = [fn(d) for d in drives]
+        return parts if prob.n_drives is None else distributed.gather(parts, prob.n_drives)
+
     def loglik(u):
-        parts = [ll_j(u, d, base, *prior) for d in drives]
+        parts = every(lambda d: ll_j(u, d, base, *prior))
         return sum(p[0] for p in parts), sum(p[1] for p in parts)
 
     rows = float(loglik(u0)[1])
@@ -229,18 +237,16 @@ def make_loss(prob: Problem, u0, *, pad: bool = True) -> Loss:
     def value_and_grad(u):
         v, g = lp_vg(u, *prior)
         v, g = -v, -g
-        for d in drives:
-            vd, gd = vg_j(u, d, base, *prior)
+        for vd, gd in every(lambda d: vg_j(u, d, base, *prior)):
             v, g = v + vd, g + gd
         return v / rows, g / rows
 
     def hessian(u):
-        return sum(h_j(u, d, base, *prior) for d in drives) - lp_h(u, *prior)
+        return sum(every(lambda d: h_j(u, d, base, *prior))) - lp_h(u, *prior)
 
     def score_and_fisher(u):  # of the log-posterior (the prior's gradient and curvature added)
         s, info = lp_vg(u, *prior)[1], -lp_h(u, *prior)
-        for d in drives:
-            sd, idd = sf_j(u, d, base, *prior)
+        for sd, idd in every(lambda d: sf_j(u, d, base, *prior)):
             s, info = s + sd, info + idd
         return s, info
 

@@ -32,6 +32,13 @@ def add_allow_faults(p) -> None:
                    help=f"exit 0 even when the filter had numerical faults (default: exit {EXIT_FAULTS})")
 
 
+def add_processes(p, what: str) -> None:
+    """``--processes N``: the command as N processes of one jax.distributed run (navjax.distributed)."""
+    p.add_argument("--processes", type=int, default=None, metavar="N",
+                   help=f"run as N local processes of one jax.distributed run ({what}); on a cluster set "
+                        "JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES and JAX_PROCESS_ID instead (docs/distributed.md)")
+
+
 def check_outputs(files: dict | None = None, folders: dict | None = None) -> None:
     """Check the output paths before any work: ``files`` and ``folders`` map an option's name
     (``save_runs``: ``--save-runs``) to its path; None is skipped."""

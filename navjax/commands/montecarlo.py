@@ -35,6 +35,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from navjax import distributed
 from navjax.commands.common import option_names
 from navjax.errors import NavjaxError
 
@@ -98,6 +99,8 @@ def run(opts: Options):
     bar = []  # the progress bar, from the moment the study starts (an error before it prints one line only)
 
     def progress(n):
+        if not distributed.is_main():
+            return
         if not bar:
             bar.append(tqdm(total=opts.runs * len(setup.lengths), unit="run", desc="montecarlo", file=sys.stderr,
                             dynamic_ncols=True))
@@ -117,7 +120,8 @@ def run(opts: Options):
     with stage("summary"):
         report = {"command": "montecarlo", "command_line": command_line(opts), "run_definition": RUN_DEFINITION,
                   **mcr.report(), "chunk": opts.chunk, "params_source": str(opts.params),
-                  "sensors_source": str(opts.sensors or opts.params), "machine": machine()}
+                  "sensors_source": str(opts.sensors or opts.params), "machine": machine(),
+                  "processes": distributed.count()}
     report["wall_s"] = time.perf_counter() - t_all
     return report, mcr
 
@@ -204,6 +208,8 @@ def cmd_montecarlo(**options) -> int:
     opts = Options(**options)
     check_outputs(files={"report": opts.report, "plot": opts.plot, "table": opts.table, "save_runs": opts.save_runs})
     report, mcr = run(opts)
+    if not distributed.is_main():  # several processes (--processes): process 0 has the same study and writes it
+        return 0
     study, setup = mcr.study, mcr.setup
     with timing.stage("summary"):
         text = tables(report)
@@ -257,7 +263,8 @@ def add_parser(sub):
     p.add_argument("--plot", type=Path, help="PNG: CDFs of the end errors and the error growth")
     p.add_argument("--table", type=Path, help="markdown table(s), seed Table 4 style")
     p.add_argument("--save-runs", type=Path, help="per-run metrics (.npz), read back by load_runs")
-    from navjax.commands.common import add_allow_faults
+    from navjax.commands.common import add_allow_faults, add_processes
 
     add_allow_faults(p)
+    add_processes(p, "the runs sharded over them; process 0 writes the outputs")
     p.set_defaults(func=cmd_montecarlo)
