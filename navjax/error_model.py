@@ -31,6 +31,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from navjax import earth
 from navjax import states as S
@@ -187,27 +188,41 @@ def noise_psd(q: ProcessNoise):
             .at[S.K_ZB].set(q.kzb_rw**2).at[S.B_H].set(jnp.asarray(q.bh_rw) ** 2))
 
 
-def _series(F, Q, T):
-    """Third-order Taylor series of Phi and Qd over a short interval T."""
+def _series(F, q_diag, T):
+    """Third-order Taylor series of Phi and Qd over a short interval T; Q = diag(q_diag), so
+    F Q is F's columns scaled (exactly the product)."""
     I = jnp.eye(F.shape[0])
+    Q = jnp.diag(q_diag)
     FT = F * T
     FT2 = FT @ FT
     Phi = I + FT + FT2 / 2 + FT2 @ FT / 6
-    FQ = F @ Q
+    FQ = F * q_diag[None, :]
     F2Q = F @ FQ
     Qd = Q * T + (FQ + FQ.T) * (T**2 / 2) + (F2Q + F2Q.T + 2.0 * FQ @ F.T) * (T**3 / 6)
     return Phi, Qd
 
 
-def discretize(F, q_diag, T, squarings: int = 4):
+def discretize(F, q_diag, T, squarings: int = 4, coupled=None):
     """Phi = expm(F T) and Qd = int Phi Q Phi^T over T, with F constant over the interval.
 
     The series of the module docstring is taken over T / 2^squarings and doubled back up with
     Phi(2t) = Phi(t)^2, Qd(2t) = Phi(t) Qd(t) Phi(t)^T + Qd(t), so long intervals (1 s at
     50 Hz) keep the couplings that only appear at high order (gyro bias -> position ~ g T^3/6,
     attitude noise -> position ~ g^2 T^5/20).
+
+    ``coupled`` (static indices, navjax.states.Layout.coupled): F's nonzero rows and columns
+    are among these states, so only their block is discretized; every other state is a random
+    walk, with Phi = I and Qd = q T, which is what the whole-matrix recursion gives for it
+    (the 15 x 15 block of the 20 states costs 42 % of the multiplications).
     """
-    Phi, Qd = _series(F, jnp.diag(q_diag), T / 2**squarings)
+    n = F.shape[0]
+    if coupled is not None and len(coupled) < n:
+        c = tuple(coupled)
+        # a leading block is sliced; scattered states are gathered
+        block = (slice(0, len(c)), slice(0, len(c))) if c == tuple(range(len(c))) else np.ix_(c, c)
+        Phi_c, Qd_c = discretize(F[block], q_diag[np.asarray(c)], T, squarings)
+        return jnp.eye(n, dtype=F.dtype).at[block].set(Phi_c), jnp.diag(q_diag * T).at[block].set(Qd_c)
+    Phi, Qd = _series(F, q_diag, T / 2**squarings)
     for _ in range(squarings):
         Qd = Phi @ Qd @ Phi.T + Qd
         Phi = Phi @ Phi

@@ -288,7 +288,8 @@ def _transitions(lin: error_model.Linearization, T, noise: Noise, active, layout
     q = jnp.concatenate([error_model.noise_psd(noise.process), jnp.zeros(nc - S.N)]) * act
 
     def phi_qd(lin_j, T_j):
-        return error_model.discretize(error_model.system_matrix_core(lin_j, layout) * mask, q, T_j)
+        return error_model.discretize(error_model.system_matrix_core(lin_j, layout) * mask, q, T_j,
+                                      coupled=layout.coupled)
 
     Phi, Qd = jax.vmap(phi_qd)(lin, T)
     if not layout.gnss_gm:

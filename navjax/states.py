@@ -80,6 +80,13 @@ class Layout(NamedTuple):
         return self.n_core + (3 if self.gnss_gm else 0)
 
     @property
+    def coupled(self) -> tuple:
+        """The core states that F couples: its nonzero rows and columns are among them (the INS
+        states and the scale factors).  The others (odometer, barometer) are random walks, whose
+        Phi is I and Qd is q T exactly (navjax.error_model.discretize)."""
+        return tuple(range(N_INS)) + (tuple(range(N, N + 6)) if self.imu_scale else ())
+
+    @property
     def SA(self) -> slice:
         return slice(N, N + 3)
 

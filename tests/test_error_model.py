@@ -111,6 +111,31 @@ def test_discretization_matches_matrix_exponential_and_van_loan():
     assert float(jnp.max(rel1)) > 1e-2
 
 
+@pytest.mark.parametrize("imu_scale", [False, True])
+def test_discretizing_the_coupled_block_is_the_whole_matrix(imu_scale):
+    """``discretize(..., coupled=layout.coupled)``: the block of the states F couples, and Phi = I,
+    Qd = q T for the random walks, is what the whole-matrix recursion gives (to rounding), and F's
+    real sparsity is what makes it so: a coupling outside the block is lost, and the check sees it."""
+    from navjax import states as S
+
+    lay = S.Layout(imu_scale=imu_scale)
+    lla = jnp.array([np.deg2rad(36.6), 2.2, 60.0])
+    C = dcm_from_quat(quat_from_euler(jnp.deg2rad(jnp.array([1.0, 3.0, 20.0]))))
+    f_b = jnp.array([0.5, 0.2, -9.8])
+    lin = error_model.Linearization(lla, jnp.array([12.0, 4.0, -0.2]), C, C @ f_b, C * f_b, C * 0.1)
+    F = error_model.system_matrix_core(lin, lay)
+    q = jnp.asarray(np.random.default_rng(1).uniform(1e-8, 1e-3, F.shape[0]))
+    for T in (0.02, 1.0):
+        whole = error_model.discretize(F, q, T)
+        block = error_model.discretize(F, q, T, coupled=lay.coupled)
+        for a, b in zip(whole, block):
+            np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-15 * float(jnp.max(jnp.abs(a))))
+    F_bad = F.at[S.VEL.start, S.K_XO].set(1.0)  # a coupling to the odometer scale factor
+    Phi_w, _ = error_model.discretize(F_bad, q, 1.0)
+    Phi_b, _ = error_model.discretize(F_bad, q, 1.0, coupled=lay.coupled)
+    assert abs(float(Phi_w[S.VEL.start, S.K_XO] - Phi_b[S.VEL.start, S.K_XO])) > 0.5
+
+
 def _numeric_F_scale(lla, v, q, f_b, w_b):
     """d(error)/dt with respect to the IMU scale-factor errors s_a, s_g, by jacfwd: the
     compensated force and rate are f_b and w_b, so the truth is driven by f_b - s_a f_b, w_b -
