@@ -44,6 +44,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from navjax import exportcache
 from navjax import filter as flt
 from navjax import inputs, noisemap
 from navjax import params as prm
@@ -312,8 +313,8 @@ def budget(vehicle, p_true, p_filter, starts_s, configs, win: Window, h0_var_fil
     aids = _aids(configs)
     i0 = start_indices(starts_s, win, vehicle)
     h0f = h0_var(pt) if h0_var_filter is None else jnp.asarray(h0_var_filter, dtype=jnp.float64)
-    hv_f, hv_t = batch(vehicle, jnp.asarray(i0), aids, noise_f, h0f, truth, win=win, process=process,
-                       initial=initial)
+    hv_f, hv_t = exportcache.call("budget_batch", batch, (vehicle, jnp.asarray(i0), aids, noise_f, h0f, truth),
+                                  dict(win=win, process=process, initial=initial))
     hv_f, hv_t = np.asarray(hv_f), np.asarray(hv_t)
     out = slice(win.pre, win.epochs)  # epochs ending 1..L s into the outage
     return Budget(tuple(configs), sources, hv_f[:, :, -1], hv_t[:, :, -1, -1], hv_t[:, :, -1, :-1],
@@ -381,7 +382,8 @@ def sensitivities(vehicle, p_true, p_filter, starts_s, configs, win: Window, key
     keys = tuple(s for s in SOURCES if float(pt[field(s)]) != 0.0) if keys is None else tuple(keys)
     i0 = jnp.asarray(start_indices(starts_s, win, vehicle))
     u = jnp.zeros(len(keys))
-    J = outage_sigma_jacobians(u, vehicle, i0, _aids(configs), p_true, p_filter, win=win, keys=keys, retune=retune)
+    J = exportcache.call("budget_sensitivities", outage_sigma_jacobians,
+                         (u, vehicle, i0, _aids(configs), p_true, p_filter), dict(win=win, keys=keys, retune=retune))
     return keys, {name: np.asarray(J[j]) for j, name in enumerate(configs)}
 
 

@@ -43,7 +43,10 @@ def enable(path=None):
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
         jax.config.update("jax_compilation_cache_max_size", CACHE_MAX_BYTES)
     except Exception:  # a read-only home must not stop the run  # noqa: BLE001
-        pass
+        return
+    from navjax import exportcache
+
+    exportcache.enable(str(path).rstrip("/\\") + "-export")  # the traced programs (beside: JAX prunes its own folder)
 
 
 MAX_MAPS = 30000  # half of Linux's default vm.max_map_count (65530)

@@ -1,0 +1,98 @@
+"""Traced programs kept on disk (``jax.export``), so that a warm command skips the tracing.
+
+JAX's persistent compilation cache (navjax.compilecache) keeps the compiled executables, but each
+process still traces and lowers every program before it can look one up: for the budget's
+sensitivities (reverse mode through vmapped scans) that is 3-4 s of a 13-s warm `navjax budget`.
+:func:`call` serializes the lowered program once (``jax.export``, StableHLO) and loads it in the
+next process instead of tracing again; the compiled executable then comes from the persistent
+cache as before.
+
+A program is stored under a key made of its name, its static arguments, the shapes and dtypes of
+its arguments, the jax version and a hash of navjax's source files, so a code change or another
+shape is a new entry, never a stale one.  Only the command line turns it on (:func:`enable`, with
+the compilation cache, in ``<cache>/export``); a library caller, a notebook or a test traces as
+before.  ``NAVJAX_COMPILATION_CACHE=off`` turns both off.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+from pathlib import Path
+
+_DIR: list = [None]  # the folder of the entries; None: off
+
+
+def enable(path) -> None:
+    """Keep exported programs in ``path`` (navjax.compilecache.enable calls it)."""
+    try:
+        Path(path).mkdir(parents=True, exist_ok=True)
+        _DIR[0] = Path(path)
+    except OSError:  # a read-only cache folder: trace as before
+        _DIR[0] = None
+
+
+def disable() -> None:
+    _DIR[0] = None
+
+
+@functools.lru_cache(maxsize=1)
+def _source_hash() -> str:
+    """sha256 of navjax's Python sources (names and contents) and the jax version."""
+    import jax
+
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256(jax.__version__.encode())
+    for f in sorted(root.rglob("*.py")):
+        h.update(str(f.relative_to(root)).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def _key(name: str, static: dict, treedef, leaves) -> str:
+    h = hashlib.sha256(_source_hash().encode())
+    h.update(name.encode())
+    h.update(repr(sorted(static.items())).encode())
+    h.update(str(treedef).encode())
+    for x in leaves:
+        h.update(f"{tuple(x.shape)}:{x.dtype};".encode())
+    return h.hexdigest()[:40]
+
+
+def call(name: str, fn, args: tuple, static: dict):
+    """``fn(*args, **static)``; with the cache on, through the stored export of that program
+    (exported here the first time).  ``fn`` is a jitted function whose ``static`` keyword
+    arguments are static; ``args`` a tuple of PyTrees of arrays."""
+    if _DIR[0] is None:
+        return fn(*args, **static)
+    import jax
+    from jax import export
+
+    try:
+        import flatbuffers  # noqa: F401  (what jax.export serializes with; without it, trace as before)
+    except ImportError:
+        return fn(*args, **static)
+
+    leaves, treedef = jax.tree_util.tree_flatten(args)
+    leaves = [jax.numpy.asarray(x) for x in leaves]
+    path = _DIR[0] / f"{name}-{_key(name, static, treedef, leaves)}.jaxexport"
+    exp = None
+    if path.is_file():
+        try:
+            exp = export.deserialize(bytearray(path.read_bytes()))
+        except Exception:  # noqa: BLE001  (a damaged or foreign entry: export it again)
+            exp = None
+    if exp is None:
+        flat = jax.jit(lambda *xs: fn(*jax.tree_util.tree_unflatten(treedef, xs), **static))
+        exp = export.export(flat)(*[jax.ShapeDtypeStruct(x.shape, x.dtype) for x in leaves])
+        tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
+        try:
+            tmp.write_bytes(exp.serialize())
+            os.replace(tmp, path)
+        except OSError:  # a full or read-only disk: this run still has its program
+            try:
+                tmp.unlink()
+            except OSError:
+                pass
+    return exp.call(*leaves)

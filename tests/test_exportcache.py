@@ -1,0 +1,70 @@
+"""navjax.exportcache: a traced program stored once (jax.export) and loaded, not traced, the next
+time; the same answer; a new entry for other shapes or static arguments; off unless enabled."""
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import navjax  # noqa: F401
+from navjax import exportcache
+
+traced = []
+
+
+@partial(jax.jit, static_argnames=("power",))
+def _f(x, tree, *, power):
+    traced.append(power)  # runs only while tracing
+    return jnp.sum(x**power) + tree["a"] @ tree["b"], x * 2.0
+
+
+@pytest.fixture
+def cache(tmp_path):
+    exportcache.enable(tmp_path / "export")
+    yield tmp_path / "export"
+    exportcache.disable()
+
+
+def test_a_stored_program_is_loaded_not_traced(cache):
+    x = jnp.arange(5.0)
+    tree = {"a": jnp.ones(3), "b": jnp.arange(3.0)}
+    want = (float(np.sum(np.arange(5.0) ** 3) + 3.0), np.arange(5.0) * 2.0)
+    jax.clear_caches()  # (jit's own cache would hide a trace)
+    traced.clear()
+    got = exportcache.call("f", _f, (x, tree), {"power": 3})
+    assert traced == [3] and len(list(cache.iterdir())) == 1  # traced once, to export it
+    assert float(got[0]) == want[0]
+    np.testing.assert_array_equal(np.asarray(got[1]), want[1])
+    jax.clear_caches()
+    traced.clear()
+    again = exportcache.call("f", _f, (x + 1.0, tree), {"power": 3})  # new values, same shapes
+    assert traced == []  # loaded from the entry
+    np.testing.assert_array_equal(np.asarray(again[1]), np.asarray(x + 1.0) * 2.0)
+    assert float(again[0]) == float(jnp.sum((x + 1.0) ** 3) + 3.0)
+    jax.clear_caches()
+    exportcache.call("f", _f, (jnp.arange(6.0), tree), {"power": 3})  # another shape
+    exportcache.call("f", _f, (x, tree), {"power": 2})  # another static argument
+    assert traced == [3, 2] and len(list(cache.iterdir())) == 3
+
+
+def test_a_damaged_entry_is_exported_again(cache):
+    x, tree = jnp.arange(4.0), {"a": jnp.ones(2), "b": jnp.ones(2)}
+    exportcache.call("g", _f, (x, tree), {"power": 1})
+    (entry,) = cache.iterdir()
+    entry.write_bytes(b"not an export")
+    jax.clear_caches()
+    traced.clear()
+    got = exportcache.call("g", _f, (x, tree), {"power": 1})
+    assert traced == [1] and float(got[0]) == 8.0
+    assert entry.read_bytes() != b"not an export"
+
+
+def test_off_it_calls_the_function():
+    exportcache.disable()
+    traced.clear()
+    x, tree = jnp.arange(7.0), {"a": jnp.ones(2), "b": jnp.ones(2)}
+    got = exportcache.call("h", _f, (x, tree), {"power": 5})
+    assert float(got[0]) == float(jnp.sum(x**5) + 2.0)
+    assert traced == [5]
