@@ -97,8 +97,9 @@ def forward_cost(prep, p) -> dict:
     if "n_valid" in inspect.signature(flt.run).parameters:
         epochs, nb = runner.padded(prep.epochs)
         kw["n_valid"] = np.int32(nb)
-    compiled = runner._run_jit.lower(epochs, prep.start, noise, aid, runner.outage_array(()),
-                                     runner.gate_thresholds(runner.GATE_PROB), **kw).compile()
+    run_jit = jax.jit(flt.run, static_argnames=("checkpoint", "layout", "likelihood_terms", "differentiable"))
+    compiled = run_jit.lower(epochs, prep.start, noise, aid, runner.outage_array(()),
+                             runner.gate_thresholds(runner.GATE_PROB), **kw).compile()
     cost = compiled.cost_analysis()
     cost = cost[0] if isinstance(cost, list) else cost
     return {"forward_flops": cost.get("flops"), "forward_bytes_accessed": cost.get("bytes accessed")}

@@ -1,15 +1,18 @@
 """Traced programs kept on disk (``jax.export``), so that a warm command skips the tracing.
 
 JAX's persistent compilation cache (navjax.compilecache) keeps the compiled executables, but each
-process still traces and lowers every program before it can look one up: for the budget's
-sensitivities (reverse mode through vmapped scans) that is 3-4 s of a 13-s warm `navjax budget`.
-:func:`call` serializes the lowered program once (``jax.export``, StableHLO) and loads it in the
-next process instead of tracing again; the compiled executable then comes from the persistent
-cache as before.
+process still traces and lowers every program before it can look one up.  :func:`call` serializes
+the lowered program once (``jax.export``, StableHLO) and loads it in the next process instead of
+tracing again; the compiled executable then comes from the persistent cache as before.  Used by
+the programs whose tracing a user waits for (warm ``compile`` stage before -> after, on the 2-core
+VM): the fit's Fisher pass and gradient (tuning.loss; `navjax fit` of a 10-min drive 9.6 -> 1.8 s),
+the budget and its sensitivities (navjax.budget; 6.7 -> 1.3 s), the Monte Carlo's chunk
+(navjax.mc, one device; 4.3 -> 1.8 s) and the filter of `navjax run` (navjax.runner; 1.05 ->
+0.6 s).  The answers are the same bits (the same StableHLO, compiled by the same XLA).
 
 A program is stored under a key made of its name, its static arguments, the shapes and dtypes of
-its arguments, the jax version and a hash of navjax's source files, so a code change or another
-shape is a new entry, never a stale one.  Only the command line turns it on (:func:`enable`, with
+its arguments, the jax version and a hash of the source files of navjax and tuning, so a code
+change or another shape is a new entry, never a stale one.  Only the command line turns it on (:func:`enable`, with
 the compilation cache, in ``<cache>/export``); a library caller, a notebook or a test traces as
 before.  ``NAVJAX_COMPILATION_CACHE=off`` turns both off.
 """
@@ -37,16 +40,20 @@ def disable() -> None:
     _DIR[0] = None
 
 
+PACKAGES = ("navjax", "tuning")  # whose sources the programs are traced from
+
+
 @functools.lru_cache(maxsize=1)
 def _source_hash() -> str:
-    """sha256 of navjax's Python sources (names and contents) and the jax version."""
+    """sha256 of the Python sources (names and contents) of navjax and tuning, and the jax version."""
     import jax
 
-    root = Path(__file__).resolve().parent
+    top = Path(__file__).resolve().parent.parent
     h = hashlib.sha256(jax.__version__.encode())
-    for f in sorted(root.rglob("*.py")):
-        h.update(str(f.relative_to(root)).encode())
-        h.update(f.read_bytes())
+    for pkg in PACKAGES:
+        for f in sorted((top / pkg).rglob("*.py")):
+            h.update(str(f.relative_to(top)).encode())
+            h.update(f.read_bytes())
     return h.hexdigest()
 
 
@@ -60,10 +67,24 @@ def _key(name: str, static: dict, treedef, leaves) -> str:
     return h.hexdigest()[:40]
 
 
-def call(name: str, fn, args: tuple, static: dict):
+_REGISTERED: set = set()
+
+
+def _register(types) -> None:
+    """Let jax.export serialize the NamedTuple types of a program's output."""
+    from jax import export
+
+    for cls in types:
+        if cls not in _REGISTERED:
+            export.register_namedtuple_serialization(cls, serialized_name=f"{cls.__module__}.{cls.__qualname__}")
+            _REGISTERED.add(cls)
+
+
+def call(name: str, fn, args: tuple, static: dict, namedtuples=()):
     """``fn(*args, **static)``; with the cache on, through the stored export of that program
     (exported here the first time).  ``fn`` is a jitted function whose ``static`` keyword
-    arguments are static; ``args`` a tuple of PyTrees of arrays."""
+    arguments are static; ``args`` a tuple of PyTrees of arrays; ``namedtuples``: the NamedTuple
+    types in its output (jax.export serializes the output's structure)."""
     if _DIR[0] is None:
         return fn(*args, **static)
     import jax
@@ -73,6 +94,7 @@ def call(name: str, fn, args: tuple, static: dict):
         import flatbuffers  # noqa: F401  (what jax.export serializes with; without it, trace as before)
     except ImportError:
         return fn(*args, **static)
+    _register(namedtuples)
 
     leaves, treedef = jax.tree_util.tree_flatten(args)
     leaves = [jax.numpy.asarray(x) for x in leaves]

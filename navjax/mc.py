@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from navjax import earth
+from navjax import earth, exportcache
 from navjax import filter as flt
 from navjax import inputs, noisemap
 from navjax import states as S
@@ -267,7 +267,11 @@ def run_study(vehicle, p_true, p_filter, keys, outage_starts_s, lengths, configs
         pad = chunk - (b - a)
         sel = np.concatenate([np.arange(a, b), np.full(pad, b - 1)])
         args = [shard_batch(jnp.asarray(x[sel]), mesh) for x in (np.asarray(keys), i0, lens)]
-        m = run_chunk(vehicle, p_true, noise, aids, gate, *args, win=win)
+        if n_dev == 1:  # the traced program from disk when the command line keeps them (navjax.exportcache)
+            m = exportcache.call("mc_run_chunk", run_chunk, (vehicle, p_true, noise, aids, gate, *args), dict(win=win),
+                                 namedtuples=(RunMetrics,))
+        else:
+            m = run_chunk(vehicle, p_true, noise, aids, gate, *args, win=win)
         m = jax.tree_util.tree_map(lambda x: _host(x)[: b - a], m)
         outs.append(m)
         if progress:

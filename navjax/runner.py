@@ -23,10 +23,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from navjax import epochs as ep
+from navjax import exportcache
 from navjax import filter as flt
 from navjax import inputs, noisemap
 from navjax import startup
 from navjax.errors import NavjaxError
+from navjax.ins import Mech, NavState
 
 MAX_OUTAGES = 64
 GATE_PROB = 0.9999
@@ -118,7 +120,16 @@ def _advance(drive, info, i0):
     return info._replace(start=start, start_index=i0)
 
 
-_run_jit = jax.jit(flt.run, static_argnames=("checkpoint", "layout", "likelihood_terms", "differentiable"))
+@functools.partial(jax.jit, static_argnames=("layout", "likelihood_terms"))
+def _run_jit(epochs, start, noise, aid, outages, gate, n_valid, *, layout, likelihood_terms=False):
+    """navjax.filter.run as :func:`run` calls it, every array argument positional (so that
+    navjax.exportcache can store its trace)."""
+    return flt.run(epochs, start, noise, aid, outages, gate, layout=layout, n_valid=n_valid,
+                   likelihood_terms=likelihood_terms, differentiable=False)
+
+
+# the NamedTuple types of a run's output (navjax.exportcache serializes its structure)
+_RESULT_TYPES = (inputs.Result, inputs.EpochOut, inputs.Carry, Mech, NavState)
 
 
 def padded(epochs: inputs.Epochs, pad: bool = True) -> tuple[inputs.Epochs, int]:
@@ -147,7 +158,9 @@ def run(prep: Prepared, params, config: str = "full", outages=(), gating: float 
     noise = noisemap.noise_from_params(params, layout)
     epochs, nb = padded(prep.epochs, pad)
     epochs = jax.device_put(epochs)  # the padded NumPy copy is not held through the compile
-    res = _run_jit(epochs, prep.start, noise, inputs.aiding(config, layout), outage_array(outages),
-                   gate_thresholds(gating), layout=layout, n_valid=np.int32(nb) if pad else None,
-                   likelihood_terms=likelihood_terms, differentiable=False)
+    args = (epochs, prep.start, noise, inputs.aiding(config, layout), outage_array(outages), gate_thresholds(gating),
+            np.int32(nb) if pad else None)
+    # the traced program from disk when the command line keeps them (navjax.exportcache)
+    res = exportcache.call("run", _run_jit, args, dict(layout=layout, likelihood_terms=likelihood_terms),
+                           namedtuples=_RESULT_TYPES)
     return trim_result(res, nb)

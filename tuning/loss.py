@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from navjax import distributed
+from navjax import distributed, exportcache
 from navjax import filter as flt
 from navjax import inputs, noisemap
 from navjax import runner
@@ -213,10 +213,13 @@ def make_loss(prob: Problem, u0, *, pad: bool = True) -> Loss:
     prior = (prob.spec.prior_center, prob.spec.prior_sigma)  # arguments (data); the keys are static
     # the state layout is static: decided by the starting values (navjax.noisemap.layout_for)
     static = dict(keys=keys, config=prob.config, gating=prob.gating, layout=noisemap.layout_for(base))
-    ll_j = functools.partial(_ll_j, **static)
-    vg_j = functools.partial(_vg_j, **static)
-    h_j = functools.partial(_h_j, **static)
-    sf_j = functools.partial(_sf_j, **static)
+    def stored(name, fn):  # the traced program from disk when the command line keeps them (navjax.exportcache)
+        return lambda *args: exportcache.call(name, fn, args, static)
+
+    ll_j = stored("fit_loglik", _ll_j)
+    vg_j = stored("fit_value_and_grad", _vg_j)
+    h_j = stored("fit_hessian", _h_j)
+    sf_j = stored("fit_score_and_fisher", _sf_j)
     lp = functools.partial(_lp_j, keys=keys)
     lp_vg = functools.partial(_lp_vg_j, keys=keys)
     lp_h = functools.partial(_lp_h_j, keys=keys)
