@@ -25,6 +25,7 @@ import os
 from pathlib import Path
 
 _DIR: list = [None]  # the folder of the entries; None: off
+MAX_BYTES = 256 << 20  # the folder's cap: the least recently used entries go first
 
 
 def enable(path) -> None:
@@ -103,6 +104,7 @@ def call(name: str, fn, args: tuple, static: dict, namedtuples=()):
     if path.is_file():
         try:
             exp = export.deserialize(bytearray(path.read_bytes()))
+            os.utime(path)  # recently used (the cap removes the oldest)
         except Exception:  # noqa: BLE001  (a damaged or foreign entry: export it again)
             exp = None
     if exp is None:
@@ -112,9 +114,30 @@ def call(name: str, fn, args: tuple, static: dict, namedtuples=()):
         try:
             tmp.write_bytes(exp.serialize())
             os.replace(tmp, path)
+            _prune(path.parent)
         except OSError:  # a full or read-only disk: this run still has its program
             try:
                 tmp.unlink()
             except OSError:
                 pass
     return exp.call(*leaves)
+
+
+def _prune(folder: Path, max_bytes: int = MAX_BYTES) -> None:
+    """Remove the least recently used entries until the folder holds at most ``max_bytes``."""
+    entries = []
+    for f in folder.glob("*.jaxexport"):
+        try:
+            st = f.stat()
+        except OSError:  # removed by another process meanwhile
+            continue
+        entries.append((st.st_mtime, st.st_size, f))
+    total = sum(e[1] for e in entries)
+    for _, size, f in sorted(entries):
+        if total <= max_bytes:
+            break
+        try:
+            f.unlink()
+        except OSError:
+            pass
+        total -= size

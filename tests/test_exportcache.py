@@ -68,3 +68,15 @@ def test_off_it_calls_the_function():
     got = exportcache.call("h", _f, (x, tree), {"power": 5})
     assert float(got[0]) == float(jnp.sum(x**5) + 2.0)
     assert traced == [5]
+
+
+def test_the_folder_is_capped_least_recently_used_first(tmp_path):
+    import os
+    import time
+
+    for i, name in enumerate(("old", "mid", "new")):
+        f = tmp_path / f"{name}.jaxexport"
+        f.write_bytes(b"x" * 100)
+        os.utime(f, (time.time() - 100 + i, time.time() - 100 + i))
+    exportcache._prune(tmp_path, max_bytes=250)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mid.jaxexport", "new.jaxexport"]
