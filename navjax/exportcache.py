@@ -69,6 +69,7 @@ def _key(name: str, static: dict, treedef, leaves) -> str:
 
 
 _REGISTERED: set = set()
+_LOADED: dict = {}  # entry path -> the jitted call of its program, in this process
 
 
 def _register(types) -> None:
@@ -100,6 +101,9 @@ def call(name: str, fn, args: tuple, static: dict, namedtuples=()):
     leaves, treedef = jax.tree_util.tree_flatten(args)
     leaves = [jax.numpy.asarray(x) for x in leaves]
     path = _DIR[0] / f"{name}-{_key(name, static, treedef, leaves)}.jaxexport"
+    known = _LOADED.get(path)
+    if known is not None:  # this process has it: jit's own cache, no second load or compile
+        return known(*leaves)
     exp = None
     if path.is_file():
         try:
@@ -120,7 +124,9 @@ def call(name: str, fn, args: tuple, static: dict, namedtuples=()):
                 tmp.unlink()
             except OSError:
                 pass
-    return exp.call(*leaves)
+    fn_exp = jax.jit(exp.call)
+    _LOADED[path] = fn_exp
+    return fn_exp(*leaves)
 
 
 def _prune(folder: Path, max_bytes: int = MAX_BYTES) -> None:

@@ -38,6 +38,7 @@ def test_a_stored_program_is_loaded_not_traced(cache):
     assert float(got[0]) == want[0]
     np.testing.assert_array_equal(np.asarray(got[1]), want[1])
     jax.clear_caches()
+    exportcache._LOADED.clear()  # as in a new process
     traced.clear()
     again = exportcache.call("f", _f, (x + 1.0, tree), {"power": 3})  # new values, same shapes
     assert traced == []  # loaded from the entry
@@ -55,6 +56,7 @@ def test_a_damaged_entry_is_exported_again(cache):
     (entry,) = cache.iterdir()
     entry.write_bytes(b"not an export")
     jax.clear_caches()
+    exportcache._LOADED.clear()
     traced.clear()
     got = exportcache.call("g", _f, (x, tree), {"power": 1})
     assert traced == [1] and float(got[0]) == 8.0
@@ -80,3 +82,17 @@ def test_the_folder_is_capped_least_recently_used_first(tmp_path):
         os.utime(f, (time.time() - 100 + i, time.time() - 100 + i))
     exportcache._prune(tmp_path, max_bytes=250)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mid.jaxexport", "new.jaxexport"]
+
+
+def test_a_program_is_loaded_once_per_process(cache):
+    """The second call in a process uses the jitted program it has: no read, no new compile."""
+    from navjax import timing
+
+    x, tree = jnp.arange(3.0), {"a": jnp.ones(2), "b": jnp.ones(2)}
+    exportcache.call("k", _f, (x, tree), {"power": 2})
+    xs = [x + i for i in range(3)]
+    n0 = timing.programs_compiled()
+    got = [exportcache.call("k", _f, (xi, tree), {"power": 2}) for xi in xs]
+    assert timing.programs_compiled() == n0
+    for i, g in enumerate(got):
+        assert float(g[0]) == float(np.sum((np.arange(3.0) + i) ** 2) + 2.0)
