@@ -29,7 +29,11 @@ MAX_BYTES = 256 << 20  # the folder's cap: the least recently used entries go fi
 
 
 def enable(path) -> None:
-    """Keep exported programs in ``path`` (navjax.compilecache.enable calls it)."""
+    """Keep exported programs in ``path`` (navjax.compilecache.enable calls it);
+    ``NAVJAX_EXPORT_CACHE=off`` keeps it off (the compilation cache stays on)."""
+    if os.environ.get("NAVJAX_EXPORT_CACHE", "").strip().lower() in ("off", "0", "no", "false", "none"):
+        _DIR[0] = None
+        return
     try:
         Path(path).mkdir(parents=True, exist_ok=True)
         _DIR[0] = Path(path)

@@ -96,3 +96,13 @@ def test_a_program_is_loaded_once_per_process(cache):
     assert timing.programs_compiled() == n0
     for i, g in enumerate(got):
         assert float(g[0]) == float(np.sum((np.arange(3.0) + i) ** 2) + 2.0)
+
+
+def test_an_environment_variable_turns_it_off(tmp_path, monkeypatch):
+    monkeypatch.setenv("NAVJAX_EXPORT_CACHE", "off")
+    exportcache.enable(tmp_path / "export")
+    assert exportcache._DIR[0] is None and not (tmp_path / "export").exists()
+    monkeypatch.delenv("NAVJAX_EXPORT_CACHE")
+    exportcache.enable(tmp_path / "export")
+    assert exportcache._DIR[0] == tmp_path / "export"
+    exportcache.disable()
