@@ -4,6 +4,7 @@ commits can be compared side by side (A/B) on one machine in one session.
     git worktree add /tmp/old <commit>
     for i in 1 2; do for T in /tmp/old .; do python benchmarks/ab_trees.py $T; done; done
     python benchmarks/ab_trees.py TREE --forward-only --repeats 40     # the forward run alone, best of 40
+    python benchmarks/ab_trees.py TREE --montecarlo                    # the Monte Carlo's runs per minute
 
 Each call prints one JSON line: forward (``runner.run``, ``full``), value-and-gradient of the fit
 loss and the score + Fisher information (``tuning.loss``), in seconds per hour of drive, best of
@@ -24,6 +25,9 @@ _ap.add_argument("tree", nargs="?", default=".")
 _ap.add_argument("--repeats", type=int, default=7, help="forward runs timed after the first (best of)")
 _ap.add_argument("--forward-only", action="store_true", help="time the forward run only")
 _ap.add_argument("--cost", action="store_true", help="also XLA's cost analysis of the compiled forward program")
+_ap.add_argument("--montecarlo", action="store_true",
+                 help="time the Monte Carlo instead: navjax.mc.run_study as navjax bench times it (60 s aided, "
+                      "20-s outages on curves, four configurations), one 128-run chunk to compile, best of 2 x 512 runs")
 ARGS = _ap.parse_args()
 tree = str(Path(ARGS.tree).resolve())
 sys.path.insert(0, tree)
@@ -54,7 +58,34 @@ def best(f, n=3):
     return min(times)
 
 
+def montecarlo():
+    """Runs per minute of navjax.mc.run_study in this tree (the set-up of navjax bench's section)."""
+    from navjax import mc, mcplan
+
+    setup = mcplan.Setup(profile="campus", params="paper", sensors=None, configs=mcplan.DEFAULT_CONFIGS,
+                         outage_length=20, lengths=None, pre=60, duration=1200, min_yaw_rate=5.0)
+    d = mcplan.draw(setup, 640, "curve", 0)
+    gate = runner.gate_thresholds(runner.GATE_PROB)
+
+    def study(sl):
+        return mc.run_study(d.vehicle, setup.p_true, setup.p_filter, d.keys[sl], d.outage_starts[sl], d.lengths[sl],
+                            setup.configs, setup.win, gate=gate, chunk=128)
+
+    study(slice(0, 128))
+    times = []
+    for _ in range(2):
+        t = time.perf_counter()
+        s = study(slice(128, 640))
+        times.append(time.perf_counter() - t)
+    rms = np.sqrt(np.mean(np.asarray(s.metrics.horizontal_error_m) ** 2, axis=0))
+    print(json.dumps({"tree": tree, "montecarlo_runs_per_minute": 512 / min(times) * 60.0,
+                      "horizontal_error_rms_m": dict(zip(setup.configs, map(float, rms)))}))
+
+
 def main():
+    if ARGS.montecarlo:
+        montecarlo()
+        return
     if not DRIVE.exists():
         d = sim.simulate(sim.profiles.get("campus"), prm.paper(), jax.random.PRNGKey(3), duration_s=600.0)
         a = sim.to_folder_arrays(d)
