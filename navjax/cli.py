@@ -101,8 +101,7 @@ def _main(argv, watch, start) -> int:
             e = NavjaxError(f"{cmd.processes} given, but the distributed run has {n} processes", field="--processes")
             print(f"navjax: error: {e}", file=sys.stderr)
             os._exit(2)
-        if distributed.PROCESS_ID in os.environ:
-            distributed.watch_parent()
+        distributed.watch_parent()  # a worker of --processes: gone with its launcher
         rc = _run(cmd, watch, start)
         if rc != 0:  # not through JAX's shutdown barrier, which would wait for the other processes
             sys.stdout.flush()

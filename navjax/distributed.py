@@ -38,6 +38,7 @@ import time
 ADDRESS = "JAX_COORDINATOR_ADDRESS"  # read by jax.distributed.initialize itself
 PROCESSES = "JAX_NUM_PROCESSES"
 PROCESS_ID = "JAX_PROCESS_ID"
+LAUNCHER = "NAVJAX_LAUNCHER_PID"  # set by launch(): the worker exits when that process is gone
 
 
 def requested() -> bool:
@@ -147,7 +148,7 @@ def launch(argv: list, n: int, *, poll_s: float = 0.2, grace_s: float = 5.0, lin
     for the dead one), and so are ranks still running ``linger_s`` after rank 0 succeeded."""
     port = _free_port()
     logs, procs = [], []
-    base = {**os.environ, ADDRESS: f"127.0.0.1:{port}", PROCESSES: str(n)}
+    base = {**os.environ, ADDRESS: f"127.0.0.1:{port}", PROCESSES: str(n), LAUNCHER: str(os.getpid())}
     cmd = [sys.executable, "-m", "navjax.cli", *argv]
     try:
         for i in range(n):
@@ -201,9 +202,12 @@ def launch(argv: list, n: int, *, poll_s: float = 0.2, grace_s: float = 5.0, lin
 
 
 def watch_parent() -> None:
-    """In a worker started by :func:`launch`: exit when the launcher is gone (a killed launcher
-    must not leave workers waiting in a collective)."""
-    parent = os.getppid()
+    """In a worker started by :func:`launch` (:data:`LAUNCHER` set): exit when the launcher is gone
+    (a killed launcher must not leave workers waiting in a collective).  Elsewhere nothing."""
+    try:
+        parent = int(os.environ.get(LAUNCHER, ""))
+    except ValueError:
+        return
 
     def loop():
         while True:

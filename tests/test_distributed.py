@@ -1,7 +1,8 @@
-"""Several processes, one run (navjax.distributed, issue 18 item 7): the fit across two local CPU
-processes takes the one-process steps, bad input and a failed process give one line.  The
-Monte Carlo across two processes is checked in tests/test_montecarlo.py (its study fixture).
-"""
+"""Several processes, one run (navjax.distributed, issue 18 item 7): the gather of the fit's
+per-drive terms across two real processes, the whole fit across two local CPU processes (slow:
+three processes compiling the fit) taking the one-process steps, bad input and a failed process
+giving one line.  The Monte Carlo across two processes is checked in tests/test_montecarlo.py
+(its study fixture)."""
 
 import json
 import os
@@ -56,6 +57,36 @@ def test_one_process_shares_nothing_out():
     np.testing.assert_array_equal(got[2]["b"], [2.0, 3.0, 4.0])
 
 
+GATHER = """
+import sys
+import numpy as np
+from navjax import distributed
+assert distributed.initialize() == 2
+items = [{"i": np.float64(i), "v": np.arange(3.0) * i} for i in distributed.mine(5)]
+got = distributed.gather(items, 5)
+if distributed.is_main():
+    print([float(x["i"]) for x in got], [float(x["v"][2]) for x in got])
+"""
+
+
+def test_gather_puts_every_process_items_in_the_drives_order(tmp_path):
+    """Two real processes: drive i lives on process i mod 2, and every process gets the five
+    items back in the order 0..4 (what the fit sums, tuning.loss)."""
+    script = tmp_path / "gather.py"
+    script.write_text(GATHER)
+    env = dict(os.environ)
+    env.pop("XLA_FLAGS", None)
+    env.update({distributed.ADDRESS: f"127.0.0.1:{distributed._free_port()}", distributed.PROCESSES: "2",
+                "JAX_PLATFORMS": "cpu"})
+    procs = [subprocess.Popen([sys.executable, str(script)], env={**env, distributed.PROCESS_ID: str(i)}, cwd=ROOT,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for i in (0, 1)]
+    outs = [_done(p, timeout=120) for p in procs]
+    for rc, _, err in outs:
+        assert rc == 0, err[-2000:]
+    assert outs[0][1].strip().splitlines()[-1] == "[0.0, 1.0, 2.0, 3.0, 4.0] [0.0, 2.0, 4.0, 6.0, 8.0]"
+
+
+@pytest.mark.slow
 def test_fit_across_two_processes_takes_the_steps_of_one(simulated_folder, tmp_path):
     """Three drives, two processes (drives 0 and 2 on process 0, drive 1 on process 1): the per-drive
     terms are gathered and summed in the drives' order, so the fit is the one-process fit."""
