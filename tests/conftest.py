@@ -116,3 +116,23 @@ def check_score_and_information():
 def check_timings():
     """``check_timings(report, stages)``: see :func:`_check_timings`."""
     return _check_timings
+
+
+def _report_numbers(report) -> dict:
+    """``{key path: float}`` of every number in a JSON report (booleans left out), the key paths of
+    tools/compare_reports.py's ``flatten`` (``.configs.full.horizontal_error_m.rms``, ``[0]``)."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "compare_reports", Path(__file__).resolve().parents[1] / "tools" / "compare_reports.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    return {k: float(v) for k, v in tool.flatten(report)
+            if isinstance(v, (int, float)) and not isinstance(v, bool)}
+
+
+@pytest.fixture
+def report_numbers():
+    """``report_numbers(report)``: see :func:`_report_numbers`."""
+    return _report_numbers

@@ -38,17 +38,6 @@ def _done(p, timeout=400):
     return p.returncode, out, err
 
 
-def _floats(d, path=""):
-    if isinstance(d, dict):
-        for k, v in d.items():
-            yield from _floats(v, f"{path}.{k}")
-    elif isinstance(d, list):
-        for i, v in enumerate(d):
-            yield from _floats(v, f"{path}[{i}]")
-    elif isinstance(d, (int, float)) and not isinstance(d, bool):
-        yield path, float(d)
-
-
 def test_one_process_shares_nothing_out():
     assert distributed.count() == 1 and distributed.is_main() and distributed.mine(5) == [0, 1, 2, 3, 4]
     items = [{"a": np.float64(i), "b": np.arange(3.0) + i} for i in range(3)]
@@ -87,7 +76,7 @@ def test_gather_puts_every_process_items_in_the_drives_order(tmp_path):
 
 
 @pytest.mark.slow
-def test_fit_across_two_processes_takes_the_steps_of_one(simulated_folder, tmp_path):
+def test_fit_across_two_processes_takes_the_steps_of_one(simulated_folder, tmp_path, report_numbers):
     """Three drives, two processes (drives 0 and 2 on process 0, drive 1 on process 1): the per-drive
     terms are gathered and summed in the drives' order, so the fit is the one-process fit."""
     drives = [simulated_folder(120, seed).path for seed in (11, 12, 13)]
@@ -108,7 +97,7 @@ def test_fit_across_two_processes_takes_the_steps_of_one(simulated_folder, tmp_p
     assert r1["iterations"] == r2["iterations"] >= 1 and r1["stop_reason"] == r2["stop_reason"]
     for key in ("params", "param_path", "std_errors", "initial_loss", "final_loss", "log_likelihood",
                 "measurement_rows"):
-        a, b = dict(_floats({key: r1[key]})), dict(_floats({key: r2[key]}))
+        a, b = report_numbers({key: r1[key]}), report_numbers({key: r2[key]})
         assert a.keys() == b.keys() and a, key
         for k in a:
             assert b[k] == pytest.approx(a[k], rel=1e-9, abs=1e-12), k

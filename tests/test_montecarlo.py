@@ -108,18 +108,7 @@ def test_report_keys(studies, check_timings):
     assert "montecarlo" in stderr  # the progress bar
 
 
-def _floats(d, path=""):
-    if isinstance(d, dict):
-        for k, v in d.items():
-            yield from _floats(v, f"{path}.{k}")
-    elif isinstance(d, list):
-        for i, v in enumerate(d):
-            yield from _floats(v, f"{path}[{i}]")
-    elif isinstance(d, (int, float)) and not isinstance(d, bool):
-        yield path, float(d)
-
-
-def test_two_processes_give_the_table_of_one(studies):
+def test_two_processes_give_the_table_of_one(studies, report_numbers):
     """``--processes 2`` (navjax.distributed: the runs sharded over the devices of two processes)
     gives the one-process study: every summary figure to 1e-9, the per-run metrics too, the
     same table; process 0 alone prints and writes."""
@@ -129,7 +118,7 @@ def test_two_processes_give_the_table_of_one(studies):
     assert r1["processes"] == 1 and rp["processes"] == 2
     assert rp["machine"]["device_count"] == 2  # the global devices: one per process
     for key in ("configs", "lengths", "consistency"):
-        a, b = dict(_floats(r1[key])), dict(_floats(rp[key]))
+        a, b = report_numbers(r1[key]), report_numbers(rp[key])
         assert a.keys() == b.keys() and len(a) > 20
         for k in a:
             assert b[k] == pytest.approx(a[k], rel=1e-9, abs=1e-12), (key, k)

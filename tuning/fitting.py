@@ -113,10 +113,10 @@ def fit_drives(folders, init, config, *, keys=None, freeze=(), prior_sigma=None,
             folders, outages = list(folders) + copies, [[] for _ in folders] + windows
     # several processes (navjax.distributed): each prepares and filters its own drives only
     shared = distributed.count() > 1
-    if shared and distributed.count() > len(folders):
+    if distributed.count() > len(folders):
         raise NavjaxError(f"{distributed.count()} processes for {len(folders)} drives to fit: give at most one "
                           "process per drive", field="--processes")
-    own = distributed.mine(len(folders)) if shared else list(range(len(folders)))
+    own = distributed.mine(len(folders))  # every drive in one process
     prepared = {}  # a folder given several times (protocol_copies) is prepared once
     with timing.stage("prepare"):
         for i in own:

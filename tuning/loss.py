@@ -213,6 +213,7 @@ def make_loss(prob: Problem, u0, *, pad: bool = True) -> Loss:
     prior = (prob.spec.prior_center, prob.spec.prior_sigma)  # arguments (data); the keys are static
     # the state layout is static: decided by the starting values (navjax.noisemap.layout_for)
     static = dict(keys=keys, config=prob.config, gating=prob.gating, layout=noisemap.layout_for(base))
+
     def stored(name, fn):  # the traced program from disk when the command line keeps them (navjax.exportcache)
         return lambda *args: exportcache.call(name, fn, args, static)
 
