@@ -16,13 +16,23 @@ which is misaligned from the body x axis by dpsi (yaw) and dtheta (pitch) (seed 
     v_odo_b = (1 + K_xo) v_xo [1, dpsi, -dtheta]
     z = C_bn v_n - v_odo_b,    H_v = C_bn,  H_phi = -C_bn [v_n x],
                                H_(K_xo, dpsi, dtheta) = d v_odo_b / d(K_xo, dpsi, dtheta)
-                                 = v_xo [[1, 0, 0], [dpsi, 1 + K_xo, 0], [-dtheta, 0, -(1 + K_xo)]]
-    at the current estimates (v_xo diag(1, 1, -1) only when they are zero)
-    R = diag(sigma_speed^2, sigma_nhc^2, sigma_nhc^2)  (speed row, then the two NHC rows)
+                                 = v^_xo [[1, 0, 0], [dpsi, 1 + K_xo, 0], [-dtheta, 0, -(1 + K_xo)]]
+    at the current estimates (v^_xo diag(1, 1, -1) only when they are zero), with
+    v^_xo = (C_bn v_n)_x / (1 + K_xo) the reading the state predicts (below)
+    R = diag((1 + K_xo)^2 sigma_speed^2, sigma_nhc^2, sigma_nhc^2)  (speed row, then the two NHC rows)
 Barometer (seed eq. 8-9): the barometric relative height dh_b (eq. 8) with the scale-factor
 error K_zb of eq. 9 gives the height h0 + b_h + (1 + K_zb) dh_b (b_h: the offset of the initial
 height h0, navjax.states):
-    z = h_ins - h0 - b_h - (1 + K_zb) dh_b,   H_rD = -1,  H_Kzb = dh_b,  H_bh = 1
+    z = h_ins - h0 - b_h - (1 + K_zb) dh_b,   H_rD = -1,  H_Kzb = dh^_b,  H_bh = 1,
+    R = (1 + K_zb)^2 sigma_h^2,  dh^_b = (h_ins - h0 - b_h) / (1 + K_zb)
+
+The scale-factor columns are evaluated at the reading the state predicts (dh^_b, v^_xo), not at
+the noisy reading itself.  Both sensors measure y = h(x) + n with h(x) = (height or body speed)
+/ (1 + K); the rows above are that, times -(1 + K) (so n enters z as -(1 + K) n).  A Jacobian
+taken at the reading would hold the same noise n that z holds, and a filter whose H and z share
+noise estimates the scale factor biased (errors in variables: the bias is about
+-sigma^2 / var(reading) over the span that observes K; for the barometer at 0.5 m on a 10-m hill
+-0.03, larger than the K_zb sigma it reported; docs/smoother.md, "Session 17").
 """
 
 import jax.numpy as jnp
@@ -85,11 +95,14 @@ def odometer(v_n, q_nb, v_xo, odo_est, sigma_speed, sigma_nhc, w_b=None, a_b=Non
     k_xo, dpsi, dtheta = odo_est[0], odo_est[1], odo_est[2]
     z0, s = 0.0 * k_xo, 1.0 + k_xo
     H_odo = jnp.stack([jnp.stack([1.0 + z0, z0, z0]), jnp.stack([dpsi, s, z0]), jnp.stack([-dtheta, z0, -s])])
-    H = H.at[:, S.ODO].set(v_xo * H_odo)  # the Jacobian of v_odo_b at the estimates
+    v_b = C_bn @ v_n
     if lever_o is not None:
-        z = z + jnp.cross(w_eb, lever_o)
+        v_lever = jnp.cross(w_eb, lever_o)
+        z, v_b = z + v_lever, v_b + v_lever
         H = H.at[:, S.BG].set(-skew(lever_o))
-    R = jnp.diag(jnp.stack([sigma_speed**2, sigma_nhc**2, sigma_nhc**2]))
+    v_xo_pred = v_b[0] / s  # the reading the state predicts (module docstring: not the noisy one)
+    H = H.at[:, S.ODO].set(v_xo_pred * H_odo)  # the Jacobian of v_odo_b at the estimates
+    R = jnp.diag(jnp.stack([(s * sigma_speed) ** 2, sigma_nhc**2, sigma_nhc**2]))
     if w_b is not None:
         R = R + odometer_dynamics_cov(w_b, a_b, sigma_lever, slip, speed_accel)
     return z, H, R
@@ -115,10 +128,11 @@ def odometer_dynamics_cov(w_b, a_b, sigma_lever, slip, speed_accel):
 
 
 def barometer(h_ins, h0, dh_baro, k_zb_est, sigma_h, b_h_est=0.0):
-    """Barometric height (1 row)."""
-    z = jnp.reshape(h_ins - h0 - b_h_est - (1.0 + k_zb_est) * dh_baro, (1,))
+    """Barometric height (1 row; H_Kzb at the predicted relative height, module docstring)."""
+    s = 1.0 + k_zb_est
+    z = jnp.reshape(h_ins - h0 - b_h_est - s * dh_baro, (1,))
     H = jnp.zeros((1, S.N))
     H = H.at[0, S.POS.start + 2].set(-1.0)
-    H = H.at[0, S.K_ZB].set(dh_baro)
+    H = H.at[0, S.K_ZB].set((h_ins - h0 - b_h_est) / s)
     H = H.at[0, S.B_H].set(1.0)
-    return z, H, jnp.reshape(sigma_h**2, (1, 1))
+    return z, H, jnp.reshape((s * sigma_h) ** 2, (1, 1))

@@ -20,6 +20,7 @@ from navjax import filter as flt
 from navjax import inputs, noisemap
 from navjax import mc
 from navjax import smoother as sm
+from navjax import states as S
 from navjax.rotations import quat_conj, quat_from_euler, quat_mul, rotvec_from_quat
 
 
@@ -31,6 +32,8 @@ class SmoothRun(NamedTuple):
     e_smooth: jnp.ndarray  # (nb, 3) smoothed position error
     nees: jnp.ndarray  # (nb, 3) smoothed NEES of position, velocity, attitude (3 dof each)
     nees_filt: jnp.ndarray  # (nb, 3) the filtered NEES, the same way
+    scale_err: jnp.ndarray  # (nb, 2) smoothed estimate minus truth of K_xo and K_zb (seed eq. 2, 9)
+    scale_sigma: jnp.ndarray  # (nb, 2) their smoothed sigma
     faults: jnp.ndarray  # ()
 
 
@@ -62,23 +65,28 @@ def _filter_runs(vehicle, p, noise, aid, gate, keys, i0s, *, win, lever_arm=(0.0
         t_out = traj.t[0] - 1.0 / win.imu_rate_hz + win.pre
         outages = jnp.full((4, 2), jnp.inf).at[0].set(jnp.stack([t_out, t_out + win.length]))
         res = flt.run(ep, start, noise, aid, outages, gate, checkpoint=False, tape=True)
-        return res, traj
+        return res, traj, jnp.stack([o.K_xo, b.K_zb], axis=1)
 
     return jax.vmap(one)(keys, i0s)
 
 
+# the scale factors K_xo and K_zb: their columns of sigma and of the sensor estimates
+_SCALE_STATES = jnp.array([S.ODO.start, S.K_ZB])
+
+
 @partial(jax.jit, static_argnames=("K",))
-def _smooth_runs(res, traj, *, K):
-    def one(r, tr):
+def _smooth_runs(res, traj, scale_true, *, K):
+    def one(r, tr, k_true):
         s = sm.smooth(r)
         out = r.epochs
         e_s, nees = _errors(s.lla, s.v_n, s.rpy, s.P_nav, tr, K)
         e_f, nees_f = _errors(out.lla, out.v_n, out.rpy, out.P_nav, tr, K)
         tl = tr.lla[K - 1 :: K]
         e_p = jax.vmap(earth.dlla_to_ned)(out.lla_prior - tl, tl)
-        return SmoothRun(e_f, e_p, e_s, nees, nees_f, jnp.sum(out.fault != 0))
+        k_err = s.sensor_est[:, _SCALE_STATES - S.BA.start] - k_true
+        return SmoothRun(e_f, e_p, e_s, nees, nees_f, k_err, s.sigma[:, _SCALE_STATES], jnp.sum(out.fault != 0))
 
-    return jax.vmap(one)(res, traj)
+    return jax.vmap(one)(res, traj, scale_true)
 
 
 def run_smoothed(vehicle, p_true, p_filter, keys, outage_starts_s, config: str, win: mc.Window, *, gate,
@@ -97,9 +105,10 @@ def run_smoothed(vehicle, p_true, p_filter, keys, outage_starts_s, config: str, 
     for a in range(0, len(keys), chunk):
         sel = np.arange(a, min(len(keys), a + chunk))
         sel = np.concatenate([sel, np.full(chunk - len(sel), sel[-1])])
-        res, traj = _filter_runs(vehicle, p_true, noise, aid, gate, jnp.asarray(keys[sel]), jnp.asarray(i0[sel]), win=win)
+        res, traj, k_true = _filter_runs(vehicle, p_true, noise, aid, gate, jnp.asarray(keys[sel]), jnp.asarray(i0[sel]),
+                                         win=win)
         jax.block_until_ready(res)
-        m = _smooth_runs(res, traj, K=win.K)
+        m = _smooth_runs(res, traj, k_true, K=win.K)
         outs.append(jax.tree_util.tree_map(lambda x: np.asarray(x)[: min(chunk, len(keys) - a)], m))
         del res, traj
     return jax.tree_util.tree_map(lambda *x: np.concatenate(x), *outs)

@@ -416,11 +416,34 @@ def test_R_is_spd_with_the_right_diagonal(seed):
     f = lambda x: np.asarray(x) ** 2  # noqa: E731
     _assert_spd(_at_zero("gnss_pos", c)[3], f(c["sigma_pos"]))
     _assert_spd(_at_zero("gnss_vel", c)[3], f(c["sigma_vel"]))
-    # the speed row has the speed noise, the two NHC rows the NHC noise
-    _assert_spd(_at_zero("odometer", c)[3], f([c["sigma_speed"], c["sigma_nhc"], c["sigma_nhc"]]))
-    _assert_spd(_at_zero("barometer", c)[3], f([c["sigma_h"]]))
+    # the speed row has the reading's noise times 1 + K_xo (the row is the reading times
+    # -(1 + K_xo)), the two NHC rows the NHC noise; the barometer's the same with 1 + K_zb
+    s_o, s_b = 1.0 + c["odo"][0], 1.0 + c["k_zb"]
+    _assert_spd(_at_zero("odometer", c)[3], f([s_o * c["sigma_speed"], c["sigma_nhc"], c["sigma_nhc"]]))
+    _assert_spd(_at_zero("barometer", c)[3], f([s_b * c["sigma_h"]]))
     _, _, R = meas.odometer(c["v_odo_n"], c["q_nb"], c["v_xo"], c["odo"], 0.1, 0.7)
-    np.testing.assert_allclose(np.diag(np.asarray(R)), [0.01, 0.49, 0.49], rtol=1e-15)
+    np.testing.assert_allclose(np.diag(np.asarray(R)), [0.01 * s_o**2, 0.49, 0.49], rtol=1e-15)
+
+
+@pytest.mark.parametrize("seed", SEEDS[:3])
+def test_the_scale_factor_columns_do_not_hold_the_reading_noise(seed):
+    """The odometer's and the barometer's scale-factor columns are the Jacobian at the reading the
+    state predicts: a noisy reading moves z by its noise and leaves H as it is for the ideal one.
+    (A column at the noisy reading shares its noise with z, and the filter then estimated K_zb
+    biased by about -sigma^2 / var(dh): -0.03 on a 10-m hill, docs/smoother.md "Session 17".)"""
+    c = _case(seed)
+    dh = (c["lla"][2] - c["h0"] - c["b_h"]) / (1.0 + c["k_zb"])  # the ideal reading of the INS state
+    z0, H0, R0 = meas.barometer(c["lla"][2], c["h0"], dh, c["k_zb"], c["sigma_h"], c["b_h"])
+    z1, H1, R1 = meas.barometer(c["lla"][2], c["h0"], dh + 0.7, c["k_zb"], c["sigma_h"], c["b_h"])
+    np.testing.assert_array_equal(np.asarray(H1), np.asarray(H0))
+    np.testing.assert_array_equal(np.asarray(R1), np.asarray(R0))
+    np.testing.assert_allclose(float(z1[0] - z0[0]), -(1.0 + c["k_zb"]) * 0.7, rtol=1e-12)
+    args = (c["v_odo_n"], c["q_nb"])
+    z0, H0, R0 = meas.odometer(*args, c["v_xo"], c["odo"], c["sigma_speed"], c["sigma_nhc"])
+    z1, H1, R1 = meas.odometer(*args, c["v_xo"] + 0.3, c["odo"], c["sigma_speed"], c["sigma_nhc"])
+    np.testing.assert_allclose(np.asarray(H1), np.asarray(H0), rtol=1e-13, atol=1e-13)
+    np.testing.assert_array_equal(np.asarray(R1), np.asarray(R0))
+    assert abs(float(z1[0] - z0[0])) == pytest.approx((1.0 + float(c["odo"][0])) * 0.3, rel=1e-12)
 
 
 # --- jit and vmap ------------------------------------------------------------------------------

@@ -32,7 +32,7 @@ def test_off_is_the_seed_diagonal():
     z0, H0, R0 = meas.odometer(v_n, q, v_xo, odo, 0.1, 0.02)
     z1, H1, R1 = meas.odometer(v_n, q, v_xo, odo, 0.1, 0.02, w, a, 0.0, 0.0, 0.0)
     np.testing.assert_array_equal(np.asarray(R1), np.asarray(R0))
-    np.testing.assert_array_equal(np.asarray(R0), np.diag([0.1**2, 0.02**2, 0.02**2]))
+    np.testing.assert_allclose(np.asarray(R0), np.diag([(1.0 + odo[0]) ** 2 * 0.1**2, 0.02**2, 0.02**2]), rtol=1e-15)
     np.testing.assert_array_equal(np.asarray(z1), np.asarray(z0))
     np.testing.assert_array_equal(np.asarray(H1), np.asarray(H0))
 

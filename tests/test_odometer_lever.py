@@ -29,7 +29,8 @@ def _with_lever(p, lever):
 
 def test_the_rows_see_the_lever_arm_velocity_and_its_bias_jacobian():
     """``z`` gains ``w x l``; ``H_bg`` is the Jacobian of ``z`` in the rate (the gyro bias error
-    moves the rate one for one); a zero lever is the seed's rows bit for bit."""
+    moves the rate one for one); the odometer columns are taken at the reading predicted at the
+    lever's point, ``(C_bn v_n + w x l)_x / (1 + K_xo)``; a zero lever is the seed's rows bit for bit."""
     v_n, q = jnp.array([8.0, 3.0, -0.2]), quat_from_euler(jnp.array([0.02, -0.03, 0.4]))
     v_xo, odo, w = jnp.asarray(8.4), jnp.array([0.01, 0.005, -0.004]), jnp.array([0.05, -0.1, 0.3])
     lever = jnp.asarray(LEVER)
@@ -44,7 +45,11 @@ def test_the_rows_see_the_lever_arm_velocity_and_its_bias_jacobian():
     jac = jax.jacfwd(lambda r: meas.odometer(v_n, q, v_xo, odo, 0.1, 0.02, lever_o=lever, w_eb=r)[0])(w)
     np.testing.assert_allclose(np.asarray(H[:, S.BG]), np.asarray(jac), rtol=1e-14)
     np.testing.assert_allclose(np.asarray(H[:, S.BG]), -np.asarray(skew(lever)), rtol=0)
-    np.testing.assert_array_equal(np.asarray(H.at[:, S.BG].set(0.0)), np.asarray(H0))
+    np.testing.assert_array_equal(np.asarray(H.at[:, S.BG].set(0.0).at[:, S.ODO].set(0.0)),
+                                  np.asarray(H0.at[:, S.ODO].set(0.0)))
+    v_b = np.asarray(dcm_from_quat(q)).T @ np.asarray(v_n)
+    ratio = (v_b[0] + np.cross(np.asarray(w), LEVER)[0]) / v_b[0]
+    np.testing.assert_allclose(np.asarray(H[:, S.ODO]), ratio * np.asarray(H0[:, S.ODO]), rtol=1e-13)
 
 
 def _offset_drive(rate_hz, r):

@@ -243,14 +243,7 @@ def _check_nees(r, runs, prob=0.95):
     return bad, (lo, hi)
 
 
-FULL_AFTER_OUTAGE = ("the smoothed velocity of `full` is over-confident 10 s after the outage in these 20 "
-                     "placements: NEES 4.95 against the filter's 3.06 (vertical velocity sigma 5 mm/s, "
-                     "errors of 15 mm/s); it was 3.21 against 2.05 before the simulated car slipped, hidden "
-                     "by the filter's under-confidence then (docs/smoother.md)")
-
-
-@pytest.mark.parametrize("config", ["gnss_ins", pytest.param("full", marks=pytest.mark.xfail(
-    reason=FULL_AFTER_OUTAGE, strict=False))])
+@pytest.mark.parametrize("config", ["gnss_ins", "full"])
 def test_smoothed_nees_within_bounds(vehicle, config):
     """The true parameters, 20 runs: the smoothed NEES of position, velocity and attitude (3 dof
     each) before, in the middle of and after a 20-s outage, inside the bounds of the mean of 20
@@ -260,6 +253,20 @@ def test_smoothed_nees_within_bounds(vehicle, config):
     runs = 20
     bad, b = _check_nees(_study(vehicle, runs, config), runs, prob=1.0 - 0.05 / 9)
     assert not bad, (bad, b)
+
+
+def test_the_barometer_scale_factor_is_estimated_without_bias(vehicle):
+    """gnss_ins_baro, the 20 runs: the smoothed K_zb error over sigma has a mean within 3 / sqrt(20)
+    of 0 and a mean square inside the chi-square(1) bounds.  With the barometer's K_zb column
+    taken at the noisy reading (errors in variables, navjax.measurements) the mean was -1.8 and
+    the mean square 4.5: the smoothed vertical velocity was over-confident through it."""
+    runs = 20
+    r = _study(vehicle, runs, "gnss_ins_baro")
+    assert np.all(r.faults == 0)
+    z = r.scale_err[:, -1, 1] / r.scale_sigma[:, -1, 1]
+    lo, hi = _bounds(runs, dof=1, prob=0.99)
+    assert abs(z.mean()) <= 3.0 / np.sqrt(runs), z
+    assert lo <= np.mean(z**2) <= hi, (np.mean(z**2), lo, hi)
 
 
 @pytest.mark.slow
@@ -273,8 +280,9 @@ def test_smoothed_nees_within_bounds_100_runs(vehicle):
 @pytest.mark.slow
 def test_smoothed_nees_within_bounds_100_runs_full(vehicle):
     """full, 100 runs (seed 1): every smoothed NEES inside the 95 % bounds.  Before the simulated
-    car slipped by the NHC sigma the filter was under-confident here and this failed; seed 0 still
-    has one check out, the velocity 10 s after the outage (3.58 against 3.50: FULL_AFTER_OUTAGE)."""
+    car slipped by the NHC sigma the filter was under-confident here and this failed; before the
+    scale-factor columns were taken at the predicted readings (session 17) seed 0 had the velocity
+    10 s after the outage out (3.58 against 3.50)."""
     runs = 100
     bad, b = _check_nees(_study(vehicle, runs, "full", seed=1), runs)
     assert not bad, (bad, b)

@@ -45,7 +45,9 @@ the segments ``[0, s]`` and ``(s, K)``:
    rows; with ``imu_scale`` the GNSS velocity rows see the gyro scale error through the lever
    arm, ``H[vel, s_g] = -C_nb [l_b x] diag(w_ib)``; with ``gnss_gm`` the GNSS position rows get
    ``z + e_prior`` and ``H[pos, e] = -I``, where ``e_prior = e_hat exp(-T_epoch / tau)`` is the
-   carried estimate decayed over the epoch, ``T_epoch = sum dt``) and row masks (sensor present,
+   carried estimate decayed over the epoch, ``T_epoch = sum dt``; the odometer's and the
+   barometer's scale-factor columns at the readings the state predicts, ``(C_bn v)_x / (1 + K_xo)``
+   and ``(h - h0 - b_h) / (1 + K_zb)``, their raw noise times ``1 + K``) and row masks (sensor present,
    used by the configuration, GNSS outside the outage windows ``[a, b)``); then two stages:
    A propagates P to the odometer sample and applies the odometer rows, B carries the
    correction ``dx`` and P to the epoch end (``dx <- Phi dx``) and applies the GNSS and
@@ -413,16 +415,18 @@ def _stack(lat_g, lat_o, lat_b, ep, k, start_h0, lever_b, odo_est, k_zb, b_h, no
     H[6:9, 12:15] = -_skew(l_o)
     if layout.imu_scale:
         H[6:9, SG] = -_skew(l_o) @ np.diag(w_o)
-    H[6:9, 15:18] = v_xo * np.array([[1.0, 0.0, 0.0], [dpsi, 1.0 + k_xo, 0.0], [-dtheta, 0.0, -(1.0 + k_xo)]])
-    Rd[6:9] = [noise["odo_speed"] ** 2, noise["odo_nhc"] ** 2, noise["odo_nhc"] ** 2]
-    # barometer height with its scale-factor estimate
+    # the scale-factor columns at the reading the state predicts, not at the noisy reading
+    v_xo_pred = (C_bn @ v + _cross(w_eb_o, l_o))[0] / (1.0 + k_xo)
+    H[6:9, 15:18] = v_xo_pred * np.array([[1.0, 0.0, 0.0], [dpsi, 1.0 + k_xo, 0.0], [-dtheta, 0.0, -(1.0 + k_xo)]])
+    Rd[6:9] = [((1.0 + k_xo) * noise["odo_speed"]) ** 2, noise["odo_nhc"] ** 2, noise["odo_nhc"] ** 2]
+    # barometer height with its scale-factor estimate (the column at the predicted relative height)
     lla = lat_b[0]
     dh = ep["baro_dh"][k]
     z[9] = lla[2] - start_h0 - b_h - (1.0 + k_zb) * dh
     H[9, 2] = -1.0
-    H[9, 18] = dh
+    H[9, 18] = (lla[2] - start_h0 - b_h) / (1.0 + k_zb)
     H[9, 19] = 1.0
-    Rd[9] = noise["baro_h"] ** 2
+    Rd[9] = ((1.0 + k_zb) * noise["baro_h"]) ** 2
     R = np.diag(Rd)
     # the odometer rows' noise that grows with the dynamics: an unknown lever arm (its velocity
     # w x l), side slip (lateral acceleration), the speed's time error (longitudinal acceleration)
