@@ -84,6 +84,15 @@ row ``z = C_bn v_n - (1 + K_xo) v_odo [1, dpsi, -dtheta]`` models it as it model
 forward.  A speed whose sign is wrong (negative while the car drives forward, or an unsigned
 OBD-II speed while it backs up) disagrees with the INS by twice the speed and is rejected by the
 chi-square gate like any other (the odometer inflates nothing: GATE_MAX_STREAK).
+
+Scale factors.  The K_zb column of the barometer row is taken at the last barometer reading
+carried to this one's sample by the INS's mechanized height change (over ``1 + K_zb``), not at
+this reading, whose noise z also holds (errors in variables), nor at the height the state
+predicts, whose offset b_h is poorly known at the start (navjax.measurements, module docstring).
+``Carry.dh_carried`` holds it: each epoch moves it by the mechanized height change, and a
+reading replaces it (the feedback is a correction, not a motion, and is left out); before the
+first reading the column is the reading itself.  The odometer's columns are at the speed the
+INS predicts.
 """
 
 from typing import NamedTuple
@@ -307,10 +316,11 @@ def _propagate(P, Phi, Qd):
     return 0.5 * (P + P.T)
 
 
-def _stack(c: Carry, latches, blk: Epochs, start: Start, noise: Noise, layout: S.Layout, e_gnss, a_odo):
+def _stack(c: Carry, latches, blk: Epochs, start: Start, noise: Noise, layout: S.Layout, e_gnss, a_odo, dh_lin=None):
     """The epoch's measurements as stacked (z, H, R) over the layout's states; ``e_gnss`` is the
     GNSS position-error estimate at the fix (Layout.gnss_gm), ``a_odo`` the body acceleration at
-    the odometer sample (:func:`_odometer_acceleration`)."""
+    the odometer sample (:func:`_odometer_acceleration`), ``dh_lin`` the K_zb column's
+    linearization point (:func:`baro_linearization`; None: the reading)."""
     lg, lo, lb = latches
     lever_b = start.lever_b + noise.gnss_lever_db  # the drive's antenna lever arm and its fitted correction
     sig_pos = jnp.stack([noise.gnss_pos_h, noise.gnss_pos_h, noise.gnss_pos_v]) * blk.gnss_scale
@@ -321,7 +331,7 @@ def _stack(c: Carry, latches, blk: Epochs, start: Start, noise: Noise, layout: S
     zo, Ho, Ro = meas.odometer(lo.v_n, lo.q_nb, blk.odo_speed, c.odo, noise.odo_speed, noise.odo_nhc,
                                lo.w_ib, a_odo, noise.odo_lever, noise.odo_slip, noise.odo_speed_accel,
                                noise.odo_lever_b, w_eb_o)
-    zb, Hb, Rb = meas.barometer(lb.lla[2], start.h0, blk.baro_dh, c.k_zb, noise.baro_h, c.b_h)
+    zb, Hb, Rb = meas.barometer(lb.lla[2], start.h0, blk.baro_dh, c.k_zb, noise.baro_h, c.b_h, dh_lin)
     z = jnp.concatenate([zp, zv, zo, zb])
     H = jnp.concatenate([Hp, Hv, Ho, Hb])
     R = jax.scipy.linalg.block_diag(Rp, Rv, Ro, Rb)
@@ -557,10 +567,29 @@ def epoch_model(c: Carry, blk: Epochs, navs: NavState, dth_c, dv_c, *, start, no
     # the GNSS error estimate decays to the epoch end, where the fix is (navjax.epochs)
     e_gnss = c.e_gnss * jnp.exp(-jnp.sum(T) / noise.gnss_gm_tau) if layout.gnss_gm else c.e_gnss
     a_odo = _odometer_acceleration(c.mech.nav.v_n, latches[1], T[0])
-    z, H, R = _stack(c, latches, blk, start, noise, layout, e_gnss, a_odo)
+    z, H, R = _stack(c, latches, blk, start, noise, layout, e_gnss, a_odo,
+                     baro_linearization(c, latches[2].lla[2], blk.baro_dh))
     H = H * aid.states[None, :]
     rows = _rows_available(blk, aid, outages)
     return EpochModel(Phi, Qd, z, H, R, rows, e_gnss, lin, T, a_odo)
+
+
+def baro_linearization(c: Carry, h_baro, dh):
+    """The K_zb column's linearization point (module docstring, "Scale factors"): the last
+    barometer reading carried by the INS's height change to this one's sample, ``h_baro`` the
+    INS height there; the reading ``dh`` itself before the first."""
+    carried, have = c.dh_carried[0], c.dh_carried[1] > 0
+    return jnp.where(have, carried + (h_baro - c.mech.nav.lla[2]) / (1.0 + c.k_zb), dh)
+
+
+def _carry_baro_reading(c: Carry, blk: Epochs, h_baro, h_end):
+    """:attr:`Carry.dh_carried` at the epoch's end, before the feedback (the reading of this epoch,
+    or the one carried in, moved by the mechanized height change; the feedback is a correction of
+    the INS, not a motion, so it is left out)."""
+    have = blk.baro_idx >= 0
+    carried = jnp.where(have, blk.baro_dh + (h_end - h_baro) / (1.0 + c.k_zb),
+                        c.dh_carried[0] + (h_end - c.mech.nav.lla[2]) / (1.0 + c.k_zb))
+    return jnp.stack([carried, jnp.where(have, 1.0, c.dh_carried[1])])
 
 
 def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layout, tape=False,
@@ -570,6 +599,7 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
         jnp.any(sat | spike), lambda: _imu_errors(blk, sat, spike, c.imu_hold, c.imu_run),
         lambda: _imu_clean(blk, c.imu_hold, c.imu_run))
     m, navs, dth_c, dv_c = _mechanize_epoch(c, blk, layout)
+    h_baro = navs.lla[jnp.clip(blk.baro_idx, 0, blk.dt.shape[0] - 1), 2]  # the INS height at the barometer sample
     Phi, Qd, z, H, R, rows, e_gnss, *_ = epoch_model(c, blk, navs, dth_c, dv_c, start=start, noise=noise, aid=aid,
                                                        outages=outages, layout=layout, imu_var=imu_var,
                                                        imu_flagged=jnp.any(sat | spike, axis=1))
@@ -610,7 +640,8 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
     inflate = present & ~ok & (streak >= GATE_MAX_STREAK) & inflates  # (4,) a long run of rejections
     P_new = _inflate(P_new, inflate, layout.n, aid.nhc)
     c_new = Carry(mech, b_a, b_g, odo, k_zb, P_new, c.loglik + loglik, c.n_rows + n_used, b_h, streak,
-                  c.s_a, c.s_g, c.e_gnss, imu_hold, imu_run)._replace(**extra)
+                  c.s_a, c.s_g, c.e_gnss, imu_hold, imu_run, _carry_baro_reading(c, blk, h_baro, m.nav.lla[2])
+                  )._replace(**extra)
     out = EpochOut(
         t=blk.t_end,
         lla_prior=m.nav.lla - earth.ned_to_dlla(dx_b[S.POS], m.nav.lla),
@@ -657,7 +688,8 @@ def initial_carry(start: Start, noise: Noise, aid: Aiding) -> Carry:
     P0_diag = P0_diag.at[S.ATT.start:S.ATT.start + 2].add(jnp.asarray(start.att_sigma) ** 2)
     P0 = jnp.diag(P0_diag * aid.states)
     z = jnp.zeros(())
-    return Carry(Mech(start.nav, z3, z3), z3, z3, z3, z, P0, z, z, z, jnp.zeros(4, dtype=jnp.int32), z3, z3, z3)
+    return Carry(Mech(start.nav, z3, z3), z3, z3, z3, z, P0, z, z, z, jnp.zeros(4, dtype=jnp.int32), z3, z3, z3,
+                 dh_carried=jnp.zeros(2))
 
 
 def _empty_out(out_shape, n_rows: int):

@@ -172,6 +172,9 @@ class Carry(NamedTuple):
     e_gnss: jnp.ndarray = jnp.zeros(3)  # (3,) GNSS position-error estimate, NED [m] (Layout.gnss_gm)
     imu_hold: jnp.ndarray = jnp.zeros(6)  # (6,) last unsaturated raw rate, gyro then accel (IMU faults)
     imu_run: jnp.ndarray = jnp.zeros(6)  # (6,) length of the current run of saturated samples [s]
+    # (2,) the last barometer reading carried by the INS's height change to the epoch's start [m],
+    # and 1 once there is one: the linearization point of the K_zb column (navjax.filter, "Scale factors")
+    dh_carried: jnp.ndarray = jnp.zeros(2)
 
 
 class EpochOut(NamedTuple):

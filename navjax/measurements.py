@@ -23,16 +23,22 @@ which is misaligned from the body x axis by dpsi (yaw) and dtheta (pitch) (seed 
 Barometer (seed eq. 8-9): the barometric relative height dh_b (eq. 8) with the scale-factor
 error K_zb of eq. 9 gives the height h0 + b_h + (1 + K_zb) dh_b (b_h: the offset of the initial
 height h0, navjax.states):
-    z = h_ins - h0 - b_h - (1 + K_zb) dh_b,   H_rD = -1,  H_Kzb = dh^_b,  H_bh = 1,
-    R = (1 + K_zb)^2 sigma_h^2,  dh^_b = (h_ins - h0 - b_h) / (1 + K_zb)
+    z = h_ins - h0 - b_h - (1 + K_zb) dh_b,   H_rD = -1,  H_Kzb = dh~_b,  H_bh = 1,
+    R = (1 + K_zb)^2 sigma_h^2
 
-The scale-factor columns are evaluated at the reading the state predicts (dh^_b, v^_xo), not at
-the noisy reading itself.  Both sensors measure y = h(x) + n with h(x) = (height or body speed)
-/ (1 + K); the rows above are that, times -(1 + K) (so n enters z as -(1 + K) n).  A Jacobian
-taken at the reading would hold the same noise n that z holds, and a filter whose H and z share
-noise estimates the scale factor biased (errors in variables: the bias is about
--sigma^2 / var(reading) over the span that observes K; for the barometer at 0.5 m on a 10-m hill
--0.03, larger than the K_zb sigma it reported; docs/smoother.md, "Session 17").
+The scale-factor columns are not evaluated at the noisy reading itself.  Both sensors measure
+y = h(x) + n with h(x) = (height or body speed) / (1 + K); the rows above are that, times
+-(1 + K) (so n enters z as -(1 + K) n).  A Jacobian taken at the reading holds the same noise n
+that z holds, and a filter whose H and z share noise estimates the scale factor biased (errors in
+variables: about -sigma^2 / var(reading) over the span that observes K; for the barometer at
+0.5 m on a 10-m hill -0.03, larger than the K_zb sigma it reported; docs/smoother.md, "Session 17").
+The odometer's columns are at the speed the INS predicts, v^_xo, whose error (a few cm/s, aided)
+is below the reading's.  The barometer's cannot be at the height the state predicts,
+(h_ins - h0 - b_h) / (1 + K_zb): the offset b_h is known only to the spread of a GNSS height at
+the start (metres), and a column that moves with its estimate from one epoch to the next reads
+as information on K_zb that the data do not hold.  It is at dh~_b, the last reading carried to
+this one's sample by the INS's height change (navjax.filter.baro_linearization): as good as one
+reading, and free of this one's noise and of b_h.
 """
 
 import jax.numpy as jnp
@@ -127,12 +133,15 @@ def odometer_dynamics_cov(w_b, a_b, sigma_lever, slip, speed_accel):
                                                             (slip * a_b[1]) ** 2, 0.0 * a_b[2]]))
 
 
-def barometer(h_ins, h0, dh_baro, k_zb_est, sigma_h, b_h_est=0.0):
-    """Barometric height (1 row; H_Kzb at the predicted relative height, module docstring)."""
+def barometer(h_ins, h0, dh_baro, k_zb_est, sigma_h, b_h_est=0.0, dh_lin=None):
+    """Barometric height (1 row).  ``dh_lin``: the K_zb column's linearization point, an estimate of
+    the noise-free reading that does not hold this reading's noise (module docstring; the filter
+    passes the last reading carried by the INS, navjax.filter.baro_linearization); None: the
+    reading itself, exact for a noise-free one."""
     s = 1.0 + k_zb_est
     z = jnp.reshape(h_ins - h0 - b_h_est - s * dh_baro, (1,))
     H = jnp.zeros((1, S.N))
     H = H.at[0, S.POS.start + 2].set(-1.0)
-    H = H.at[0, S.K_ZB].set((h_ins - h0 - b_h_est) / s)
+    H = H.at[0, S.K_ZB].set(dh_baro if dh_lin is None else dh_lin)
     H = H.at[0, S.B_H].set(1.0)
     return z, H, jnp.reshape((s * sigma_h) ** 2, (1, 1))

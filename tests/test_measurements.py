@@ -271,6 +271,31 @@ def test_truth_is_the_filter_feedback(seed):
     np.testing.assert_allclose(np.asarray([E[2, 1], E[0, 2], E[1, 0]]), -np.asarray(phi), atol=float(phi @ phi))
 
 
+def test_the_barometer_column_is_the_last_reading_carried_by_the_ins():
+    """navjax.filter's K_zb linearization point: before any reading, the reading itself; then the
+    last reading moved by the INS's mechanized height change over 1 + K_zb (an epoch without a
+    reading carries it on, the feedback is not a motion and is left out)."""
+    c = _case(1)
+    lla = jnp.asarray(c["lla"])
+    mech = Mech(NavState(lla, c["v_n"], c["q_nb"]), jnp.zeros(3), jnp.zeros(3))
+    carry = inputs.Carry(mech, c["b_a"], c["b_g"], c["odo"], c["k_zb"], jnp.eye(S.N), jnp.zeros(()), jnp.zeros(()),
+                         c["b_h"])
+    s = 1.0 + c["k_zb"]
+    h = float(lla[2])
+    assert float(flt.baro_linearization(carry, h + 2.0, 7.5)) == 7.5  # no reading yet
+    carry = carry._replace(dh_carried=jnp.array([3.0, 1.0]))
+    np.testing.assert_allclose(float(flt.baro_linearization(carry, h + 2.0, 7.5)), 3.0 + 2.0 / s, rtol=1e-15)
+
+    class Blk:  # the two fields the carry reads
+        def __init__(self, idx, dh):
+            self.baro_idx, self.baro_dh = jnp.asarray(idx), jnp.asarray(dh)
+
+    got = flt._carry_baro_reading(carry, Blk(4, 7.5), h + 2.0, h + 2.5)  # a reading 0.5 m below the end
+    np.testing.assert_allclose(np.asarray(got), [7.5 + 0.5 / s, 1.0], rtol=1e-15)
+    got = flt._carry_baro_reading(carry, Blk(-1, 0.0), h + 2.0, h - 1.0)  # no reading: 1 m down since the start
+    np.testing.assert_allclose(np.asarray(got), [3.0 - 1.0 / s, 1.0], rtol=1e-15)
+
+
 # --- 1. H == jacfwd of the nonlinear innovation ----------------------------------------------------
 
 
@@ -427,14 +452,16 @@ def test_R_is_spd_with_the_right_diagonal(seed):
 
 @pytest.mark.parametrize("seed", SEEDS[:3])
 def test_the_scale_factor_columns_do_not_hold_the_reading_noise(seed):
-    """The odometer's and the barometer's scale-factor columns are the Jacobian at the reading the
-    state predicts: a noisy reading moves z by its noise and leaves H as it is for the ideal one.
-    (A column at the noisy reading shares its noise with z, and the filter then estimated K_zb
-    biased by about -sigma^2 / var(dh): -0.03 on a 10-m hill, docs/smoother.md "Session 17".)"""
+    """The odometer's and the barometer's scale-factor columns are the Jacobian at a point that
+    does not hold the reading's noise (the odometer's: the speed the INS predicts; the
+    barometer's: the linearization point the filter passes, the last reading carried by the INS):
+    a noisy reading moves z by its noise and leaves H as it is for the ideal one.  (A column at
+    the noisy reading shares its noise with z, and the filter then estimated K_zb biased by about
+    -sigma^2 / var(dh): -0.03 on a 10-m hill, docs/smoother.md "Session 17".)"""
     c = _case(seed)
     dh = (c["lla"][2] - c["h0"] - c["b_h"]) / (1.0 + c["k_zb"])  # the ideal reading of the INS state
     z0, H0, R0 = meas.barometer(c["lla"][2], c["h0"], dh, c["k_zb"], c["sigma_h"], c["b_h"])
-    z1, H1, R1 = meas.barometer(c["lla"][2], c["h0"], dh + 0.7, c["k_zb"], c["sigma_h"], c["b_h"])
+    z1, H1, R1 = meas.barometer(c["lla"][2], c["h0"], dh + 0.7, c["k_zb"], c["sigma_h"], c["b_h"], dh_lin=dh)
     np.testing.assert_array_equal(np.asarray(H1), np.asarray(H0))
     np.testing.assert_array_equal(np.asarray(R1), np.asarray(R0))
     np.testing.assert_allclose(float(z1[0] - z0[0]), -(1.0 + c["k_zb"]) * 0.7, rtol=1e-12)

@@ -210,14 +210,14 @@ def vehicle():
     return trajectory.ideal_imu(profiles.get("campus"), duration_s=900.0)
 
 
-def _study(vehicle, runs, config, p_filter=None, seed=0):
+def _study(vehicle, runs, config, p_filter=None, seed=0, p_true=None):
     """``runs`` windows with a 20-s outage on a curve after 60 s aided, 30 s aided after it."""
     windows = protocols.on_curves(np.asarray(vehicle.t), np.asarray(vehicle.w_nb_b[:, 2]), LENGTH, 100,
                                   t_min=60.0 + PRE + 1.0, min_gap=10.0)
     windows = [w for w in windows if w[1] + WIN.post + 2 < float(vehicle.t[-1])]
     starts = np.array([windows[i % len(windows)][0] for i in range(runs)])
     keys = jax.random.split(jax.random.PRNGKey(seed), runs)
-    p = prm.paper()
+    p = prm.paper() if p_true is None else p_true
     return smc.run_smoothed(vehicle, p, p_filter or p, keys, starts, config, WIN, gate=runner.gate_thresholds(),
                             chunk=min(runs, 20))
 
@@ -255,13 +255,19 @@ def test_smoothed_nees_within_bounds(vehicle, config):
     assert not bad, (bad, b)
 
 
-def test_the_barometer_scale_factor_is_estimated_without_bias(vehicle):
-    """gnss_ins_baro, the 20 runs: the smoothed K_zb error over sigma has a mean within 3 / sqrt(20)
-    of 0 and a mean square inside the chi-square(1) bounds.  With the barometer's K_zb column
-    taken at the noisy reading (errors in variables, navjax.measurements) the mean was -1.8 and
-    the mean square 4.5: the smoothed vertical velocity was over-confident through it."""
+@pytest.mark.parametrize("sigma_h", [0.5, 0.05])
+def test_the_barometer_scale_factor_is_estimated_without_bias(vehicle, sigma_h):
+    """gnss_ins_baro, the 20 runs, the paper barometer (0.5 m) and a precise one (0.05 m): the
+    smoothed K_zb error over sigma has a mean within 3 / sqrt(20) of 0 and a mean square inside the
+    99 % chi-square(1) bounds.  With the K_zb column at the noisy reading (errors in variables,
+    navjax.measurements) the mean was -1.77 / -0.96 and the mean square 4.50 / 2.28, and the
+    smoothed vertical velocity was over-confident through it; at the reading the INS predicts
+    (h - h0 - b_h) / (1 + K_zb), whose offset b_h is poorly known at the start, the precise
+    barometer's mean square was 5.86.  At the last reading carried by the INS: -0.01 / +0.03 and
+    1.27 / 1.40."""
     runs = 20
-    r = _study(vehicle, runs, "gnss_ins_baro")
+    p = prm.paper().replace(barometer__height_sigma_m=jnp.asarray(sigma_h))
+    r = _study(vehicle, runs, "gnss_ins_baro", p_filter=p, p_true=p)
     assert np.all(r.faults == 0)
     z = r.scale_err[:, -1, 1] / r.scale_sigma[:, -1, 1]
     lo, hi = _bounds(runs, dof=1, prob=0.99)

@@ -45,9 +45,10 @@ the segments ``[0, s]`` and ``(s, K)``:
    rows; with ``imu_scale`` the GNSS velocity rows see the gyro scale error through the lever
    arm, ``H[vel, s_g] = -C_nb [l_b x] diag(w_ib)``; with ``gnss_gm`` the GNSS position rows get
    ``z + e_prior`` and ``H[pos, e] = -I``, where ``e_prior = e_hat exp(-T_epoch / tau)`` is the
-   carried estimate decayed over the epoch, ``T_epoch = sum dt``; the odometer's and the
-   barometer's scale-factor columns at the readings the state predicts, ``(C_bn v)_x / (1 + K_xo)``
-   and ``(h - h0 - b_h) / (1 + K_zb)``, their raw noise times ``1 + K``) and row masks (sensor present,
+   carried estimate decayed over the epoch, ``T_epoch = sum dt``; the odometer's scale-factor
+   columns at the reading the INS predicts, ``(C_bn v + w x l)_x / (1 + K_xo)``, the barometer's at
+   the last reading carried to this one by the mechanized height change over ``1 + K_zb`` (the
+   reading itself before the first); their raw noise times ``1 + K``) and row masks (sensor present,
    used by the configuration, GNSS outside the outage windows ``[a, b)``); then two stages:
    A propagates P to the odometer sample and applies the odometer rows, B carries the
    correction ``dx`` and P to the epoch end (``dx <- Phi dx``) and applies the GNSS and
@@ -369,7 +370,7 @@ def discretize(F, q_diag, T, squarings=4):
 
 
 def _stack(lat_g, lat_o, lat_b, ep, k, start_h0, lever_b, odo_est, k_zb, b_h, noise, layout=Layout(), e_prior=None,
-           a_odo=np.zeros(3)):
+           a_odo=np.zeros(3), dh_lin=None):
     """Stacked (z, H, R) of the epoch (10 rows, ``layout.n`` columns), from the latched states;
     ``e_prior`` is the GNSS error estimate at the fix (``layout.gnss_gm``), ``a_odo`` the body
     acceleration over the epoch's first segment (the odometer rows' dynamic noise)."""
@@ -419,12 +420,12 @@ def _stack(lat_g, lat_o, lat_b, ep, k, start_h0, lever_b, odo_est, k_zb, b_h, no
     v_xo_pred = (C_bn @ v + _cross(w_eb_o, l_o))[0] / (1.0 + k_xo)
     H[6:9, 15:18] = v_xo_pred * np.array([[1.0, 0.0, 0.0], [dpsi, 1.0 + k_xo, 0.0], [-dtheta, 0.0, -(1.0 + k_xo)]])
     Rd[6:9] = [((1.0 + k_xo) * noise["odo_speed"]) ** 2, noise["odo_nhc"] ** 2, noise["odo_nhc"] ** 2]
-    # barometer height with its scale-factor estimate (the column at the predicted relative height)
+    # barometer height with its scale-factor estimate (the column at dh_lin, the last reading carried)
     lla = lat_b[0]
     dh = ep["baro_dh"][k]
     z[9] = lla[2] - start_h0 - b_h - (1.0 + k_zb) * dh
     H[9, 2] = -1.0
-    H[9, 18] = (lla[2] - start_h0 - b_h) / (1.0 + k_zb)
+    H[9, 18] = dh if dh_lin is None else dh_lin
     H[9, 19] = 1.0
     Rd[9] = ((1.0 + k_zb) * noise["baro_h"]) ** 2
     R = np.diag(Rd)
@@ -583,6 +584,7 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
     b_a, b_g, odo_est, k_zb, b_h = np.zeros(3), np.zeros(3), np.zeros(3), 0.0, 0.0
     s_a, s_g, e_gnss = np.zeros(3), np.zeros(3), np.zeros(3)  # optional blocks' estimates
     streak = np.zeros(4, dtype=int)  # consecutive gated epochs per sensor (5 in a row: accept)
+    dh_carried, have_dh = 0.0, False  # the last barometer reading, carried by the INS's height change
     dth_prev, dv_prev = np.zeros(3), np.zeros(3)
     P = np.diag(P0_diag * st)
     q_eff = q_psd * st[:n_c]
@@ -596,7 +598,7 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
         # 1. mechanize the epoch's samples; the epoch is cut at the odometer sample
         split = oi if oi >= 0 else K - 1
         latch0 = (lla, v, q, np.zeros(3))
-        v_start = v.copy()
+        v_start, h_start = v.copy(), float(lla[2])
         lat_g = lat_o = lat_b = latch0
         # per segment: sum C dv, sum C dt, sum v dt, T, end lla, sum C diag(dv), sum C diag(dth)
         seg = [[np.zeros(3), np.zeros((3, 3)), np.zeros(3), 0.0, None, np.zeros((3, 3)), np.zeros((3, 3)),
@@ -682,7 +684,15 @@ def run(epochs, start, noise, aiding, outages, gate_chi2, layout=None) -> Refere
         # 3. stacked measurement, availability
         T_a = seg[0][3]  # the odometer rows' acceleration: the mean over the first segment, body axes
         a_odo = _dcm(lat_o[2]).T @ (lat_o[1] - v_start) / T_a if T_a > 0 else np.zeros(3)
-        z, H, R = _stack(lat_g, lat_o, lat_b, ep, k, h0, lever_b, odo_est, k_zb, b_h, nz, lay, e_prior, a_odo)
+        # the K_zb column's linearization point: the last reading carried to this one by the INS
+        h_b, h_end = float(lat_b[0][2]), float(lla[2])
+        dh_lin = dh_carried + (h_b - h_start) / (1.0 + k_zb) if have_dh else float(ep["baro_dh"][k])
+        if bi >= 0:
+            dh_carried, have_dh = float(ep["baro_dh"][k]) + (h_end - h_b) / (1.0 + k_zb), True
+        else:
+            dh_carried += (h_end - h_start) / (1.0 + k_zb)
+        z, H, R = _stack(lat_g, lat_o, lat_b, ep, k, h0, lever_b, odo_est, k_zb, b_h, nz, lay, e_prior, a_odo,
+                         dh_lin)
         H = H * st[None, :]
         gnss = gi >= 0 and not bool(np.any((ep["gnss_t"][k] >= outages[:, 0]) & (ep["gnss_t"][k] < outages[:, 1])))
         pos = gnss and flags["gnss_pos"]
