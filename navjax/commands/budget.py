@@ -12,7 +12,10 @@ starts from ``--seed``), so ``configs.<name>.horizontal_sigma_m`` is the number 
 the placements), ``predicted_{horizontal,vertical}_sigma_m`` (the filter's own),
 ``terms.<source>.{horizontal,vertical}_variance_m2`` (and ``_share``), and
 ``sensitivities.<key>.d_{horizontal,vertical}_sigma_d_ln`` (filter retuned with the spec) with
-``..._fixed_filter`` beside them (the sensor alone changes).  Outputs are written atomically.
+``..._fixed_filter`` beside them (the sensor alone changes).  With ``--costs TABLE.toml
+--target-horizontal M [--target-vertical M]`` also ``spec_search.<name>``: the cheapest specs
+that meet the target (navjax.spec_search), and the table of what to buy.  Outputs are written
+atomically.
 """
 
 from __future__ import annotations
@@ -52,6 +55,9 @@ class Options(NamedTuple):
     duration: str | None = None  # seconds of profile (None: one loop beyond the first start; a drive: all)
     no_sensitivities: bool = False
     fixed_filter: bool = False  # sensitivities with the filter's parameters held
+    costs: Path | None = None  # the spec search's price table (navjax.spec_search)
+    target_horizontal: float | None = None  # [m] the search's target sigma_H at the outage end
+    target_vertical: float | None = None  # [m] ... and sigma_V
     report: Path | None = None
     plot: Path | None = None
     table: Path | None = None
@@ -76,8 +82,23 @@ def _setup(opts: Options):
                             min_yaw_rate=opts.min_yaw_rate, drive=folder)
 
 
+def _targets(opts: Options) -> dict:
+    """The spec search's targets, checked (one line naming the option)."""
+    targets = {ax: v for ax, v in (("horizontal", opts.target_horizontal), ("vertical", opts.target_vertical))
+               if v is not None}
+    for ax, v in targets.items():
+        if not (v > 0 and v < float("inf")):
+            raise NavjaxError(f"must be a positive number of metres, got {v:g}", field=f"--target-{ax}")
+    if bool(targets) != (opts.costs is not None):
+        raise NavjaxError("the spec search needs both a price table and a target: --costs FILE with "
+                          "--target-horizontal M and/or --target-vertical M", field="--costs" if targets else
+                          "--target-horizontal")
+    return targets
+
+
 def run(opts: Options):
-    """Set up, compute the budget and the sensitivities: (report dict, Budget, setup)."""
+    """Set up, compute the budget and the sensitivities (and, with ``--costs``, the spec search):
+    (report dict, Budget, setup)."""
     import jax
 
     from navjax import budget as bd
@@ -86,8 +107,14 @@ def run(opts: Options):
     from navjax.timing import stage
 
     t_all = time.perf_counter()
+    targets = _targets(opts)
     with stage("read"):
         setup = _setup(opts)
+        prices = None
+        if opts.costs is not None:
+            from navjax import spec_search
+
+            prices = spec_search.read_costs(opts.costs, setup.p_true)
         for name, p in (("--params", setup.p_filter), ("--sensors", setup.p_true)):
             try:
                 bd._check_layout(p)
@@ -112,8 +139,24 @@ def run(opts: Options):
             sens = bd.sensitivities(vehicle, setup.p_true, setup.p_filter, starts, setup.configs, win,
                                     retune=not opts.fixed_filter)
         timing["sensitivities_s"] = time.perf_counter() - t
+    searches = None
+    if prices is not None:
+        from navjax import spec_search
+
+        t = time.perf_counter()
+        with stage("spec_search"):
+            searches = {name: spec_search.report(spec_search.search(vehicle, setup.p_true, starts, name, win,
+                                                                    prices, targets))
+                        for name in setup.configs}
+        timing["spec_search_s"] = time.perf_counter() - t
     with stage("summary"):
         report = build_report(opts, setup, b, sens, starts, timing)
+        if searches is not None:
+            report["spec_search"] = searches
+            report["spec_search_definition"] = (
+                "the cheapest specs of the --costs table (price per halving, within [best, worst]) whose true sigma at "
+                "the outage end (RMS over the placements, the filter told the specs) meets the targets; "
+                "majorize-minimize on the budget's terms (navjax/spec_search.py, docs/budget.md)")
     report["wall_s"] = time.perf_counter() - t_all
     return report, b, setup
 
@@ -173,6 +216,12 @@ def command_line(opts: Options) -> str:
     for flag in ("no_sensitivities", "fixed_filter"):
         if getattr(opts, flag):
             argv.append("--" + flag.replace("_", "-"))
+    if opts.costs is not None:
+        argv += ["--costs", str(opts.costs)]
+    for opt in ("target_horizontal", "target_vertical"):
+        v = getattr(opts, opt)
+        if v is not None:
+            argv += ["--" + opt.replace("_", "-"), f"{v:g}"]
     for opt in ("report", "plot", "table"):
         v = getattr(opts, opt)
         if v:
@@ -193,6 +242,10 @@ def cmd_budget(**options) -> int:
     report, b, setup = run(opts)
     with timing.stage("summary"):
         text = markdown(report)
+        if "spec_search" in report:
+            from navjax import spec_search
+
+            text += "\n" + spec_search.markdown(report["spec_search"])
     with timing.stage("write"):
         if opts.table:
             atomic_write_text(opts.table, text)
@@ -236,6 +289,13 @@ def add_parser(sub):
     p.add_argument("--no-sensitivities", action="store_true", help="skip the reverse-mode sensitivities")
     p.add_argument("--fixed-filter", action="store_true",
                    help="sensitivities with the filter's parameters held (default: the filter follows the spec)")
+    p.add_argument("--costs", type=Path, metavar="TOML",
+                   help="spec search: a price table, [costs.\"section.key\"] per_halving = PRICE [best = V, worst = V] "
+                        "(docs/budget.md); finds the cheapest specs that meet --target-horizontal / --target-vertical")
+    p.add_argument("--target-horizontal", type=float, metavar="M",
+                   help="spec search: the target true sigma_H at the outage end [m]")
+    p.add_argument("--target-vertical", type=float, metavar="M",
+                   help="spec search: the target true sigma_V at the outage end [m]")
     p.add_argument("--report", type=Path, help="JSON report")
     p.add_argument("--plot", type=Path, help="PNG: stacked bars of the budget and a tornado of the sensitivities")
     p.add_argument("--table", type=Path, help="markdown tables (also printed)")
