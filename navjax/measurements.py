@@ -18,7 +18,7 @@ which is misaligned from the body x axis by dpsi (yaw) and dtheta (pitch) (seed 
                                H_(K_xo, dpsi, dtheta) = d v_odo_b / d(K_xo, dpsi, dtheta)
                                  = v^_xo [[1, 0, 0], [dpsi, 1 + K_xo, 0], [-dtheta, 0, -(1 + K_xo)]]
     at the current estimates (v^_xo diag(1, 1, -1) only when they are zero), with
-    v^_xo = (C_bn v_n)_x / (1 + K_xo) the reading the state predicts (below)
+    v^_xo = (C_bn v_n [+ w x l_o])_x / (1 + K_xo) the reading the INS predicts (below)
     R = diag((1 + K_xo)^2 sigma_speed^2, sigma_nhc^2, sigma_nhc^2)  (speed row, then the two NHC rows)
 Barometer (seed eq. 8-9): the barometric relative height dh_b (eq. 8) with the scale-factor
 error K_zb of eq. 9 gives the height h0 + b_h + (1 + K_zb) dh_b (b_h: the offset of the initial
