@@ -205,6 +205,8 @@ def search(vehicle, sensors, starts, config: str, win, prices: dict, targets: di
 
     from navjax import budget as bd
 
+    if not targets or set(targets) - set(AXES):
+        raise ValueError(f"targets: one or both of {AXES} (metres), got {sorted(targets)}")
     keys = tuple(prices)
     now = np.array([prices[k].now for k in keys])  # datasheet units; the ratios below are unit-free
     si = np.array([float(np.asarray(sensors[bd.field(k)])) for k in keys])

@@ -20,7 +20,7 @@ from navjax.cli import main
 from navjax.sim import profiles, trajectory
 
 WIN = bd.Window(pre=30, length=20)
-EXAMPLE = str(Path(__file__).resolve().parents[1] / "examples" / "costs.toml")
+EXAMPLE = str(Path(__file__).resolve().parents[1] / "examples" / "prices" / "costs.toml")
 STARTS = np.array([120.0, 160.0, 205.0])  # as tests/test_budget.py: after the campus standstill
 COSTS = """
 [costs."imu.gyro_arw_deg_per_sqrt_h"]
@@ -118,6 +118,12 @@ def test_the_search_meets_the_target_at_a_fixed_point_of_its_step(vehicle, price
     assert np.sum(s.cost) <= -(c * u1).sum() + 1e-6
     # the odometer may be bought worse (worst 0.3 > 0.1 m/s): a saving where it buys little
     assert np.all(s.chosen >= np.array([prices[k].best for k in s.keys]) * (1 - 1e-12))
+
+
+def test_the_targets_are_checked(vehicle, prices):
+    for bad in ({}, {"horiz": 1.0}):
+        with pytest.raises(ValueError, match="targets"):
+            ss.search(vehicle, prm.paper(), STARTS, "gnss_ins", WIN, prices, bad)
 
 
 def test_an_unreachable_target_is_reported_not_met(vehicle, prices):

@@ -257,8 +257,14 @@ def _epochs(path: Path, counts: _Counts) -> list[_Epoch]:
     return epochs
 
 
+def _has_fix(gga: dict) -> bool:
+    return bool(gga["quality"]) and gga["lat"] is not None and gga["lon"] is not None
+
+
 def _attach(e: _Epoch, kind: str, f: dict) -> None:
-    if kind == "GGA" and e.gga is None:
+    # the epoch's first GGA, unless a later one at the same time has the fix it lacks (a receiver
+    # that sends an empty GGA, then the real one: the fix is not dropped)
+    if kind == "GGA" and (e.gga is None or (not _has_fix(e.gga) and _has_fix(f))):
         e.gga = f
     elif kind == "RMC":
         if f["date"] is not None:
