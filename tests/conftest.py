@@ -1,5 +1,7 @@
 """Shared test configuration.  Keep it small: other test files add their own fixtures."""
 
+import os
+
 import jax
 from hypothesis import settings
 
@@ -31,9 +33,13 @@ def _bounded_memory_maps():
     compilecache.release_if_many_maps()
 
 
-# JIT compilation makes the first example of a test slow, so no per-example deadline.
-settings.register_profile("ci", deadline=None)
-settings.load_profile("ci")
+# JIT compilation makes the first example of a test slow, so no per-example deadline.  The suite
+# draws the same examples at every run (derandomize): a fuzz test that finds a new case makes its
+# own run red, not somebody's later one.  HYPOTHESIS_PROFILE=explore draws new examples at random
+# (that is how the NMEA soup of tests/test_adapters_fuzz.py found the two GGA cases of session 17).
+settings.register_profile("ci", deadline=None, derandomize=True)
+settings.register_profile("explore", deadline=None, derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
 # --- simulated drive folders, cached per session ---------------------------------------------------

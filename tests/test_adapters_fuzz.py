@@ -160,10 +160,13 @@ def _is_good_gga(line: bytes) -> bool:
     return any(line == s.encode() for k in range(21) for s in _good_epoch(k)[1:2])
 
 
-def test_an_empty_gga_before_the_real_one_does_not_drop_the_fix(tmp_path):
-    """What the soup below found (session 17): a receiver's empty GGA, then the real one at the
-    same time; the epoch kept the first and the log had no fix."""
-    lines = [b"$GPGGA,120000.00*57", b"$GPGGA,120000.00,3030.0000,N,11418.0000,E,1,08,0.9,20.0,M,-10.0,M,,*7D"]
+@pytest.mark.parametrize("empty", [b"$GPGGA,120000.00*57", b"$GPGGA,235960.99*5F"], ids=["same time", "leap second"])
+def test_an_empty_gga_before_the_real_one_does_not_drop_the_fix(tmp_path, empty):
+    """What the soup below found (session 17): a receiver's empty GGA, then the real one.  At the
+    same time, the epoch kept the first and the log had no fix; at 23:59:60.99 the given date
+    was the empty epoch's, and the fix at noon after it was dated the next day (outside the IMU):
+    the date is the first fix's."""
+    lines = [empty, b"$GPGGA,120000.00,3030.0000,N,11418.0000,E,1,08,0.9,20.0,M,-10.0,M,,*7D"]
     summary, _ = _nmea_run(tmp_path, b"\n".join(lines), date=DAY)
     assert summary is not None and summary["counts"]["written"] == 1
 

@@ -224,7 +224,7 @@ def add_parser(sub) -> None:
     n = fmt.add_parser("nmea", help="an NMEA 0183 log (GGA/RMC/VTG/GSA) plus an IMU file")
     _common(n)
     n.add_argument("--imu", type=Path, help="IMU file: imu.txt format (7 columns) or OB_GINS (8, with odometer)")
-    n.add_argument("--date", help="UTC date YYYY-MM-DD of the first epoch if the log has no RMC/ZDA date")
+    n.add_argument("--date", help="UTC date YYYY-MM-DD of the first fix if the log has no RMC/ZDA date")
     n.add_argument("--leap-seconds", type=int, help="GPS - UTC [s] (default: the table by date, 18 since 2017)")
     n.add_argument("--time-base", choices=["sow", "gps"], default="sow",
                    help="GPS seconds of week (default) or since 1980-01-06; must match the IMU file")

@@ -285,7 +285,10 @@ def _assign_dates(epochs: list[_Epoch], date: dt.date | None, path: Path) -> lis
     if first is None:
         if date is None:
             raise NavjaxError("no date in the NMEA log (no RMC or ZDA date): give --date YYYY-MM-DD", path=path)
-        epochs[0].date, first = date, 0
+        # the given date is the first fix's: a timed sentence without a fix before it (a receiver's
+        # empty GGA, a stray line) does not move it across a midnight
+        first = next((k for k, e in enumerate(epochs) if e.gga is not None and _has_fix(e.gga)), 0)
+        epochs[first].date = date
     out = [None] * len(epochs)
     out[first] = epochs[first].date
     day = dt.timedelta(days=1)
@@ -311,7 +314,8 @@ def read_nmea(path, *, date: dt.date | None = None, leap: int | None = None, **o
 
     Args:
         path: the log (text, one sentence a line; other text on a line before ``$`` is ignored).
-        date: the UTC date of the first epoch when the log has no RMC/ZDA date.
+        date: the UTC date of the first fix (the first epoch with a GGA fix; of the first epoch if
+            none has one) when the log has no RMC/ZDA date.
         leap: GPS - UTC [s]; None: the table by date.
         options: ``uere_h, uere_v, vdop_ratio, vel_sigma, vel_sigma_down, min_sats, geoid_sep,
             time_base ('sow' | 'gps'), velocity ('auto' | 'none')`` (defaults in :data:`DEFAULTS`).
