@@ -4,6 +4,8 @@ Constants from NIMA TR8350.2; equations as in Groves (2013) ch. 2 and Shin (2005
 functions are pure, jit- and vmap-friendly, and take geodetic ``lla = [lat, lon, h]`` (rad, rad, m).
 """
 
+from typing import NamedTuple
+
 import jax.numpy as jnp
 
 A = 6378137.0  # semi-major axis [m]
@@ -18,13 +20,23 @@ M_GRAV = OMEGA_IE**2 * A**2 * B / GM  # 3.44978650684e-3
 G0 = 9.80665  # standard gravity [m/s^2], for unit conversions only
 
 
+def _radii(s2):
+    """R_N, R_E and sqrt(1 - e^2 sin^2 lat) from sin^2 lat."""
+    w = 1.0 - E2 * s2
+    rw = jnp.sqrt(w)
+    return A * (1.0 - E2) / (w * rw), A / rw, rw
+
+
 def radii(lat):
     """Meridian radius R_N and prime-vertical radius R_E [m] (Groves eq. 2.105-2.106)."""
-    s2 = jnp.sin(lat) ** 2
-    w = 1.0 - E2 * s2
-    R_N = A * (1.0 - E2) / w**1.5
-    R_E = A / jnp.sqrt(w)
+    R_N, R_E, _ = _radii(jnp.sin(lat) ** 2)
     return R_N, R_E
+
+
+def _gravity(s2, rw, h):
+    """:func:`gravity` from sin^2 lat and sqrt(1 - e^2 sin^2 lat)."""
+    g0 = GAMMA_E * (1.0 + K_SOMIGLIANA * s2) / rw
+    return g0 * (1.0 - 2.0 / A * (1.0 + F + M_GRAV - 2.0 * F * s2) * h + 3.0 * h**2 / A**2)
 
 
 def gravity(lat, h):
@@ -35,8 +47,74 @@ def gravity(lat, h):
     It contains the centrifugal term; in NED the gravity vector is ``[0, 0, gamma]``.
     """
     s2 = jnp.sin(lat) ** 2
-    g0 = GAMMA_E * (1.0 + K_SOMIGLIANA * s2) / jnp.sqrt(1.0 - E2 * s2)
-    return g0 * (1.0 - 2.0 / A * (1.0 + F + M_GRAV - 2.0 * F * s2) * h + 3.0 * h**2 / A**2)
+    return _gravity(s2, jnp.sqrt(1.0 - E2 * s2), h)
+
+
+class LatRef(NamedTuple):
+    """A latitude with its sine and cosine: the point that :func:`local` expands the Earth terms
+    of nearby positions about, so that a strapdown step evaluates no trigonometric function."""
+
+    lat: jnp.ndarray
+    sin: jnp.ndarray
+    cos: jnp.ndarray
+
+
+def lat_ref(lat) -> LatRef:
+    return LatRef(lat, jnp.sin(lat), jnp.cos(lat))
+
+
+def sincos_near(lat, ref: LatRef):
+    """sin and cos of ``lat`` from those of a nearby ``ref.lat`` (angle sums with the series of
+    the difference d to d^5: exact to rounding while |d| < 1e-3 rad, 6 km; a 1-s epoch at
+    100 m/s moves 1.6e-5 rad)."""
+    d = lat - ref.lat
+    d2 = d * d
+    cd = 1.0 - d2 * (0.5 - d2 / 24.0)
+    sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 / 120.0))
+    return ref.sin * cd + ref.cos * sd, ref.cos * cd - ref.sin * sd
+
+
+class Local(NamedTuple):
+    """The Earth terms at one position: sin and cos of the latitude, the meridian and
+    prime-vertical radii of curvature plus the height, and normal gravity (:func:`gravity`)."""
+
+    sin: jnp.ndarray
+    cos: jnp.ndarray
+    R_Nh: jnp.ndarray  # R_N + h
+    R_Eh: jnp.ndarray  # R_E + h
+    gamma: jnp.ndarray
+
+
+def local(lla, ref: LatRef | None = None) -> Local:
+    """:class:`Local` at ``lla``; with ``ref`` (:func:`lat_ref` of a nearby latitude) by
+    :func:`sincos_near`, without a trigonometric function.  XLA's CPU backend evaluates f64 sin
+    and cos one element at a time and copies them into every fusion that reads them, so a
+    strapdown step spent most of its time on them."""
+    s, c = (jnp.sin(lla[0]), jnp.cos(lla[0])) if ref is None else sincos_near(lla[0], ref)
+    s2 = s * s
+    R_N, R_E, rw = _radii(s2)
+    h = lla[2]
+    return Local(s, c, R_N + h, R_E + h, _gravity(s2, rw, h))
+
+
+def lla_rate_at(e: Local, v_n):
+    """:func:`lla_rate` from the Earth terms at the position."""
+    return jnp.stack([v_n[0] / e.R_Nh, v_n[1] / (e.R_Eh * e.cos), -v_n[2]])
+
+
+def omega_ie_at(e: Local):
+    """:func:`omega_ie_n` from the Earth terms at the position."""
+    return OMEGA_IE * jnp.stack([e.cos, 0.0 * e.cos, -e.sin])
+
+
+def omega_en_at(e: Local, v_n):
+    """:func:`omega_en_n` from the Earth terms at the position."""
+    return jnp.stack([v_n[1] / e.R_Eh, -v_n[0] / e.R_Nh, -v_n[1] * e.sin / (e.cos * e.R_Eh)])
+
+
+def gravity_n_at(e: Local):
+    """:func:`gravity_n` from the Earth terms at the position."""
+    return jnp.stack([0.0 * e.gamma, 0.0 * e.gamma, e.gamma])
 
 
 def gravity_n(lla):

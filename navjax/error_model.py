@@ -202,7 +202,57 @@ def _series(F, q_diag, T):
     return Phi, Qd
 
 
-def discretize(F, q_diag, T, squarings: int = 4, coupled=None):
+def _series_driven(A, B, qa, qb, t):
+    """:func:`_series` for ``F = [[A, B], [0, 0]]`` (the rows below A's are zero) and
+    ``Q = diag(qa, qb)``, as the blocks ``Phi = [[Phi_a, Gamma], [0, I]]`` and
+    ``Qd = [[X, Y], [Y^T, Z]]``: with ``M = I + A t / 2 + (A t)^2 / 6``,
+
+        Phi_a = I + A t M,   Gamma = t M B,
+        X = Qa t + (A Qa + Qa A^T) t^2/2 + (A^2 Qa + Qa A^2T + 2 A Qa A^T + 2 B Qb B^T) t^3/6,
+        Y = (B t^2/2 + A B t^3/6) Qb,   Z = Qb t   (Z kept as its diagonal),
+
+    the same terms as the whole matrix's series, without the products of its zero rows."""
+    nd = A.shape[0]
+    I = jnp.eye(nd)
+    At = A * t
+    At2 = At @ At
+    M = I + At / 2 + At2 / 6
+    Phi_a = I + At @ M
+    Gamma = t * (M @ B)
+    AQ = A * qa[None, :]
+    A2Q = A @ AQ
+    BQB = (B * qb[None, :]) @ B.T
+    X = jnp.diag(qa * t) + (AQ + AQ.T) * (t**2 / 2) + (A2Q + A2Q.T + 2.0 * (AQ @ A.T + BQB)) * (t**3 / 6)
+    Y = (B * (t**2 / 2) + (A @ B) * (t**3 / 6)) * qb[None, :]
+    return Phi_a, Gamma, X, Y, qb * t
+
+
+def _discretize_driven(F, q_diag, T, squarings: int, nd: int):
+    """:func:`discretize` of a matrix whose rows after the first ``nd`` are zero (the sensor
+    errors are random constants and walks: they drive the navigation errors and nothing drives
+    them).  The series of :func:`_series_driven`, then the doublings in blocks:
+
+        Phi_a <- Phi_a^2,   Gamma <- Phi_a Gamma + Gamma,   W = Phi_a Y + Gamma Z,
+        X <- (Phi_a X + Gamma Y^T) Phi_a^T + W Gamma^T + X,   Y <- W + Y,   Z <- 2 Z,
+
+    which is ``Phi Qd Phi^T + Qd`` and ``Phi^2`` of the whole matrices, block by block (a 2.5x
+    smaller count of multiplications for 9 navigation and 6 bias states)."""
+    n = F.shape[0]
+    A, B = F[:nd, :nd], F[:nd, nd:]
+    Phi_a, Gamma, X, Y, z = _series_driven(A, B, q_diag[:nd], q_diag[nd:], T / 2**squarings)
+    for _ in range(squarings):
+        W = Phi_a @ Y + Gamma * z[None, :]
+        X = (Phi_a @ X + Gamma @ Y.T) @ Phi_a.T + W @ Gamma.T + X
+        Y = W + Y
+        z = 2.0 * z
+        Gamma = Phi_a @ Gamma + Gamma
+        Phi_a = Phi_a @ Phi_a
+    Phi = jnp.eye(n, dtype=F.dtype).at[:nd, :nd].set(Phi_a).at[:nd, nd:].set(Gamma)
+    Qd = jnp.block([[X, Y], [Y.T, jnp.diag(z)]])
+    return Phi, Qd
+
+
+def discretize(F, q_diag, T, squarings: int = 4, coupled=None, driven=None):
     """Phi = expm(F T) and Qd = int Phi Q Phi^T over T, with F constant over the interval.
 
     The series of the module docstring is taken over T / 2^squarings and doubled back up with
@@ -214,14 +264,22 @@ def discretize(F, q_diag, T, squarings: int = 4, coupled=None):
     are among these states, so only their block is discretized; every other state is a random
     walk, with Phi = I and Qd = q T, which is what the whole-matrix recursion gives for it
     (the 15 x 15 block of the 20 states costs 42 % of the multiplications).
+
+    ``driven`` (static, with ``coupled``; navjax.states.Layout.driven): of the coupled states, only
+    the first ``driven`` have nonzero rows of F (the navigation errors; the biases and scale
+    factors after them are random constants and walks), so the block is discretized in the
+    blocks of :func:`_discretize_driven`.  Both are exact rewritings of the whole-matrix
+    recursion (the same terms, to rounding), valid while F's sparsity is what they say.
     """
     n = F.shape[0]
     if coupled is not None and len(coupled) < n:
         c = tuple(coupled)
         # a leading block is sliced; scattered states are gathered
         block = (slice(0, len(c)), slice(0, len(c))) if c == tuple(range(len(c))) else np.ix_(c, c)
-        Phi_c, Qd_c = discretize(F[block], q_diag[np.asarray(c)], T, squarings)
+        Phi_c, Qd_c = discretize(F[block], q_diag[np.asarray(c)], T, squarings, driven=driven)
         return jnp.eye(n, dtype=F.dtype).at[block].set(Phi_c), jnp.diag(q_diag * T).at[block].set(Qd_c)
+    if driven is not None and driven < n:
+        return _discretize_driven(F, q_diag, T, squarings, driven)
     Phi, Qd = _series(F, q_diag, T / 2**squarings)
     for _ in range(squarings):
         Qd = Phi @ Qd @ Phi.T + Qd

@@ -11,6 +11,13 @@ with height are evaluated at the interval midpoint.
     lla_k  = lla_{k-1} + lla_rate(lla_mid, v_mid) dt
     phi_b  = dtheta + 1/12 dtheta_prev x dtheta                                       (coning)
     q_k    = q(-zeta) * q_{k-1} * q(phi_b)
+
+The Earth terms at the step's points (start, half step, midpoints) are :class:`navjax.earth.Local`,
+and the rotation vectors' quaternions come from their series
+(:func:`navjax.rotations.quat_from_rotvec_series`).  Given a nearby latitude
+(:class:`navjax.earth.LatRef`; the filter's vectorized programs take the epoch's start), the
+Earth terms are expanded about it and a step evaluates no sin or cos at all; the answer is the
+same to rounding either way.
 """
 
 from typing import NamedTuple
@@ -19,7 +26,7 @@ import jax
 import jax.numpy as jnp
 
 from navjax import earth
-from navjax.rotations import dcm_from_quat, quat_from_rotvec, quat_mul, skew
+from navjax.rotations import dcm_from_quat, quat_from_rotvec_series, quat_mul
 
 
 class NavState(NamedTuple):
@@ -48,43 +55,49 @@ def init_mech(nav: NavState, dtheta_prev=None, dvel_prev=None) -> Mech:
     )
 
 
-def _velocity_increment(nav, dtheta, dvel, dtheta_prev, dvel_prev, lla_mid, v_mid, dt):
+def _velocity_increment(nav, dtheta, dvel, dtheta_prev, dvel_prev, lla_mid, v_mid, dt, ref):
     """Specific-force and gravity/Coriolis velocity increments over one interval [m/s]."""
-    w_ie = earth.omega_ie_n(lla_mid[0])
-    w_en = earth.omega_en_n(lla_mid, v_mid)
+    e = earth.local(lla_mid, ref)
+    w_ie = earth.omega_ie_at(e)
+    w_en = earth.omega_en_at(e, v_mid)
     zeta = (w_ie + w_en) * dt
     dv_b = (
         dvel
         + 0.5 * jnp.cross(dtheta, dvel)
         + (jnp.cross(dtheta_prev, dvel) + jnp.cross(dvel_prev, dtheta)) / 12.0
     )
-    C_nb = dcm_from_quat(nav.q_nb)
-    dv_f = (jnp.eye(3) - 0.5 * skew(zeta)) @ (C_nb @ dv_b)
-    dv_g = (earth.gravity_n(lla_mid) - jnp.cross(2.0 * w_ie + w_en, v_mid)) * dt
+    u = dcm_from_quat(nav.q_nb) @ dv_b
+    dv_f = u - 0.5 * jnp.cross(zeta, u)  # (I - 1/2 [zeta x]) C_nb dv_b
+    dv_g = (earth.gravity_n_at(e) - jnp.cross(2.0 * w_ie + w_en, v_mid)) * dt
     return dv_f + dv_g
 
 
-def mech_step(m: Mech, dtheta, dvel, dt) -> Mech:
-    """One strapdown step from t[k-1] to t[k] (module docstring for the equations)."""
+def mech_step(m: Mech, dtheta, dvel, dt, ref: earth.LatRef | None = None) -> Mech:
+    """One strapdown step from t[k-1] to t[k] (module docstring for the equations).  ``ref``: a
+    latitude near the step's (earth.lat_ref; the filter's vectorized programs pass the epoch's
+    start) about which the Earth terms are expanded; None: the step's own starting latitude."""
     nav = m.nav
+    if ref is None:
+        ref = earth.lat_ref(nav.lla[0])
+    e0 = earth.local(nav.lla, ref)
     # predictor: midpoint from the old velocity, then corrector with the predicted new velocity
-    lla_half = nav.lla + 0.5 * earth.lla_rate(nav.lla, nav.v_n) * dt
+    lla_half = nav.lla + 0.5 * earth.lla_rate_at(e0, nav.v_n) * dt
     v_pred = nav.v_n + _velocity_increment(
-        nav, dtheta, dvel, m.dtheta_prev, m.dvel_prev, lla_half, nav.v_n, dt
+        nav, dtheta, dvel, m.dtheta_prev, m.dvel_prev, lla_half, nav.v_n, dt, ref
     )
     v_mid = 0.5 * (nav.v_n + v_pred)
-    lla_mid = nav.lla + 0.5 * earth.lla_rate(nav.lla, v_mid) * dt
+    lla_mid = nav.lla + 0.5 * earth.lla_rate_at(e0, v_mid) * dt
     v_new = nav.v_n + _velocity_increment(
-        nav, dtheta, dvel, m.dtheta_prev, m.dvel_prev, lla_mid, v_mid, dt
+        nav, dtheta, dvel, m.dtheta_prev, m.dvel_prev, lla_mid, v_mid, dt, ref
     )
     v_mid = 0.5 * (nav.v_n + v_new)
-    lla_mid = nav.lla + 0.5 * earth.lla_rate(nav.lla, v_mid) * dt
-    lla_new = nav.lla + earth.lla_rate(lla_mid, v_mid) * dt
+    lla_mid = nav.lla + 0.5 * earth.lla_rate_at(e0, v_mid) * dt
+    lla_new = nav.lla + earth.lla_rate_at(earth.local(lla_mid, ref), v_mid) * dt
     # attitude: body rotation with coning, navigation-frame rotation at the midpoint
-    lla_mid = 0.5 * (nav.lla + lla_new)
-    zeta = (earth.omega_ie_n(lla_mid[0]) + earth.omega_en_n(lla_mid, v_mid)) * dt
+    e_mid = earth.local(0.5 * (nav.lla + lla_new), ref)
+    zeta = (earth.omega_ie_at(e_mid) + earth.omega_en_at(e_mid, v_mid)) * dt
     phi_b = dtheta + jnp.cross(m.dtheta_prev, dtheta) / 12.0
-    q = quat_mul(quat_mul(quat_from_rotvec(-zeta), nav.q_nb), quat_from_rotvec(phi_b))
+    q = quat_mul(quat_mul(quat_from_rotvec_series(-zeta), nav.q_nb), quat_from_rotvec_series(phi_b))
     q = q / jnp.linalg.norm(q)
     return Mech(NavState(lla_new, v_new, q), dtheta, dvel)
 
@@ -97,7 +110,7 @@ def mechanize(nav0: NavState, dtheta, dvel, dt, dtheta_prev=None, dvel_prev=None
     dt = jnp.broadcast_to(jnp.asarray(dt, dtype=jnp.float64), dtheta.shape[:1])
 
     def step(m, inc):
-        m = mech_step(m, *inc)
+        m = mech_step(m, *inc)  # (a long run drifts from any one reference latitude)
         return m, m.nav
 
     _, navs = jax.lax.scan(step, init_mech(nav0, dtheta_prev, dvel_prev), (dtheta, dvel, dt))

@@ -196,7 +196,7 @@ def one_run(vehicle, p, noise, aids, gate, key, i0, length, win: Window, lever_a
     outages = jnp.full((4, 2), jnp.inf).at[0].set(jnp.stack([t_out, t_out + length]))
 
     def per_config(aid):
-        res = flt.run(ep, start, noise, aid, outages, gate, checkpoint=False, likelihood_terms=False)
+        res = flt.run(ep, start, noise, aid, outages, gate, checkpoint=False, likelihood_terms=False, vectorized=True)
         return _metrics(res.epochs, traj, win, t_out, length)
 
     return jax.vmap(per_config)(aids)

@@ -7,6 +7,8 @@ Composition: ``q_ac = quat_mul(q_ab, q_bc)``.  Euler angles are ZYX (yaw, then p
 at zero rotation.
 """
 
+import math
+
 import jax.numpy as jnp
 
 
@@ -56,6 +58,27 @@ def quat_from_rotvec(phi):
     """Quaternion of the rotation vector ``phi`` (axis times angle) [rad]."""
     s, c = _sinc_half(jnp.dot(phi, phi))
     return jnp.concatenate([c[None], s * phi])
+
+
+_SIN_SERIES = tuple((-1) ** k / math.factorial(2 * k + 1) for k in range(15))  # sin(x)/x in x^2
+_COS_SERIES = tuple((-1) ** k / math.factorial(2 * k) for k in range(15))  # cos(x) in x^2
+
+
+def _horner(x, coef):
+    r = coef[-1]
+    for a in coef[-2::-1]:
+        r = r * x + a
+    return r
+
+
+def quat_from_rotvec_series(phi):
+    """:func:`quat_from_rotvec` by the series of sin(x)/x and cos(x) in x^2 = theta^2/4, to
+    x^28: the same to rounding for angles up to 2 pi (the last term is 3e-18 there), without a
+    sin or cos (XLA's CPU backend computes f64 sin one element at a time).  For the strapdown's
+    per-sample rotations, which are far smaller; beyond 2 pi it is still a rotation after
+    normalizing, but not this one."""
+    x2 = 0.25 * jnp.dot(phi, phi)
+    return jnp.concatenate([_horner(x2, _COS_SERIES)[None], 0.5 * _horner(x2, _SIN_SERIES) * phi])
 
 
 def rotvec_from_quat(q):

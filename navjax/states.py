@@ -87,6 +87,13 @@ class Layout(NamedTuple):
         return tuple(range(N_INS)) + (tuple(range(N, N + 6)) if self.imu_scale else ())
 
     @property
+    def driven(self) -> int:
+        """Of :attr:`Layout.coupled`, the leading states whose rows of F are nonzero: the navigation
+        errors (position, velocity, attitude).  The biases and scale factors after them drive
+        them and are random constants or walks themselves (navjax.error_model.discretize)."""
+        return NAV.stop
+
+    @property
     def SA(self) -> slice:
         return slice(N, N + 3)
 

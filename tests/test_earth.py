@@ -466,3 +466,26 @@ def test_native_batching_matches_vmap(name):
     """Functions written with ``...`` indexing also accept a leading batch axis directly."""
     f, args = CASES[name]
     _assert_tree_close(f(*args), jax.vmap(f)(*args), atol=ATOL.get(name, 1e-12))
+
+
+@given(lat=st.floats(-1.5, 1.5), d=st.floats(-1e-3, 1e-3))
+def test_sin_and_cos_near_a_reference_latitude_are_exact_to_rounding(lat, d):
+    """earth.sincos_near (the strapdown's Earth terms without sin and cos) over the 6 km it is
+    documented for; and earth.local with a reference is the same as without one."""
+    ref = earth.lat_ref(jnp.asarray(lat))
+    s, c = earth.sincos_near(jnp.asarray(lat + d), ref)
+    assert abs(float(s) - math.sin(lat + d)) < 4e-16 and abs(float(c) - math.cos(lat + d)) < 4e-16
+    lla = jnp.array([lat + d, 0.3, 120.0])
+    for a, b in zip(earth.local(lla, ref), earth.local(lla)):
+        assert abs(float(a) - float(b)) <= 4e-16 * max(1.0, abs(float(b)))
+
+
+def test_the_local_earth_terms_are_the_functions_of_the_position():
+    lla = jnp.array([0.7, -1.2, 350.0])
+    v = jnp.array([12.0, -3.0, 0.4])
+    e = earth.local(lla)
+    for a, b in ((earth.lla_rate_at(e, v), earth.lla_rate(lla, v)), (earth.omega_ie_at(e), earth.omega_ie_n(lla[0])),
+                 (earth.omega_en_at(e, v), earth.omega_en_n(lla, v)), (earth.gravity_n_at(e), earth.gravity_n(lla))):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-15, atol=1e-300)
+    far = earth.local(lla, earth.lat_ref(lla[0] + 0.1))  # beyond the series' range, the check sees it
+    assert abs(float(far.sin - e.sin)) > 1e-12

@@ -126,3 +126,36 @@ def test_numerical_faults_are_flags_not_crashes(prep3min):
                           runner.outage_array(), runner.gate_thresholds())
     fault = np.asarray(res.epochs.fault)
     assert fault[:50].max() == 0 and fault[50:].max() > 0
+
+
+@pytest.mark.parametrize("layout", [S.BASE, S.Layout(imu_scale=True, gnss_gm=True)])
+def test_the_vectorized_program_is_the_filter_to_rounding(prep3min, layout):
+    """``run(..., vectorized=True)`` (the Monte Carlo's: the strapdown's Earth terms expanded
+    about each epoch's start, Phi and Qd discretized block by block) gives the plain run's
+    trajectory, covariance and likelihood to rounding; over 3 min of the campus drive, every
+    configuration and both layouts.  The check can fail: a reference latitude that is not the
+    epoch's own moves the answer."""
+    p = prm.paper().replace(imu__gyro_scale_factor_ppm=300.0, imu__accel_scale_factor_ppm=300.0,
+                            gnss__pos_corr_sigma_m=0.5, gnss__pos_corr_tau_s=60.0) if layout.n > S.N else prm.paper()
+    noise = noisemap.noise_from_params(p, layout)
+    gate = runner.gate_thresholds(runner.GATE_PROB)
+    go = jax.jit(lambda aid, v: flt.run(prep3min.epochs, prep3min.start, noise, aid, runner.outage_array(), gate,
+                                        layout=layout, vectorized=v), static_argnums=1)
+    for cfg in ("gnss_ins", "full"):
+        aid = inputs.aiding(cfg, layout)
+        a, b = go(aid, False), go(aid, True)
+        d = jax.vmap(lambda x, y: jnp.linalg.norm(jax.numpy.asarray(navjax.earth.dlla_to_ned(x - y, y))))(
+            a.epochs.lla, b.epochs.lla)
+        assert float(jnp.max(d)) < 1e-6
+        np.testing.assert_allclose(np.asarray(b.epochs.sigma), np.asarray(a.epochs.sigma), rtol=1e-7, atol=1e-12)
+        assert abs(float(a.loglik - b.loglik)) < 1e-6 * abs(float(a.loglik))
+    # a reference latitude 1 rad off is far outside the series' range: the check sees it
+    orig = navjax.earth.lat_ref
+    try:
+        navjax.earth.lat_ref = lambda lat: orig(lat + 1.0)
+        c = jax.jit(lambda aid: flt.run(prep3min.epochs, prep3min.start, noise, aid, runner.outage_array(), gate,
+                                        layout=layout, vectorized=True))(inputs.aiding("full", layout))
+    finally:
+        navjax.earth.lat_ref = orig
+    d = jax.vmap(lambda x, y: jnp.linalg.norm(navjax.earth.dlla_to_ned(x - y, y)))(c.epochs.lla, a.epochs.lla)
+    assert float(jnp.max(d)) > 1e-4

@@ -134,3 +134,23 @@ def test_heading_from_gnss_velocity_within_1deg_at_5mps():
     est1 = jax.vmap(alignment.heading_from_velocity)(v + noise[:, 0])
     err1 = np.rad2deg(np.angle(np.exp(1j * (np.asarray(est1) - np.asarray(yaws)))))
     assert np.mean(np.abs(err1) < 1.0) < 0.99
+
+
+def test_a_reference_latitude_changes_the_strapdown_only_by_rounding():
+    """mech_step with the Earth terms expanded about the epoch's first latitude (the filter's
+    way, earth.LatRef) gives what the step's own sin and cos give, over 10 s at 30 m/s."""
+    rng = np.random.default_rng(3)
+    lla0 = jnp.array([np.deg2rad(44.2), np.deg2rad(-76.5), 90.0])
+    q0 = quat_from_euler(jnp.deg2rad(jnp.array([2.0, -1.0, 40.0])))
+    m = ins.init_mech(ins.NavState(lla0, jnp.array([25.0, 15.0, -0.3]), q0))
+    dth = jnp.asarray(rng.normal(0.0, 2e-3, (500, 3)))
+    dv = jnp.asarray(rng.normal(0.0, 0.05, (500, 3)) + np.array([0.0, 0.0, -9.8 * 0.02]))
+    step = jax.jit(ins.mech_step)
+    a = b = m
+    ref = earth.lat_ref(lla0[0])
+    for k in range(500):
+        a = step(a, dth[k], dv[k], 0.02)
+        b = step(b, dth[k], dv[k], 0.02, ref)
+    assert float(jnp.max(jnp.abs(earth.dlla_to_ned(a.nav.lla - b.nav.lla, a.nav.lla)))) < 1e-9
+    assert float(jnp.max(jnp.abs(a.nav.v_n - b.nav.v_n))) < 1e-11
+    assert float(jnp.max(jnp.abs(a.nav.q_nb - b.nav.q_nb))) < 1e-13

@@ -497,3 +497,19 @@ def test_jit_and_vmap(name):
         np.testing.assert_allclose(np.asarray(jax.jit(f)(*single)), ref, rtol=0, atol=1e-14)
         np.testing.assert_allclose(np.asarray(batched[i]), ref, rtol=0, atol=1e-14)
         np.testing.assert_allclose(np.asarray(jitted_batched[i]), ref, rtol=0, atol=1e-14)
+
+
+@given(phi=rotvecs())
+def test_the_series_quaternion_is_the_rotvec_quaternion_up_to_a_turn(phi):
+    """quat_from_rotvec_series (the strapdown's, without sin and cos) equals quat_from_rotvec to
+    rounding for every angle up to 2 pi, and departs from it beyond (the check can fail)."""
+    phi = np.asarray(phi)
+    for scale in (1e-9, 1e-3, 1.0, 2.0):  # up to 2 pi (rotvecs draws angles up to pi)
+        p = jnp.asarray(phi * scale)
+        np.testing.assert_allclose(np.asarray(R.quat_from_rotvec_series(p)), np.asarray(quat_from_rotvec(p)),
+                                   rtol=0, atol=1e-15)
+
+
+def test_the_series_quaternion_is_not_a_rotation_beyond_its_range():
+    p = jnp.array([0.0, 0.0, 30.0])
+    assert float(jnp.max(jnp.abs(R.quat_from_rotvec_series(p) - R.quat_from_rotvec(p)))) > 1e-3
