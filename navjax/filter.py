@@ -277,8 +277,11 @@ def _imu_noise(Phi, Qd, nav0: NavState, navs: NavState, seg, var, flagged):
     Qg = jnp.einsum("kab,kb,kcb,jk->jac", C, var[:, :3], C, seg)
     Qa = jnp.einsum("kab,kb,kcb,jk->jac", C, var[:, 3:], C, seg)
     Qx = jnp.zeros((2, 6, 6)).at[:, :3, :3].set(Qa).at[:, 3:, 3:].set(Qg)
-    G = Phi[:, :, S.VEL.start:S.ATT.stop]
-    Qd_x = Qd + jnp.einsum("jab,jbc,jdc->jad", G, Qx, G)
+    # Phi's columns of v and phi are zero below the navigation rows (the other states are random
+    # constants, walks or the Gauss-Markov block: Phi is the identity or diagonal there)
+    nav = S.NAV.stop
+    G = Phi[:, :nav, S.VEL.start:S.ATT.stop]
+    Qd_x = Qd.at[:, :nav, :nav].add(jnp.einsum("jab,jbc,jdc->jad", G, Qx, G))
     any_j = jnp.any(flagged[None, :] & (seg > 0), axis=1)
     return jnp.where(any_j[:, None, None], Qd_x, Qd)
 

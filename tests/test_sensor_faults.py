@@ -342,6 +342,40 @@ def test_a_healthy_drive_flags_no_imu_sample(case):
     assert not np.asarray(res.epochs.imu_flagged).any()
 
 
+def test_the_flagged_increments_noise_is_the_whole_product():
+    """_imu_noise adds G Q_x G^T on the navigation rows alone (Phi's v and phi columns are zero
+    below them, in every layout): the same as the whole (n, n) product, and Qd elsewhere as it was."""
+    from navjax import error_model, noisemap, states as S
+    from navjax import filter as flt
+    from navjax.ins import NavState
+    from navjax.rotations import quat_from_euler
+
+    rng = np.random.default_rng(5)
+    for layout in (S.BASE, S.Layout(imu_scale=True, gnss_gm=True)):
+        p = prm.paper().replace(imu__gyro_scale_factor_ppm=300.0, gnss__pos_corr_sigma_m=0.5, gnss__pos_corr_tau_s=60.0)
+        noise = noisemap.noise_from_params(p, layout)
+        C = np.asarray(flt.dcm_from_quat(quat_from_euler(jnp.array([0.02, -0.01, 0.7]))))
+        lin = error_model.Linearization(jnp.tile(jnp.array([0.77, -1.3, 90.0]), (2, 1)), jnp.tile(jnp.array([12.0, 5.0, 0.1]), (2, 1)),
+                                        jnp.tile(jnp.asarray(C), (2, 1, 1)), jnp.tile(jnp.array([0.3, 0.1, -9.8]), (2, 1)),
+                                        jnp.tile(jnp.asarray(C * 0.1), (2, 1, 1)), jnp.tile(jnp.asarray(C * 0.01), (2, 1, 1)))
+        Phi, Qd = flt._transitions(lin, jnp.array([0.5, 0.5]), noise, jnp.ones(layout.n), layout, jnp.ones(3))
+        K = 50
+        q = jax.vmap(quat_from_euler)(jnp.asarray(rng.normal(0, 0.3, (K, 3))))
+        navs = NavState(jnp.zeros((K, 3)), jnp.zeros((K, 3)), q)
+        nav0 = NavState(jnp.zeros(3), jnp.zeros(3), q[0])
+        seg = jnp.stack([jnp.arange(K) <= 24, jnp.arange(K) > 24]).astype(float)
+        var = jnp.asarray(rng.uniform(0, 1e-6, (K, 6)))
+        got = flt._imu_noise(Phi, Qd, nav0, navs, seg, var, jnp.ones(K, bool))
+        Cs = jax.vmap(flt.dcm_from_quat)(jnp.concatenate([nav0.q_nb[None], q[:-1]]))
+        Qg = jnp.einsum("kab,kb,kcb,jk->jac", Cs, var[:, :3], Cs, seg)
+        Qa = jnp.einsum("kab,kb,kcb,jk->jac", Cs, var[:, 3:], Cs, seg)
+        Qx = jnp.zeros((2, 6, 6)).at[:, :3, :3].set(Qa).at[:, 3:, 3:].set(Qg)
+        G = Phi[:, :, S.VEL.start:S.ATT.stop]
+        want = Qd + jnp.einsum("jab,jbc,jdc->jad", G, Qx, G)
+        np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-13, atol=1e-22)
+        assert float(jnp.max(jnp.abs(want - Qd))) > 1e-8  # the flagged samples do add noise
+
+
 # ------------------------------------------------------------------------------------ reversing
 
 
