@@ -221,8 +221,7 @@ def window_run(vehicle, i0, aids, noise_f, h0var_f, truth: Truth, win: Window, p
         c = c0._replace(mech=Mech(nv_prev, jnp.zeros(3), jnp.zeros(3)))
         mdl = flt.epoch_model(c, blk, nv, blk.dtheta, blk.dvel, start=start, noise=noise_f, aid=ones,
                               outages=outages, layout=lay, vectorized=True)
-        latches = flt._latches(nv, blk.dtheta, blk.dt, blk)
-        R_t = jax.vmap(lambda nz: flt._stack(c, latches, blk, start, nz, lay, mdl.e_gnss, mdl.a_odo)[2])(t_full.noise)
+        R_t = jax.vmap(lambda nz: flt._stack(c, mdl.latches, blk, start, nz, lay, mdl.e_gnss, mdl.a_odo)[2])(t_full.noise)
         Qd_p = None
         if proc:  # (p, 2, n, n); Phi does not depend on the noise, so vmap computes it once
             Qd_p = jax.vmap(lambda nz: flt._transitions(mdl.lin, mdl.T, nz, ones.states, lay,

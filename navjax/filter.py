@@ -553,6 +553,7 @@ class EpochModel(NamedTuple):
     lin: error_model.Linearization  # F's operating points of the two segments
     T: jnp.ndarray  # (2,) segment lengths [s]
     a_odo: jnp.ndarray  # (3,) body acceleration over the first segment (the odometer rows' dynamic noise)
+    latches: tuple  # (Latch,) x 3: the navigation state at the GNSS, odometer and barometer samples
 
 
 def epoch_model(c: Carry, blk: Epochs, navs: NavState, dth_c, dv_c, *, start, noise, aid, outages, layout,
@@ -578,7 +579,7 @@ def epoch_model(c: Carry, blk: Epochs, navs: NavState, dth_c, dv_c, *, start, no
                      baro_linearization(c, latches[2].lla[2], blk.baro_dh))
     H = H * aid.states[None, :]
     rows = _rows_available(blk, aid, outages)
-    return EpochModel(Phi, Qd, z, H, R, rows, e_gnss, lin, T, a_odo)
+    return EpochModel(Phi, Qd, z, H, R, rows, e_gnss, lin, T, a_odo, latches)
 
 
 def baro_linearization(c: Carry, h_baro, dh):
@@ -606,10 +607,10 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
         jnp.any(sat | spike), lambda: _imu_errors(blk, sat, spike, c.imu_hold, c.imu_run),
         lambda: _imu_clean(blk, c.imu_hold, c.imu_run))
     m, navs, dth_c, dv_c = _mechanize_epoch(c, blk, layout, vectorized)
-    h_baro = navs.lla[jnp.clip(blk.baro_idx, 0, blk.dt.shape[0] - 1), 2]  # the INS height at the barometer sample
-    Phi, Qd, z, H, R, rows, e_gnss, *_ = epoch_model(c, blk, navs, dth_c, dv_c, start=start, noise=noise, aid=aid,
-                                                       outages=outages, layout=layout, imu_var=imu_var,
-                                                       imu_flagged=jnp.any(sat | spike, axis=1), vectorized=vectorized)
+    mdl = epoch_model(c, blk, navs, dth_c, dv_c, start=start, noise=noise, aid=aid, outages=outages, layout=layout,
+                      imu_var=imu_var, imu_flagged=jnp.any(sat | spike, axis=1), vectorized=vectorized)
+    Phi, Qd, z, H, R, rows, e_gnss = mdl[:7]
+    h_baro = mdl.latches[2].lla[2]  # the INS height at the barometer sample
     # stage A: to the odometer sample, odometer + NHC update (the error state there, prior zero)
     P_a = _propagate(c.P, Phi[0], Qd[0])
     up_a, rows_a, ga = _apply(P_a, z, H, R, rows, gate_chi2, STAGE_A)
