@@ -148,9 +148,9 @@ class Latch(NamedTuple):
 def _mechanize_epoch(c: Carry, blk: Epochs, layout: S.Layout, vectorized: bool = False):
     """Inner scan: K strapdown steps (only ``Mech`` is carried; each step is rematerialized in
     reverse mode, so the gradient stores one carry per sample); ``vectorized`` (:func:`run`):
-    with the Earth terms expanded about the epoch's starting latitude (navjax.ins.mech_step).  Returns the epoch-end Mech, the
-    navigation state at every sample (stacked) and the compensated increments (biases, and with
-    the IMU scale-factor layout ``(x - b dt) / (1 + s)``)."""
+    with the Earth terms expanded about the epoch's starting latitude (navjax.ins.mech_step).
+    Returns the epoch-end Mech, the navigation state at every sample (stacked) and the
+    compensated increments (biases, and with the IMU scale-factor layout ``(x - b dt) / (1 + s)``)."""
     dth_c = blk.dtheta - c.b_g * blk.dt[:, None]
     dv_c = blk.dvel - c.b_a * blk.dt[:, None]
     if layout.imu_scale:
@@ -296,8 +296,8 @@ def _transitions(lin: error_model.Linearization, T, noise: Noise, active, layout
                  vectorized: bool = False):
     """Phi and Qd of each segment: the core states with F at the segment's mean
     (error_model.discretize; ``vectorized``, :func:`run`: block by block), masked to the
-    configuration's states, and the Gauss-Markov GNSS block exactly (error_model.gauss_markov; its driving noise scaled by the epoch's DOP factor,
-    as the white GNSS noise is)."""
+    configuration's states, and the Gauss-Markov GNSS block exactly (error_model.gauss_markov;
+    its driving noise scaled by the epoch's DOP factor, as the white GNSS noise is)."""
     nc = layout.n_core
     act = active[:nc]
     mask = jnp.outer(act, act)

@@ -352,12 +352,13 @@ def test_the_flagged_increments_noise_is_the_whole_product():
 
     rng = np.random.default_rng(5)
     for layout in (S.BASE, S.Layout(imu_scale=True, gnss_gm=True)):
-        p = prm.paper().replace(imu__gyro_scale_factor_ppm=300.0, gnss__pos_corr_sigma_m=0.5, gnss__pos_corr_tau_s=60.0)
+        p = prm.paper().replace(imu__gyro_scale_factor_ppm=300.0, gnss__pos_corr_sigma_m=0.5,
+                                gnss__pos_corr_tau_s=60.0)
         noise = noisemap.noise_from_params(p, layout)
-        C = np.asarray(flt.dcm_from_quat(quat_from_euler(jnp.array([0.02, -0.01, 0.7]))))
-        lin = error_model.Linearization(jnp.tile(jnp.array([0.77, -1.3, 90.0]), (2, 1)), jnp.tile(jnp.array([12.0, 5.0, 0.1]), (2, 1)),
-                                        jnp.tile(jnp.asarray(C), (2, 1, 1)), jnp.tile(jnp.array([0.3, 0.1, -9.8]), (2, 1)),
-                                        jnp.tile(jnp.asarray(C * 0.1), (2, 1, 1)), jnp.tile(jnp.asarray(C * 0.01), (2, 1, 1)))
+        C = flt.dcm_from_quat(quat_from_euler(jnp.array([0.02, -0.01, 0.7])))
+        two = lambda x: jnp.stack([jnp.asarray(x)] * 2)  # noqa: E731  (the epoch's two segments)
+        lin = error_model.Linearization(two([0.77, -1.3, 90.0]), two([12.0, 5.0, 0.1]), two(C),
+                                        two([0.3, 0.1, -9.8]), two(C * 0.1), two(C * 0.01))
         Phi, Qd = flt._transitions(lin, jnp.array([0.5, 0.5]), noise, jnp.ones(layout.n), layout, jnp.ones(3))
         K = 50
         q = jax.vmap(quat_from_euler)(jnp.asarray(rng.normal(0, 0.3, (K, 3))))
