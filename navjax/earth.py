@@ -98,7 +98,8 @@ def local(lla, ref: LatRef | None = None) -> Local:
 
 
 def lla_rate_at(e: Local, v_n):
-    """:func:`lla_rate` from the Earth terms at the position."""
+    """:func:`lla_rate` from the Earth terms at the position (the formulas live in the ``*_at``
+    functions; the functions of a position call them through :func:`local`)."""
     return jnp.stack([v_n[0] / e.R_Nh, v_n[1] / (e.R_Eh * e.cos), -v_n[2]])
 
 
@@ -119,7 +120,7 @@ def gravity_n_at(e: Local):
 
 def gravity_n(lla):
     """Normal gravity vector in NED, ``[0, 0, gamma]``."""
-    return jnp.stack([0.0 * lla[0], 0.0 * lla[0], gravity(lla[0], lla[2])])
+    return gravity_n_at(local(lla))
 
 
 def omega_ie_n(lat):
@@ -129,18 +130,12 @@ def omega_ie_n(lat):
 
 def omega_en_n(lla, v_n):
     """Transport rate in NED: [vE/(R_E+h), -vN/(R_N+h), -vE tan(lat)/(R_E+h)]."""
-    lat, h = lla[0], lla[2]
-    R_N, R_E = radii(lat)
-    return jnp.stack(
-        [v_n[1] / (R_E + h), -v_n[0] / (R_N + h), -v_n[1] * jnp.tan(lat) / (R_E + h)]
-    )
+    return omega_en_at(local(lla), v_n)
 
 
 def lla_rate(lla, v_n):
     """Time derivative of geodetic position: [vN/(R_N+h), vE/((R_E+h) cos lat), -vD]."""
-    lat, h = lla[0], lla[2]
-    R_N, R_E = radii(lat)
-    return jnp.stack([v_n[0] / (R_N + h), v_n[1] / ((R_E + h) * jnp.cos(lat)), -v_n[2]])
+    return lla_rate_at(local(lla), v_n)
 
 
 def lla_to_ecef(lla):

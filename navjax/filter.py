@@ -609,7 +609,7 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
     m, navs, dth_c, dv_c = _mechanize_epoch(c, blk, layout, vectorized)
     mdl = epoch_model(c, blk, navs, dth_c, dv_c, start=start, noise=noise, aid=aid, outages=outages, layout=layout,
                       imu_var=imu_var, imu_flagged=jnp.any(sat | spike, axis=1), vectorized=vectorized)
-    Phi, Qd, z, H, R, rows, e_gnss = mdl[:7]
+    Phi, Qd, z, H, R, rows, e_gnss = mdl.Phi, mdl.Qd, mdl.z, mdl.H, mdl.R, mdl.rows, mdl.e_gnss
     h_baro = mdl.latches[2].lla[2]  # the INS height at the barometer sample
     # stage A: to the odometer sample, odometer + NHC update (the error state there, prior zero)
     P_a = _propagate(c.P, Phi[0], Qd[0])

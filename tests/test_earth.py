@@ -481,9 +481,11 @@ def test_sin_and_cos_near_a_reference_latitude_are_exact_to_rounding(lat, d):
 
 
 def test_the_local_earth_terms_are_the_functions_of_the_position():
+    """The Earth terms expanded about a reference 1.3 km away give the functions of the position
+    (which compute them at the position itself; their formulas are tested above)."""
     lla = jnp.array([0.7, -1.2, 350.0])
     v = jnp.array([12.0, -3.0, 0.4])
-    e = earth.local(lla)
+    e = earth.local(lla, earth.lat_ref(lla[0] + 2e-4))
     for a, b in ((earth.lla_rate_at(e, v), earth.lla_rate(lla, v)), (earth.omega_ie_at(e), earth.omega_ie_n(lla[0])),
                  (earth.omega_en_at(e, v), earth.omega_en_n(lla, v)), (earth.gravity_n_at(e), earth.gravity_n(lla))):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-15, atol=1e-300)
