@@ -17,11 +17,14 @@ the sensors' true values; with the filter matched to the sensors P_t = P_f.  The
 linear analysis: every measurement is applied), and the IMU is taken within its range.
 
 **The budget.** With the gains fixed, P_t is linear in (Qd_t, R_t, P0_t), and each of those is a
-sum over the error sources (each source a disjoint set of variances): running the truth
-recursion with only source i on gives its term P_t,i, and ``sum_i P_t,i = P_t`` (to rounding).
-The outage-end horizontal variance is ``P_NN + P_EE`` and the vertical ``P_DD`` of the stage-B
-prior at the epoch whose end is the outage end (where navjax.mc reads its errors); the
-RMS over the placements is the square root of their mean.
+sum over the error sources (each source a disjoint set of variances): the truth recursion with
+only source i on gives its term P_t,i, and ``sum_i P_t,i = P_t`` (to rounding).  The terms are
+not run as m recursions: the read-out is linear in each stage's noise, so one sweep backwards
+over the epochs with the read-out's rows (:func:`_adjoint_terms`) gives all of them, and the
+total is still its own forward recursion (the check that they add up).  The outage-end
+horizontal variance is ``P_NN + P_EE`` and the vertical ``P_DD`` of the stage-B prior at the
+epoch whose end is the outage end (where navjax.mc reads its errors); the RMS over the
+placements is the square root of their mean.
 
 **Sensitivities.** ``d sigma / d ln(spec)`` by reverse mode through the recursion: the spec is
 multiplied by ``exp(u)`` in the sensors and, with ``retune`` (the default: a better sensor is
@@ -177,17 +180,17 @@ def _hv(P):
     return jnp.stack([d[..., 0] + d[..., 1], d[..., 2]], axis=-1)
 
 
-def window_run(vehicle, i0, aids, noise_f, h0var_f, truth: Truth, win: Window, process=None, initial=(),
-               remat=False):
+def window_run(vehicle, i0, aids, noise_f, h0var_f, total: Truth, win: Window, sources: Truth | None = None,
+               process=(), remat=False):
     """One placement, every configuration of ``aids`` (leading axis C): the horizontal and vertical
-    variance (C, nb, 2) of the filter and (C, nb, m, 2) of each truth recursion, before the stage-B
-    update of every epoch.
+    variance (C, nb, 2) of the filter and (C, nb, 2) of the ``total`` truth (one recursion), before
+    the stage-B update of every epoch, and with ``sources`` (m recursions' inputs) each source's
+    term (C, m, 2) at the outage end (the last epoch's stage-B prior), by the adjoint sweep of
+    :func:`_adjoint_terms`; None without ``sources``.
 
-    ``process`` (indices into the truth stack, static): the recursions with process noise (the others
-    get Qd_t = 0 without a discretization of their own); None: all of them.  ``initial`` (static):
-    the recursions with only a start covariance (no Qd_t, no R_t), carried together as the
-    transition Psi of the closed loop, ``P_t,i = Psi P0_i Psi^T`` (P0_i diagonal).  ``remat``:
-    rematerialize each epoch in reverse mode (the sensitivities).
+    ``process`` (static indices into ``sources``): the sources with process noise, the only ones
+    that need a discretization of their own.  ``remat``: rematerialize each epoch in reverse mode
+    (the sensitivities).
 
     Phi and Qd are discretized once for all configurations: F has no entries in the odometer and
     barometer states (navjax.error_model.system_matrix), so a configuration's masked Phi, Qd
@@ -197,80 +200,128 @@ def window_run(vehicle, i0, aids, noise_f, h0var_f, truth: Truth, win: Window, p
     lay = S.BASE
     start = inputs.Start(nav0, jnp.zeros(()), jnp.zeros(3), jnp.sqrt(h0var_f))
     ones = inputs.aiding("full", lay)._replace(states=jnp.ones(lay.n))
-    m = truth.h0_var.shape[0]
-    full = tuple(i for i in range(m) if i not in initial)
-    proc = tuple(range(m)) if process is None else tuple(process)
-    pidx = jnp.array([full.index(i) for i in proc], dtype=jnp.int32)  # into the full recursions
-    fidx, iidx = jnp.array(full, dtype=jnp.int32), jnp.array(initial, dtype=jnp.int32)
-    t_full = jax.tree_util.tree_map(lambda x: x[fidx], truth)
     c0 = flt.initial_carry(start, noise_f, ones)
-
-    def p0(aid):
-        P_f = flt.initial_carry(start, noise_f, aid).P
-        P_t = jax.vmap(lambda nz, hv: flt.initial_carry(start._replace(h0_sigma=jnp.sqrt(hv)), nz, aid).P)(
-            truth.noise, truth.h0_var)
-        return P_f, P_t[fidx], jnp.eye(lay.n), jnp.diagonal(P_t[iidx], axis1=1, axis2=2)
-
+    proc = jnp.array(process, dtype=jnp.int32)
     outages = jnp.full((4, 2), jnp.inf).at[0].set(jnp.stack([t_out, t_out + win.length]))
-    t_noise = jax.tree_util.tree_map(lambda x: x[jnp.array(proc)], truth.noise) if proc else None
     A, B = flt.STAGE_A.idx, flt.STAGE_B.idx
     I = jnp.eye(lay.n)
+
+    def p0(aid, truth):
+        return jax.vmap(lambda nz, hv: flt.initial_carry(start._replace(h0_sigma=jnp.sqrt(hv)), nz, aid).P)(
+            truth.noise, truth.h0_var)
 
     def body(carry, x):
         blk, nv, nv_prev = x
         c = c0._replace(mech=Mech(nv_prev, jnp.zeros(3), jnp.zeros(3)))
         mdl = flt.epoch_model(c, blk, nv, blk.dtheta, blk.dvel, start=start, noise=noise_f, aid=ones,
                               outages=outages, layout=lay, vectorized=True)
-        R_t = jax.vmap(lambda nz: flt._stack(c, mdl.latches, blk, start, nz, lay, mdl.e_gnss, mdl.a_odo)[2])(t_full.noise)
-        Qd_p = None
-        if proc:  # (p, 2, n, n); Phi does not depend on the noise, so vmap computes it once
-            Qd_p = jax.vmap(lambda nz: flt._transitions(mdl.lin, mdl.T, nz, ones.states, lay,
-                                                        blk.gnss_scale, vectorized=True)[1])(t_noise)
+        R_of = jax.vmap(lambda nz: flt._stack(c, mdl.latches, blk, start, nz, lay, mdl.e_gnss, mdl.a_odo)[2])
+        Qd_of = jax.vmap(lambda nz: flt._transitions(mdl.lin, mdl.T, nz, ones.states, lay, blk.gnss_scale,
+                                                     vectorized=True)[1])  # (., 2, n, n); Phi computed once
+        R_t, Qd_t = R_of(total.noise)[0], Qd_of(total.noise)[0]
 
-        def per_config(aid, P_f, P_t, Psi, D0):
+        def per_config(aid, P_f, P_t):
             act = aid.states
             mask = jnp.outer(act, act)
             H_all = mdl.H * act[None, :]
             rows = flt._rows_available(blk, aid, outages)
-            out = None
+            out, kept = None, []
             for j, idx in enumerate((A, B)):
                 Phi = mdl.Phi[j] * mask + jnp.diag(1.0 - act)  # expm of the masked F: 1 on the others
-                Qd_pj = Qd_p[:, j] * mask if proc else None
                 P_f = flt._propagate(P_f, Phi, mdl.Qd[j] * mask)
+                P_t = flt._propagate(P_t, Phi, Qd_t[j] * mask)
                 if j == 1:  # the stage-B prior, where navjax.mc reads the outage-end error
-                    d_t = jnp.einsum("ab,mbc,ac->ma", Phi[:3], P_t, Phi[:3])
-                    if proc:
-                        d_t = d_t.at[pidx].add(jnp.diagonal(Qd_pj, axis1=1, axis2=2)[:, :3])
-                    d = jnp.zeros((m, 3)).at[fidx].set(d_t).at[iidx].set(((Phi[:3] @ Psi) ** 2 @ D0.T).T)
-                    out = (_hv(P_f), jnp.stack([d[:, 0] + d[:, 1], d[:, 2]], axis=-1))
+                    out = (_hv(P_f), _hv(P_t))
                 _, H, R = kalman.mask_rows(mdl.z[idx], H_all[idx], mdl.R[idx][:, idx], rows[idx])
                 K = kalman.gain(P_f, H, R)
-                a = rows[idx].astype(P_f.dtype)
                 P_f = _joseph(P_f, K, H, R)
-                # the truth: P <- (I - K H) (Phi P Phi^T + Qd) (I - K H)^T + K R K^T, in one product
-                IKH = I - K @ H
-                M = IKH @ Phi
-                P_t = jnp.einsum("ab,mbc,dc->mad", M, P_t, M)
-                P_t = P_t + jnp.einsum("ab,mbc,dc->mad", K, R_t[:, idx][:, :, idx] * jnp.outer(a, a), K)
-                if proc:
-                    P_t = P_t.at[pidx].add(jnp.einsum("ab,mbc,dc->mad", IKH, Qd_pj, IKH))
-                P_t = 0.5 * (P_t + jnp.swapaxes(P_t, 1, 2))
-                Psi = M @ Psi
-            return (P_f, P_t, Psi, D0), out
+                a = rows[idx].astype(P_f.dtype)
+                P_t = _joseph(P_t, K, H, R_t[idx][:, idx] * jnp.outer(a, a))  # the filter's K, the true R
+                kept.append((I - K @ H, K))
+            return (P_f, P_t), (out, kept)
 
-        return jax.vmap(per_config)(aids, *carry)
+        carry, (out, kept) = jax.vmap(per_config)(aids, *carry)
+        if sources is None:
+            return carry, (out, None)
+        # what the adjoint sweep needs of this epoch: Phi (shared), the gains, each source's Qd and R
+        R_s = R_of(sources.noise)
+        Qd_s = Qd_of(jax.tree_util.tree_map(lambda v: v[proc], sources.noise)) if process else None
+        return carry, (out, (mdl.Phi, kept, Qd_s, R_s[:, A][:, :, A], R_s[:, B][:, :, B]))
 
     step = jax.checkpoint(body) if remat else body
-    _, (hv_f, hv_t) = jax.lax.scan(step, jax.vmap(p0)(aids), (ep, navs, prev))
-    return jnp.swapaxes(hv_f, 0, 1), jnp.swapaxes(hv_t, 0, 1)
+    carry0 = (jax.vmap(lambda aid: flt.initial_carry(start, noise_f, aid).P)(aids),
+              jax.vmap(lambda aid: p0(aid, total)[0])(aids))
+    _, (out, saved) = jax.lax.scan(step, carry0, (ep, navs, prev))
+    hv_f, hv_t = (jnp.swapaxes(h, 0, 1) for h in out)
+    if sources is None:
+        return hv_f, hv_t, None
+    P0_s = jax.vmap(lambda aid: p0(aid, sources))(aids)  # (C, m, n, n)
+    Phi, kept, Qd_s, R_a, R_b = saved
+    terms = jax.vmap(lambda act, P0, kp: _adjoint_terms(act, P0, Phi, kp, Qd_s, R_a, R_b, process),
+                     in_axes=(0, 0, 1))(aids.states, P0_s, kept)
+    return hv_f, hv_t, terms
 
 
-@partial(jax.jit, static_argnames=("win", "process", "initial"))
-def batch(vehicle, i0s, aids, noise_f, h0var_f, truth: Truth, *, win: Window, process=None, initial=()):
-    """:func:`window_run` over placements (i0s, leading axis P) and configurations (aids, C):
-    (C, P, nb, 2) for the filter and (C, P, nb, m, 2) for the truth recursions."""
-    hv_f, hv_t = jax.vmap(lambda i0: window_run(vehicle, i0, aids, noise_f, h0var_f, truth, win, process, initial))(i0s)
-    return jnp.swapaxes(hv_f, 0, 1), jnp.swapaxes(hv_t, 0, 1)
+def _adjoint_terms(act, P0_s, Phi, kept, Qd_s, R_a, R_b, process):
+    """Each source's term (m, 2) of the outage-end variance for one configuration, by one sweep
+    backwards over the epochs (docs/budget.md, "The budget").
+
+    The true error's covariance at the read-out (the last epoch's stage-B prior) is
+    ``sum_s Psi_s N_s Psi_s^T + Psi_0 P0 Psi_0^T`` over the stages s, with ``N_s = (I - K H) Qd_s
+    (I - K H)^T + K R_s K^T`` the noise a stage lets in and ``Psi_s`` the closed-loop transition from
+    stage s to the read-out; every source's term is that sum with its own Qd, R, P0.  Only the
+    position rows ``c`` are read, so the sweep carries ``lambda_s = c Psi_s`` (3 x n):
+    ``lambda <- lambda (I - K H) Phi`` per stage, from ``lambda = c`` at the read-out, and each term
+    takes ``diag(mu Qd mu^T) + diag(nu R nu^T)``, ``mu = lambda (I - K H)``, ``nu = lambda K``; then
+    ``diag(lambda_0 P0 lambda_0^T)``.  3 x n rows instead of m full n x n recursions.
+
+    ``Phi`` (nb, 2, n, n) unmasked, ``kept`` ((I - KH, K) of stages A and B, leading axis nb),
+    ``Qd_s`` (nb, p, 2, n, n) of the process sources (``process``: their indices), ``R_a`` (nb, m, 3, 3),
+    ``R_b`` (nb, m, 7, 7)."""
+    n = act.shape[0]
+    m = P0_s.shape[0]
+    mask = jnp.outer(act, act)
+    (IKH_a, K_a), (IKH_b, K_b) = kept
+    # the read-out is the last epoch's stage-B prior: its stage B lets in Qd_b and no measurement
+    IKH_b = IKH_b.at[-1].set(jnp.eye(n))
+    K_b = K_b.at[-1].set(0.0)
+    proc = jnp.array(process, dtype=jnp.int32)
+
+    def hv(d):  # (m, 3) diagonals -> (m, 2) horizontal, vertical
+        return jnp.stack([d[:, 0] + d[:, 1], d[:, 2]], axis=-1)
+
+    def stage(lam, IKH, K, Phi_j, Qd_j, R_j):
+        mu, nu = lam @ IKH, lam @ K
+        d = jnp.einsum("ak,mkl,al->ma", nu, R_j, nu)
+        if process:
+            mq = mu * act[None, :]  # Qd of the configuration: masked to its states
+            d = d.at[proc].add(jnp.einsum("ak,pkl,al->pa", mq, Qd_j, mq))
+        Phi_m = Phi_j * mask + jnp.diag(1.0 - act)
+        return mu @ Phi_m, hv(d)
+
+    def back(lam, x):
+        Phi_e, ia, ka, ib, kb, Qd_e, ra, rb = x
+        Qa, Qb = (None, None) if Qd_e is None else (Qd_e[:, 0], Qd_e[:, 1])
+        lam, tb = stage(lam, ib, kb, Phi_e[1], Qb, rb)
+        lam, ta = stage(lam, ia, ka, Phi_e[0], Qa, ra)
+        return lam, ta + tb
+
+    lam0 = jnp.eye(3, n)
+    lam, t = jax.lax.scan(back, lam0, (Phi, IKH_a, K_a, IKH_b, K_b, Qd_s, R_a, R_b), reverse=True)
+    return t.sum(axis=0) + hv(jnp.einsum("ak,mkl,al->ma", lam, P0_s, lam))
+
+
+@partial(jax.jit, static_argnames=("win", "process"))
+def batch(vehicle, i0s, aids, noise_f, h0var_f, total: Truth, sources: Truth, *, win: Window, process=()):
+    """:func:`window_run` over placements (i0s, leading axis P; in batches of PLACEMENT_BATCH, which
+    bounds the memory of the adjoint sweep's saved epochs) and configurations (aids, C): (C, P, nb, 2)
+    for the filter and the total truth, (C, P, m, 2) for the terms."""
+    f = lambda i0: window_run(vehicle, i0, aids, noise_f, h0var_f, total, win, sources, process)  # noqa: E731
+    hv_f, hv_t, terms = jax.lax.map(f, i0s, batch_size=PLACEMENT_BATCH)
+    return tuple(jnp.swapaxes(x, 0, 1) for x in (hv_f, hv_t, terms))
+
+
+PLACEMENT_BATCH = 25
 
 
 def start_indices(starts_s, win: Window, vehicle) -> np.ndarray:
@@ -304,20 +355,17 @@ def budget(vehicle, p_true, p_filter, starts_s, configs, win: Window, h0_var_fil
     if sources is None:
         sources = tuple(s for s in SOURCES if float(pt[field(s)]) != 0.0)
     truth = source_truth(pt, tuple(sources))
-    tot = total_truth(pt)
-    truth = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), truth, tot)
-    process = tuple(i for i, s in enumerate(sources) if s in PROCESS) + (len(sources),)
-    initial = tuple(i for i, s in enumerate(sources) if s in INITIAL)
+    process = tuple(i for i, s in enumerate(sources) if s in PROCESS)
     noise_f = noisemap.noise_from_params(p_filter, S.BASE)
     aids = _aids(configs)
     i0 = start_indices(starts_s, win, vehicle)
     h0f = h0_var(pt) if h0_var_filter is None else jnp.asarray(h0_var_filter, dtype=jnp.float64)
-    hv_f, hv_t = exportcache.call("budget_batch", batch, (vehicle, jnp.asarray(i0), aids, noise_f, h0f, truth),
-                                  dict(win=win, process=process, initial=initial))
-    hv_f, hv_t = np.asarray(hv_f), np.asarray(hv_t)
+    hv_f, hv_t, terms = exportcache.call("budget_batch", batch,
+                                         (vehicle, jnp.asarray(i0), aids, noise_f, h0f, total_truth(pt), truth),
+                                         dict(win=win, process=process))
+    hv_f, hv_t, terms = np.asarray(hv_f), np.asarray(hv_t), np.asarray(terms)
     out = slice(win.pre, win.epochs)  # epochs ending 1..L s into the outage
-    return Budget(tuple(configs), sources, hv_f[:, :, -1], hv_t[:, :, -1, -1], hv_t[:, :, -1, :-1],
-                  hv_t[:, :, out, -1], hv_f[:, :, out])
+    return Budget(tuple(configs), sources, hv_f[:, :, -1], hv_t[:, :, -1], terms, hv_t[:, :, out], hv_f[:, :, out])
 
 
 def _strong(p):
@@ -351,7 +399,7 @@ def outage_sigma(u, vehicle, i0s, aid, p_true, p_filter, *, win: Window, keys, r
     aids = jax.tree_util.tree_map(lambda x: x[None], aid)
 
     def run(i0):  # the total truth's (horizontal, vertical) variance at the outage end
-        return window_run(vehicle, i0, aids, noise_f, h0_var(pt), total_truth(pt), win, remat=True)[1][0, -1, 0]
+        return window_run(vehicle, i0, aids, noise_f, h0_var(pt), total_truth(pt), win, remat=True)[1][0, -1]
 
     var = jnp.mean(jax.vmap(run)(i0s), axis=0)
     return jnp.sqrt(var)

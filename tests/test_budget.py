@@ -63,8 +63,10 @@ def test_terms_add_up_to_the_whole(mismatched):
 
 
 def test_one_source_alone_is_its_term(vehicle, mismatched):
-    """The truth with only the gyro ARW on (every other source 0) has the ARW term of the full
-    budget as its whole: the terms do not depend on each other (the gains are the filter's)."""
+    """The truth with only the gyro ARW on (every other source 0; the start's priors are the
+    filter's) has the ARW and prior terms of the full budget as its whole: the terms do not depend
+    on each other (the gains are the filter's), and the adjoint sweep's terms are the forward
+    recursion's."""
     k = "imu.gyro_arw_deg_per_sqrt_h"
     h0f = bd.h0_var(bd.true_params(worse_arw(), prm.paper()))  # the filter's b_h prior follows the data: hold it
     alone = bd.budget(vehicle, only(worse_arw(), k), prm.paper(), STARTS, CONFIGS, WIN, h0_var_filter=h0f,
@@ -72,6 +74,9 @@ def test_one_source_alone_is_its_term(vehicle, mismatched):
     i = mismatched.sources.index(k)
     assert np.all(alone.terms[:, :, [j for j, s in enumerate(alone.sources) if s not in (k,) + bd.PRIORS]] == 0)
     np.testing.assert_allclose(alone.terms[:, :, i], mismatched.terms[:, :, i], rtol=1e-9)
+    # the forward recursion of that truth against the adjoint sweep's terms of the full budget
+    on = [j for j, s in enumerate(mismatched.sources) if s in (k,) + bd.PRIORS]
+    np.testing.assert_allclose(alone.total, mismatched.terms[:, :, on].sum(axis=2), rtol=1e-9)
     np.testing.assert_allclose(alone.predicted, mismatched.predicted, rtol=1e-12)
 
 

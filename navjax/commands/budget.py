@@ -30,8 +30,8 @@ from navjax.budget_report import configs_report, markdown
 from navjax.errors import NavjaxError
 
 METHOD = ("covariance analysis along the true trajectory (navjax/budget.py, docs/budget.md): the filter's own Phi, "
-          "Qd, H, R (navjax.filter.epoch_model) and gains, the true noises in Joseph form, gate off; one truth "
-          "recursion per source, which add up to the total")
+          "Qd, H, R (navjax.filter.epoch_model) and gains, the true noises in Joseph form, gate off; the total "
+          "truth recursion forwards, each source's term by one adjoint sweep backwards, which add up to the total")
 
 
 RANDOM_PLACEMENTS = 100  # --placement random without --placements
