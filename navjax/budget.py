@@ -138,34 +138,41 @@ def total_truth(pt) -> Truth:
     return Truth(noise, h0_var(pt)[None])
 
 
-def _window(vehicle, i0, win: Window):
-    """The noise-free epochs of the window starting at sample i0 (GNSS and barometer at each epoch
-    end, the odometer's mean speed at mid-epoch, as navjax.mc.window_epochs lays them out),
-    the true navigation state at every sample, and the start."""
-    K, nb = win.K, win.epochs
-    n = nb * K
-    sl = lambda x: jax.lax.dynamic_slice_in_dim(x, i0, n, axis=0)  # noqa: E731
-    at = lambda x: jax.lax.dynamic_index_in_dim(x, i0 - 1, axis=0, keepdims=False)  # noqa: E731
-    sh = lambda x: x.reshape((nb, K) + x.shape[1:])  # noqa: E731
-    lla, v, q, t = sl(vehicle.lla), sl(vehicle.v_n), sl(vehicle.q_nb), sl(vehicle.t)
-    ends = lambda x: sh(x)[:, -1]  # noqa: E731
-    full = lambda val: jnp.full(nb, val, dtype=jnp.int32)  # noqa: E731
-    dist = jnp.concatenate([at(vehicle.dist)[None], ends(sl(vehicle.dist))])
-    h = ends(lla)[:, 2]
-    ones = jnp.ones((nb, 3))
+def _epochs_at(vehicle, js, win: Window):
+    """The noise-free epochs that start at the samples ``js`` (U,): GNSS and barometer at each
+    epoch end, the odometer's mean speed at mid-epoch (as navjax.mc.window_epochs lays them out),
+    the true navigation state at every sample and at the sample before.  ``baro_dh`` is the
+    height at the epoch end; a window's reading is relative to its first epoch's."""
+    K = win.K
+    idx = js[:, None] + jnp.arange(K)[None, :]
+    end, before = js + K - 1, js - 1
+    U = js.shape[0]
+    full = lambda val: jnp.full(U, val, dtype=jnp.int32)  # noqa: E731
+    ones = jnp.ones((U, 3))
     ep = inputs.Epochs(
-        dtheta=sh(sl(vehicle.dtheta)), dvel=sh(sl(vehicle.dvel)), dt=jnp.full((nb, K), 1.0 / win.imu_rate_hz),
-        t_end=ends(t), gnss_idx=full(K - 1), gnss_t=ends(t), gnss_age=jnp.zeros(nb), gnss_lla=ends(lla),
-        gnss_scale=ones, gnss_vel_ok=jnp.ones(nb, dtype=bool), gnss_vel=ends(v), gnss_vel_scale=ones,
-        odo_idx=full(K // 2 - 1), odo_speed=jnp.diff(dist), baro_idx=full(K - 1), baro_dh=h - h[0],
+        dtheta=vehicle.dtheta[idx], dvel=vehicle.dvel[idx], dt=jnp.full((U, K), 1.0 / win.imu_rate_hz),
+        t_end=vehicle.t[end], gnss_idx=full(K - 1), gnss_t=vehicle.t[end], gnss_age=jnp.zeros(U),
+        gnss_lla=vehicle.lla[end], gnss_scale=ones, gnss_vel_ok=jnp.ones(U, dtype=bool), gnss_vel=vehicle.v_n[end],
+        gnss_vel_scale=ones, odo_idx=full(K // 2 - 1), odo_speed=vehicle.dist[end] - vehicle.dist[before],
+        baro_idx=full(K - 1), baro_dh=vehicle.lla[end, 2],
     )
-    navs = NavState(sh(lla), sh(v), sh(q))
-    prev = NavState(jnp.concatenate([at(vehicle.lla)[None], ends(lla)[:-1]]),
-                    jnp.concatenate([at(vehicle.v_n)[None], ends(v)[:-1]]),
-                    jnp.concatenate([at(vehicle.q_nb)[None], ends(q)[:-1]]))
-    nav0 = NavState(at(vehicle.lla), at(vehicle.v_n), at(vehicle.q_nb))
-    t_out = t[0] - 1.0 / win.imu_rate_hz + win.pre
-    return ep, navs, prev, nav0, t_out
+    navs = NavState(vehicle.lla[idx], vehicle.v_n[idx], vehicle.q_nb[idx])
+    prev = NavState(vehicle.lla[before], vehicle.v_n[before], vehicle.q_nb[before])
+    return ep, navs, prev
+
+
+def _window(vehicle, i0, win: Window):
+    """The epochs of the window starting at sample i0 (:func:`_epochs_at`, the barometer's
+    reading relative to the first epoch's end), the true state at every sample, the start and
+    the outage's start time."""
+    ep, navs, prev = _epochs_at(vehicle, i0 + win.K * jnp.arange(win.epochs), win)
+    ep = ep._replace(baro_dh=ep.baro_dh - ep.baro_dh[0])
+    nav0 = jax.tree_util.tree_map(lambda x: x[0], prev)
+    return ep, navs, prev, nav0, _outage_start(vehicle, i0, win)
+
+
+def _outage_start(vehicle, i0, win: Window):
+    return vehicle.t[i0] - 1.0 / win.imu_rate_hz + win.pre
 
 
 def _joseph(P, K, H, R):
@@ -180,91 +187,130 @@ def _hv(P):
     return jnp.stack([d[..., 0] + d[..., 1], d[..., 2]], axis=-1)
 
 
-def window_run(vehicle, i0, aids, noise_f, h0var_f, total: Truth, win: Window, sources: Truth | None = None,
-               process=(), remat=False):
-    """One placement, every configuration of ``aids`` (leading axis C): the horizontal and vertical
-    variance (C, nb, 2) of the filter and (C, nb, 2) of the ``total`` truth (one recursion), before
-    the stage-B update of every epoch, and with ``sources`` (m recursions' inputs) each source's
-    term (C, m, 2) at the outage end (the last epoch's stage-B prior), by the adjoint sweep of
-    :func:`_adjoint_terms`; None without ``sources``.
+class Shared(NamedTuple):
+    """The model of each epoch that a window may contain (leading axis U), the same in every window
+    through it: an outage changes only the rows applied, a window's start only the barometer's
+    K_zb column (its reading is relative to the window's first epoch)."""
 
-    ``process`` (static indices into ``sources``): the sources with process noise, the only ones
-    that need a discretization of their own.  ``remat``: rematerialize each epoch in reverse mode
-    (the sensitivities).
+    ep: inputs.Epochs  # for the rows available (the fix times)
+    Phi: jnp.ndarray  # (U, 2, n, n) segments A and B, unmasked (every state on)
+    Qd_f: jnp.ndarray  # (U, 2, n, n) the filter's
+    H: jnp.ndarray  # (U, 10, n), the barometer's K_zb entry set per window
+    R_f: jnp.ndarray  # (U, 10, 10)
+    Qd_t: jnp.ndarray  # (U, 2, n, n) the total truth's
+    R_t: jnp.ndarray  # (U, 10, 10)
+    h_end: jnp.ndarray  # (U,) the true height at the epoch end
+    Qd_s: jnp.ndarray | None = None  # (U, p, 2, n, n) each process source's
+    R_s: jnp.ndarray | None = None  # (U, m, 10, 10) each source's
 
-    Phi and Qd are discretized once for all configurations: F has no entries in the odometer and
+
+def epoch_grid(i0s, win: Window):
+    """The distinct epochs of the windows starting at samples i0s (host): their first samples
+    (U,) and each window's epochs as indices into them (P, nb).  Outage starts on whole seconds
+    share most of their epochs."""
+    first = np.asarray(i0s, dtype=np.int64)[:, None] + win.K * np.arange(win.epochs)[None, :]
+    js, idx = np.unique(first, return_inverse=True)
+    return js.astype(np.int32), idx.reshape(first.shape).astype(np.int32)
+
+
+def shared_models(vehicle, js, noise_f, total: Truth, win: Window, sources: Truth | None = None, process=()):
+    """:class:`Shared` of the epochs starting at samples ``js``: the filter's own model
+    (navjax.filter.epoch_model: Phi, Qd of the two segments, cut at the odometer sample, and the
+    stacked H, R) along the true trajectory, with the truth's Qd and R from the same builders, and
+    with ``sources`` each source's (``process``: static indices of those with process noise)."""
+    lay = S.BASE
+    ep, navs, prev = _epochs_at(vehicle, js, win)
+    ones = inputs.aiding("full", lay)._replace(states=jnp.ones(lay.n))
+    no_outage = jnp.full((4, 2), jnp.inf)
+
+    def one(blk, nv, nv_prev):
+        start = inputs.Start(nv_prev, jnp.zeros(()), jnp.zeros(3), jnp.zeros(()))
+        c = flt.initial_carry(start, noise_f, ones)
+        mdl = flt.epoch_model(c, blk, nv, blk.dtheta, blk.dvel, start=start, noise=noise_f, aid=ones,
+                              outages=no_outage, layout=lay, vectorized=True)
+        R_of = jax.vmap(lambda nz: flt._stack(c, mdl.latches, blk, start, nz, lay, mdl.e_gnss, mdl.a_odo)[2])
+        Qd_of = jax.vmap(lambda nz: flt._transitions(mdl.lin, mdl.T, nz, ones.states, lay, blk.gnss_scale,
+                                                     vectorized=True)[1])  # (., 2, n, n); Phi computed once
+        extra = {}
+        if sources is not None:
+            extra["R_s"] = R_of(sources.noise)
+            if process:
+                extra["Qd_s"] = Qd_of(jax.tree_util.tree_map(lambda v: v[jnp.array(process)], sources.noise))
+        return Shared(blk, mdl.Phi, mdl.Qd, mdl.H, mdl.R, Qd_of(total.noise)[0], R_of(total.noise)[0],
+                      nv.lla[-1, 2], **extra)
+
+    return jax.vmap(one)(ep, navs, prev)
+
+
+def window_run(shared: Shared, idx, t_out, aids, noise_f, h0var_f, total: Truth, win: Window,
+               sources: Truth | None = None, process=(), remat=False):
+    """One placement (its epochs ``idx`` (nb,) into ``shared``, its outage from ``t_out``), every
+    configuration of ``aids`` (leading axis C): the horizontal and vertical variance (C, nb, 2) of
+    the filter and (C, nb, 2) of the ``total`` truth (one recursion), before the stage-B update of
+    every epoch, and with ``sources`` each source's term (C, m, 2) at the outage end (the last
+    epoch's stage-B prior), by the adjoint sweep of :func:`_adjoint_terms`; None without
+    ``sources``.  ``remat``: rematerialize each epoch in reverse mode (the sensitivities).
+
+    The model is discretized once for all configurations: F has no entries in the odometer and
     barometer states (navjax.error_model.system_matrix), so a configuration's masked Phi, Qd
     (navjax.filter._transitions) are the unmasked ones with those rows and columns masked (and
     Phi's diagonal 1 there; tests/test_budget.py checks it)."""
-    ep, navs, prev, nav0, t_out = _window(vehicle, i0, win)
     lay = S.BASE
-    start = inputs.Start(nav0, jnp.zeros(()), jnp.zeros(3), jnp.sqrt(h0var_f))
-    ones = inputs.aiding("full", lay)._replace(states=jnp.ones(lay.n))
-    c0 = flt.initial_carry(start, noise_f, ones)
-    proc = jnp.array(process, dtype=jnp.int32)
+    start = inputs.Start(None, jnp.zeros(()), jnp.zeros(3), jnp.sqrt(h0var_f))
     outages = jnp.full((4, 2), jnp.inf).at[0].set(jnp.stack([t_out, t_out + win.length]))
     A, B = flt.STAGE_A.idx, flt.STAGE_B.idx
+    baro = inputs.ROWS["baro"].start
     I = jnp.eye(lay.n)
+    dh = shared.h_end[idx] - shared.h_end[idx[0]]  # the barometer's reading in the window: its K_zb column
 
     def p0(aid, truth):
         return jax.vmap(lambda nz, hv: flt.initial_carry(start._replace(h0_sigma=jnp.sqrt(hv)), nz, aid).P)(
             truth.noise, truth.h0_var)
 
     def body(carry, x):
-        blk, nv, nv_prev = x
-        c = c0._replace(mech=Mech(nv_prev, jnp.zeros(3), jnp.zeros(3)))
-        mdl = flt.epoch_model(c, blk, nv, blk.dtheta, blk.dvel, start=start, noise=noise_f, aid=ones,
-                              outages=outages, layout=lay, vectorized=True)
-        R_of = jax.vmap(lambda nz: flt._stack(c, mdl.latches, blk, start, nz, lay, mdl.e_gnss, mdl.a_odo)[2])
-        Qd_of = jax.vmap(lambda nz: flt._transitions(mdl.lin, mdl.T, nz, ones.states, lay, blk.gnss_scale,
-                                                     vectorized=True)[1])  # (., 2, n, n); Phi computed once
-        R_t, Qd_t = R_of(total.noise)[0], Qd_of(total.noise)[0]
+        e, dh_e = x
+        sh = jax.tree_util.tree_map(lambda v: v[e], shared._replace(Qd_s=None, R_s=None))
+        H_e = sh.H.at[baro, S.K_ZB].set(dh_e)
 
         def per_config(aid, P_f, P_t):
             act = aid.states
             mask = jnp.outer(act, act)
-            H_all = mdl.H * act[None, :]
-            rows = flt._rows_available(blk, aid, outages)
+            H_all = H_e * act[None, :]
+            rows = flt._rows_available(sh.ep, aid, outages)
             out, kept = None, []
-            for j, idx in enumerate((A, B)):
-                Phi = mdl.Phi[j] * mask + jnp.diag(1.0 - act)  # expm of the masked F: 1 on the others
-                P_f = flt._propagate(P_f, Phi, mdl.Qd[j] * mask)
-                P_t = flt._propagate(P_t, Phi, Qd_t[j] * mask)
+            for j, ix in enumerate((A, B)):
+                Phi = sh.Phi[j] * mask + jnp.diag(1.0 - act)  # expm of the masked F: 1 on the others
+                P_f = flt._propagate(P_f, Phi, sh.Qd_f[j] * mask)
+                P_t = flt._propagate(P_t, Phi, sh.Qd_t[j] * mask)
                 if j == 1:  # the stage-B prior, where navjax.mc reads the outage-end error
                     out = (_hv(P_f), _hv(P_t))
-                _, H, R = kalman.mask_rows(mdl.z[idx], H_all[idx], mdl.R[idx][:, idx], rows[idx])
+                _, H, R = kalman.mask_rows(jnp.zeros(ix.shape[0]), H_all[ix], sh.R_f[ix][:, ix], rows[ix])
                 K = kalman.gain(P_f, H, R)
+                a = rows[ix].astype(P_f.dtype)
                 P_f = _joseph(P_f, K, H, R)
-                a = rows[idx].astype(P_f.dtype)
-                P_t = _joseph(P_t, K, H, R_t[idx][:, idx] * jnp.outer(a, a))  # the filter's K, the true R
+                P_t = _joseph(P_t, K, H, sh.R_t[ix][:, ix] * jnp.outer(a, a))  # the filter's K, the true R
                 kept.append((I - K @ H, K))
             return (P_f, P_t), (out, kept)
 
         carry, (out, kept) = jax.vmap(per_config)(aids, *carry)
-        if sources is None:
-            return carry, (out, None)
-        # what the adjoint sweep needs of this epoch: Phi (shared), the gains, each source's Qd and R
-        R_s = R_of(sources.noise)
-        Qd_s = Qd_of(jax.tree_util.tree_map(lambda v: v[proc], sources.noise)) if process else None
-        return carry, (out, (mdl.Phi, kept, Qd_s, R_s[:, A][:, :, A], R_s[:, B][:, :, B]))
+        return carry, (out, kept if sources is not None else None)
 
     step = jax.checkpoint(body) if remat else body
     carry0 = (jax.vmap(lambda aid: flt.initial_carry(start, noise_f, aid).P)(aids),
               jax.vmap(lambda aid: p0(aid, total)[0])(aids))
-    _, (out, saved) = jax.lax.scan(step, carry0, (ep, navs, prev))
+    _, (out, kept) = jax.lax.scan(step, carry0, (idx, dh))
     hv_f, hv_t = (jnp.swapaxes(h, 0, 1) for h in out)
     if sources is None:
         return hv_f, hv_t, None
     P0_s = jax.vmap(lambda aid: p0(aid, sources))(aids)  # (C, m, n, n)
-    Phi, kept, Qd_s, R_a, R_b = saved
-    terms = jax.vmap(lambda act, P0, kp: _adjoint_terms(act, P0, Phi, kp, Qd_s, R_a, R_b, process),
+    terms = jax.vmap(lambda act, P0, kp: _adjoint_terms(act, P0, shared, idx, kp, process),
                      in_axes=(0, 0, 1))(aids.states, P0_s, kept)
     return hv_f, hv_t, terms
 
 
-def _adjoint_terms(act, P0_s, Phi, kept, Qd_s, R_a, R_b, process):
+def _adjoint_terms(act, P0_s, shared: Shared, idx, kept, process):
     """Each source's term (m, 2) of the outage-end variance for one configuration, by one sweep
-    backwards over the epochs (docs/budget.md, "The budget").
+    backwards over the window's epochs (docs/budget.md, "The budget").
 
     The true error's covariance at the read-out (the last epoch's stage-B prior) is
     ``sum_s Psi_s N_s Psi_s^T + Psi_0 P0 Psi_0^T`` over the stages s, with ``N_s = (I - K H) Qd_s
@@ -275,17 +321,17 @@ def _adjoint_terms(act, P0_s, Phi, kept, Qd_s, R_a, R_b, process):
     takes ``diag(mu Qd mu^T) + diag(nu R nu^T)``, ``mu = lambda (I - K H)``, ``nu = lambda K``; then
     ``diag(lambda_0 P0 lambda_0^T)``.  3 x n rows instead of m full n x n recursions.
 
-    ``Phi`` (nb, 2, n, n) unmasked, ``kept`` ((I - KH, K) of stages A and B, leading axis nb),
-    ``Qd_s`` (nb, p, 2, n, n) of the process sources (``process``: their indices), ``R_a`` (nb, m, 3, 3),
-    ``R_b`` (nb, m, 7, 7)."""
+    ``idx`` (nb,): the window's epochs in ``shared`` (Phi unmasked, each source's Qd and R);
+    ``kept``: (I - KH, K) of stages A and B, leading axis nb; ``process``: the indices of the
+    sources with process noise (the rows of ``shared.Qd_s``)."""
     n = act.shape[0]
-    m = P0_s.shape[0]
     mask = jnp.outer(act, act)
     (IKH_a, K_a), (IKH_b, K_b) = kept
     # the read-out is the last epoch's stage-B prior: its stage B lets in Qd_b and no measurement
     IKH_b = IKH_b.at[-1].set(jnp.eye(n))
     K_b = K_b.at[-1].set(0.0)
     proc = jnp.array(process, dtype=jnp.int32)
+    A, B = flt.STAGE_A.idx, flt.STAGE_B.idx
 
     def hv(d):  # (m, 3) diagonals -> (m, 2) horizontal, vertical
         return jnp.stack([d[:, 0] + d[:, 1], d[:, 2]], axis=-1)
@@ -300,24 +346,26 @@ def _adjoint_terms(act, P0_s, Phi, kept, Qd_s, R_a, R_b, process):
         return mu @ Phi_m, hv(d)
 
     def back(lam, x):
-        Phi_e, ia, ka, ib, kb, Qd_e, ra, rb = x
-        Qa, Qb = (None, None) if Qd_e is None else (Qd_e[:, 0], Qd_e[:, 1])
-        lam, tb = stage(lam, ib, kb, Phi_e[1], Qb, rb)
-        lam, ta = stage(lam, ia, ka, Phi_e[0], Qa, ra)
+        e, ia, ka, ib, kb = x
+        Phi_e, R_e = shared.Phi[e], shared.R_s[e]
+        Qa, Qb = (shared.Qd_s[e, :, 0], shared.Qd_s[e, :, 1]) if process else (None, None)
+        lam, tb = stage(lam, ib, kb, Phi_e[1], Qb, R_e[:, B][:, :, B])
+        lam, ta = stage(lam, ia, ka, Phi_e[0], Qa, R_e[:, A][:, :, A])
         return lam, ta + tb
 
-    lam0 = jnp.eye(3, n)
-    lam, t = jax.lax.scan(back, lam0, (Phi, IKH_a, K_a, IKH_b, K_b, Qd_s, R_a, R_b), reverse=True)
+    lam, t = jax.lax.scan(back, jnp.eye(3, n), (idx, IKH_a, K_a, IKH_b, K_b), reverse=True)
     return t.sum(axis=0) + hv(jnp.einsum("ak,mkl,al->ma", lam, P0_s, lam))
 
 
 @partial(jax.jit, static_argnames=("win", "process"))
-def batch(vehicle, i0s, aids, noise_f, h0var_f, total: Truth, sources: Truth, *, win: Window, process=()):
-    """:func:`window_run` over placements (i0s, leading axis P; in batches of PLACEMENT_BATCH, which
-    bounds the memory of the adjoint sweep's saved epochs) and configurations (aids, C): (C, P, nb, 2)
-    for the filter and the total truth, (C, P, m, 2) for the terms."""
-    f = lambda i0: window_run(vehicle, i0, aids, noise_f, h0var_f, total, win, sources, process)  # noqa: E731
-    hv_f, hv_t, terms = jax.lax.map(f, i0s, batch_size=PLACEMENT_BATCH)
+def batch(vehicle, pl, aids, noise_f, h0var_f, total: Truth, sources: Truth, *, win: Window, process=()):
+    """:func:`window_run` over the placements ``pl`` (:class:`Placements`, P; in batches of
+    PLACEMENT_BATCH, which bounds the memory of the adjoint sweep's gains), each configuration of
+    ``aids`` (C), on one :func:`shared_models` of their distinct epochs: (C, P, nb, 2) for the filter
+    and the total truth, (C, P, m, 2) for the terms."""
+    shared = shared_models(vehicle, pl.js, noise_f, total, win, sources, process)
+    f = lambda x: window_run(shared, x[0], x[1], aids, noise_f, h0var_f, total, win, sources, process)  # noqa: E731
+    hv_f, hv_t, terms = jax.lax.map(f, (pl.idx, pl.t_out), batch_size=PLACEMENT_BATCH)
     return tuple(jnp.swapaxes(x, 0, 1) for x in (hv_f, hv_t, terms))
 
 
@@ -358,11 +406,10 @@ def budget(vehicle, p_true, p_filter, starts_s, configs, win: Window, h0_var_fil
     process = tuple(i for i, s in enumerate(sources) if s in PROCESS)
     noise_f = noisemap.noise_from_params(p_filter, S.BASE)
     aids = _aids(configs)
-    i0 = start_indices(starts_s, win, vehicle)
     h0f = h0_var(pt) if h0_var_filter is None else jnp.asarray(h0_var_filter, dtype=jnp.float64)
     hv_f, hv_t, terms = exportcache.call("budget_batch", batch,
-                                         (vehicle, jnp.asarray(i0), aids, noise_f, h0f, total_truth(pt), truth),
-                                         dict(win=win, process=process))
+                                         (vehicle, placements(starts_s, win, vehicle), aids, noise_f, h0f,
+                                          total_truth(pt), truth), dict(win=win, process=process))
     hv_f, hv_t, terms = np.asarray(hv_f), np.asarray(hv_t), np.asarray(terms)
     out = slice(win.pre, win.epochs)  # epochs ending 1..L s into the outage
     return Budget(tuple(configs), sources, hv_f[:, :, -1], hv_t[:, :, -1], terms, hv_t[:, :, out], hv_f[:, :, out])
@@ -386,9 +433,24 @@ def _check_layout(p):
 # ------------------------------------------------------------------------------- sensitivities
 
 
+class Placements(NamedTuple):
+    """The outage placements as the programs take them (:func:`placements`)."""
+
+    js: jnp.ndarray  # (U,) the first sample of each distinct epoch (navjax.budget.epoch_grid)
+    idx: jnp.ndarray  # (P, nb) each window's epochs, indices into js
+    t_out: jnp.ndarray  # (P,) each outage's start [s]
+
+
+def placements(starts_s, win: Window, vehicle) -> Placements:
+    """:class:`Placements` of the outages starting at ``starts_s`` (profile seconds)."""
+    i0 = start_indices(starts_s, win, vehicle)
+    js, idx = epoch_grid(i0, win)
+    return Placements(jnp.asarray(js), jnp.asarray(idx), _outage_start(vehicle, jnp.asarray(i0), win))
+
+
 @partial(jax.jit, static_argnames=("win", "keys", "retune"))
-def outage_sigma(u, vehicle, i0s, aid, p_true, p_filter, *, win: Window, keys, retune=True):
-    """(2,) the true sigma_H, sigma_V at the outage end (RMS over the placements i0s) for one
+def outage_sigma(u, vehicle, pl: Placements, aid, p_true, p_filter, *, win: Window, keys, retune=True):
+    """(2,) the true sigma_H, sigma_V at the outage end (RMS over the placements ``pl``) for one
     configuration, with each spec of ``keys`` scaled by ``exp(u_i)`` in the sensors and, with
     ``retune``, in the filter (module docstring)."""
     # the start's priors are the filter's (true_params): a prior key scales the true start, and with
@@ -397,25 +459,27 @@ def outage_sigma(u, vehicle, i0s, aid, p_true, p_filter, *, win: Window, keys, r
     pf = scaled(p_filter, keys, u) if retune else p_filter
     noise_f = noisemap.noise_from_params(pf, S.BASE)
     aids = jax.tree_util.tree_map(lambda x: x[None], aid)
+    total = total_truth(pt)
+    shared = shared_models(vehicle, pl.js, noise_f, total, win)
 
-    def run(i0):  # the total truth's (horizontal, vertical) variance at the outage end
-        return window_run(vehicle, i0, aids, noise_f, h0_var(pt), total_truth(pt), win, remat=True)[1][0, -1]
+    def run(idx, t_out):  # the total truth's (horizontal, vertical) variance at the outage end
+        return window_run(shared, idx, t_out, aids, noise_f, h0_var(pt), total, win, remat=True)[1][0, -1]
 
-    var = jnp.mean(jax.vmap(run)(i0s), axis=0)
+    var = jnp.mean(jax.vmap(run)(pl.idx, pl.t_out), axis=0)
     return jnp.sqrt(var)
 
 
 @partial(jax.jit, static_argnames=("win", "keys", "retune"))
-def outage_sigma_jacobian(u, vehicle, i0s, aid, p_true, p_filter, *, win: Window, keys, retune=True):
+def outage_sigma_jacobian(u, vehicle, pl: Placements, aid, p_true, p_filter, *, win: Window, keys, retune=True):
     """(2, len(keys)): d sigma_{H,V} / d ln(spec), reverse mode through the recursion."""
-    return jax.jacrev(outage_sigma)(u, vehicle, i0s, aid, p_true, p_filter, win=win, keys=keys, retune=retune)
+    return jax.jacrev(outage_sigma)(u, vehicle, pl, aid, p_true, p_filter, win=win, keys=keys, retune=retune)
 
 
 @partial(jax.jit, static_argnames=("win", "keys", "retune"))
-def outage_sigma_jacobians(u, vehicle, i0s, aids, p_true, p_filter, *, win: Window, keys, retune=True):
+def outage_sigma_jacobians(u, vehicle, pl: Placements, aids, p_true, p_filter, *, win: Window, keys, retune=True):
     """(C, 2, len(keys)): :func:`outage_sigma_jacobian` of each configuration of ``aids`` (leading
     axis C), in one program (each configuration's reverse pass its own)."""
-    f = lambda aid: jax.jacrev(outage_sigma)(u, vehicle, i0s, aid, p_true, p_filter, win=win, keys=keys,  # noqa: E731
+    f = lambda aid: jax.jacrev(outage_sigma)(u, vehicle, pl, aid, p_true, p_filter, win=win, keys=keys,  # noqa: E731
                                              retune=retune)
     return jax.vmap(f)(aids)
 
@@ -427,10 +491,10 @@ def sensitivities(vehicle, p_true, p_filter, starts_s, configs, win: Window, key
     p_true, p_filter = _strong(p_true), _strong(p_filter)
     pt = true_params(p_true, p_filter)
     keys = tuple(s for s in SOURCES if float(pt[field(s)]) != 0.0) if keys is None else tuple(keys)
-    i0 = jnp.asarray(start_indices(starts_s, win, vehicle))
     u = jnp.zeros(len(keys))
     J = exportcache.call("budget_sensitivities", outage_sigma_jacobians,
-                         (u, vehicle, i0, _aids(configs), p_true, p_filter), dict(win=win, keys=keys, retune=retune))
+                         (u, vehicle, placements(starts_s, win, vehicle), _aids(configs), p_true, p_filter),
+                         dict(win=win, keys=keys, retune=retune))
     return keys, {name: np.asarray(J[j]) for j, name in enumerate(configs)}
 
 

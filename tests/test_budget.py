@@ -144,15 +144,15 @@ def test_sensitivities_against_central_differences(vehicle, retune):
     keys = ("imu.gyro_arw_deg_per_sqrt_h", "gnss.vel_sigma_m_per_s", "odometer.speed_sigma_m_per_s",
             "imu.accel_bias_mg", "barometer.height_sigma_m", "priors.yaw_sigma_deg")
     pt, pf = worse_arw(), prm.paper()
-    i0 = jnp.asarray(bd.start_indices(STARTS[:1], WIN, vehicle))
+    pl = bd.placements(STARTS[:1], WIN, vehicle)
     aid = inputs.aiding("full")
     u0 = jnp.zeros(len(keys))
-    J = np.asarray(bd.outage_sigma_jacobian(u0, vehicle, i0, aid, pt, pf, win=WIN, keys=keys, retune=retune))
+    J = np.asarray(bd.outage_sigma_jacobian(u0, vehicle, pl, aid, pt, pf, win=WIN, keys=keys, retune=retune))
     h = 1e-4
     for k in range(len(keys)):
         e = u0.at[k].set(h)
-        fd = (np.asarray(bd.outage_sigma(e, vehicle, i0, aid, pt, pf, win=WIN, keys=keys, retune=retune))
-              - np.asarray(bd.outage_sigma(-e, vehicle, i0, aid, pt, pf, win=WIN, keys=keys, retune=retune))) / (2 * h)
+        fd = (np.asarray(bd.outage_sigma(e, vehicle, pl, aid, pt, pf, win=WIN, keys=keys, retune=retune))
+              - np.asarray(bd.outage_sigma(-e, vehicle, pl, aid, pt, pf, win=WIN, keys=keys, retune=retune))) / (2 * h)
         np.testing.assert_allclose(J[:, k], fd, rtol=1e-5, atol=1e-9 * np.abs(J).max(), err_msg=keys[k])
     # the filter fixed: sigma^2 is linear in spec^2, so d sigma / d ln spec = term / sigma (but for
     # the keys of the b_h start, whose spread the filter's prior follows: navjax.budget.H0_KEYS)
