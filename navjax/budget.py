@@ -176,8 +176,21 @@ def _outage_start(vehicle, i0, win: Window):
 
 
 def _joseph(P, K, H, R):
-    A = jnp.eye(P.shape[-1]) - K @ H
-    P = A @ P @ A.T + K @ R @ K.T
+    """``(I - K H) P (I - K H)^T + K R K^T`` for any gain K (the truth's is not its own optimum),
+    as ``P - K (H P) - (K (H P))^T + K (H P H^T + R) K^T``: the same terms with the products of
+    the r measurement rows (r x n) instead of two n x n ones."""
+    HP = H @ P
+    KHP = K @ HP
+    P = P - KHP - KHP.T + K @ (HP @ H.T + R) @ K.T
+    return 0.5 * (P + P.T)
+
+
+def _propagate(P, Phi, Qd, nd=S.BASE.driven):
+    """``Phi P Phi^T + Qd`` for ``Phi = [[Phi_a, Gamma], [0, I]]``: the rows of Phi after the
+    first ``nd`` (navjax.states.Layout.driven: the sensor errors, random constants and walks)
+    are the identity's, so only the first ``nd`` rows and columns are products."""
+    M = P.at[:nd].set(Phi[:nd] @ P)  # Phi P
+    P = M.at[:, :nd].set(M @ Phi[:nd].T) + Qd  # (Phi P) Phi^T
     return 0.5 * (P + P.T)
 
 
@@ -260,7 +273,6 @@ def window_run(shared: Shared, idx, t_out, aids, noise_f, h0var_f, total: Truth,
     outages = jnp.full((4, 2), jnp.inf).at[0].set(jnp.stack([t_out, t_out + win.length]))
     A, B = flt.STAGE_A.idx, flt.STAGE_B.idx
     baro = inputs.ROWS["baro"].start
-    I = jnp.eye(lay.n)
     dh = shared.h_end[idx] - shared.h_end[idx[0]]  # the barometer's reading in the window: its K_zb column
 
     def p0(aid, truth):
@@ -280,8 +292,8 @@ def window_run(shared: Shared, idx, t_out, aids, noise_f, h0var_f, total: Truth,
             out, kept = None, []
             for j, ix in enumerate((A, B)):
                 Phi = sh.Phi[j] * mask + jnp.diag(1.0 - act)  # expm of the masked F: 1 on the others
-                P_f = flt._propagate(P_f, Phi, sh.Qd_f[j] * mask)
-                P_t = flt._propagate(P_t, Phi, sh.Qd_t[j] * mask)
+                P_f = _propagate(P_f, Phi, sh.Qd_f[j] * mask)
+                P_t = _propagate(P_t, Phi, sh.Qd_t[j] * mask)
                 if j == 1:  # the stage-B prior, where navjax.mc reads the outage-end error
                     out = (_hv(P_f), _hv(P_t))
                 _, H, R = kalman.mask_rows(jnp.zeros(ix.shape[0]), H_all[ix], sh.R_f[ix][:, ix], rows[ix])
@@ -289,7 +301,7 @@ def window_run(shared: Shared, idx, t_out, aids, noise_f, h0var_f, total: Truth,
                 a = rows[ix].astype(P_f.dtype)
                 P_f = _joseph(P_f, K, H, R)
                 P_t = _joseph(P_t, K, H, sh.R_t[ix][:, ix] * jnp.outer(a, a))  # the filter's K, the true R
-                kept.append((I - K @ H, K))
+                kept.append((K, H))
             return (P_f, P_t), (out, kept)
 
         carry, (out, kept) = jax.vmap(per_config)(aids, *carry)
@@ -322,13 +334,12 @@ def _adjoint_terms(act, P0_s, shared: Shared, idx, kept, process):
     ``diag(lambda_0 P0 lambda_0^T)``.  3 x n rows instead of m full n x n recursions.
 
     ``idx`` (nb,): the window's epochs in ``shared`` (Phi unmasked, each source's Qd and R);
-    ``kept``: (I - KH, K) of stages A and B, leading axis nb; ``process``: the indices of the
+    ``kept``: (K, H) of stages A and B (H masked), leading axis nb; ``process``: the indices of the
     sources with process noise (the rows of ``shared.Qd_s``)."""
     n = act.shape[0]
     mask = jnp.outer(act, act)
-    (IKH_a, K_a), (IKH_b, K_b) = kept
+    (K_a, H_a), (K_b, H_b) = kept
     # the read-out is the last epoch's stage-B prior: its stage B lets in Qd_b and no measurement
-    IKH_b = IKH_b.at[-1].set(jnp.eye(n))
     K_b = K_b.at[-1].set(0.0)
     proc = jnp.array(process, dtype=jnp.int32)
     A, B = flt.STAGE_A.idx, flt.STAGE_B.idx
@@ -336,8 +347,9 @@ def _adjoint_terms(act, P0_s, shared: Shared, idx, kept, process):
     def hv(d):  # (m, 3) diagonals -> (m, 2) horizontal, vertical
         return jnp.stack([d[:, 0] + d[:, 1], d[:, 2]], axis=-1)
 
-    def stage(lam, IKH, K, Phi_j, Qd_j, R_j):
-        mu, nu = lam @ IKH, lam @ K
+    def stage(lam, K, H, Phi_j, Qd_j, R_j):
+        nu = lam @ K
+        mu = lam - nu @ H  # lambda (I - K H)
         d = jnp.einsum("ak,mkl,al->ma", nu, R_j, nu)
         if process:
             mq = mu * act[None, :]  # Qd of the configuration: masked to its states
@@ -346,14 +358,14 @@ def _adjoint_terms(act, P0_s, shared: Shared, idx, kept, process):
         return mu @ Phi_m, hv(d)
 
     def back(lam, x):
-        e, ia, ka, ib, kb = x
+        e, ka, ha, kb, hb = x
         Phi_e, R_e = shared.Phi[e], shared.R_s[e]
         Qa, Qb = (shared.Qd_s[e, :, 0], shared.Qd_s[e, :, 1]) if process else (None, None)
-        lam, tb = stage(lam, ib, kb, Phi_e[1], Qb, R_e[:, B][:, :, B])
-        lam, ta = stage(lam, ia, ka, Phi_e[0], Qa, R_e[:, A][:, :, A])
+        lam, tb = stage(lam, kb, hb, Phi_e[1], Qb, R_e[:, B][:, :, B])
+        lam, ta = stage(lam, ka, ha, Phi_e[0], Qa, R_e[:, A][:, :, A])
         return lam, ta + tb
 
-    lam, t = jax.lax.scan(back, jnp.eye(3, n), (idx, IKH_a, K_a, IKH_b, K_b), reverse=True)
+    lam, t = jax.lax.scan(back, jnp.eye(3, n), (idx, K_a, H_a, K_b, H_b), reverse=True)
     return t.sum(axis=0) + hv(jnp.einsum("ak,mkl,al->ma", lam, P0_s, lam))
 
 
