@@ -2,7 +2,14 @@
 
 import os
 
-import jax
+# The suite spends most of its time compiling XLA programs, not running them, so it compiles with
+# LLVM's cheap passes: the same programs, slower machine code, and rounding-level differences
+# (a 5-min simulated run: 1e-9 relative at most, in a covariance element).  This cut the
+# compile-bound tests by 30-45 % (session 19).  A user's XLA_FLAGS win; the subprocesses that
+# tests start inherit them; benchmarks/ and `navjax bench` never see this.
+os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true")
+
+import jax  # noqa: E402
 from hypothesis import settings
 
 import navjax  # noqa: F401  (turns on jax_enable_x64)
