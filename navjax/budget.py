@@ -53,7 +53,7 @@ from navjax import inputs, noisemap
 from navjax import params as prm
 from navjax import kalman
 from navjax import states as S
-from navjax.ins import Mech, NavState
+from navjax.ins import NavState
 
 # The error sources of the budget: a parameter key ("section.key", datasheet names) and the kind of
 # input it is.  The true values come from the sensors, except the start's position, velocity and
@@ -268,8 +268,7 @@ def window_run(shared: Shared, idx, t_out, aids, noise_f, h0var_f, total: Truth,
     barometer states (navjax.error_model.system_matrix), so a configuration's masked Phi, Qd
     (navjax.filter._transitions) are the unmasked ones with those rows and columns masked (and
     Phi's diagonal 1 there; tests/test_budget.py checks it)."""
-    lay = S.BASE
-    start = inputs.Start(None, jnp.zeros(()), jnp.zeros(3), jnp.sqrt(h0var_f))
+    start = inputs.Start(None, jnp.zeros(()), jnp.zeros(3), jnp.sqrt(h0var_f))  # P0 needs no navigation state
     outages = jnp.full((4, 2), jnp.inf).at[0].set(jnp.stack([t_out, t_out + win.length]))
     A, B = flt.STAGE_A.idx, flt.STAGE_B.idx
     baro = inputs.ROWS["baro"].start
