@@ -26,11 +26,13 @@ horizontal variance is ``P_NN + P_EE`` and the vertical ``P_DD`` of the stage-B 
 epoch whose end is the outage end (where navjax.mc reads its errors); the RMS over the
 placements is the square root of their mean.
 
-**Sensitivities.** ``d sigma / d ln(spec)`` by reverse mode through the recursion: the spec is
-multiplied by ``exp(u)`` in the sensors and, with ``retune`` (the default: a better sensor is
-bought and the filter told), in the filter too.  With the filter fixed, ``d sigma / d ln(spec)
-= term / sigma`` exactly (a term scales with the spec squared); with a matched filter the two
-agree, because the Joseph form is stationary in K at the optimal gain.
+**Sensitivities.** ``d sigma / d ln(spec)``: the spec is multiplied by ``exp(u)`` in the sensors
+and, with ``retune`` (the default: a better sensor is bought and the filter told), in the filter
+too.  With the filter fixed, ``d sigma / d ln(spec) = term / sigma`` exactly (a term scales with
+the spec squared); with a matched filter the two agree, because the Joseph form is stationary in K
+at the optimal gain.  :func:`split_jacobians` computes them as that part plus the gains' part,
+reverse mode through the filter's recursion alone; :func:`outage_sigma_jacobian` is reverse mode
+through the whole recursion (the reference the tests hold it to).
 
 The true start follows navjax.mc: its position, velocity and attitude errors come from
 the *filter's* priors (montecarlo draws the start from the filter's P0); the barometer offset
@@ -210,9 +212,9 @@ class Shared(NamedTuple):
     Qd_f: jnp.ndarray  # (U, 2, n, n) the filter's
     H: jnp.ndarray  # (U, 10, n), the barometer's K_zb entry set per window
     R_f: jnp.ndarray  # (U, 10, 10)
-    Qd_t: jnp.ndarray  # (U, 2, n, n) the total truth's
-    R_t: jnp.ndarray  # (U, 10, 10)
     h_end: jnp.ndarray  # (U,) the true height at the epoch end
+    Qd_t: jnp.ndarray | None = None  # (U, 2, n, n) the total truth's (None: the filter alone)
+    R_t: jnp.ndarray | None = None  # (U, 10, 10)
     Qd_s: jnp.ndarray | None = None  # (U, p, 2, n, n) each process source's
     R_s: jnp.ndarray | None = None  # (U, m, 10, 10) each source's
 
@@ -226,11 +228,12 @@ def epoch_grid(i0s, win: Window):
     return js.astype(np.int32), idx.reshape(first.shape).astype(np.int32)
 
 
-def shared_models(vehicle, js, noise_f, total: Truth, win: Window, sources: Truth | None = None, process=()):
+def shared_models(vehicle, js, noise_f, total: Truth | None, win: Window, sources: Truth | None = None, process=()):
     """:class:`Shared` of the epochs starting at samples ``js``: the filter's own model
     (navjax.filter.epoch_model: Phi, Qd of the two segments, cut at the odometer sample, and the
-    stacked H, R) along the true trajectory, with the truth's Qd and R from the same builders, and
-    with ``sources`` each source's (``process``: static indices of those with process noise)."""
+    stacked H, R) along the true trajectory, with the ``total`` truth's Qd and R from the same
+    builders (None: the filter alone), and with ``sources`` each source's (``process``: static
+    indices of those with process noise)."""
     lay = S.BASE
     ep, navs, prev = _epochs_at(vehicle, js, win)
     ones = inputs.aiding("full", lay)._replace(states=jnp.ones(lay.n))
@@ -245,24 +248,36 @@ def shared_models(vehicle, js, noise_f, total: Truth, win: Window, sources: Trut
         Qd_of = jax.vmap(lambda nz: flt._transitions(mdl.lin, mdl.T, nz, ones.states, lay, blk.gnss_scale,
                                                      vectorized=True)[1])  # (., 2, n, n); Phi computed once
         extra = {}
+        if total is not None:
+            extra.update(Qd_t=Qd_of(total.noise)[0], R_t=R_of(total.noise)[0])
         if sources is not None:
             extra["R_s"] = R_of(sources.noise)
             if process:
                 extra["Qd_s"] = Qd_of(jax.tree_util.tree_map(lambda v: v[jnp.array(process)], sources.noise))
-        return Shared(blk, mdl.Phi, mdl.Qd, mdl.H, mdl.R, Qd_of(total.noise)[0], R_of(total.noise)[0],
-                      nv.lla[-1, 2], **extra)
+        return Shared(blk, mdl.Phi, mdl.Qd, mdl.H, mdl.R, nv.lla[-1, 2], **extra)
 
     return jax.vmap(one)(ep, navs, prev)
 
 
-def window_run(shared: Shared, idx, t_out, aids, noise_f, h0var_f, total: Truth, win: Window,
-               sources: Truth | None = None, process=(), remat=False):
+class WindowOut(NamedTuple):
+    """What :func:`window_run` gives for one placement (leading axis C, the configurations)."""
+
+    hv_f: jnp.ndarray  # (C, nb, 2) the filter's horizontal and vertical variance at each stage-B prior
+    hv_t: jnp.ndarray | None = None  # (C, nb, 2) the total truth's
+    terms: jnp.ndarray | None = None  # (C, m, 2) each source's term at the outage end
+    G: tuple | None = None  # (C, nb, 2, n, r) x 2 stages: d var_{H,V} / d K of each gain, gains held
+    K: tuple | None = None  # (C, nb, n, r) x 2 stages: the filter's gains (the filter alone)
+
+
+def window_run(shared: Shared, idx, t_out, aids, noise_f, h0var_f, total: Truth | None, win: Window,
+               sources: Truth | None = None, process=(), remat=False, cotangents=False) -> WindowOut:
     """One placement (its epochs ``idx`` (nb,) into ``shared``, its outage from ``t_out``), every
-    configuration of ``aids`` (leading axis C): the horizontal and vertical variance (C, nb, 2) of
-    the filter and (C, nb, 2) of the ``total`` truth (one recursion), before the stage-B update of
-    every epoch, and with ``sources`` each source's term (C, m, 2) at the outage end (the last
-    epoch's stage-B prior), by the adjoint sweep of :func:`_adjoint_terms`; None without
-    ``sources``.  ``remat``: rematerialize each epoch in reverse mode (the sensitivities).
+    configuration of ``aids`` (leading axis C): the filter's variance before the stage-B update of
+    every epoch and, with a ``total`` truth, the truth's (one recursion, the filter's gains); with
+    ``sources`` each source's term at the outage end (the last epoch's stage-B prior) by the
+    adjoint sweep of :func:`_adjoint_terms`, and with ``cotangents`` its ``G``; without ``total``
+    the filter's gains ``K`` (the sensitivities' second part, :func:`split_jacobians`).  ``remat``:
+    rematerialize each epoch in reverse mode.
 
     The model is discretized once for all configurations: F has no entries in the odometer and
     barometer states (navjax.error_model.system_matrix), so a configuration's masked Phi, Qd
@@ -273,10 +288,11 @@ def window_run(shared: Shared, idx, t_out, aids, noise_f, h0var_f, total: Truth,
     A, B = flt.STAGE_A.idx, flt.STAGE_B.idx
     baro = inputs.ROWS["baro"].start
     dh = shared.h_end[idx] - shared.h_end[idx[0]]  # the barometer's reading in the window: its K_zb column
+    truth = total is not None
 
-    def p0(aid, truth):
+    def p0(aid, tr):
         return jax.vmap(lambda nz, hv: flt.initial_carry(start._replace(h0_sigma=jnp.sqrt(hv)), nz, aid).P)(
-            truth.noise, truth.h0_var)
+            tr.noise, tr.h0_var)
 
     def body(carry, x):
         e, dh_e = x
@@ -292,34 +308,44 @@ def window_run(shared: Shared, idx, t_out, aids, noise_f, h0var_f, total: Truth,
             for j, ix in enumerate((A, B)):
                 Phi = sh.Phi[j] * mask + jnp.diag(1.0 - act)  # expm of the masked F: 1 on the others
                 P_f = _propagate(P_f, Phi, sh.Qd_f[j] * mask)
-                P_t = _propagate(P_t, Phi, sh.Qd_t[j] * mask)
+                if truth:
+                    P_t = _propagate(P_t, Phi, sh.Qd_t[j] * mask)
                 if j == 1:  # the stage-B prior, where navjax.mc reads the outage-end error
-                    out = (_hv(P_f), _hv(P_t))
+                    out = (_hv(P_f), _hv(P_t) if truth else None)
                 _, H, R = kalman.mask_rows(jnp.zeros(ix.shape[0]), H_all[ix], sh.R_f[ix][:, ix], rows[ix])
                 K = kalman.gain(P_f, H, R)
-                a = rows[ix].astype(P_f.dtype)
                 P_f = _joseph(P_f, K, H, R)
-                P_t = _joseph(P_t, K, H, sh.R_t[ix][:, ix] * jnp.outer(a, a))  # the filter's K, the true R
-                kept.append((K, H))
+                if not truth:
+                    kept.append((K,))
+                    continue
+                a = rows[ix].astype(P_f.dtype)
+                R_t = sh.R_t[ix][:, ix] * jnp.outer(a, a)
+                PHt = P_t @ H.T  # the true prior's
+                X = K @ (H @ PHt + R_t) - PHt  # d P_t / d K's factor, K S_t - P_t H^T (0 at the optimal gain)
+                P_t = _joseph(P_t, K, H, R_t)  # the filter's K, the true R
+                kept.append((K, H, X))
             return (P_f, P_t), (out, kept)
 
         carry, (out, kept) = jax.vmap(per_config)(aids, *carry)
-        return carry, (out, kept if sources is not None else None)
+        return carry, (out, kept if (sources is not None or not truth) else None)
 
     step = jax.checkpoint(body) if remat else body
     carry0 = (jax.vmap(lambda aid: flt.initial_carry(start, noise_f, aid).P)(aids),
-              jax.vmap(lambda aid: p0(aid, total)[0])(aids))
+              jax.vmap(lambda aid: p0(aid, total)[0])(aids) if truth else None)
     _, (out, kept) = jax.lax.scan(step, carry0, (idx, dh))
-    hv_f, hv_t = (jnp.swapaxes(h, 0, 1) for h in out)
+    hv_f = jnp.swapaxes(out[0], 0, 1)
+    if not truth:
+        return WindowOut(hv_f, K=tuple(jnp.swapaxes(k[0], 0, 1) for k in kept))
+    hv_t = jnp.swapaxes(out[1], 0, 1)
     if sources is None:
-        return hv_f, hv_t, None
+        return WindowOut(hv_f, hv_t)
     P0_s = jax.vmap(lambda aid: p0(aid, sources))(aids)  # (C, m, n, n)
-    terms = jax.vmap(lambda act, P0, kp: _adjoint_terms(act, P0, shared, idx, kp, process),
-                     in_axes=(0, 0, 1))(aids.states, P0_s, kept)
-    return hv_f, hv_t, terms
+    terms, G = jax.vmap(lambda act, P0, kp: _adjoint_terms(act, P0, shared, idx, kp, process, cotangents),
+                        in_axes=(0, 0, 1))(aids.states, P0_s, kept)
+    return WindowOut(hv_f, hv_t, terms, G)
 
 
-def _adjoint_terms(act, P0_s, shared: Shared, idx, kept, process):
+def _adjoint_terms(act, P0_s, shared: Shared, idx, kept, process, cotangents=False):
     """Each source's term (m, 2) of the outage-end variance for one configuration, by one sweep
     backwards over the window's epochs (docs/budget.md, "The budget").
 
@@ -332,21 +358,31 @@ def _adjoint_terms(act, P0_s, shared: Shared, idx, kept, process):
     takes ``diag(mu Qd mu^T) + diag(nu R nu^T)``, ``mu = lambda (I - K H)``, ``nu = lambda K``; then
     ``diag(lambda_0 P0 lambda_0^T)``.  3 x n rows instead of m full n x n recursions.
 
+    With ``cotangents`` also ``G_s = d var / d K_s`` of each stage with the gains' effect on the
+    filter held (the sensitivities' second part, :func:`split_jacobians`): with ``lambda`` the rows
+    after the stage and D the read-out's weights (horizontal: N and E; vertical: D),
+    ``G = 2 lambda^T D lambda (K S_t - P_t H^T)`` (the derivative of the Joseph form in K; 0 at the
+    optimal gain); else None.
+
     ``idx`` (nb,): the window's epochs in ``shared`` (Phi unmasked, each source's Qd and R);
-    ``kept``: (K, H) of stages A and B (H masked), leading axis nb; ``process``: the indices of the
-    sources with process noise (the rows of ``shared.Qd_s``)."""
+    ``kept``: (K, H, K S_t - P_t H^T) of stages A and B (H masked), leading axis nb; ``process``: the
+    indices of the sources with process noise (the rows of ``shared.Qd_s``)."""
     n = act.shape[0]
     mask = jnp.outer(act, act)
-    (K_a, H_a), (K_b, H_b) = kept
+    (K_a, H_a, X_a), (K_b, H_b, X_b) = kept
     # the read-out is the last epoch's stage-B prior: its stage B lets in Qd_b and no measurement
-    K_b = K_b.at[-1].set(0.0)
+    K_b, X_b = K_b.at[-1].set(0.0), X_b.at[-1].set(0.0)
     proc = jnp.array(process, dtype=jnp.int32)
     A, B = flt.STAGE_A.idx, flt.STAGE_B.idx
 
     def hv(d):  # (m, 3) diagonals -> (m, 2) horizontal, vertical
         return jnp.stack([d[:, 0] + d[:, 1], d[:, 2]], axis=-1)
 
-    def stage(lam, K, H, Phi_j, Qd_j, R_j):
+    def stage(lam, K, H, X, Phi_j, Qd_j, R_j):
+        G = None
+        if cotangents:
+            lx = lam @ X  # (3, r)
+            G = 2.0 * jnp.stack([lam[:2].T @ lx[:2], lam[2:].T @ lx[2:]])  # (2, n, r)
         nu = lam @ K
         mu = lam - nu @ H  # lambda (I - K H)
         d = jnp.einsum("ak,mkl,al->ma", nu, R_j, nu)
@@ -354,18 +390,18 @@ def _adjoint_terms(act, P0_s, shared: Shared, idx, kept, process):
             mq = mu * act[None, :]  # Qd of the configuration: masked to its states
             d = d.at[proc].add(jnp.einsum("ak,pkl,al->pa", mq, Qd_j, mq))
         Phi_m = Phi_j * mask + jnp.diag(1.0 - act)
-        return mu @ Phi_m, hv(d)
+        return mu @ Phi_m, hv(d), G
 
     def back(lam, x):
-        e, ka, ha, kb, hb = x
+        e, ka, ha, xa, kb, hb, xb = x
         Phi_e, R_e = shared.Phi[e], shared.R_s[e]
         Qa, Qb = (shared.Qd_s[e, :, 0], shared.Qd_s[e, :, 1]) if process else (None, None)
-        lam, tb = stage(lam, kb, hb, Phi_e[1], Qb, R_e[:, B][:, :, B])
-        lam, ta = stage(lam, ka, ha, Phi_e[0], Qa, R_e[:, A][:, :, A])
-        return lam, ta + tb
+        lam, tb, gb = stage(lam, kb, hb, xb, Phi_e[1], Qb, R_e[:, B][:, :, B])
+        lam, ta, ga = stage(lam, ka, ha, xa, Phi_e[0], Qa, R_e[:, A][:, :, A])
+        return lam, (ta + tb, (ga, gb))
 
-    lam, t = jax.lax.scan(back, jnp.eye(3, n), (idx, K_a, H_a, K_b, H_b), reverse=True)
-    return t.sum(axis=0) + hv(jnp.einsum("ak,mkl,al->ma", lam, P0_s, lam))
+    lam, (t, G) = jax.lax.scan(back, jnp.eye(3, n), (idx, K_a, H_a, X_a, K_b, H_b, X_b), reverse=True)
+    return t.sum(axis=0) + hv(jnp.einsum("ak,mkl,al->ma", lam, P0_s, lam)), (G if cotangents else None)
 
 
 @partial(jax.jit, static_argnames=("win", "process"))
@@ -375,7 +411,7 @@ def batch(vehicle, pl, aids, noise_f, h0var_f, total: Truth, sources: Truth, *, 
     ``aids`` (C), on one :func:`shared_models` of their distinct epochs: (C, P, nb, 2) for the filter
     and the total truth, (C, P, m, 2) for the terms."""
     shared = shared_models(vehicle, pl.js, noise_f, total, win, sources, process)
-    f = lambda x: window_run(shared, x[0], x[1], aids, noise_f, h0var_f, total, win, sources, process)  # noqa: E731
+    f = lambda x: window_run(shared, x[0], x[1], aids, noise_f, h0var_f, total, win, sources, process)[:3]  # noqa: E731
     hv_f, hv_t, terms = jax.lax.map(f, (pl.idx, pl.t_out), batch_size=PLACEMENT_BATCH)
     return tuple(jnp.swapaxes(x, 0, 1) for x in (hv_f, hv_t, terms))
 
@@ -474,7 +510,7 @@ def outage_sigma(u, vehicle, pl: Placements, aid, p_true, p_filter, *, win: Wind
     shared = shared_models(vehicle, pl.js, noise_f, total, win)
 
     def run(idx, t_out):  # the total truth's (horizontal, vertical) variance at the outage end
-        return window_run(shared, idx, t_out, aids, noise_f, h0_var(pt), total, win, remat=True)[1][0, -1]
+        return window_run(shared, idx, t_out, aids, noise_f, h0_var(pt), total, win, remat=True).hv_t[0, -1]
 
     var = jnp.mean(jax.vmap(run)(pl.idx, pl.t_out), axis=0)
     return jnp.sqrt(var)
@@ -486,26 +522,60 @@ def outage_sigma_jacobian(u, vehicle, pl: Placements, aid, p_true, p_filter, *, 
     return jax.jacrev(outage_sigma)(u, vehicle, pl, aid, p_true, p_filter, win=win, keys=keys, retune=retune)
 
 
-@partial(jax.jit, static_argnames=("win", "keys", "retune"))
-def outage_sigma_jacobians(u, vehicle, pl: Placements, aids, p_true, p_filter, *, win: Window, keys, retune=True):
-    """(C, 2, len(keys)): :func:`outage_sigma_jacobian` of each configuration of ``aids`` (leading
-    axis C), in one program (each configuration's reverse pass its own)."""
-    f = lambda aid: jax.jacrev(outage_sigma)(u, vehicle, pl, aid, p_true, p_filter, win=win, keys=keys,  # noqa: E731
-                                             retune=retune)
-    return jax.vmap(f)(aids)
+@partial(jax.jit, static_argnames=("win", "keys", "retune", "process"))
+def split_jacobians(vehicle, pl: Placements, aids, p_true, p_filter, *, win: Window, keys, retune=True, process=()):
+    """(C, 2, k): :func:`outage_sigma_jacobian` of each configuration of ``aids``, in two parts
+    (docs/budget.md, "Sensitivities"):
+
+        d var / d u_k = 2 term_k + sum_s <G_s, d K_s / d u_k>,   d sigma / d u = (d var / d u) / (2 sigma)
+
+    The first holds the gains: each key's term scales with its spec squared (``keys`` are budget
+    sources; ``process``: the indices of those with process noise).  The second is the gains'
+    effect, ``G_s = d var / d K_s`` from the adjoint sweep (:func:`_adjoint_terms`), through one
+    reverse pass of the filter's recursion alone: the truth's recursion is not reversed."""
+    pt = true_params(p_true, p_filter)
+    noise_f = noisemap.noise_from_params(p_filter, S.BASE)
+    total, truth = total_truth(pt), source_truth(pt, keys)
+    shared = shared_models(vehicle, pl.js, noise_f, total, win, truth, process)
+    f = lambda x: window_run(shared, x[0], x[1], aids, noise_f, h0_var(pt), total, win, truth, process,  # noqa: E731
+                             cotangents=True)
+    o = jax.lax.map(f, (pl.idx, pl.t_out), batch_size=PLACEMENT_BATCH)  # leaves (P, C, ...)
+    var = jnp.mean(o.hv_t[:, :, -1], axis=0)  # (C, 2)
+    held = 2.0 * jnp.swapaxes(jnp.mean(o.terms, axis=0), 1, 2)  # (C, 2, k)
+    G = jax.tree_util.tree_map(lambda g: jnp.swapaxes(g, 0, 1), o.G)  # (C, P, nb, 2, n, r)
+
+    def gains_part(u, aid, G_c):  # (2,): mean over the placements of sum_s <G_s, K_s(u)>
+        pf = scaled(p_filter, keys, u) if retune else p_filter
+        h0f = h0_var(true_params(scaled(p_true, keys, u), scaled(p_filter, keys, u)))  # the b_h prior follows
+        nf = noisemap.noise_from_params(pf, S.BASE)
+        sh = shared_models(vehicle, pl.js, nf, None, win)
+        one_aid = jax.tree_util.tree_map(lambda x: x[None], aid)
+
+        def one(x):
+            idx, t_out, Ga, Gb = x
+            Ka, Kb = window_run(sh, idx, t_out, one_aid, nf, h0f, None, win, remat=True).K
+            return jnp.einsum("ewnr,enr->w", Ga, Ka[0]) + jnp.einsum("ewnr,enr->w", Gb, Kb[0])
+
+        return jnp.mean(jax.lax.map(one, (pl.idx, pl.t_out) + tuple(G_c), batch_size=PLACEMENT_BATCH), axis=0)
+
+    u0 = jnp.zeros(len(keys))
+    gains = jax.vmap(lambda aid, G_c: jax.jacrev(gains_part)(u0, aid, G_c))(aids, G)
+    return (held + gains) / (2.0 * jnp.sqrt(var))[..., None]
 
 
 def sensitivities(vehicle, p_true, p_filter, starts_s, configs, win: Window, keys=None, retune=True):
     """``(keys, {config: jacobian (2, k)})``: d sigma_{H,V} / d ln(spec) for the specs ``keys``
-    (default: every source with a nonzero true value)."""
+    (budget sources; default: every source with a nonzero true value), by :func:`split_jacobians`."""
     _check_layout(p_filter)
     p_true, p_filter = _strong(p_true), _strong(p_filter)
     pt = true_params(p_true, p_filter)
     keys = tuple(s for s in SOURCES if float(pt[field(s)]) != 0.0) if keys is None else tuple(keys)
-    u = jnp.zeros(len(keys))
-    J = exportcache.call("budget_sensitivities", outage_sigma_jacobians,
-                         (u, vehicle, placements(starts_s, win, vehicle), _aids(configs), p_true, p_filter),
-                         dict(win=win, keys=keys, retune=retune))
+    if not set(keys) <= set(SOURCES):
+        raise ValueError(f"sensitivities are of budget sources (navjax.budget.SOURCES), not {sorted(set(keys) - set(SOURCES))}")
+    process = tuple(i for i, k in enumerate(keys) if k in PROCESS)
+    J = exportcache.call("budget_sensitivities", split_jacobians,
+                         (vehicle, placements(starts_s, win, vehicle), _aids(configs), p_true, p_filter),
+                         dict(win=win, keys=keys, retune=retune, process=process))
     return keys, {name: np.asarray(J[j]) for j, name in enumerate(configs)}
 
 

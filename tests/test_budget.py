@@ -167,6 +167,24 @@ def test_sensitivities_against_central_differences(vehicle, retune):
                                                  t["vertical_variance_m2"] / s["vertical_sigma_m"]], rtol=1e-9)
 
 
+@pytest.mark.parametrize("retune", [True, False])
+def test_split_sensitivities_are_the_whole_reverse_pass(vehicle, retune):
+    """navjax.budget.sensitivities (split_jacobians: the gains-held part from the terms, the gains'
+    part by a reverse pass of the filter alone) against reverse mode through the whole recursion
+    (outage_sigma_jacobian, checked against central differences above), every configuration, the
+    mismatched filter (where the gains' part is not zero)."""
+    pt, pf = worse_arw(), prm.paper()
+    keys, J = bd.sensitivities(vehicle, pt, pf, STARTS, CONFIGS, WIN, retune=retune)
+    assert "imu.gyro_arw_deg_per_sqrt_h" in keys and "priors.yaw_sigma_deg" in keys and "gnss.pos_sigma_v_m" in keys
+    pl = bd.placements(STARTS, WIN, vehicle)
+    for c in CONFIGS:
+        ref = np.asarray(bd.outage_sigma_jacobian(jnp.zeros(len(keys)), vehicle, pl, inputs.aiding(c), bd._strong(pt),
+                                                  bd._strong(pf), win=WIN, keys=keys, retune=retune))
+        np.testing.assert_allclose(J[c], ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max(), err_msg=c)
+    with pytest.raises(ValueError, match="budget sources"):
+        bd.sensitivities(vehicle, pt, pf, STARTS, CONFIGS[:1], WIN, keys=("imu.gyro_quantization_mdps",))
+
+
 def _mc_rms(vehicle, p_true, p_filter, starts, configs, win, runs, seed=0, gate=None):
     """Monte Carlo RMS of the outage-end horizontal and vertical error (runs cycle the placements) and
     the relative standard error of each RMS, from the sample (se of the mean square / 2).  ``gate``:
