@@ -320,8 +320,10 @@ def window_run(shared: Shared, idx, t_out, aids, noise_f, h0var_f, total: Truth 
                     continue
                 a = rows[ix].astype(P_f.dtype)
                 R_t = sh.R_t[ix][:, ix] * jnp.outer(a, a)
-                PHt = P_t @ H.T  # the true prior's
-                X = K @ (H @ PHt + R_t) - PHt  # d P_t / d K's factor, K S_t - P_t H^T (0 at the optimal gain)
+                X = None
+                if cotangents:  # d P_t / d K's factor, K S_t - P_t H^T (0 at the optimal gain), of the true prior
+                    PHt = P_t @ H.T
+                    X = K @ (H @ PHt + R_t) - PHt
                 P_t = _joseph(P_t, K, H, R_t)  # the filter's K, the true R
                 kept.append((K, H, X))
             return (P_f, P_t), (out, kept)
@@ -365,13 +367,15 @@ def _adjoint_terms(act, P0_s, shared: Shared, idx, kept, process, cotangents=Fal
     optimal gain); else None.
 
     ``idx`` (nb,): the window's epochs in ``shared`` (Phi unmasked, each source's Qd and R);
-    ``kept``: (K, H, K S_t - P_t H^T) of stages A and B (H masked), leading axis nb; ``process``: the
+    ``kept``: (K, H, K S_t - P_t H^T or None) of stages A and B (H masked), leading axis nb; ``process``: the
     indices of the sources with process noise (the rows of ``shared.Qd_s``)."""
     n = act.shape[0]
     mask = jnp.outer(act, act)
     (K_a, H_a, X_a), (K_b, H_b, X_b) = kept
     # the read-out is the last epoch's stage-B prior: its stage B lets in Qd_b and no measurement
-    K_b, X_b = K_b.at[-1].set(0.0), X_b.at[-1].set(0.0)
+    K_b = K_b.at[-1].set(0.0)
+    if cotangents:
+        X_b = X_b.at[-1].set(0.0)
     proc = jnp.array(process, dtype=jnp.int32)
     A, B = flt.STAGE_A.idx, flt.STAGE_B.idx
 
