@@ -1,5 +1,5 @@
 """The generic Kalman update: one Cholesky of S gives the gain, the whitened innovation and the
-log-likelihood together.
+log-likelihood together (navjax.linalg: plain XLA operations, no LAPACK call).
 
     S = H P H^T + R = L L^T
     K = P H^T S^-1                       (two triangular solves with L)
@@ -18,7 +18,8 @@ onto such parameters is rejected, and a run's total says that something failed).
 from typing import NamedTuple
 
 import jax.numpy as jnp
-from jax.scipy.linalg import solve_triangular
+
+from navjax import linalg
 
 LOG_2PI = 1.8378770664093453
 
@@ -49,13 +50,13 @@ def update(P, z, H, R, active=None):
     PHt = P @ H.T
     S = H @ PHt + R
     S = 0.5 * (S + S.T)
-    L = jnp.linalg.cholesky(S)
+    L = linalg.cholesky(S)
     fault = ~jnp.all(jnp.isfinite(L)) | ~jnp.all(jnp.isfinite(z))
     L = jnp.where(fault, jnp.eye(S.shape[0]), L)
     z = jnp.where(fault, 0.0, z)
-    w = solve_triangular(L, z, lower=True)
+    w = linalg.solve_lower(L, z)
     # K^T = S^-1 H P  (S symmetric): two triangular solves
-    K = solve_triangular(L.T, solve_triangular(L, PHt.T, lower=True), lower=False).T
+    K = linalg.cho_solve(L, PHt.T).T
     dx = K @ z
     I_KH = jnp.eye(P.shape[0]) - K @ H
     P_new = I_KH @ P @ I_KH.T + K @ R @ K.T
@@ -75,12 +76,10 @@ def update(P, z, H, R, active=None):
 
 def gain(P, H, R):
     """The gain ``K = P H^T S^-1``, ``S = H P H^T + R``, of :func:`update` (rows already masked with
-    :func:`mask_rows`), as one linear solve: a covariance analysis without data (navjax.budget)
-    needs the gains themselves, and one LAPACK call per update keeps a batched program clear of
-    jaxlib 0.10's deadlock of two batched LAPACK calls at once (tuning/loss.py)."""
+    :func:`mask_rows`): a covariance analysis without data (navjax.budget) needs the gains themselves."""
     S = H @ P @ H.T + R
     S = 0.5 * (S + S.T)
-    return jnp.linalg.solve(S, H @ P).T
+    return linalg.solve_spd(S, H @ P).T
 
 
 def density(P, z, H, R, m):
@@ -89,8 +88,8 @@ def density(P, z, H, R, m):
     gives NaN for the first two."""
     S = H @ P @ H.T + R
     S = 0.5 * (S + S.T)
-    L = jnp.linalg.cholesky(S)
-    w = solve_triangular(L, z, lower=True)
+    L = linalg.cholesky(S)
+    w = linalg.solve_lower(L, z)
     q = w @ w
     return q, -0.5 * (q + 2.0 * jnp.sum(jnp.log(jnp.diagonal(L))) + m * LOG_2PI), S
 

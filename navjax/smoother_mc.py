@@ -37,19 +37,13 @@ class SmoothRun(NamedTuple):
     faults: jnp.ndarray  # ()
 
 
-def _nees(x, P):
-    L = jnp.linalg.cholesky(P)
-    w = jax.scipy.linalg.solve_triangular(L, x, lower=True)
-    return w @ w
-
-
 def _errors(lla, v, rpy, P_nav, traj, K):
     truth_lla, truth_v, truth_q = traj.lla[K - 1 :: K], traj.v_n[K - 1 :: K], traj.q_nb[K - 1 :: K]
     e = jax.vmap(earth.dlla_to_ned)(lla - truth_lla, truth_lla)
     dv = v - truth_v
     # C_true C_ins^T = exp([phi x]) (navjax.states: C_ins = (I - [phi x]) C_true)
     phi = jax.vmap(lambda qt, r: rotvec_from_quat(quat_mul(qt, quat_conj(quat_from_euler(r)))))(truth_q, rpy)
-    nees = jax.vmap(lambda a, b, c, P: jnp.stack([_nees(x, P[3 * i:3 * i + 3, 3 * i:3 * i + 3])
+    nees = jax.vmap(lambda a, b, c, P: jnp.stack([mc.nees(x, P[3 * i:3 * i + 3, 3 * i:3 * i + 3])
                                                   for i, x in enumerate((a, b, c))]))(e, dv, phi, P_nav)
     return e, nees
 

@@ -139,15 +139,22 @@ def test_the_vectorized_program_is_the_filter_to_rounding(prep3min, layout):
                             gnss__pos_corr_sigma_m=0.5, gnss__pos_corr_tau_s=60.0) if layout.n > S.N else prm.paper()
     noise = noisemap.noise_from_params(p, layout)
     gate = runner.gate_thresholds(runner.GATE_PROB)
-    go = jax.jit(lambda aid, v: flt.run(prep3min.epochs, prep3min.start, noise, aid, runner.outage_array(), gate,
-                                        layout=layout, vectorized=v), static_argnums=1)
+    go = jax.jit(lambda aid, v, nz: flt.run(prep3min.epochs, prep3min.start, nz, aid, runner.outage_array(), gate,
+                                            layout=layout, vectorized=v), static_argnums=1)
+    # the plain run's own rounding sensitivity: P0 moved by 1e-14 relative.  A weakly observable
+    # state's sigma (an IMU scale factor with GNSS alone) moves by 1e-8..1e-7 relative under it
+    # (and under LAPACK's Cholesky against navjax.linalg's), so that much is rounding, not form.
+    probe = noise._replace(P0_diag=noise.P0_diag * (1.0 + 1e-14))
     for cfg in ("gnss_ins", "full"):
         aid = inputs.aiding(cfg, layout)
-        a, b = go(aid, False), go(aid, True)
+        a, b, r = go(aid, False, noise), go(aid, True, noise), go(aid, False, probe)
         d = jax.vmap(lambda x, y: jnp.linalg.norm(jax.numpy.asarray(navjax.earth.dlla_to_ned(x - y, y))))(
             a.epochs.lla, b.epochs.lla)
         assert float(jnp.max(d)) < 1e-6
-        np.testing.assert_allclose(np.asarray(b.epochs.sigma), np.asarray(a.epochs.sigma), rtol=1e-7, atol=1e-12)
+        sa, sb, sr = (np.asarray(x.epochs.sigma) for x in (a, b, r))
+        bound = 1e-7 * np.abs(sa) + 20.0 * np.abs(sr - sa) + 1e-12
+        worst = np.max(np.abs(sb - sa) / bound)
+        assert worst <= 1.0, (cfg, worst, np.unravel_index(np.argmax(np.abs(sb - sa) / bound), sa.shape))
         assert abs(float(a.loglik - b.loglik)) < 1e-6 * abs(float(a.loglik))
     # a reference latitude 1 rad off is far outside the series' range: the check sees it
     orig = navjax.earth.lat_ref
