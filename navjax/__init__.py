@@ -23,6 +23,11 @@ Units and noise
 Numbers
     float64 everywhere: importing navjax turns on ``jax_enable_x64``.  Randomness always takes an
     explicit ``jax.random`` key.
+Compilation
+    importing navjax adds its XLA options to ``XLA_FLAGS`` (:mod:`navjax.xla`: the CPU backend's
+    older fusion emitters, which compile in half the time, and one CPU device per usable core,
+    over which the Monte Carlo shards its runs); the user's own flags win.  The filter's small
+    Cholesky factors and solves are plain XLA operations (:mod:`navjax.linalg`), not LAPACK calls.
 Library
     ``navjax.simulate``, ``read_drive``, ``write_drive``, ``prepare``, ``run`` and ``montecarlo``
     (:mod:`navjax.api`), and ``tuning.fit``: the commands' work with plain arguments.
@@ -32,6 +37,9 @@ Names
 """
 
 from navjax import timing  # first: it notes when the import of navjax began (timings_s)
+from navjax import xla
+
+xla.set_defaults()  # XLA's options (navjax.xla), before JAX starts its backend
 
 import jax  # noqa: E402
 

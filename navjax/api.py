@@ -320,7 +320,7 @@ class MonteCarlo:
 
 
 def montecarlo(params="paper", sensors=None, profile: str = "campus", *, runs: int = 100, outage_length=20,
-               lengths=None, placement: str = "curve", pre=60, configs=None, seed: int = 0, chunk: int = 256,
+               lengths=None, placement: str = "curve", pre=60, configs=None, seed: int = 0, chunk: int | None = None,
                duration=None, min_yaw_rate: float = 5.0, progress=None, setup=None) -> MonteCarlo:
     """A vmap Monte Carlo of GNSS outages (``navjax montecarlo``): ``runs`` seeds, each with its
     own placement, filtered by every configuration on the same simulated data.
@@ -332,7 +332,8 @@ def montecarlo(params="paper", sensors=None, profile: str = "campus", *, runs: i
       placement: ``curve`` (outages start in curves, cycled over the runs) or ``random``.
       configs: configuration names (default: all four).
       seed: the runs' keys and the random placement come from ``jax.random.PRNGKey(seed)``.
-      chunk: runs per compiled batch (bounds the memory); progress: called with 0 once the plan and
+      chunk: runs per compiled batch, sharded over the devices (bounds the memory; None:
+        navjax.mc.chunk_size, 32 per device); progress: called with 0 once the plan and
         the placements stand (the study starts), then with each chunk's run count.
       setup: a plan already built (navjax.mcplan.Setup, e.g. to check the arguments before any
         work, as ``navjax montecarlo`` does); it replaces params, sensors, profile, configs,
@@ -341,7 +342,7 @@ def montecarlo(params="paper", sensors=None, profile: str = "campus", *, runs: i
     from navjax import mc, mcplan
     from navjax import runner
 
-    if int(chunk) <= 0:
+    if chunk is not None and int(chunk) <= 0:
         raise NavjaxError(f"must be positive, got {chunk}", field="chunk")
     with timing.stage("read"):
         if setup is None:
@@ -363,7 +364,8 @@ def montecarlo(params="paper", sensors=None, profile: str = "campus", *, runs: i
     t = time.perf_counter()
     with timing.stage("montecarlo"):
         study = mc.run_study(d.vehicle, setup.p_true, setup.p_filter, d.keys, d.outage_starts, d.lengths,
-                             setup.configs, setup.win, gate=runner.gate_thresholds(runner.GATE_PROB), chunk=int(chunk),
+                             setup.configs, setup.win, gate=runner.gate_thresholds(runner.GATE_PROB),
+                             chunk=None if chunk is None else int(chunk),
                              progress=on_chunk)
     study_s = time.perf_counter() - t
     total = len(d.lengths)

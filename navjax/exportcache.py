@@ -7,8 +7,9 @@ tracing again; the compiled executable then comes from the persistent cache as b
 the programs whose tracing a user waits for (warm ``compile`` stage before -> after, on the 2-core
 VM): the fit's Fisher pass and gradient (tuning.loss; `navjax fit` of a 10-min drive 9.6 -> 1.8 s),
 the budget and its sensitivities (navjax.budget; 6.7 -> 1.3 s), the Monte Carlo's chunk
-(navjax.mc, one device; 4.3 -> 1.8 s) and the filter of `navjax run` (navjax.runner; 1.05 ->
-0.6 s).  The answers are the same bits (the same StableHLO, compiled by the same XLA).
+(navjax.mc, exported with its arguments' sharding over the CPU devices; 4.3 -> 1.8 s) and the
+filter of `navjax run` (navjax.runner; 1.05 -> 0.6 s).  The answers are the same bits (the
+same StableHLO, compiled by the same XLA).
 
 A program is stored under a key made of its name, its static arguments, the shapes and dtypes of
 its arguments, the jax version and a hash of the source files of navjax and tuning, so a code
@@ -68,8 +69,15 @@ def _key(name: str, static: dict, treedef, leaves) -> str:
     h.update(repr(sorted(static.items())).encode())
     h.update(str(treedef).encode())
     for x in leaves:
-        h.update(f"{tuple(x.shape)}:{x.dtype};".encode())
+        h.update(f"{tuple(x.shape)}:{x.dtype}:{_sharding(x)};".encode())
     return h.hexdigest()[:40]
+
+
+def _sharding(x):
+    """The sharding of a leaf placed over several devices (navjax.mc's chunks), else None: a
+    program is exported for the layout of its arguments."""
+    s = getattr(x, "sharding", None)
+    return s if s is not None and len(s.device_set) > 1 else None
 
 
 _REGISTERED: set = set()
@@ -117,7 +125,7 @@ def call(name: str, fn, args: tuple, static: dict, namedtuples=()):
             exp = None
     if exp is None:
         flat = jax.jit(lambda *xs: fn(*jax.tree_util.tree_unflatten(treedef, xs), **static))
-        exp = export.export(flat)(*[jax.ShapeDtypeStruct(x.shape, x.dtype) for x in leaves])
+        exp = export.export(flat)(*[jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=_sharding(x)) for x in leaves])
         tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
         try:
             tmp.write_bytes(exp.serialize())

@@ -28,7 +28,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from navjax import earth, exportcache
 from navjax import filter as flt
-from navjax import inputs, noisemap
+from navjax import inputs, linalg, noisemap
 from navjax import states as S
 from navjax.ins import NavState
 from navjax.rotations import quat_conj, quat_from_euler, quat_from_rotvec, quat_mul, rotvec_from_quat
@@ -36,6 +36,16 @@ from navjax import barometer as baro
 from navjax.sim import sensors
 
 GNSS_STRIDE = 50  # samples per second at 50 Hz: epochs are 1 s
+CHUNK_PER_DEVICE = 32  # runs per device in a chunk, by default: on the 2-core VM with 2 devices
+#                        16/32/64 per device ran 5700-6700/6000-6500/4800-5200 runs per minute
+#                        (session 21; benchmarks/mc_devices.py)
+
+
+def chunk_size(chunk=None, devices=None) -> int:
+    """The runs of a chunk that :func:`run_study` uses: ``chunk`` rounded down to a multiple of the
+    device count (at least one run per device); None: :data:`CHUNK_PER_DEVICE` on each device."""
+    n_dev = len(devices or jax.devices())
+    return CHUNK_PER_DEVICE * n_dev if chunk is None else max(n_dev, (chunk // n_dev) * n_dev)
 
 
 class Window(NamedTuple):
@@ -158,7 +168,7 @@ def _metrics(out: inputs.EpochOut, traj, win: Window, t_out, length):
     e_post = earth.dlla_to_ned(out.lla[k_a] - truth_lla[k_a], truth_lla[k_a])
     errs = (e_post, out.v_n[k_a] - truth_v[k_a], phi)
     Pn = out.P_nav[k_a]
-    nees_aided = jnp.stack([_nees(x, Pn[3 * i : 3 * i + 3, 3 * i : 3 * i + 3]) for i, x in enumerate(errs)])
+    nees_aided = jnp.stack([nees(x, Pn[3 * i : 3 * i + 3, 3 * i : 3 * i + 3]) for i, x in enumerate(errs)])
     return RunMetrics(
         horizontal_error_m=h[k_end],
         vertical_error_m=jnp.abs(e[k_end, 2]),
@@ -170,7 +180,7 @@ def _metrics(out: inputs.EpochOut, traj, win: Window, t_out, length):
         v_error_curve=jnp.where(inside, jnp.abs(e[idx, 2]), nan),
         h_sigma_curve=jnp.where(inside, sh[idx], nan),
         v_sigma_curve=jnp.where(inside, out.sigma_pos_prior[idx, 2], nan),
-        nees_pos=_nees(e_end, out.P_pos_prior[k_end]),
+        nees_pos=nees(e_end, out.P_pos_prior[k_end]),
         nees_aided=nees_aided,
         nis_aided=out.nis[k_a],
         nis_dof=out.nis_dof[k_a],
@@ -178,10 +188,9 @@ def _metrics(out: inputs.EpochOut, traj, win: Window, t_out, length):
     )
 
 
-def _nees(x, P):
+def nees(x, P):
     """x^T P^-1 x through a Cholesky factor."""
-    L = jnp.linalg.cholesky(P)
-    w = jax.scipy.linalg.solve_triangular(L, x, lower=True)
+    w = linalg.solve_lower(linalg.cholesky(P), x)
     return w @ w
 
 
@@ -230,6 +239,10 @@ def _host(x) -> np.ndarray:
     return np.asarray(multihost_utils.process_allgather(x, tiled=True))
 
 
+class WindowOutsideProfile(ValueError):
+    """An outage window that does not fit inside the simulated profile."""
+
+
 class Study(NamedTuple):
     metrics: RunMetrics  # numpy, (runs, configs, ...)
     configs: tuple
@@ -238,7 +251,7 @@ class Study(NamedTuple):
 
 
 def run_study(vehicle, p_true, p_filter, keys, outage_starts_s, lengths, configs, win: Window, *,
-              gate, chunk: int = 256, progress=None, devices=None) -> Study:
+              gate, chunk: int | None = None, progress=None, devices=None) -> Study:
     """Run ``len(keys)`` Monte Carlo runs in chunks, sharded over ``devices`` (default: all).
 
     Args:
@@ -249,7 +262,7 @@ def run_study(vehicle, p_true, p_filter, keys, outage_starts_s, lengths, configs
     """
     devices = devices or jax.devices()
     n_dev = len(devices)
-    chunk = max(n_dev, (chunk // n_dev) * n_dev)
+    chunk = chunk_size(chunk, devices)
     mesh = Mesh(np.array(devices), ("runs",))
     layout = noisemap.layout_for(p_filter)
     noise = noisemap.noise_from_params(p_filter, layout)
@@ -259,19 +272,20 @@ def run_study(vehicle, p_true, p_filter, keys, outage_starts_s, lengths, configs
     starts = np.asarray(outage_starts_s, dtype=np.float64)
     i0 = np.round((starts - win.pre) * rate).astype(np.int32)
     if np.any(i0 < 1) or np.any(i0 + win.samples > vehicle.t.shape[0]):
-        raise ValueError("an outage window does not fit inside the simulated profile")
+        raise WindowOutsideProfile("an outage window does not fit inside the simulated profile")
     lens = np.asarray(lengths, dtype=np.int32)
+    if n_dev > 1:  # the profile as host values, free to go to every device of the mesh (it may come
+        #            committed to one device, as the export cache's output does)
+        vehicle = jax.tree_util.tree_map(np.asarray, vehicle)
     outs = []
     for a in range(0, R, chunk):
         b = min(R, a + chunk)
         pad = chunk - (b - a)
         sel = np.concatenate([np.arange(a, b), np.full(pad, b - 1)])
         args = [shard_batch(jnp.asarray(x[sel]), mesh) for x in (np.asarray(keys), i0, lens)]
-        if n_dev == 1:  # the traced program from disk when the command line keeps them (navjax.exportcache)
-            m = exportcache.call("mc_run_chunk", run_chunk, (vehicle, p_true, noise, aids, gate, *args), dict(win=win),
-                                 namedtuples=(RunMetrics,))
-        else:
-            m = run_chunk(vehicle, p_true, noise, aids, gate, *args, win=win)
+        # the traced program from disk when the command line keeps them (navjax.exportcache)
+        m = exportcache.call("mc_run_chunk", run_chunk, (vehicle, p_true, noise, aids, gate, *args), dict(win=win),
+                             namedtuples=(RunMetrics,))
         m = jax.tree_util.tree_map(lambda x: _host(x)[: b - a], m)
         outs.append(m)
         if progress:

@@ -5,7 +5,10 @@ import os
 # The suite spends most of its time compiling XLA programs, not running them, so it compiles with
 # LLVM's cheap passes: the same programs, slower machine code, and rounding-level differences
 # (a 5-min simulated run: 1e-9 relative at most, in a covariance element).  This cut the
-# compile-bound tests by 30-45 % (session 19).  A user's XLA_FLAGS win; the subprocesses that
+# compile-bound tests by 30-45 % (session 19).  Importing navjax then adds its own option
+# (navjax.xla: the older fusion emitters); with both, test_demo, test_buckets'
+# padded-fit-loss test and test_filter's gradient test took 245 s in one process against 279 s
+# with navjax's option alone (session 20).  A user's XLA_FLAGS win; the subprocesses that
 # tests start inherit them; benchmarks/ and `navjax bench` never see this.
 os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true")
 
@@ -123,6 +126,31 @@ def _check_score_and_information(prep, init, spec, config):
 def check_score_and_information():
     """``check_score_and_information(prep, init, spec, config)``: see :func:`_check_score_and_information`."""
     return _check_score_and_information
+
+
+def _same_to_rounding(actual, desired, err_msg="", rtol=1e-13):
+    """Two arrays that two compiled programs computed with the same arithmetic (a padded and an
+    unpadded run, with and without an extra output): equal to ``rtol`` relative, and to ``rtol``
+    times the array's largest magnitude where an element is near zero (an angle near 0, a sum
+    that cancels); integers and booleans exactly.  XLA fuses two programs differently, so "the
+    same bits" is not a property of navjax's arithmetic: with the CPU backend's older fusion
+    emitters (navjax.xla, session 20) such pairs differ by 1-2 units in the last place."""
+    import numpy as np
+
+    a, d = np.asarray(actual), np.asarray(desired)
+    assert a.shape == d.shape, (err_msg, a.shape, d.shape)
+    if not np.issubdtype(d.dtype, np.inexact):
+        np.testing.assert_array_equal(a, d, err_msg=err_msg)
+        return
+    finite = np.isfinite(d)
+    scale = float(np.max(np.abs(d[finite]))) if finite.any() else 0.0
+    np.testing.assert_allclose(a, d, rtol=rtol, atol=rtol * scale, err_msg=err_msg)
+
+
+@pytest.fixture
+def same_to_rounding():
+    """``same_to_rounding(actual, desired, err_msg="", rtol=1e-13)``: see :func:`_same_to_rounding`."""
+    return _same_to_rounding
 
 
 @pytest.fixture

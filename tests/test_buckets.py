@@ -49,12 +49,16 @@ def test_pad_epochs_adds_empty_epochs(prep):
 
 
 def _assert_same_result(a, b, rtol=1e-12):
+    """Every per-epoch output to ``rtol`` relative (of the array's largest magnitude where an
+    element is near zero: conftest._same_to_rounding), the totals and the final carry."""
+    from conftest import _same_to_rounding
+
     assert a.epochs.t.shape == b.epochs.t.shape
     for name, x, y in zip(a.epochs._fields, a.epochs, b.epochs):
         if x is None or y is None:  # a field not made (navjax.inputs.LIKELIHOOD_TERMS): by both
             assert x is None and y is None, name
             continue
-        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=rtol, atol=0, err_msg=name)
+        _same_to_rounding(x, y, err_msg=name, rtol=rtol)
     assert float(a.loglik) == pytest.approx(float(b.loglik), rel=1e-12, abs=0)
     assert int(a.n_rows) == int(b.n_rows)
     for x, y in zip(jax.tree_util.tree_leaves(a.final), jax.tree_util.tree_leaves(b.final)):

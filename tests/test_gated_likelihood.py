@@ -193,10 +193,11 @@ def test_a_fit_with_the_outlier_hypothesis_finds_the_clean_velocity_sigma(vel_ou
 
 
 @pytest.mark.parametrize("config", ["gnss_ins", "full"])
-def test_a_run_without_the_likelihood_terms_is_the_same_run(preps, config):
+def test_a_run_without_the_likelihood_terms_is_the_same_run(preps, config, same_to_rounding):
     """runner.run leaves navjax.inputs.LIKELIHOOD_TERMS out unless asked (they are not computed);
-    every other output, the log-likelihood and the rows scored are the same bits, with a gated fix
-    in the drive."""
+    every other output and the log-likelihood are the same to rounding (two programs:
+    conftest._same_to_rounding) and the gated and scored rows the same, with a gated fix in the
+    drive."""
     from navjax import inputs
 
     _, bad = preps
@@ -207,5 +208,6 @@ def test_a_run_without_the_likelihood_terms_is_the_same_run(preps, config):
         if name in inputs.LIKELIHOOD_TERMS:
             assert x is None and y is not None, name
         else:
-            assert np.array_equal(np.asarray(x), np.asarray(y)), name
-    assert float(lean.loglik) == float(full.loglik) and int(lean.n_rows) == int(full.n_rows)
+            same_to_rounding(x, y, err_msg=name)
+    same_to_rounding(lean.loglik, full.loglik)
+    assert int(lean.n_rows) == int(full.n_rows)

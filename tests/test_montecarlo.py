@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import navjax  # noqa: F401
-from navjax import protocols
+from navjax import mc, protocols
 from navjax.cli import main
 from navjax.commands import montecarlo as mcc
 from navjax.errors import NavjaxError
@@ -34,8 +34,7 @@ def _env(devices: int):
     env = dict(os.environ)
     env.pop("XLA_FLAGS", None)
     env["JAX_PLATFORMS"] = "cpu"
-    if devices > 1:
-        env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
+    env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"  # navjax's default: one per core
     return env
 
 
@@ -282,3 +281,11 @@ def test_random_windows_bounds_and_key():
     assert w != protocols.random_windows(jax.random.PRNGKey(8), 500, 20.0, 31.0, 200.0)
     with pytest.raises(NavjaxError):
         protocols.random_windows(k, 5, 200.0, 31.0, 200.0)
+
+
+def test_chunk_size_is_a_multiple_of_the_devices():
+    """The chunk the study runs and the report states (navjax.mc.chunk_size): 32 per device by
+    default, an asked-for size rounded down to whole devices, at least one run per device."""
+    two = [object(), object()]
+    assert mc.chunk_size(None, two) == 64 and mc.chunk_size(None, two[:1]) == 32
+    assert mc.chunk_size(65, two) == 64 and mc.chunk_size(1, two) == 2 and mc.chunk_size(7, two[:1]) == 7

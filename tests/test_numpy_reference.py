@@ -305,7 +305,7 @@ def test_gradient_of_gravity_matches_finite_difference():
         assert abs(dh - fd_h) < 1e-9
 
 
-def test_velocity_outlier_mixture_matches_numpy_reference(prep, full):
+def test_velocity_outlier_mixture_matches_numpy_reference(prep, full, same_to_rounding):
     """With the GNSS velocity's outlier hypothesis on (no states added), the filter's answer is
     the same as without it and its likelihood scores each velocity by the mixture, as the
     reference does; the outlier at 110 s costs far less than under the Gaussian alone."""
@@ -315,7 +315,7 @@ def test_velocity_outlier_mixture_matches_numpy_reference(prep, full):
     jx, e, rf, elapsed = _compare(prep, "full", p)
     _assert_agree(jx, e, rf, elapsed, "velocity outliers, full")
     _, e0, _, _ = full
-    np.testing.assert_array_equal(e.lla, e0.lla)  # the likelihood only: the same trajectory
+    same_to_rounding(e.lla, e0.lla)  # the likelihood only: the same trajectory (to rounding: two programs)
     k = int(np.flatnonzero(e.t == 110.0)[0])
     assert e.gated[k, 1] and e.jump_resp[k, 1] > 0.99  # the outlier hypothesis carries it
     assert e.loglik[k] > e0.loglik[k] + 20.0

@@ -398,10 +398,12 @@ def test_bad_arguments_raise():
         profiles.Route().accelerate(5.0).standstill(3.0)
 
 
-def test_the_staged_simulator_draws_what_one_program_draws():
+def test_the_staged_simulator_draws_what_one_program_draws(same_to_rounding):
     """navjax.sim.simulate runs its stages as separate programs (a 10-h drive's peak memory): the
     same keys and draws as the whole drive in one program (sensors.imu_measurements, the order
-    the Monte Carlo's windows use), so every table a drive folder holds is the same bits."""
+    the Monte Carlo's windows use), so every table a drive folder holds is the same numbers: the
+    draws the same bits, what is computed from them the same to rounding (two programs fuse
+    differently: conftest._same_to_rounding)."""
     from functools import partial
 
     from navjax.sim import mount, odometer_mounting, offset, slip
@@ -428,8 +430,4 @@ def test_the_staged_simulator_draws_what_one_program_draws():
     ref = one_program(prof, key)
     for name, a, b in zip(("truth", "imu", "gnss", "odo", "baro"), (d.truth, d.imu, d.gnss, d.odo, d.baro), ref):
         for field, x, y in zip(a._fields, a, b):
-            if name == "imu" and field.startswith("bias"):
-                # the bias histories are not in the folder; a fused sum may round them 1 ulp apart
-                np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-13, atol=1e-20)
-            else:
-                np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=f"{name}.{field}")
+            same_to_rounding(x, y, err_msg=f"{name}.{field}")

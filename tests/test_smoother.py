@@ -363,14 +363,15 @@ def drive(tmp_path_factory):
     return read_drive(path)
 
 
-def test_tape_does_not_change_the_filter(drive):
-    """run(tape=True) gives the same epochs as the plain run (the tape is an extra output), and
+def test_tape_does_not_change_the_filter(drive, same_to_rounding):
+    """run(tape=True) gives the same epochs as the plain run (the tape is an extra output; the same
+    to rounding, conftest._same_to_rounding), and
     the tape's nodes chain: P_prior_b = Phi_B P_post_a Phi_B^T + Qd_B >= Phi_B P_post_a Phi_B^T."""
     prep = runner.prepare(drive)
     p = prm.paper()
     a = runner.run(prep, p, "full")
     b = sm.run_with_tape(prep, p, "full")
-    np.testing.assert_array_equal(np.asarray(a.epochs.lla), np.asarray(b.epochs.lla))
+    same_to_rounding(a.epochs.lla, b.epochs.lla)
     assert a.tape is None and b.tape.Phi.shape == (len(a.epochs.t), 2, 20, 20)
     T = jax.tree_util.tree_map(np.asarray, b.tape)
     k = 100

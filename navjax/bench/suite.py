@@ -38,7 +38,7 @@ TARGETS = {
     "filter_s_per_hour": ("<=", 1.0),
     "grad_s_per_hour": None,
     "grad_over_filter": ("<=", 5.0),
-    "compile_s": ("<=", 15.0),
+    "compile_s": ("<=", 5.0),  # issue 18
     "peak_rss_mb": ("<=", 2000.0),
     "numpy_s_per_hour": None,
     "speedup_vs_numpy": (">=", 30.0),
@@ -66,7 +66,7 @@ class Sizes(NamedTuple):
     repeats: int = 3  # best of this many steady-state runs (filter, gradient)
     numpy_s: float = 300.0  # filtered seconds of the NumPy reference run
     mc_runs: int = 512  # timed Monte Carlo runs (after one warm-up chunk)
-    mc_chunk: int = 128  # the fastest of 64/128/256/512 on the 2-core machine (benchmarks/README.md)
+    mc_chunk: int | None = None  # None: navjax.mc.chunk_size (32 runs per CPU device, one device per core)
     mc_vehicle_s: float = 1200.0  # profile span the Monte Carlo windows are placed in
     fit_drive_s: float = 600.0
     fit_steps: int | None = None  # None: tuning.optimize.Options() default
@@ -567,6 +567,7 @@ def bench_montecarlo(runs: int, chunk: int, vehicle_s: float, seed: int = 0) -> 
         st = starts[np.arange(n) % len(starts)]
         return mc.run_study(vehicle, p, p, keys, st, np.full(n, win.length), CONFIGS, win, gate=gate, chunk=chunk)
 
+    chunk = mc.chunk_size(chunk)
     t = time.perf_counter()
     study(chunk, seed + 1)
     warm = time.perf_counter() - t

@@ -63,7 +63,7 @@ class Options(NamedTuple):
     pre: str = "60"  # GNSS-aided seconds before each outage
     configs: str = "gnss_ins,gnss_ins_odo,gnss_ins_baro,full"
     seed: int = 0
-    chunk: int = 256  # runs per compiled batch
+    chunk: int | None = None  # runs per compiled batch (None: navjax.mc.chunk_size)
     duration: str | None = None  # seconds of profile (None: one loop beyond the first start)
     report: Path | None = None
     plot: Path | None = None
@@ -79,7 +79,7 @@ def setup_from(opts: Options):
 
     with option_names():
         for name in ("runs", "chunk"):
-            if getattr(opts, name) <= 0:
+            if getattr(opts, name) is not None and getattr(opts, name) <= 0:
                 raise NavjaxError(f"must be positive, got {getattr(opts, name)}", field=name)
         return mcplan.Setup(profile=opts.profile, params=opts.params, sensors=opts.sensors, configs=opts.configs,
                             outage_length=opts.outage_length, lengths=opts.lengths, pre=opts.pre,
@@ -90,7 +90,7 @@ def run(opts: Options):
     """Simulate, run the study, summarize: (report dict, navjax.api.MonteCarlo)."""
     from tqdm import tqdm
 
-    from navjax import api
+    from navjax import api, mc
     from navjax.timing import stage
 
     t_all = time.perf_counter()
@@ -110,16 +110,15 @@ def run(opts: Options):
         with option_names():
             mcr = api.montecarlo(runs=opts.runs, placement=opts.placement, seed=opts.seed, chunk=opts.chunk,
                                  progress=progress, setup=setup)
-    except ValueError as e:  # a window outside the profile (checked in the plan; kept as a guard)
-        if isinstance(e, NavjaxError):
-            raise
+    except mc.WindowOutsideProfile as e:  # checked in the plan; kept as a guard
         raise NavjaxError(str(e), field="--placement") from None
     finally:
         if bar:
             bar[0].close()
     with stage("summary"):
         report = {"command": "montecarlo", "command_line": command_line(opts), "run_definition": RUN_DEFINITION,
-                  **mcr.report(), "chunk": opts.chunk, "params_source": str(opts.params),
+                  **mcr.report(), "chunk": mc.chunk_size(opts.chunk),
+                  "params_source": str(opts.params),
                   "sensors_source": str(opts.sensors or opts.params), "machine": machine(),
                   "processes": distributed.count()}
     report["wall_s"] = time.perf_counter() - t_all
@@ -149,7 +148,9 @@ def command_line(opts: Options) -> str:
     if opts.lengths:
         argv += ["--lengths", opts.lengths]
     argv += ["--placement", opts.placement, "--pre", str(opts.pre), "--configs", opts.configs, "--seed", str(opts.seed),
-             "--chunk", str(opts.chunk), "--min-yaw-rate", f"{opts.min_yaw_rate:g}"]
+             "--min-yaw-rate", f"{opts.min_yaw_rate:g}"]
+    if opts.chunk is not None:  # the study's numbers do not depend on it (nor on the devices)
+        argv += ["--chunk", str(opts.chunk)]
     if opts.duration is not None:
         argv += ["--duration", str(opts.duration)]
     for opt in ("report", "plot", "table", "save_runs"):
@@ -257,7 +258,8 @@ def add_parser(sub):
     p.add_argument("--configs", default="gnss_ins,gnss_ins_odo,gnss_ins_baro,full",
                    help="comma-separated filter configurations")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--chunk", type=int, default=256, help="runs per compiled batch (memory bound)")
+    p.add_argument("--chunk", type=int, default=None,
+                   help="runs per compiled batch, sharded over the CPU devices (memory bound; default 32 per device)")
     p.add_argument("--duration", help="seconds of profile to simulate (default: one loop beyond the first start)")
     p.add_argument("--report", type=Path, help="JSON report")
     p.add_argument("--plot", type=Path, help="PNG: CDFs of the end errors and the error growth")
