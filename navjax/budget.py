@@ -461,9 +461,15 @@ def budget(vehicle, p_true, p_filter, starts_s, configs, win: Window, h0_var_fil
     hv_f, hv_t, terms = exportcache.call("budget_batch", batch,
                                          (vehicle, placements(starts_s, win, vehicle), aids, noise_f, h0f,
                                           total_truth(pt), truth), dict(win=win, process=process))
+    return _budget(configs, sources, win, hv_f, hv_t, terms)
+
+
+def _budget(configs, sources, win: Window, hv_f, hv_t, terms) -> Budget:
+    """:class:`Budget` of the outputs of :func:`batch`."""
     hv_f, hv_t, terms = np.asarray(hv_f), np.asarray(hv_t), np.asarray(terms)
     out = slice(win.pre, win.epochs)  # epochs ending 1..L s into the outage
-    return Budget(tuple(configs), sources, hv_f[:, :, -1], hv_t[:, :, -1], terms, hv_t[:, :, out], hv_f[:, :, out])
+    return Budget(tuple(configs), tuple(sources), hv_f[:, :, -1], hv_t[:, :, -1], terms, hv_t[:, :, out],
+                  hv_f[:, :, out])
 
 
 def _strong(p):
@@ -528,8 +534,9 @@ def outage_sigma_jacobian(u, vehicle, pl: Placements, aid, p_true, p_filter, *, 
 
 @partial(jax.jit, static_argnames=("win", "keys", "retune", "process"))
 def split_jacobians(vehicle, pl: Placements, aids, p_true, p_filter, *, win: Window, keys, retune=True, process=()):
-    """(C, 2, k): :func:`outage_sigma_jacobian` of each configuration of ``aids``, in two parts
-    (docs/budget.md, "Sensitivities"):
+    """``(J, (hv_f, hv_t, terms))``: J (C, 2, k) is :func:`outage_sigma_jacobian` of each
+    configuration of ``aids``, and the rest is :func:`batch`'s budget of the sources ``keys``, which
+    the first part needs anyway.  J comes in two parts (docs/budget.md, "Sensitivities"):
 
         d var / d u_k = 2 term_k + sum_s <G_s, d K_s / d u_k>,   d sigma / d u = (d var / d u) / (2 sigma)
 
@@ -564,12 +571,21 @@ def split_jacobians(vehicle, pl: Placements, aids, p_true, p_filter, *, win: Win
 
     u0 = jnp.zeros(len(keys))
     gains = jax.vmap(lambda aid, G_c: jax.jacrev(gains_part)(u0, aid, G_c))(aids, G)
-    return (held + gains) / (2.0 * jnp.sqrt(var))[..., None]
+    J = (held + gains) / (2.0 * jnp.sqrt(var))[..., None]
+    # and the budget itself (what :func:`batch` gives with sources = keys), computed on the way
+    return J, tuple(jnp.swapaxes(x, 0, 1) for x in (o.hv_f, o.hv_t, o.terms))
 
 
 def sensitivities(vehicle, p_true, p_filter, starts_s, configs, win: Window, keys=None, retune=True):
     """``(keys, {config: jacobian (2, k)})``: d sigma_{H,V} / d ln(spec) for the specs ``keys``
     (budget sources; default: every source with a nonzero true value), by :func:`split_jacobians`."""
+    return budget_and_sensitivities(vehicle, p_true, p_filter, starts_s, configs, win, keys, retune)[1]
+
+
+def budget_and_sensitivities(vehicle, p_true, p_filter, starts_s, configs, win: Window, keys=None, retune=True):
+    """``(Budget, (keys, {config: jacobian (2, k)}))`` in one program: :func:`sensitivities` and
+    the :func:`budget` of the sources ``keys`` (default: every source with a nonzero true value, so
+    the budget is :func:`budget`'s default), which the sensitivities' recursion computes anyway."""
     _check_layout(p_filter)
     p_true, p_filter = _strong(p_true), _strong(p_filter)
     pt = true_params(p_true, p_filter)
@@ -577,10 +593,11 @@ def sensitivities(vehicle, p_true, p_filter, starts_s, configs, win: Window, key
     if not set(keys) <= set(SOURCES):
         raise ValueError(f"sensitivities are of budget sources (navjax.budget.SOURCES), not {sorted(set(keys) - set(SOURCES))}")
     process = tuple(i for i, k in enumerate(keys) if k in PROCESS)
-    J = exportcache.call("budget_sensitivities", split_jacobians,
-                         (vehicle, placements(starts_s, win, vehicle), _aids(configs), p_true, p_filter),
-                         dict(win=win, keys=keys, retune=retune, process=process))
-    return keys, {name: np.asarray(J[j]) for j, name in enumerate(configs)}
+    J, hv = exportcache.call("budget_sensitivities", split_jacobians,
+                             (vehicle, placements(starts_s, win, vehicle), _aids(configs), p_true, p_filter),
+                             dict(win=win, keys=keys, retune=retune, process=process))
+    return (_budget(configs, keys, win, *hv),
+            (keys, {name: np.asarray(J[j]) for j, name in enumerate(configs)}))
 
 
 def summary(b: Budget) -> dict:

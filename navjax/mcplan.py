@@ -150,12 +150,16 @@ class Setup:
         (navjax.sim.trajectory.ideal_imu) or the drive's (navjax.vehicle.from_drive)."""
         import jax
 
+        from navjax import exportcache
         from navjax.sim import trajectory
 
         if self._vehicle is not None:
             return self._vehicle
-        return jax.block_until_ready(trajectory.ideal_imu(self.profile, duration_s=self.duration,
-                                                          imu_rate_hz=self.win.imu_rate_hz))
+        # the traced program from disk when the command line keeps them (navjax.exportcache)
+        return jax.block_until_ready(exportcache.call(
+            "ideal_imu", trajectory.ideal_imu, (),
+            dict(profile=self.profile, duration_s=self.duration, imu_rate_hz=self.win.imu_rate_hz),
+            namedtuples=(trajectory.Trajectory,)))
 
 
 def placements(setup: Setup, kind: str, runs: int, vehicle, key) -> np.ndarray:

@@ -168,13 +168,17 @@ def test_sensitivities_against_central_differences(vehicle, retune):
 
 
 @pytest.mark.parametrize("retune", [True, False])
-def test_split_sensitivities_are_the_whole_reverse_pass(vehicle, retune):
+def test_split_sensitivities_are_the_whole_reverse_pass(vehicle, mismatched, retune, same_to_rounding):
     """navjax.budget.sensitivities (split_jacobians: the gains-held part from the terms, the gains'
     part by a reverse pass of the filter alone) against reverse mode through the whole recursion
     (outage_sigma_jacobian, checked against central differences above), every configuration, the
-    mismatched filter (where the gains' part is not zero)."""
+    mismatched filter (where the gains' part is not zero).  The budget that the same program
+    gives (budget_and_sensitivities) is navjax.budget.budget's."""
     pt, pf = worse_arw(), prm.paper()
-    keys, J = bd.sensitivities(vehicle, pt, pf, STARTS, CONFIGS, WIN, retune=retune)
+    b, (keys, J) = bd.budget_and_sensitivities(vehicle, pt, pf, STARTS, CONFIGS, WIN, retune=retune)
+    assert b.configs == mismatched.configs and b.sources == mismatched.sources == keys
+    for name in ("predicted", "total", "terms", "curves_t", "curves_f"):
+        same_to_rounding(getattr(b, name), getattr(mismatched, name), err_msg=name, rtol=1e-12)
     assert "imu.gyro_arw_deg_per_sqrt_h" in keys and "priors.yaw_sigma_deg" in keys and "gnss.pos_sigma_v_m" in keys
     pl = bd.placements(STARTS, WIN, vehicle)
     for c in CONFIGS:
@@ -231,11 +235,11 @@ def test_budget_agrees_with_a_short_monte_carlo(vehicle, mismatched):
 def test_command_report_table_plot(tmp_path, capsys, check_timings):
     rep, tab, png = tmp_path / "b.json", tmp_path / "b.md", tmp_path / "b.png"
     rc = main(["budget", "--params", "paper", "--profile", "campus", "--duration", "300", "--pre", "30",
-               "--placements", "3", "--configs", ",".join(CONFIGS), "--no-sensitivities", "--report", str(rep),
+               "--placements", "3", "--configs", ",".join(CONFIGS), "--report", str(rep),
                "--table", str(tab), "--plot", str(png)])
     assert rc == 0
     r = json.loads(rep.read_text())
-    check_timings(r, stages=("read", "prepare", "budget", "plot", "write"))
+    check_timings(r, stages=("read", "prepare", "budget_and_sensitivities", "plot", "write"))
     assert r["placement"]["count"] == 3 and r["configs_used"] == list(CONFIGS)
     for c in CONFIGS:
         cfg = r["configs"][c]
@@ -246,7 +250,8 @@ def test_command_report_table_plot(tmp_path, capsys, check_timings):
         assert t["horizontal_variance_m2"] > 0 and t["vertical_variance_m2"] > 0
         h = sum(v["horizontal_variance_m2"] for v in cfg["terms"].values())
         assert h == pytest.approx(cfg["horizontal_sigma_m"] ** 2, rel=1e-9)
-        assert "d_horizontal_sigma_d_ln_fixed_filter" in cfg["sensitivities"]["imu.gyro_arw_deg_per_sqrt_h"]
+        sens = cfg["sensitivities"]["imu.gyro_arw_deg_per_sqrt_h"]
+        assert "d_horizontal_sigma_d_ln_fixed_filter" in sens and sens["d_horizontal_sigma_d_ln"] > 0
     assert "| gnss_ins |" in tab.read_text() and png.stat().st_size > 10_000
     assert "σ_H true" in capsys.readouterr().out
 

@@ -50,6 +50,24 @@ def test_a_stored_program_is_loaded_not_traced(cache):
     assert traced == [3, 2] and len(list(cache.iterdir())) == 3
 
 
+def test_a_program_of_static_arguments_only(cache):
+    """navjax.mcplan's profile trajectory: no array argument, a NamedTuple out, a profile (a
+    hashable dataclass) as a static argument."""
+    from navjax import mcplan
+    from navjax.sim import profiles, trajectory
+
+    setup = mcplan.Setup(profile="campus", outage_length=5, pre=3, duration=80)
+    want = trajectory.ideal_imu(profiles.get("campus"), duration_s=80.0, imu_rate_hz=50.0)
+    got = setup.vehicle()
+    (entry,) = cache.iterdir()
+    assert entry.name.startswith("ideal_imu-") and isinstance(got, trajectory.Trajectory)
+    exportcache._LOADED.clear()  # as in a new process: loaded from the entry
+    again = setup.vehicle()
+    for a, b, c in zip(want, got, again):
+        np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-13, atol=1e-13 * float(np.max(np.abs(a))))
+        np.testing.assert_array_equal(np.asarray(c), np.asarray(b))
+
+
 def test_a_damaged_entry_is_exported_again(cache):
     x, tree = jnp.arange(4.0), {"a": jnp.ones(2), "b": jnp.ones(2)}
     exportcache.call("g", _f, (x, tree), {"power": 1})

@@ -129,16 +129,15 @@ def run(opts: Options):
             starts = starts[: opts.placements]
     win = bd.Window(setup.pre, setup.outage_length, setup.win.imu_rate_hz)
     t = time.perf_counter()
-    with stage("budget"):
-        b = bd.budget(vehicle, setup.p_true, setup.p_filter, starts, setup.configs, win)
-    timing = {"budget_s": time.perf_counter() - t}
-    sens = None
-    if not opts.no_sensitivities:
-        t = time.perf_counter()
-        with stage("sensitivities"):
-            sens = bd.sensitivities(vehicle, setup.p_true, setup.p_filter, starts, setup.configs, win,
-                                    retune=not opts.fixed_filter)
-        timing["sensitivities_s"] = time.perf_counter() - t
+    if opts.no_sensitivities:
+        with stage("budget"):
+            b, sens = bd.budget(vehicle, setup.p_true, setup.p_filter, starts, setup.configs, win), None
+        timing = {"budget_s": time.perf_counter() - t}
+    else:  # one program: the sensitivities' recursion computes the budget on the way
+        with stage("budget_and_sensitivities"):
+            b, sens = bd.budget_and_sensitivities(vehicle, setup.p_true, setup.p_filter, starts, setup.configs, win,
+                                                  retune=not opts.fixed_filter)
+        timing = {"budget_and_sensitivities_s": time.perf_counter() - t}
     searches = None
     if prices is not None:
         from navjax import spec_search
@@ -260,9 +259,10 @@ def cmd_budget(**options) -> int:
         write_report(opts.report, report, timing.current())
     print(text, end="")
     tm = report["timing"]
-    extra = f", sensitivities {tm['sensitivities_s']:.1f} s" if "sensitivities_s" in tm else ""
-    print(f"budget of {report['placement']['count']} placements x {len(setup.configs)} configurations in "
-          f"{tm['budget_s']:.1f} s{extra}", file=sys.stderr)
+    what, s = (("budget", tm["budget_s"]) if "budget_s" in tm else
+               ("budget and sensitivities", tm["budget_and_sensitivities_s"]))
+    print(f"{what} of {report['placement']['count']} placements x {len(setup.configs)} configurations in "
+          f"{s:.1f} s", file=sys.stderr)
     return 0
 
 
