@@ -53,7 +53,9 @@ def _mc(sensors, params, runs, outage, workdir: Path, name: str) -> dict:
 
 
 def run(duration=1800.0, seed=0, mc_runs=200, outage=60, fit_keys="default", steps=30, workdir=None,
-        config="full", gm_tau_auto=False) -> dict:
+        config="full", gm_tau_auto=False, mc_fits=None) -> dict:
+    """The study's report (module docstring); ``mc_fits``: the fits that go through the Monte
+    Carlo beside the oracle (default: all)."""
     import jax
 
     from navjax import params as prm
@@ -102,7 +104,7 @@ def run(duration=1800.0, seed=0, mc_runs=200, outage=60, fit_keys="default", ste
     gm = rep["fits"]["gm"]["gnss"]
     rep["recovery"] = {k: gm[k] / TRUE_GNSS[k] - 1.0 for k in ("pos_corr_sigma_m", "pos_corr_tau_s")}
     if mc_runs:
-        fits = [n for n in inits]
+        fits = [n for n in inits if mc_fits is None or n in mc_fits]
         for name, params in (("oracle", truth_file), *((n, work / f"{n}.toml") for n in fits)):
             rep["mc"][name] = _mc(truth_file, params, mc_runs, outage, work, name)
         for name in fits:

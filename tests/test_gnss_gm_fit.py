@@ -27,8 +27,11 @@ def test_gm_fit_fast(tmp_path):
     """The fast version: 30 minutes, only the GNSS keys fitted (the rest at the truth), 60 paired
     runs.  Seed 1; measured on seeds 0, 1, 2 (benchmarks/gnss_gm_study.py --fit-keys gnss): sigma
     -12 / +3 / +1 %, tau -24 / -3 / +3 %: seed 0's drive lands 2.7 of its standard errors low on
-    tau (the slow test runs all three)."""
-    rep = study.run(duration=1800.0, seed=1, mc_runs=60, outage=60, fit_keys="gnss", workdir=tmp_path)
+    tau (the slow test runs all three).  Only the gm fit goes through the Monte Carlo (beside the
+    oracle): the white fit's is not checked here."""
+    rep = study.run(duration=1800.0, seed=1, mc_runs=60, outage=60, fit_keys="gnss", workdir=tmp_path,
+                    mc_fits=("gm",))
+    assert set(rep["mc"]) == {"oracle", "gm", "gm_over_oracle"}
     _check(rep)
 
 
