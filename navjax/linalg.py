@@ -16,7 +16,10 @@ XLA fuses the arithmetic with its neighbours.
     U x = b:    the same from the last row up
 
 Each step is one fixed-shape elementwise expression over the whole matrix, which XLA fuses into
-one kernel, so a factor and a solve are n kernels each.
+one kernel, so a factor and a solve are about n kernels each.  The columns (of L, of X) are
+stacked once at the end: writing each into the result as it comes (``.at[:, j].set``) made XLA
+emit about twice the kernels (a 7 x 7 factor: 25 fusions against 12; the whole filter program
+of ``navjax run``: 482 fusions and 14 947 instructions against 430 and 13 785, session 22).
 
 A matrix that is not positive definite gives a factor with NaN entries (as LAPACK's does), so
 ``all(isfinite(L))`` tells a failed factorization.  The cost grows as n^3 in operations unrolled
@@ -33,36 +36,38 @@ def cholesky(A):
     n rank-one downdates; NaN entries where A is not positive definite."""
     n = A.shape[-1]
     below = jnp.arange(n)
-    L = jnp.zeros_like(A)
+    cols = []
     for j in range(n):
         c = jnp.where(below >= j, A[..., :, j] / jnp.sqrt(A[..., j, j, None]), 0.0)  # column j of L
-        L = L.at[..., :, j].set(c)
-        A = A - c[..., :, None] * c[..., None, :]
-    return L
+        cols.append(c)
+        if j < n - 1:
+            A = A - c[..., :, None] * c[..., None, :]
+    return jnp.stack(cols, axis=-1)  # one concatenation (module docstring)
 
 
-def _substitute(T, B, order, later):
-    """Column-oriented substitution with the triangular T: for j in ``order``, x_j = b_j / T_jj,
-    then b -= T[:, j] x_j on the rows ``later(j)`` still to solve."""
+def _substitute(T, B, order):
+    """Column-oriented substitution with the triangular T (its other triangle exactly 0, as
+    :func:`cholesky` gives): for j in ``order``, x_j = b_j / T_jj, then b -= T[:, j] x_j.  The
+    update touches only the rows still to solve, as T's zeros leave the others (already solved,
+    not read again) as they are: no mask needed."""
     vec = B.ndim == T.ndim - 1
     B = B[..., None] if vec else B
-    rows = jnp.arange(T.shape[-1])[:, None]
-    X = jnp.zeros_like(B)
+    X = [None] * T.shape[-1]
     for j in order:
-        x = B[..., j, :] / T[..., j, j, None]
-        X = X.at[..., j, :].set(x)
-        B = B - jnp.where(later(rows, j), T[..., :, j, None] * x[..., None, :], 0.0)
+        X[j] = B[..., j, :] / T[..., j, j, None]
+        B = B - T[..., :, j, None] * X[j][..., None, :]
+    X = jnp.stack(X, axis=-2)  # one concatenation (module docstring)
     return X[..., 0] if vec else X
 
 
 def solve_lower(L, B):
-    """X with L X = B, L lower triangular (..., n, n); B (..., n) or (..., n, m)."""
-    return _substitute(L, B, range(L.shape[-1]), lambda r, j: r > j)
+    """X with L X = B, L lower triangular (..., n, n), its upper triangle 0; B (..., n) or (..., n, m)."""
+    return _substitute(L, B, range(L.shape[-1]))
 
 
 def solve_upper(U, B):
-    """X with U X = B, U upper triangular (..., n, n); B (..., n) or (..., n, m)."""
-    return _substitute(U, B, reversed(range(U.shape[-1])), lambda r, j: r < j)
+    """X with U X = B, U upper triangular (..., n, n), its lower triangle 0; B (..., n) or (..., n, m)."""
+    return _substitute(U, B, reversed(range(U.shape[-1])))
 
 
 def cho_solve(L, B):
