@@ -1,9 +1,12 @@
 """Where a Monte Carlo chunk's time goes, by navjax function: a profile of one chunk of
 ``navjax.mc.run_chunk`` (the bench's set-up: the campus profile, the paper sensors, 60 s aided,
 20-s outages on curves, four configurations), with each XLA operation charged to the innermost
-navjax function that made it.
+navjax function that made it.  ``--drive FOLDER`` profiles one run of the filter instead
+(``navjax.runner.run(prep, paper, "full")``, what ``navjax run`` and the bench's
+``filter_s_per_hour`` time).
 
     python benchmarks/mc_profile.py --chunk 256 --report mc_profile.json [--top 25]
+    python benchmarks/mc_profile.py --drive FOLDER --report filter_profile.json
 
 How: the functions named in ``LABELLED`` are wrapped in ``jax.named_scope`` before the program is
 traced, so each operation's ``op_name`` in XLA's optimized module (dumped with ``--xla_dump_to``)
@@ -14,7 +17,10 @@ operations have).  ``<none>`` is outside every labelled function (the scans' own
 the metrics), ``?`` an operation with no name in the module.
 
 The profile is of one chunk after a first one that compiles; the profiler costs some time of its
-own, so read the shares, not the absolute times, and compare runs on the same machine.
+own, so read the shares, not the absolute times, and compare runs on the same machine.  On one
+lane (``--drive``) that cost is large beside the operations (a 300-s drive: 1.8 s under the
+profiler against 0.08 s without); the strapdown's share read 61 % there (session 22), and the
+filter with the strapdown replaced by a stub ran in 0.40 against 0.98 s/h (about 60 %).
 """
 
 import argparse
@@ -82,9 +88,9 @@ def _self_times(trace_dir):
     return own
 
 
-def _scopes(dump_dir):
-    """{operation name: its innermost labelled scope} from the optimized module of run_chunk."""
-    text = Path(glob.glob(os.path.join(dump_dir, "*jit_run_chunk.cpu_after_optimizations.txt"))[0]).read_text()
+def _scopes(dump_dir, module="jit_run_chunk"):
+    """{operation name: its innermost labelled scope} from the optimized module ``module``."""
+    text = Path(glob.glob(os.path.join(dump_dir, f"*{module}.cpu_after_optimizations.txt"))[0]).read_text()
     comps, op, calls, cur = {}, {}, {}, None
     for line in text.splitlines():
         m = re.match(r"^(?:ENTRY )?%?([\w.\-]+) .*\{$", line)
@@ -121,6 +127,7 @@ def main(argv=None):
     ap.add_argument("--chunk", type=int, default=256, help="runs in the profiled chunk")
     ap.add_argument("--report", type=Path, help="write the shares as JSON here")
     ap.add_argument("--top", type=int, default=25)
+    ap.add_argument("--drive", type=Path, help="profile one filter run of this drive folder instead")
     args = ap.parse_args(argv)
     work = Path(tempfile.mkdtemp(prefix="navjax_mc_profile_"))
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
@@ -145,11 +152,22 @@ def main(argv=None):
     starts = curve_starts(vehicle, win, 1200.0)
     gate = runner.gate_thresholds(runner.GATE_PROB)
 
-    def study(key):
-        keys = jax.random.split(jax.random.PRNGKey(key), args.chunk)
-        st = starts[np.arange(args.chunk) % len(starts)]
-        return mc.run_study(vehicle, p, p, keys, st, np.full(args.chunk, win.length), CONFIGS, win, gate=gate,
-                            chunk=args.chunk)
+    if args.drive is None:
+        what, module = f"one chunk of {args.chunk} runs x {len(CONFIGS)} configurations", "jit_run_chunk"
+
+        def study(key):
+            keys = jax.random.split(jax.random.PRNGKey(key), args.chunk)
+            st = starts[np.arange(args.chunk) % len(starts)]
+            return mc.run_study(vehicle, p, p, keys, st, np.full(args.chunk, win.length), CONFIGS, win, gate=gate,
+                                chunk=args.chunk)
+    else:
+        from navjax.io import read_drive
+
+        prep = runner.prepare(read_drive(args.drive))
+        what, module = f"one filter run of {args.drive} ({prep.epochs.t_end.shape[0]} epochs, full)", "jit__run_jit"
+
+        def study(key):
+            return jax.block_until_ready(runner.run(prep, prm.paper(), "full"))
 
     study(1)  # compiles
     jax.profiler.start_trace(str(work / "trace"))
@@ -157,20 +175,20 @@ def main(argv=None):
     study(2)
     wall = time.perf_counter() - t
     jax.profiler.stop_trace()
-    own, where = _self_times(work / "trace"), _scopes(work / "hlo")
+    own, where = _self_times(work / "trace"), _scopes(work / "hlo", module)
     by = collections.Counter()
     for name, us in own.items():
         by[where(name)] += us
     total = sum(by.values())
     rows = [{"function": k, "s": v / 1e6, "share": v / total} for k, v in by.most_common()]
-    print(f"one chunk of {args.chunk} runs x {len(CONFIGS)} configurations: {wall:.2f} s under the profiler "
-          f"({args.chunk / wall * 60:.0f} runs/min), {total / 1e6:.2f} s of operations")
+    rate = f" ({args.chunk / wall * 60:.0f} runs/min)" if args.drive is None else ""
+    print(f"{what}: {wall:.2f} s under the profiler{rate}, {total / 1e6:.2f} s of operations")
     for r in rows[: args.top]:
         print(f"  {r['share'] * 100:5.1f} %  {r['s']:7.3f} s  {r['function']}")
     if args.report:
         from navjax.bench.suite import machine
 
-        out = {"chunk": args.chunk, "configs": list(CONFIGS), "wall_s": wall, "operations_s": total / 1e6,
+        out = {"what": what, "chunk": args.chunk, "configs": list(CONFIGS), "wall_s": wall, "operations_s": total / 1e6,
                "functions": rows, "machine": machine()}
         tmp = args.report.with_suffix(args.report.suffix + ".tmp")
         tmp.write_text(json.dumps(out, indent=2))
