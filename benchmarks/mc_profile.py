@@ -19,7 +19,7 @@ the metrics), ``?`` an operation with no name in the module.
 The profile is of one chunk after a first one that compiles; the profiler costs some time of its
 own, so read the shares, not the absolute times, and compare runs on the same machine.  On one
 lane (``--drive``) that cost is large beside the operations (a 300-s drive: 1.8 s under the
-profiler against 0.08 s without); the strapdown's share read 61 % there (session 22), and the
+profiler, about 0.1 s without at the 1 s/h measured beside); the strapdown's share read 61 % there (session 22), and the
 filter with the strapdown replaced by a stub ran in 0.40 against 0.98 s/h (about 60 %).
 """
 
