@@ -72,6 +72,34 @@ def _velocity_increment(nav, dtheta, dvel, dtheta_prev, dvel_prev, lla_mid, v_mi
     return dv_f + dv_g
 
 
+def velocity_update(nav: NavState, dtheta, dvel, dtheta_prev, dvel_prev, dt, ref: earth.LatRef):
+    """v_k of one step (module docstring): a predictor from the old velocity at the half-step
+    position, then the corrector at the midpoint with the predicted velocity."""
+    e0 = earth.local(nav.lla, ref)
+    lla_half = nav.lla + 0.5 * earth.lla_rate_at(e0, nav.v_n) * dt
+    v_pred = nav.v_n + _velocity_increment(nav, dtheta, dvel, dtheta_prev, dvel_prev, lla_half, nav.v_n, dt, ref)
+    v_mid = 0.5 * (nav.v_n + v_pred)
+    lla_mid = nav.lla + 0.5 * earth.lla_rate_at(e0, v_mid) * dt
+    return nav.v_n + _velocity_increment(nav, dtheta, dvel, dtheta_prev, dvel_prev, lla_mid, v_mid, dt, ref)
+
+
+def position_update(lla, v_n, v_new, dt, ref: earth.LatRef):
+    """``(lla_k, zeta)`` of one step from its start ``lla, v_n`` and its new velocity: the
+    position by the midpoint velocity, and the navigation frame's rotation over the step,
+    zeta = omega_in^n dt at the midpoint."""
+    e0 = earth.local(lla, ref)
+    v_mid = 0.5 * (v_n + v_new)
+    lla_mid = lla + 0.5 * earth.lla_rate_at(e0, v_mid) * dt
+    lla_new = lla + earth.lla_rate_at(earth.local(lla_mid, ref), v_mid) * dt
+    e_mid = earth.local(0.5 * (lla + lla_new), ref)
+    return lla_new, (earth.omega_ie_at(e_mid) + earth.omega_en_at(e_mid, v_mid)) * dt
+
+
+def body_rotation(dtheta, dtheta_prev):
+    """phi_b = dtheta + 1/12 dtheta_prev x dtheta (two-sample coning)."""
+    return dtheta + jnp.cross(dtheta_prev, dtheta) / 12.0
+
+
 def mech_step(m: Mech, dtheta, dvel, dt, ref: earth.LatRef | None = None) -> Mech:
     """One strapdown step from t[k-1] to t[k] (module docstring for the equations).  ``ref``: a
     latitude near the step's (earth.lat_ref; the filter's vectorized programs pass the epoch's
@@ -79,24 +107,10 @@ def mech_step(m: Mech, dtheta, dvel, dt, ref: earth.LatRef | None = None) -> Mec
     nav = m.nav
     if ref is None:
         ref = earth.lat_ref(nav.lla[0])
-    e0 = earth.local(nav.lla, ref)
-    # predictor: midpoint from the old velocity, then corrector with the predicted new velocity
-    lla_half = nav.lla + 0.5 * earth.lla_rate_at(e0, nav.v_n) * dt
-    v_pred = nav.v_n + _velocity_increment(
-        nav, dtheta, dvel, m.dtheta_prev, m.dvel_prev, lla_half, nav.v_n, dt, ref
-    )
-    v_mid = 0.5 * (nav.v_n + v_pred)
-    lla_mid = nav.lla + 0.5 * earth.lla_rate_at(e0, v_mid) * dt
-    v_new = nav.v_n + _velocity_increment(
-        nav, dtheta, dvel, m.dtheta_prev, m.dvel_prev, lla_mid, v_mid, dt, ref
-    )
-    v_mid = 0.5 * (nav.v_n + v_new)
-    lla_mid = nav.lla + 0.5 * earth.lla_rate_at(e0, v_mid) * dt
-    lla_new = nav.lla + earth.lla_rate_at(earth.local(lla_mid, ref), v_mid) * dt
+    v_new = velocity_update(nav, dtheta, dvel, m.dtheta_prev, m.dvel_prev, dt, ref)
+    lla_new, zeta = position_update(nav.lla, nav.v_n, v_new, dt, ref)
     # attitude: body rotation with coning, navigation-frame rotation at the midpoint
-    e_mid = earth.local(0.5 * (nav.lla + lla_new), ref)
-    zeta = (earth.omega_ie_at(e_mid) + earth.omega_en_at(e_mid, v_mid)) * dt
-    phi_b = dtheta + jnp.cross(m.dtheta_prev, dtheta) / 12.0
+    phi_b = body_rotation(dtheta, m.dtheta_prev)
     q = quat_mul(quat_mul(quat_from_rotvec_series(-zeta), nav.q_nb), quat_from_rotvec_series(phi_b))
     q = q / jnp.linalg.norm(q)
     return Mech(NavState(lla_new, v_new, q), dtheta, dvel)
