@@ -19,7 +19,8 @@ Each step is one fixed-shape elementwise expression over the whole matrix, which
 one kernel, so a factor and a solve are about n kernels each.  The columns (of L, of X) are
 stacked once at the end: writing each into the result as it comes (``.at[:, j].set``) made XLA
 emit about twice the kernels (a 7 x 7 factor: 25 fusions against 12; the whole filter program
-of ``navjax run``: 482 fusions and 14 947 instructions against 430 and 13 785, session 22).
+of ``navjax run``: 482 fusions and 11 437 instructions against 430 and 10 312, and 400 against
+374 kernels per epoch besides the strapdown; session 22).
 
 A matrix that is not positive definite gives a factor with NaN entries (as LAPACK's does), so
 ``all(isfinite(L))`` tells a failed factorization.  The cost grows as n^3 in operations unrolled
