@@ -57,6 +57,14 @@ def _check(report, sections):
     if "filter" in sections:
         assert report["compile_s"] >= 0.0
         assert report["drive"]["profile"] == "campus" and report["drive"]["config"] == "full"
+        f = report["details"]["filter"]  # every timed repeat, so that a reader sees the spread
+        assert len(f["runs_s"]) == f["repeats"] and min(f["runs_s"]) == f["run_s"]
+    for s in sections:  # the machine's load around each section
+        if s in report["load_average"]:
+            la = report["load_average"][s]
+            assert set(la) == {"start", "end"}
+            assert all(x is None or (len(x) == 3 and min(x) >= 0.0) for x in la.values())
+    assert "filter" not in sections or "filter" in report["load_average"]
     for k, t in report["targets"].items():
         assert set(t) == {"target", "value", "pass"}
         assert t["pass"] in (None, True, False)

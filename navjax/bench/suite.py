@@ -108,8 +108,9 @@ def _block(x):
     return x
 
 
-def timed(fn: Callable, repeats: int = 1):
-    """(first call seconds, best of ``repeats`` later calls, last result)."""
+def timed(fn: Callable, repeats: int = 1, runs: list | None = None):
+    """(first call seconds, best of ``repeats`` later calls, last result); ``runs``: a list that
+    gets every later call's seconds (the spread tells how noisy the machine was)."""
     t = time.perf_counter()
     out = _block(fn())
     first = time.perf_counter() - t
@@ -117,8 +118,19 @@ def timed(fn: Callable, repeats: int = 1):
     for _ in range(repeats):
         t = time.perf_counter()
         out = _block(fn())
-        best = min(best, time.perf_counter() - t)
+        dt = time.perf_counter() - t
+        best = min(best, dt)
+        if runs is not None:
+            runs.append(dt)
     return first, best, out
+
+
+def load_average() -> list | None:
+    """The 1-, 5- and 15-minute load averages (os.getloadavg), None where there are none."""
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except (AttributeError, OSError):
+        return None
 
 
 def vm_hwm_mb() -> float:
@@ -208,6 +220,8 @@ def _section(report: dict, name: str, fn: Callable, *args, **kw):
     """Run a section; on failure record its error under ``errors`` and return None."""
     t = time.perf_counter()
     log(f"{name} ...")
+    load = report.setdefault("load_average", {})  # of the machine, at each section's start and end
+    load[name] = {"start": load_average()}
     try:
         out = fn(*args, **kw)
     except Exception as e:  # noqa: BLE001  (a benchmark reports, it does not stop)
@@ -216,6 +230,7 @@ def _section(report: dict, name: str, fn: Callable, *args, **kw):
         log(f"{name} FAILED: {msg}")
         traceback.print_exc(file=sys.stderr)
         return None
+    load[name]["end"] = load_average()
     log(f"{name} done in {time.perf_counter() - t:.1f} s")
     return out
 
@@ -311,12 +326,14 @@ def bench_filter(drive: Drive, repeats: int = 3, config: str = CONFIG) -> dict:
     """One filter run after compile, best of ``repeats``, scaled to 1 h; compile = first - best."""
     from navjax import runner
 
-    first, best, res = timed(lambda: runner.run(drive.prep, drive.params, config).loglik, repeats)
+    runs = []
+    first, best, res = timed(lambda: runner.run(drive.prep, drive.params, config).loglik, repeats, runs)
     h = _hours(drive.prep)
     return {
         "config": config,
         "first_call_s": first,
         "run_s": best,
+        "runs_s": runs,
         "repeats": repeats,
         "filtered_hours": h,
         "s_per_hour": best / h,
@@ -347,7 +364,8 @@ def bench_grad(drive: Drive, repeats: int = 3, config: str = CONFIG) -> dict:
     t = time.perf_counter()
     loss = make_loss(prob, u0)  # compiles and runs the log-likelihood once (for the row count)
     make_s = time.perf_counter() - t
-    first, best, (v, g) = timed(lambda: loss.value_and_grad(u0), repeats)
+    runs = []
+    first, best, (v, g) = timed(lambda: loss.value_and_grad(u0), repeats, runs)
     h = _hours(drive.prep)
     g = np.asarray(g)
     return {
@@ -358,6 +376,7 @@ def bench_grad(drive: Drive, repeats: int = 3, config: str = CONFIG) -> dict:
         "first_call_s": first,
         "compile_s": max(first - best, 0.0),
         "run_s": best,
+        "runs_s": runs,
         "repeats": repeats,
         "filtered_hours": h,
         "s_per_hour": best / h,
@@ -894,8 +913,8 @@ def run_suite(sizes: Sizes | None = None, *, peers: bool = True, profile: bool =
     report["wall_s"] = time.perf_counter() - t_start
     # the headline keys first, the rest after
     order = ["benchmark", "date", "quick", "wall_s", "all_pass", *KEYS, "montecarlo_config_runs_per_minute",
-             "montecarlo_chunk", "compile_s_by_length", "targets", "peers", "drive", "machine", "sizes", "sections", "skipped",
-             "compilation_cache", "details", "errors"]
+             "montecarlo_chunk", "compile_s_by_length", "targets", "peers", "drive", "machine", "load_average",
+             "sizes", "sections", "skipped", "compilation_cache", "details", "errors"]
     return {k: report[k] for k in order if k in report} | {k: v for k, v in report.items() if k not in order}
 
 
