@@ -21,15 +21,16 @@ of them give the scan's answer to rounding.  Same formulas as the scan (the func
 navjax.ins); not used by the filter.
 
     python benchmarks/strapdown_fixed_point.py DRIVE --check [--epochs 80]
-    python benchmarks/strapdown_fixed_point.py DRIVE --ab --passes 2,3 --rounds 5 [--report R]
+    python benchmarks/strapdown_fixed_point.py DRIVE --ab --passes 2,3 --rounds 5 [--stub] [--report R]
     python benchmarks/strapdown_fixed_point.py DRIVE --grad --passes 3     # one variant per process
 
 ``--check``: the largest difference from the scan, per pass count, over ``--epochs`` epochs of
 the drive spread over it (each started from the filter's state at the end of the epoch before).  ``--ab``: ``navjax.runner.run``'s program
 (``full``, the paper parameters) with the scan and with the fixed point swapped in for
 ``navjax.filter._mechanize_epoch`` while it is traced, alternated in one process: each
-variant's first call (trace and compile) and its steady-state s/h, and the trajectory's largest
-difference from the scan's.  ``--grad``: tuning's loss and gradient (the bench's ``grad``
+variant's trace and compile and its steady-state s/h, and the trajectory's largest difference
+from the scan's; ``--stub`` adds the filter with no strapdown at all (wrong answers), which
+bounds what any strapdown could save.  ``--grad``: tuning's loss and gradient (the bench's ``grad``
 section) with the scan (``--passes 0``) or the fixed point, first call and s/h.
 """
 
@@ -128,13 +129,31 @@ def _fixed_point_epoch(passes, z="prefix"):
     return me
 
 
+def _stub_epoch(c, blk, layout, vectorized=False):
+    """No strapdown at all (the state held over the epoch; wrong answers): the filter's time
+    without it bounds what any faster strapdown can save (``--stub``)."""
+    import jax.numpy as jnp
+
+    dth_c = blk.dtheta - c.b_g * blk.dt[:, None]
+    dv_c = blk.dvel - c.b_a * blk.dt[:, None]
+    K = blk.dt.shape[0]
+    navs = type(c.mech.nav)(*(jnp.broadcast_to(x, (K,) + x.shape) for x in c.mech.nav))
+    return c.mech, navs, dth_c, dv_c
+
+
+STUB = -1  # the pass count that stands for _stub_epoch
+
+
 @contextlib.contextmanager
 def swapped(passes, z="prefix"):
-    """navjax.filter._mechanize_epoch replaced by the fixed point (``passes`` > 0) while traced."""
+    """navjax.filter._mechanize_epoch replaced by the fixed point (``passes`` > 0) or the stub
+    (``passes`` = STUB) while traced."""
     from navjax import filter as flt
 
     orig = flt._mechanize_epoch
-    if passes:
+    if passes == STUB:
+        flt._mechanize_epoch = _stub_epoch
+    elif passes:
         flt._mechanize_epoch = _fixed_point_epoch(passes, z)
     try:
         yield
@@ -192,7 +211,11 @@ def check(prep, passes_list, n_epochs, z="prefix"):
     return rows
 
 
-def ab(prep, passes_list, rounds, z="prefix"):
+def _name(n):
+    return "scan" if n == 0 else "no strapdown (stub)" if n == STUB else f"{n} passes"
+
+
+def ab(prep, passes_list, rounds, z="prefix", stub=False):
     import jax
     import numpy as np
 
@@ -202,7 +225,7 @@ def ab(prep, passes_list, rounds, z="prefix"):
     p = prm.paper()
     hours = float(prep.epochs.t_end[-1] - prep.epochs.t_end[0]) / 3600.0
     args, static, nb = _args(prep, p)
-    variants = [0, *passes_list]
+    variants = [0, *passes_list] + ([STUB] if stub else [])
     out, progs, lla, loglik0 = {}, {}, {}, None
     for n in variants:  # each traced and compiled on its own (runner's jit cache cleared)
         runner._run_jit.clear_cache()
@@ -215,7 +238,7 @@ def ab(prep, passes_list, rounds, z="prefix"):
         res = jax.block_until_ready(progs[n](*args))
         lla[n] = np.asarray(res.epochs.lla)[:nb]
         out[n] = {"trace_s": t1 - t, "compile_s": t2 - t1, "s_per_hour": []}
-        if n:
+        if n > 0:
             d = np.abs(lla[n] - lla[0]) * np.array([earth.A, earth.A, 1.0])
             out[n]["largest_position_difference_m"] = float(np.max(d))
             out[n]["loglik_difference"] = float(res.loglik - loglik0)
@@ -229,11 +252,11 @@ def ab(prep, passes_list, rounds, z="prefix"):
             out[n]["s_per_hour"].append((time.perf_counter() - t) / hours)
     for n in variants:
         o = out[n]
-        print(f"{'scan' if n == 0 else f'{n} passes'}: trace {o['trace_s']:.2f} s, compile {o['compile_s']:.2f} s, "
+        print(f"{_name(n)}: trace {o['trace_s']:.2f} s, compile {o['compile_s']:.2f} s, "
               "s/h " + " ".join(f"{x:.3f}" for x in o["s_per_hour"]) + f", best {min(o['s_per_hour']):.3f}"
               + (f"; position vs the scan {o['largest_position_difference_m']:.1e} m, log-likelihood "
-                 f"{o['loglik_difference']:+.1e}" if n else ""))
-    return {("scan" if n == 0 else f"passes_{n}"): v for n, v in out.items()}
+                 f"{o['loglik_difference']:+.1e}" if n > 0 else ""))
+    return {("scan" if n == 0 else "stub" if n == STUB else f"passes_{n}"): v for n, v in out.items()}
 
 
 def _args(prep, p):
@@ -284,6 +307,7 @@ def main(argv=None):
     ap.add_argument("--passes", default="1,2,3,4")
     ap.add_argument("--epochs", type=int, default=80)
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--stub", action="store_true", help="--ab: also the filter with no strapdown at all")
     ap.add_argument("--z", choices=("prefix", "sum"), default="prefix",
                     help="the navigation-frame rotations: prefix products, or the rotation of their sum")
     ap.add_argument("--report", type=Path)
@@ -299,7 +323,7 @@ def main(argv=None):
     if a.check:
         rep["check"] = check(prep, passes, a.epochs, a.z)
     if a.ab:
-        rep["ab"] = ab(prep, [n for n in passes if n > 0], a.rounds, a.z)
+        rep["ab"] = ab(prep, [n for n in passes if n > 0], a.rounds, a.z, a.stub)
     if a.grad:
         rep["grad"] = grad(prep, passes[0], a.rounds, a.z)
     if a.report:
