@@ -54,7 +54,7 @@ def mechanize_epoch(m, dtheta, dvel, dt, ref, passes: int, z: str = "prefix"):
     import jax.numpy as jnp
 
     from navjax import earth, ins
-    from navjax.rotations import quat_from_rotvec_series, quat_mul
+    from navjax.rotations import dcm_from_quat, quat_from_rotvec_series, quat_mul
 
     K = dt.shape[0]
     ok = dt > 0
@@ -81,8 +81,6 @@ def mechanize_epoch(m, dtheta, dvel, dt, ref, passes: int, z: str = "prefix"):
 
     # the first guess: no Earth rotation, the start's gravity
     dv_b = dvel + 0.5 * jnp.cross(dtheta, dvel) + (jnp.cross(dth_p, dvel) + jnp.cross(dv_p, dtheta)) / 12.0
-    from navjax.rotations import dcm_from_quat
-
     u = jnp.einsum("kab,kb->ka", jax.vmap(dcm_from_quat)(attitude(jnp.broadcast_to(one, (K, 4)), B_prev)), dv_b)
     e0 = earth.local(nav.lla, ref)
     v = nav.v_n + jnp.cumsum(u + earth.gravity_n_at(e0) * dt[:, None], axis=0)
