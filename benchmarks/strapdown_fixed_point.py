@@ -23,6 +23,7 @@ navjax.ins); not used by the filter.
     python benchmarks/strapdown_fixed_point.py DRIVE --check [--epochs 80]
     python benchmarks/strapdown_fixed_point.py DRIVE --ab --passes 2,3 --rounds 5 [--stub] [--report R]
     python benchmarks/strapdown_fixed_point.py DRIVE --grad --passes 3     # one variant per process
+    python benchmarks/strapdown_fixed_point.py DRIVE --count --passes 2
 
 ``--check``: the largest difference from the scan, per pass count, over ``--epochs`` epochs of
 the drive spread over it (each started from the filter's state at the end of the epoch before).  ``--ab``: ``navjax.runner.run``'s program
@@ -31,7 +32,9 @@ the drive spread over it (each started from the filter's state at the end of the
 variant's trace and compile and its steady-state s/h, and the trajectory's largest difference
 from the scan's; ``--stub`` adds the filter with no strapdown at all (wrong answers), which
 bounds what any strapdown could save.  ``--grad``: tuning's loss and gradient (the bench's ``grad``
-section) with the scan (``--passes 0``) or the fixed point, first call and s/h.
+section) with the scan (``--passes 0``) or the fixed point, first call and s/h.  ``--count``:
+the size of the filter's program each way, from XLA's optimized module (fusions, instructions,
+the kernels of each loop's body).
 """
 
 from __future__ import annotations
@@ -257,6 +260,46 @@ def ab(prep, passes_list, rounds, z="prefix", stub=False):
     return {("scan" if n == 0 else "stub" if n == STUB else f"passes_{n}"): v for n, v in out.items()}
 
 
+def count(prep, passes_list, z="prefix"):
+    """The size of ``navjax run``'s program (``full``) with the scan and with the fixed point, from
+    XLA's optimized module: fusions, instructions, and the kernels of each loop's body (the
+    instructions that run as one: not tuple plumbing, parameters, constants or bitcasts)."""
+    import re
+
+    from navjax import params as prm
+    from navjax import runner
+
+    args, static, _ = _args(prep, prm.paper())
+    free = ("get-tuple-element", "parameter", "tuple", "constant", "bitcast")
+    out = {}
+    for n in [0, *passes_list]:
+        runner._run_jit.clear_cache()
+        with swapped(n, z):
+            text = runner._run_jit.lower(*args, **static).compile().as_text()
+        comps, cur = {}, None
+        for line in text.splitlines():
+            m = re.match(r"^(?:ENTRY )?%?([\w.\-]+) .*\{$", line)
+            if m and not line.startswith(" "):
+                cur = comps[m.group(1)] = []
+                continue
+            m = re.match(r"^\s+(?:ROOT )?%?([\w.\-]+) = ", line)
+            if m and cur is not None:
+                op = re.search(r"\}? ([a-z][\w\-]*)\(", line[m.end():])
+                cur.append((op.group(1) if op else "?", line))
+        loops = []
+        for ins in comps.values():
+            for op, line in ins:
+                if op == "while":
+                    body = comps[re.search(r"body=%?([\w.\-]+)", line).group(1)]
+                    loops.append(sum(1 for o, _ in body if o not in free))
+        out[_name(n)] = {"fusions": text.count(" fusion("), "instructions": sum(len(v) for v in comps.values()),
+                         "loop_body_kernels": sorted(loops)}
+        print(f"{_name(n)}: {out[_name(n)]['fusions']} fusions, {out[_name(n)]['instructions']} instructions, "
+              f"kernels per loop body {sorted(loops)}")
+    runner._run_jit.clear_cache()
+    return out
+
+
 def _args(prep, p):
     """runner.run's arguments of its program (``full``, gate on, padded to the bucket), its static
     arguments and the real epoch count."""
@@ -302,6 +345,7 @@ def main(argv=None):
     ap.add_argument("--check", action="store_true")
     ap.add_argument("--ab", action="store_true")
     ap.add_argument("--grad", action="store_true")
+    ap.add_argument("--count", action="store_true", help="the program's fusions, instructions and loop kernels")
     ap.add_argument("--passes", default="1,2,3,4")
     ap.add_argument("--epochs", type=int, default=80)
     ap.add_argument("--rounds", type=int, default=3)
@@ -318,6 +362,8 @@ def main(argv=None):
     prep = runner.prepare(read_drive(a.drive))
     passes = [int(x) for x in a.passes.split(",")]
     rep = {"drive": str(a.drive), "z": a.z, "machine": machine()}
+    if a.count:
+        rep["count"] = count(prep, [n for n in passes if n > 0], a.z)
     if a.check:
         rep["check"] = check(prep, passes, a.epochs, a.z)
     if a.ab:
