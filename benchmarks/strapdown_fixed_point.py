@@ -26,10 +26,10 @@ navjax.ins); not used by the filter.
     python benchmarks/strapdown_fixed_point.py DRIVE --count --passes 2
 
 ``--check``: the largest difference from the scan, per pass count, over ``--epochs`` epochs of
-the drive spread over it (each started from the filter's state at the end of the epoch before).  ``--ab``: ``navjax.runner.run``'s program
-(``full``, the paper parameters) with the scan and with the fixed point swapped in for
-``navjax.filter._mechanize_epoch`` while it is traced, alternated in one process: each
-variant's trace and compile and its steady-state s/h, and the trajectory's largest difference
+the drive spread over it (each started from the filter's state at the end of the epoch before).
+``--ab``: ``navjax.runner.run``'s program (``full``, the paper parameters) with the scan and
+with the fixed point swapped in for ``navjax.filter._strapdown`` while it is traced, alternated
+in one process: each variant's trace and compile and its steady-state s/h, and the trajectory's largest difference
 from the scan's; ``--stub`` adds the filter with no strapdown at all (wrong answers), which
 bounds what any strapdown could save.  ``--grad``: tuning's loss and gradient (the bench's ``grad``
 section) with the scan (``--passes 0``) or the fixed point, first call and s/h.  ``--count``:
@@ -83,7 +83,7 @@ def mechanize_epoch(m, dtheta, dvel, dt, ref, passes: int, z: str = "prefix"):
         return jax.vmap(lambda z, b: quat_mul(quat_mul(z, nav.q_nb), b))(Z, Bs)
 
     # the first guess: no Earth rotation, the start's gravity
-    dv_b = dvel + 0.5 * jnp.cross(dtheta, dvel) + (jnp.cross(dth_p, dvel) + jnp.cross(dv_p, dtheta)) / 12.0
+    dv_b = jax.vmap(ins.body_velocity_increment)(dtheta, dvel, dth_p, dv_p)
     u = jnp.einsum("kab,kb->ka", jax.vmap(dcm_from_quat)(attitude(jnp.broadcast_to(one, (K, 4)), B_prev)), dv_b)
     e0 = earth.local(nav.lla, ref)
     v = nav.v_n + jnp.cumsum(u + earth.gravity_n_at(e0) * dt[:, None], axis=0)
@@ -113,53 +113,45 @@ def mechanize_epoch(m, dtheta, dvel, dt, ref, passes: int, z: str = "prefix"):
     return end, ins.NavState(lla, v, q)
 
 
-def _fixed_point_epoch(passes, z="prefix"):
-    """A stand-in for navjax.filter._mechanize_epoch (its compensation of the increments, then
-    :func:`mechanize_epoch` about the epoch's starting latitude)."""
+def _fixed_point_strapdown(passes, z="prefix"):
+    """A stand-in for navjax.filter._strapdown: :func:`mechanize_epoch` about the given latitude
+    (the epoch's start where the filter passes none)."""
     from navjax import earth
 
-    def me(c, blk, layout, vectorized=False):
-        dth_c = blk.dtheta - c.b_g * blk.dt[:, None]
-        dv_c = blk.dvel - c.b_a * blk.dt[:, None]
-        if layout.imu_scale:
-            dth_c = dth_c / (1.0 + c.s_g)
-            dv_c = dv_c / (1.0 + c.s_a)
-        m, navs = mechanize_epoch(c.mech, dth_c, dv_c, blk.dt, earth.lat_ref(c.mech.nav.lla[0]), passes, z)
-        return m, navs, dth_c, dv_c
+    def strapdown(m, dtheta, dvel, dt, ref=None):
+        ref = earth.lat_ref(m.nav.lla[0]) if ref is None else ref
+        return mechanize_epoch(m, dtheta, dvel, dt, ref, passes, z)
 
-    return me
+    return strapdown
 
 
-def _stub_epoch(c, blk, layout, vectorized=False):
+def _stub_strapdown(m, dtheta, dvel, dt, ref=None):
     """No strapdown at all (the state held over the epoch; wrong answers): the filter's time
     without it bounds what any faster strapdown can save (``--stub``)."""
     import jax.numpy as jnp
 
-    dth_c = blk.dtheta - c.b_g * blk.dt[:, None]
-    dv_c = blk.dvel - c.b_a * blk.dt[:, None]
-    K = blk.dt.shape[0]
-    navs = type(c.mech.nav)(*(jnp.broadcast_to(x, (K,) + x.shape) for x in c.mech.nav))
-    return c.mech, navs, dth_c, dv_c
+    K = dt.shape[0]
+    return m, type(m.nav)(*(jnp.broadcast_to(x, (K,) + x.shape) for x in m.nav))
 
 
-STUB = -1  # the pass count that stands for _stub_epoch
+STUB = -1  # the pass count that stands for _stub_strapdown
 
 
 @contextlib.contextmanager
 def swapped(passes, z="prefix"):
-    """navjax.filter._mechanize_epoch replaced by the fixed point (``passes`` > 0) or the stub
-    (``passes`` = STUB) while traced."""
+    """navjax.filter._strapdown (the epoch's inner scan) replaced by the fixed point (``passes`` >
+    0) or the stub (``passes`` = STUB) while the filter is traced."""
     from navjax import filter as flt
 
-    orig = flt._mechanize_epoch
+    orig = flt._strapdown
     if passes == STUB:
-        flt._mechanize_epoch = _stub_epoch
+        flt._strapdown = _stub_strapdown
     elif passes:
-        flt._mechanize_epoch = _fixed_point_epoch(passes, z)
+        flt._strapdown = _fixed_point_strapdown(passes, z)
     try:
         yield
     finally:
-        flt._mechanize_epoch = orig
+        flt._strapdown = orig
 
 
 def check(prep, passes_list, n_epochs, z="prefix"):
@@ -168,20 +160,13 @@ def check(prep, passes_list, n_epochs, z="prefix"):
     import numpy as np
 
     from navjax import earth, ins
-
-    def scan(m, dth, dv, dt, ref):
-        def step(m, x):
-            a, b, t = x
-            new = ins.mech_step(m, a, b, t, ref)
-            m = jax.tree_util.tree_map(lambda p, q: jnp.where(t > 0, p, q), new, m)
-            return m, m.nav
-        return jax.lax.scan(step, m, (dth, dv, dt))
-
-    scan = jax.jit(scan)
-    fps = {n: jax.jit(lambda m, a, b, t, r, n=n: mechanize_epoch(m, a, b, t, r, n, z)) for n in passes_list}
+    from navjax import filter as flt
     from navjax import params as prm
     from navjax import runner
     from navjax.rotations import quat_from_euler
+
+    scan = jax.jit(flt._strapdown)  # the filter's own inner scan
+    fps = {n: jax.jit(lambda m, a, b, t, r, n=n: mechanize_epoch(m, a, b, t, r, n, z)) for n in passes_list}
 
     # each tested epoch starts from the filter's state at the end of the epoch before (a free
     # strapdown over the whole drive would drift to speeds no car has)

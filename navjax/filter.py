@@ -146,18 +146,24 @@ class Latch(NamedTuple):
 
 
 def _mechanize_epoch(c: Carry, blk: Epochs, layout: S.Layout, vectorized: bool = False):
-    """Inner scan: K strapdown steps (only ``Mech`` is carried; each step is rematerialized in
-    reverse mode, so the gradient stores one carry per sample); ``vectorized`` (:func:`run`):
-    with the Earth terms expanded about the epoch's starting latitude (navjax.ins.mech_step).
-    Returns the epoch-end Mech, the navigation state at every sample (stacked) and the
-    compensated increments (biases, and with the IMU scale-factor layout ``(x - b dt) / (1 + s)``)."""
+    """The epoch's strapdown (:func:`_strapdown`) on its compensated increments (biases, and with
+    the IMU scale-factor layout ``(x - b dt) / (1 + s)``); ``vectorized`` (:func:`run`): with the
+    Earth terms expanded about the epoch's starting latitude (navjax.ins.mech_step).  Returns the
+    epoch-end Mech, the navigation state at every sample (stacked) and the compensated increments."""
     dth_c = blk.dtheta - c.b_g * blk.dt[:, None]
     dv_c = blk.dvel - c.b_a * blk.dt[:, None]
     if layout.imu_scale:
         dth_c = dth_c / (1.0 + c.s_g)
         dv_c = dv_c / (1.0 + c.s_a)
-
     ref = earth.lat_ref(c.mech.nav.lla[0]) if vectorized else None
+    m, navs = _strapdown(c.mech, dth_c, dv_c, blk.dt, ref)
+    return m, navs, dth_c, dv_c
+
+
+def _strapdown(m: Mech, dtheta, dvel, dt, ref=None):
+    """Inner scan: one navjax.ins.mech_step per sample (a sample with dt = 0 changes nothing;
+    only ``Mech`` is carried, and each step is rematerialized in reverse mode, so the gradient
+    stores one carry per sample).  Returns the end Mech and the NavState at every sample."""
 
     @jax.checkpoint
     def step(m, x):
@@ -166,8 +172,7 @@ def _mechanize_epoch(c: Carry, blk: Epochs, layout: S.Layout, vectorized: bool =
         m = jax.tree_util.tree_map(lambda a, b: jnp.where(dt > 0, a, b), m_new, m)
         return m, m.nav
 
-    m, navs = jax.lax.scan(step, c.mech, (dth_c, dv_c, blk.dt))
-    return m, navs, dth_c, dv_c
+    return jax.lax.scan(step, m, (dtheta, dvel, dt))
 
 
 def _latches(navs: NavState, dth_c, dt, blk: Epochs):

@@ -61,12 +61,7 @@ def _velocity_increment(nav, dtheta, dvel, dtheta_prev, dvel_prev, lla_mid, v_mi
     w_ie = earth.omega_ie_at(e)
     w_en = earth.omega_en_at(e, v_mid)
     zeta = (w_ie + w_en) * dt
-    dv_b = (
-        dvel
-        + 0.5 * jnp.cross(dtheta, dvel)
-        + (jnp.cross(dtheta_prev, dvel) + jnp.cross(dvel_prev, dtheta)) / 12.0
-    )
-    u = dcm_from_quat(nav.q_nb) @ dv_b
+    u = dcm_from_quat(nav.q_nb) @ body_velocity_increment(dtheta, dvel, dtheta_prev, dvel_prev)
     dv_f = u - 0.5 * jnp.cross(zeta, u)  # (I - 1/2 [zeta x]) C_nb dv_b
     dv_g = (earth.gravity_n_at(e) - jnp.cross(2.0 * w_ie + w_en, v_mid)) * dt
     return dv_f + dv_g
@@ -93,6 +88,12 @@ def position_update(lla, v_n, v_new, dt, ref: earth.LatRef):
     lla_new = lla + earth.lla_rate_at(earth.local(lla_mid, ref), v_mid) * dt
     e_mid = earth.local(0.5 * (lla + lla_new), ref)
     return lla_new, (earth.omega_ie_at(e_mid) + earth.omega_en_at(e_mid, v_mid)) * dt
+
+
+def body_velocity_increment(dtheta, dvel, dtheta_prev, dvel_prev):
+    """dv_f^b = dvel + 1/2 dtheta x dvel + 1/12 (dtheta_prev x dvel + dvel_prev x dtheta)
+    (rotation and two-sample sculling)."""
+    return dvel + 0.5 * jnp.cross(dtheta, dvel) + (jnp.cross(dtheta_prev, dvel) + jnp.cross(dvel_prev, dtheta)) / 12.0
 
 
 def body_rotation(dtheta, dtheta_prev):
