@@ -190,10 +190,8 @@ def machine() -> dict:
                     break
     except OSError:
         pass
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:
-        usable = os.cpu_count()
+    from navjax.xla import usable_cores
+
     try:
         mem = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
     except (ValueError, OSError, AttributeError):
@@ -203,7 +201,7 @@ def machine() -> dict:
         "python": platform.python_version(),
         "cpu_model": cpu or platform.processor() or None,
         "cpu_count": os.cpu_count(),
-        "cpus_usable": usable,
+        "cpus_usable": usable_cores(),
         "memory_gib": round(mem, 1) if mem else None,
         "jax": jax.__version__,
         "jaxlib": jaxlib.__version__,
@@ -230,7 +228,8 @@ def _section(report: dict, name: str, fn: Callable, *args, **kw):
         log(f"{name} FAILED: {msg}")
         traceback.print_exc(file=sys.stderr)
         return None
-    load[name]["end"] = load_average()
+    finally:
+        load[name]["end"] = load_average()
     log(f"{name} done in {time.perf_counter() - t:.1f} s")
     return out
 
