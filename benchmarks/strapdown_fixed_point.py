@@ -125,16 +125,7 @@ def _fixed_point_strapdown(passes, z="prefix"):
     return strapdown
 
 
-def _stub_strapdown(m, dtheta, dvel, dt, ref=None):
-    """No strapdown at all (the state held over the epoch; wrong answers): the filter's time
-    without it bounds what any faster strapdown can save (``--stub``)."""
-    import jax.numpy as jnp
-
-    K = dt.shape[0]
-    return m, type(m.nav)(*(jnp.broadcast_to(x, (K,) + x.shape) for x in m.nav))
-
-
-STUB = -1  # the pass count that stands for _stub_strapdown
+STUB = -1  # the pass count that stands for navjax.bench.suite.no_strapdown (--stub)
 
 
 @contextlib.contextmanager
@@ -142,10 +133,11 @@ def swapped(passes, z="prefix"):
     """navjax.filter._strapdown (the epoch's inner scan) replaced by the fixed point (``passes`` >
     0) or the stub (``passes`` = STUB) while the filter is traced."""
     from navjax import filter as flt
+    from navjax.bench.suite import no_strapdown
 
     orig = flt._strapdown
     if passes == STUB:
-        flt._strapdown = _stub_strapdown
+        flt._strapdown = no_strapdown
     elif passes:
         flt._strapdown = _fixed_point_strapdown(passes, z)
     try:

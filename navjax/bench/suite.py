@@ -691,6 +691,16 @@ def _patched(module, name, value):
         setattr(module, name, old)
 
 
+def no_strapdown(m, dtheta, dvel, dt, ref=None):
+    """A stand-in for navjax.filter._strapdown that holds the state over the epoch (wrong
+    answers): the filter without its strapdown, what :func:`bench_profile`'s ``epoch_algebra``
+    and benchmarks/strapdown_fixed_point.py's ``--stub`` time."""
+    import jax.numpy as jnp
+
+    K = dt.shape[0]
+    return m, type(m.nav)(*(jnp.broadcast_to(x, (K,) + x.shape) for x in m.nav))
+
+
 def bench_profile(drive: Drive, repeats: int = 2) -> dict:
     """Where the filter's time goes (findings in benchmarks/README.md).
 
@@ -702,9 +712,9 @@ def bench_profile(drive: Drive, repeats: int = 2) -> dict:
       (``navjax.filter._mechanize_epoch``: K samples per epoch, no covariance), and its gradient
       w.r.t. the bias estimates it is fed (the reverse pass through the inner scan, checkpointed
       per epoch as in the filter);
-    - ``epoch_algebra``: the whole filter with the inner scan replaced by ONE mechanization step
-      over the summed increments of the epoch (so what is left is Phi/Qd, P propagation, the
-      stacked measurement, the gate, the Joseph update, the feedback), and its gradient.
+    - ``epoch_algebra``: the whole filter with no strapdown (:func:`no_strapdown`: the state
+      held over the epoch; so what is left is Phi/Qd, P propagation, the stacked measurement,
+      the gate, the Joseph update, the feedback), and its gradient.
 
     This uses private pieces of navjax.filter, so it may break when filter.py changes; the
     suite then records an error for this section only.
@@ -739,12 +749,13 @@ def bench_profile(drive: Drive, repeats: int = 2) -> dict:
     _, t["grad_no_checkpoint"], _ = timed(lambda: vg_nc(u0, ep), repeats)
 
     real = flt._mechanize_epoch
+    layout = noisemap.layout_for(p)
     c0 = flt.initial_carry(start, noisemap.noise_from_params(p), aid)
 
     def mech_only(bias, ep):
         def body(c, blk):
-            m, acc, lat = real(c, blk)
-            s = sum(jnp.sum(x) for x in jax.tree_util.tree_leaves((m.nav, acc, lat)))
+            m, navs, dth_c, dv_c = real(c, blk, layout)
+            s = sum(jnp.sum(x) for x in jax.tree_util.tree_leaves((m.nav, navs, dth_c, dv_c)))
             return c._replace(mech=m), s
 
         c = c0._replace(b_a=bias[:3], b_g=bias[3:])
@@ -757,15 +768,9 @@ def bench_profile(drive: Drive, repeats: int = 2) -> dict:
     _, t["mechanization"], _ = timed(lambda: m_fwd(z6, ep), repeats)
     _, t["mechanization_grad"], _ = timed(lambda: m_vg(z6, ep), repeats)
 
-    def one_step(c, blk):
-        T = jnp.sum(blk.dt)
-        b = blk._replace(dtheta=jnp.sum(blk.dtheta, axis=0, keepdims=True),
-                         dvel=jnp.sum(blk.dvel, axis=0, keepdims=True), dt=T[None])
-        return real(c, b)
-
     a_fwd = jax.jit(lambda u, ep: loglik(u, ep, False))
     a_vg = jax.jit(jax.value_and_grad(lambda u, ep: loglik(u, ep, True)))
-    with _patched(flt, "_mechanize_epoch", one_step):  # traced (first call) inside
+    with _patched(flt, "_strapdown", no_strapdown):  # traced (first call) inside
         _, t["epoch_algebra"], _ = timed(lambda: a_fwd(u0, ep), repeats)
         _, t["epoch_algebra_grad"], _ = timed(lambda: a_vg(u0, ep), repeats)
 
