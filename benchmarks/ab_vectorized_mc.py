@@ -48,12 +48,12 @@ def main(argv=None):
     import numpy as np
 
     from navjax import error_model, mc, noisemap, runner, sim
-    from navjax import filter as flt
+    from navjax import ins
     from navjax import params as prm
     from navjax.bench.suite import IMU_RATE_HZ, PROFILE, SENSORS, curve_starts
     from navjax.inputs import CONFIGS
 
-    new_mech, new_disc = flt.mech_step, error_model.discretize
+    new_mech, new_disc = ins.mech_step, error_model.discretize
     old_mech = _old_ins(args.old_rev)
 
     def old_disc(F, q, T, squarings=4, coupled=None, driven=None):
@@ -76,10 +76,10 @@ def main(argv=None):
     compiled = {}
     try:
         for name, (m, d) in variants.items():
-            flt.mech_step, error_model.discretize = m, d  # read when the program is traced
+            ins.mech_step, error_model.discretize = m, d  # read when the program is traced
             compiled[name] = jax.jit(lambda *a: mc.run_chunk.__wrapped__(*a, win=win)).lower(*call).compile()
     finally:
-        flt.mech_step, error_model.discretize = new_mech, new_disc
+        ins.mech_step, error_model.discretize = new_mech, new_disc
     times = {k: [] for k in compiled}
     out = {}
     for _ in range(args.rounds):

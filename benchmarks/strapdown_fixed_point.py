@@ -91,12 +91,12 @@ def mechanize_epoch(m, dtheta, dvel, dt, ref, passes: int, z: str = "prefix"):
     lla = nav.lla + jnp.cumsum(jax.vmap(earth.lla_rate_at, in_axes=(None, 0))(e0, v_mid) * dt[:, None], axis=0)
     Z = jnp.broadcast_to(one, (K, 4))
 
-    vel = jax.vmap(ins.velocity_update, in_axes=(0, 0, 0, 0, 0, 0, None))
+    vel = jax.vmap(ins.velocity_update, in_axes=(0, 0, 0, None))
     pos = jax.vmap(ins.position_update, in_axes=(0, 0, 0, 0, None))
     for _ in range(passes):
         lla_p, v_p = shift(nav.lla, lla), shift(nav.v_n, v)
         q_p = attitude(shift(one, Z), B_prev)
-        v_new = vel(ins.NavState(lla_p, v_p, q_p), dtheta, dvel, dth_p, dv_p, dt, ref)
+        v_new = vel(ins.NavState(lla_p, v_p, q_p), dv_b, dt, ref)
         v = nav.v_n + jnp.cumsum(v_new - v_p, axis=0)
         lla_new, zeta = pos(lla_p, shift(nav.v_n, v), v, dt, ref)
         lla = nav.lla + jnp.cumsum(lla_new - lla_p, axis=0)

@@ -107,7 +107,7 @@ from navjax.inputs import (FAULT_NONFINITE_P, FAULT_NONFINITE_STATE, FAULT_S_NOT
                            IMU_HOLD_S, IMU_RANGE_FRACTION, IMU_SPIKE,
                            LIKELIHOOD_TERMS, N_ROWS, ROWS, SENSORS, Aiding, Carry, EpochOut, Epochs, Noise, Result,
                            Start, Tape)
-from navjax.ins import Mech, NavState, mech_step
+from navjax.ins import TRAJECTORY, Mech, NavState, strapdown
 from navjax.rotations import dcm_from_quat, euler_from_quat, quat_from_rotvec, quat_mul, skew
 
 # A sensor rejected by the gate this many epochs in a row is not forced in (that took a 300-m GNSS
@@ -161,18 +161,11 @@ def _mechanize_epoch(c: Carry, blk: Epochs, layout: S.Layout, vectorized: bool =
 
 
 def _strapdown(m: Mech, dtheta, dvel, dt, ref=None):
-    """Inner scan: one navjax.ins.mech_step per sample (a sample with dt = 0 changes nothing;
-    only ``Mech`` is carried, and each step is rematerialized in reverse mode, so the gradient
-    stores one carry per sample).  Returns the end Mech and the NavState at every sample."""
-
-    @jax.checkpoint
-    def step(m, x):
-        dth, dv, dt = x
-        m_new = mech_step(m, dth, dv, dt, ref)
-        m = jax.tree_util.tree_map(lambda a, b: jnp.where(dt > 0, a, b), m_new, m)
-        return m, m.nav
-
-    return jax.lax.scan(step, m, (dtheta, dvel, dt))
+    """Inner scan: navjax.ins.strapdown (one mech_step per sample; a sample with dt = 0 changes
+    nothing; its derivative is the recursion of the steps' Jacobians, which stores only the
+    epoch's trajectory, not every step's linearization).  Returns the end Mech and the NavState
+    at every sample."""
+    return strapdown(m, dtheta, dvel, dt, ref)
 
 
 def _latches(navs: NavState, dth_c, dt, blk: Epochs):
@@ -747,8 +740,9 @@ def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_c
       aid: configuration flags (aiding(name)).
       outages: (n, 2) GNSS outage windows [start, end) in drive time; +inf rows are unused.
       gate_chi2: (4,) chi-square thresholds by degrees of freedom 0..3 (inf: no gating).
-      checkpoint: rematerialize each epoch's inner scan in reverse mode, so the gradient stores
-        one carry per epoch instead of one per IMU sample.
+      checkpoint: rematerialize each epoch in reverse mode, so the gradient stores one carry
+        and the strapdown's samples (navjax.ins.TRAJECTORY, 16 numbers a sample) per epoch
+        instead of every intermediate.
       layout: the state layout (navjax.states.Layout); default: the one of the arrays' size
         (``aid.states``), which must match ``noise.P0_diag``.  The size cannot tell
         ``gnss_vel_outliers`` (no states): name the layout (:func:`navjax.noisemap.layout_for`) for a likelihood
@@ -787,8 +781,8 @@ def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_c
         raise ValueError(f"layout {layout} has {layout.n} states, the aiding flags {n}")
     body = lambda c, blk: _epoch(c, blk, start=start, noise=noise, aid=aid, outages=outages, gate_chi2=gate_chi2,  # noqa: E731
                                  layout=layout, tape=tape, likelihood_terms=likelihood_terms, vectorized=vectorized)
-    if checkpoint:
-        body = jax.checkpoint(body)
+    if checkpoint:  # the epoch's strapdown samples are kept: its derivative needs them, not a second scan
+        body = jax.checkpoint(body, policy=jax.checkpoint_policies.save_only_these_names(TRAJECTORY))
     c0 = initial_carry(start, noise, aid)
     if n_valid is None or tape:
         final, outs = jax.lax.scan(body, c0, epochs)

@@ -154,3 +154,56 @@ def test_a_reference_latitude_changes_the_strapdown_only_by_rounding():
     assert float(jnp.max(jnp.abs(earth.dlla_to_ned(a.nav.lla - b.nav.lla, a.nav.lla)))) < 1e-9
     assert float(jnp.max(jnp.abs(a.nav.v_n - b.nav.v_n))) < 1e-11
     assert float(jnp.max(jnp.abs(a.nav.q_nb - b.nav.q_nb))) < 1e-13
+
+
+def _plain_strapdown(m, dtheta, dvel, dt, ref):
+    """ins.strapdown's numbers as a plain scan of mech_step, differentiated by JAX itself."""
+
+    def step(m, x):
+        m_new = ins.mech_step(m, *x, ref)
+        m = jax.tree_util.tree_map(lambda a, b: jnp.where(x[2] > 0, a, b), m_new, m)
+        return m, m.nav
+
+    return jax.lax.scan(step, m, (dtheta, dvel, dt))
+
+
+@pytest.mark.parametrize("with_ref", [False, True])
+def test_strapdown_derivatives_are_those_of_the_plain_scan(with_ref):
+    """ins.strapdown's own derivative (the recursion of the steps' Jacobians) against JAX's
+    derivative of the plain scan: reverse mode and forward mode, with respect to the start, the
+    increments and the intervals, over an epoch whose last samples are padding (dt = 0).  A
+    wrong Jacobian, a dropped tangent or a padding sample that moved the tangent fails it."""
+    rng = np.random.default_rng(7)
+    K = 50
+    lla0 = jnp.array([np.deg2rad(44.2), np.deg2rad(-76.5), 90.0])
+    q0 = quat_from_euler(jnp.deg2rad(jnp.array([2.0, -1.0, 40.0])))
+    m = ins.init_mech(ins.NavState(lla0, jnp.array([25.0, 15.0, -0.3]), q0),
+                      rng.normal(0.0, 2e-3, 3), rng.normal(0.0, 0.05, 3))
+    dth = jnp.asarray(rng.normal(0.0, 2e-3, (K, 3)))
+    dv = jnp.asarray(rng.normal(0.0, 0.05, (K, 3)) + np.array([0.0, 0.0, -9.8 * 0.02]))
+    dt = jnp.asarray(np.where(np.arange(K) < K - 4, 0.02, 0.0))
+    ref = earth.lat_ref(lla0[0]) if with_ref else None
+    w = [jnp.asarray(rng.normal(size=s)) for s in ((K, 3), (K, 3), (K, 4), (3,), (3,))]
+
+    def loss(sd, m, dth, dv, dt):
+        end, navs = sd(m, dth, dv, dt, ref)
+        # scaled so that every output matters (position in radians, attitude, coning memory)
+        return (jnp.sum(w[0] * navs.lla * jnp.array([6.4e6, 6.4e6, 1.0])) + jnp.sum(w[1] * navs.v_n)
+                + 100.0 * jnp.sum(w[2] * navs.q_nb) + jnp.sum(w[3] * end.dtheta_prev) + jnp.sum(w[4] * end.dvel_prev))
+
+    args = (m, dth, dv, dt)
+    g_new = jax.grad(lambda *a: loss(ins.strapdown, *a), argnums=(0, 1, 2, 3))(*args)
+    g_ref = jax.grad(lambda *a: loss(_plain_strapdown, *a), argnums=(0, 1, 2, 3))(*args)
+    for a, b in zip(jax.tree_util.tree_leaves(g_new), jax.tree_util.tree_leaves(g_ref)):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(b))))
+    # the padding samples' increments move nothing
+    assert float(jnp.max(jnp.abs(g_new[1][-4:]))) == 0.0
+    tangents = jax.tree_util.tree_map(lambda x: jnp.asarray(rng.normal(size=jnp.shape(x))), args)
+    _, t_new = jax.jvp(lambda *a: ins.strapdown(*a, ref), args, tangents)
+    _, t_ref = jax.jvp(lambda *a: _plain_strapdown(*a, ref), args, tangents)
+    for a, b in zip(jax.tree_util.tree_leaves(t_new), jax.tree_util.tree_leaves(t_ref)):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(b))))
+    # and the numbers themselves are the plain scan's
+    for a, b in zip(jax.tree_util.tree_leaves(ins.strapdown(*args, ref)),
+                    jax.tree_util.tree_leaves(_plain_strapdown(*args, ref))):
+        np.testing.assert_array_equal(a, b)
