@@ -118,7 +118,7 @@ def _fixed_point_strapdown(passes, z="prefix"):
     (the epoch's start where the filter passes none)."""
     from navjax import earth
 
-    def strapdown(m, dtheta, dvel, dt, ref=None):
+    def strapdown(m, dtheta, dvel, dt, ref=None, jacobians=True):
         ref = earth.lat_ref(m.nav.lla[0]) if ref is None else ref
         return mechanize_epoch(m, dtheta, dvel, dt, ref, passes, z)
 

@@ -107,7 +107,7 @@ from navjax.inputs import (FAULT_NONFINITE_P, FAULT_NONFINITE_STATE, FAULT_S_NOT
                            IMU_HOLD_S, IMU_RANGE_FRACTION, IMU_SPIKE,
                            LIKELIHOOD_TERMS, N_ROWS, ROWS, SENSORS, Aiding, Carry, EpochOut, Epochs, Noise, Result,
                            Start, Tape)
-from navjax.ins import TRAJECTORY, Mech, NavState, strapdown
+from navjax.ins import TRAJECTORY, Mech, NavState, strapdown, strapdown_scan
 from navjax.rotations import dcm_from_quat, euler_from_quat, quat_from_rotvec, quat_mul, skew
 
 # A sensor rejected by the gate this many epochs in a row is not forced in (that took a 300-m GNSS
@@ -145,7 +145,7 @@ class Latch(NamedTuple):
     w_ib: jnp.ndarray
 
 
-def _mechanize_epoch(c: Carry, blk: Epochs, layout: S.Layout, vectorized: bool = False):
+def _mechanize_epoch(c: Carry, blk: Epochs, layout: S.Layout, vectorized: bool = False, jacobians: bool = True):
     """The epoch's strapdown (:func:`_strapdown`) on its compensated increments (biases, and with
     the IMU scale-factor layout ``(x - b dt) / (1 + s)``); ``vectorized`` (:func:`run`): with the
     Earth terms expanded about the epoch's starting latitude (navjax.ins.mech_step).  Returns the
@@ -156,16 +156,16 @@ def _mechanize_epoch(c: Carry, blk: Epochs, layout: S.Layout, vectorized: bool =
         dth_c = dth_c / (1.0 + c.s_g)
         dv_c = dv_c / (1.0 + c.s_a)
     ref = earth.lat_ref(c.mech.nav.lla[0]) if vectorized else None
-    m, navs = _strapdown(c.mech, dth_c, dv_c, blk.dt, ref)
+    m, navs = _strapdown(c.mech, dth_c, dv_c, blk.dt, ref, jacobians)
     return m, navs, dth_c, dv_c
 
 
-def _strapdown(m: Mech, dtheta, dvel, dt, ref=None):
-    """Inner scan: navjax.ins.strapdown (one mech_step per sample; a sample with dt = 0 changes
-    nothing; its derivative is the recursion of the steps' Jacobians, which stores only the
-    epoch's trajectory, not every step's linearization).  Returns the end Mech and the NavState
-    at every sample."""
-    return strapdown(m, dtheta, dvel, dt, ref)
+def _strapdown(m: Mech, dtheta, dvel, dt, ref=None, jacobians=True):
+    """Inner scan: one navjax.ins.mech_step per sample (a sample with dt = 0 changes nothing).
+    ``jacobians``: differentiated as navjax.ins.strapdown (the recursion of the steps' Jacobians,
+    for reverse mode), else as navjax.ins.strapdown_scan (JAX's own derivative of every step, for
+    forward mode); the same numbers.  Returns the end Mech and the NavState at every sample."""
+    return (strapdown if jacobians else strapdown_scan)(m, dtheta, dvel, dt, ref)
 
 
 def _latches(navs: NavState, dth_c, dt, blk: Epochs):
@@ -599,12 +599,12 @@ def _carry_baro_reading(c: Carry, blk: Epochs, h_baro, h_end):
 
 
 def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layout, tape=False,
-           likelihood_terms=True, vectorized=False):
+           likelihood_terms=True, vectorized=False, jacobians=True):
     sat, spike = _imu_flags(blk, noise)
     blk, imu_var, imu_hold, imu_run = jax.lax.cond(
         jnp.any(sat | spike), lambda: _imu_errors(blk, sat, spike, c.imu_hold, c.imu_run),
         lambda: _imu_clean(blk, c.imu_hold, c.imu_run))
-    m, navs, dth_c, dv_c = _mechanize_epoch(c, blk, layout, vectorized)
+    m, navs, dth_c, dv_c = _mechanize_epoch(c, blk, layout, vectorized, jacobians)
     mdl = epoch_model(c, blk, navs, dth_c, dv_c, start=start, noise=noise, aid=aid, outages=outages, layout=layout,
                       imu_var=imu_var, imu_flagged=jnp.any(sat | spike, axis=1), vectorized=vectorized)
     Phi, Qd, z, H, R, rows, e_gnss = mdl.Phi, mdl.Qd, mdl.z, mdl.H, mdl.R, mdl.rows, mdl.e_gnss
@@ -740,9 +740,13 @@ def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_c
       aid: configuration flags (aiding(name)).
       outages: (n, 2) GNSS outage windows [start, end) in drive time; +inf rows are unused.
       gate_chi2: (4,) chi-square thresholds by degrees of freedom 0..3 (inf: no gating).
-      checkpoint: rematerialize each epoch in reverse mode, so the gradient stores one carry
-        and the strapdown's samples (navjax.ins.TRAJECTORY, 16 numbers a sample) per epoch
-        instead of every intermediate.
+      checkpoint: the program is for reverse mode (a gradient): each epoch is rematerialized, so
+        the gradient stores one carry and the strapdown's samples (navjax.ins.TRAJECTORY, 16
+        numbers a sample) per epoch instead of every intermediate, and the strapdown's derivative
+        is the recursion of its steps' Jacobians (navjax.ins.strapdown).  False: for a run or a
+        forward-mode pass (the Fisher information over many directions, which runs and
+        compiles faster with JAX's own derivative of the strapdown, navjax.ins.strapdown_scan);
+        the same numbers either way.
       layout: the state layout (navjax.states.Layout); default: the one of the arrays' size
         (``aid.states``), which must match ``noise.P0_diag``.  The size cannot tell
         ``gnss_vel_outliers`` (no states): name the layout (:func:`navjax.noisemap.layout_for`) for a likelihood
@@ -780,7 +784,8 @@ def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_c
     if layout.n != n:
         raise ValueError(f"layout {layout} has {layout.n} states, the aiding flags {n}")
     body = lambda c, blk: _epoch(c, blk, start=start, noise=noise, aid=aid, outages=outages, gate_chi2=gate_chi2,  # noqa: E731
-                                 layout=layout, tape=tape, likelihood_terms=likelihood_terms, vectorized=vectorized)
+                                 layout=layout, tape=tape, likelihood_terms=likelihood_terms, vectorized=vectorized,
+                                 jacobians=checkpoint)
     if checkpoint:  # the epoch's strapdown samples are kept: its derivative needs them, not a second scan
         body = jax.checkpoint(body, policy=jax.checkpoint_policies.save_only_these_names(TRAJECTORY))
     c0 = initial_carry(start, noise, aid)

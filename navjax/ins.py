@@ -151,14 +151,25 @@ TRAJECTORY = "strapdown_trajectory"  # the name of strapdown's samples in its de
 
 def _held_steps(m: Mech, dtheta, dvel, dt, ref):
     """:func:`mech_step` per sample, a sample with dt = 0 changing nothing: the end Mech and the
-    Mech after every sample (stacked)."""
+    Mech after every sample (stacked).  Each step is rematerialized in reverse mode (where JAX
+    differentiates this scan itself, :func:`strapdown_scan`), so its gradient stores one carry per
+    sample."""
 
+    @jax.checkpoint
     def step(m, x):
         m_new = mech_step(m, *x, ref)
         m = jax.tree_util.tree_map(lambda a, b: jnp.where(x[2] > 0, a, b), m_new, m)
         return m, m
 
     return jax.lax.scan(step, m, (dtheta, dvel, dt))
+
+
+def strapdown_scan(m: Mech, dtheta, dvel, dt, ref: earth.LatRef | None = None):
+    """:func:`strapdown`'s numbers as a plain scan, which JAX differentiates step by step: what a
+    forward-mode pass over many directions (a Fisher information) runs and compiles faster, where
+    :func:`strapdown`'s own derivative pays off in reverse mode."""
+    m_end, ms = _held_steps(m, dtheta, dvel, dt, ref)
+    return m_end, ms.nav
 
 
 @jax.custom_jvp

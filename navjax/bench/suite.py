@@ -691,7 +691,7 @@ def _patched(module, name, value):
         setattr(module, name, old)
 
 
-def no_strapdown(m, dtheta, dvel, dt, ref=None):
+def no_strapdown(m, dtheta, dvel, dt, ref=None, jacobians=True):
     """A stand-in for navjax.filter._strapdown that holds the state over the epoch (wrong
     answers): the filter without its strapdown, what :func:`bench_profile`'s ``epoch_algebra``
     and benchmarks/strapdown_fixed_point.py's ``--stub`` time."""
