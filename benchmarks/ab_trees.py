@@ -8,7 +8,7 @@ commits can be compared side by side (A/B) on one machine in one session.
 
 Each call prints one JSON line: forward (``runner.run``, ``full``), value-and-gradient of the fit
 loss and the score + Fisher information (``tuning.loss``), in seconds per hour of drive, best of
-3 after the first call, on a 10-minute simulated campus drive with the paper sensors (simulated
+3 after the first call (and the first calls of the last two, which trace and compile them), on a 10-minute simulated campus drive with the paper sensors (simulated
 once per tree into /tmp/navjax_ab_10min/<tree hash>, in that tree's file format).  Alternate the trees and repeat:
 the machine's load moves absolute times by tens of percent.
 """
@@ -49,13 +49,16 @@ DRIVE = Path("/tmp/navjax_ab_10min") / __import__("hashlib").sha1(tree.encode())
 
 
 def best(f, n=3):
+    """``(first call, best of n after it)`` in seconds (the first call traces and compiles)."""
+    t = time.perf_counter()
     f()
+    first = time.perf_counter() - t
     times = []
     for _ in range(n):
         t = time.perf_counter()
         f()
         times.append(time.perf_counter() - t)
-    return min(times)
+    return first, min(times)
 
 
 def montecarlo():
@@ -94,7 +97,7 @@ def main():
     prep = runner.prepare(read_drive(DRIVE))
     p = prm.paper()
     hours = float(np.sum(np.asarray(prep.epochs.dt))) / 3600.0
-    fwd = best(lambda: runner.run(prep, p, "full").loglik.block_until_ready(), ARGS.repeats)
+    fwd = best(lambda: runner.run(prep, p, "full").loglik.block_until_ready(), ARGS.repeats)[1]
     extra = forward_cost(prep, p) if ARGS.cost else {}
     if ARGS.forward_only:
         print(json.dumps({"tree": tree, "forward_s_per_h": fwd / hours, "repeats": ARGS.repeats, **extra}))
@@ -102,10 +105,11 @@ def main():
     spec = tp.make_spec("full", p)
     u0 = tp.to_unconstrained(p, spec)
     loss = make_loss(Problem((prep,), p, spec, "full", None), u0)
-    grad = best(lambda: loss.value_and_grad(u0)[1].block_until_ready())
-    fisher = best(lambda: loss.score_and_fisher(u0)[1].block_until_ready(), 2)
+    grad_first, grad = best(lambda: loss.value_and_grad(u0)[1].block_until_ready())
+    fisher_first, fisher = best(lambda: loss.score_and_fisher(u0)[1].block_until_ready(), 2)
     print(json.dumps({"tree": tree, "forward_s_per_h": fwd / hours, "grad_s_per_h": grad / hours,
-                      "grad_over_forward": grad / fwd, "fisher_s_per_h": fisher / hours, **extra}))
+                      "grad_over_forward": grad / fwd, "fisher_s_per_h": fisher / hours,
+                      "grad_first_call_s": grad_first, "fisher_first_call_s": fisher_first, **extra}))
 
 
 def forward_cost(prep, p) -> dict:
