@@ -156,23 +156,13 @@ def test_a_reference_latitude_changes_the_strapdown_only_by_rounding():
     assert float(jnp.max(jnp.abs(a.nav.q_nb - b.nav.q_nb))) < 1e-13
 
 
-def _plain_strapdown(m, dtheta, dvel, dt, ref):
-    """ins.strapdown's numbers as a plain scan of mech_step, differentiated by JAX itself."""
-
-    def step(m, x):
-        m_new = ins.mech_step(m, *x, ref)
-        m = jax.tree_util.tree_map(lambda a, b: jnp.where(x[2] > 0, a, b), m_new, m)
-        return m, m.nav
-
-    return jax.lax.scan(step, m, (dtheta, dvel, dt))
-
-
 @pytest.mark.parametrize("with_ref", [False, True])
 def test_strapdown_derivatives_are_those_of_the_plain_scan(with_ref):
     """ins.strapdown's own derivative (the recursion of the steps' Jacobians) against JAX's
-    derivative of the plain scan: reverse mode and forward mode, with respect to the start, the
-    increments and the intervals, over an epoch whose last samples are padding (dt = 0).  A
-    wrong Jacobian, a dropped tangent or a padding sample that moved the tangent fails it."""
+    derivative of the plain scan (ins.strapdown_scan, the same steps): reverse mode and forward
+    mode, with respect to the start, the increments and the intervals, over an epoch whose last
+    samples are padding (dt = 0).  A wrong Jacobian, a dropped tangent or a padding sample that
+    moved the tangent fails it; and its numbers are mech_step's, sample by sample."""
     rng = np.random.default_rng(7)
     K = 50
     lla0 = jnp.array([np.deg2rad(44.2), np.deg2rad(-76.5), 90.0])
@@ -193,17 +183,22 @@ def test_strapdown_derivatives_are_those_of_the_plain_scan(with_ref):
 
     args = (m, dth, dv, dt)
     g_new = jax.grad(lambda *a: loss(ins.strapdown, *a), argnums=(0, 1, 2, 3))(*args)
-    g_ref = jax.grad(lambda *a: loss(_plain_strapdown, *a), argnums=(0, 1, 2, 3))(*args)
+    g_ref = jax.grad(lambda *a: loss(ins.strapdown_scan, *a), argnums=(0, 1, 2, 3))(*args)
     for a, b in zip(jax.tree_util.tree_leaves(g_new), jax.tree_util.tree_leaves(g_ref)):
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(b))))
     # the padding samples' increments move nothing
     assert float(jnp.max(jnp.abs(g_new[1][-4:]))) == 0.0
     tangents = jax.tree_util.tree_map(lambda x: jnp.asarray(rng.normal(size=jnp.shape(x))), args)
     _, t_new = jax.jvp(lambda *a: ins.strapdown(*a, ref), args, tangents)
-    _, t_ref = jax.jvp(lambda *a: _plain_strapdown(*a, ref), args, tangents)
+    _, t_ref = jax.jvp(lambda *a: ins.strapdown_scan(*a, ref), args, tangents)
     for a, b in zip(jax.tree_util.tree_leaves(t_new), jax.tree_util.tree_leaves(t_ref)):
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(b))))
-    # and the numbers themselves are the plain scan's
-    for a, b in zip(jax.tree_util.tree_leaves(ins.strapdown(*args, ref)),
-                    jax.tree_util.tree_leaves(_plain_strapdown(*args, ref))):
-        np.testing.assert_array_equal(a, b)
+    # and the numbers themselves are those of mech_step, sample by sample (the padding held)
+    end, navs = ins.strapdown(*args, ref)
+    a = m
+    for k in range(K):
+        a = ins.mech_step(a, dth[k], dv[k], dt[k], ref) if dt[k] > 0 else a
+        np.testing.assert_allclose(navs.lla[k], a.nav.lla, rtol=1e-15)
+        np.testing.assert_allclose(navs.v_n[k], a.nav.v_n, rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(navs.q_nb[k], a.nav.q_nb, rtol=1e-13, atol=1e-15)
+    np.testing.assert_array_equal(end.dtheta_prev, a.dtheta_prev)
