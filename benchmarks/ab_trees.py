@@ -8,8 +8,9 @@ commits can be compared side by side (A/B) on one machine in one session.
 
 Each call prints one JSON line: forward (``runner.run``, ``full``), value-and-gradient of the fit
 loss and the score + Fisher information (``tuning.loss``), in seconds per hour of drive, best of
-3 after the first call (and the first calls of the last two, which trace and compile them), on a 10-minute simulated campus drive with the paper sensors (simulated
-once per tree into /tmp/navjax_ab_10min/<tree hash>, in that tree's file format).  Alternate the trees and repeat:
+3 after the first call (and the first calls of the last two, which trace and compile them), on
+a 10-minute simulated campus drive with the paper sensors (simulated once per tree into
+/tmp/navjax_ab_10min/<tree hash>, in that tree's file format).  Alternate the trees and repeat:
 the machine's load moves absolute times by tens of percent.
 """
 
