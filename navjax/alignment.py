@@ -9,19 +9,14 @@ so for them the heading comes from GNSS velocity once the vehicle moves: yaw = a
 """
 
 import jax.numpy as jnp
-import numpy as np
 
+from navjax.arrays import array_module
 from navjax.rotations import dcm_from_euler
-
-
-def _xp(x):
-    """NumPy for NumPy input (the start-up: nothing to compile), jax.numpy otherwise (traced, vmapped)."""
-    return np if isinstance(x, (np.ndarray, np.generic, float, int)) else jnp
 
 
 def level(f_b_mean):
     """Roll and pitch [rad] from the mean specific force [m/s^2] (or mean dvel / dt) at rest."""
-    xp = _xp(f_b_mean)
+    xp = array_module(f_b_mean)
     fx, fy, fz = f_b_mean[0], f_b_mean[1], f_b_mean[2]
     roll = xp.arctan2(-fy, -fz)
     pitch = xp.arctan2(fx, xp.hypot(fy, fz))
@@ -41,12 +36,12 @@ def heading_from_velocity(v_n):
     ``v_n`` is one velocity (3,) or a window of epochs (k, 3) on a straight stretch, whose mean is
     used: the heading noise is sigma_v / (speed sqrt(k)).
     """
-    xp = _xp(v_n)
+    xp = array_module(v_n)
     v = xp.mean(xp.atleast_2d(v_n), axis=0)
     return xp.arctan2(v[1], v[0])
 
 
 def static_mean(dtheta, dvel, dt_total):
     """Mean angular rate and specific force over a window of increments (N,3) spanning dt_total s."""
-    xp = _xp(dtheta)
+    xp = array_module(dtheta)
     return xp.sum(dtheta, axis=0) / dt_total, xp.sum(dvel, axis=0) / dt_total

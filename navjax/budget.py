@@ -478,7 +478,7 @@ def _strong(p):
 
 
 def _aids(configs):
-    return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[inputs.aiding(c, S.BASE) for c in configs])
+    return jax.tree_util.tree_map(lambda *x: np.stack(x), *[inputs.aiding(c, S.BASE) for c in configs])
 
 
 def _check_layout(p):

@@ -25,6 +25,8 @@ import hashlib
 import os
 from pathlib import Path
 
+import numpy as np
+
 _DIR: list = [None]  # the folder of the entries; None: off
 MAX_BYTES = 256 << 20  # the folder's cap: the least recently used entries go first
 
@@ -111,7 +113,7 @@ def call(name: str, fn, args: tuple, static: dict, namedtuples=()):
     _register(namedtuples)
 
     leaves, treedef = jax.tree_util.tree_flatten(args)
-    leaves = [jax.numpy.asarray(x) for x in leaves]
+    leaves = [x if isinstance(x, jax.Array) else np.asarray(x) for x in leaves]  # host data stays on the host
     path = _DIR[0] / f"{name}-{_key(name, static, treedef, leaves)}.jaxexport"
     known = _LOADED.get(path)
     if known is not None:  # this process has it: jit's own cache, no second load or compile

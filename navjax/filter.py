@@ -99,6 +99,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from navjax import earth, error_model, kalman
 from navjax import measurements as meas
@@ -400,7 +401,7 @@ def stage(names) -> Stage:
             r = ROWS[name]
             blocks[name] = slice(len(idx), len(idx) + r.stop - r.start)
             idx.extend(range(r.start, r.stop))
-    return Stage(jnp.array(idx), blocks)
+    return Stage(np.array(idx), blocks)
 
 
 class Gate(NamedTuple):
@@ -690,7 +691,7 @@ def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layo
 
 def initial_carry(start: Start, noise: Noise, aid: Aiding) -> Carry:
     z3 = jnp.zeros(3)
-    P0_diag = noise.P0_diag.at[S.B_H].add(jnp.asarray(start.h0_sigma) ** 2)
+    P0_diag = jnp.asarray(noise.P0_diag).at[S.B_H].add(jnp.asarray(start.h0_sigma) ** 2)
     P0_diag = P0_diag.at[S.ATT.start:S.ATT.start + 2].add(jnp.asarray(start.att_sigma) ** 2)
     P0 = jnp.diag(P0_diag * aid.states)
     z = jnp.zeros(())

@@ -8,6 +8,7 @@ The start-up, the epochs, the Monte Carlo and the reports build and read these; 
 from typing import NamedTuple
 
 import jax.numpy as jnp
+import numpy as np
 
 from navjax import error_model
 from navjax import states as S
@@ -85,15 +86,15 @@ def configuration(name: str, field: str = "config") -> Configuration:
 
 
 def aiding(name: str, layout: S.Layout = S.BASE) -> Aiding:
-    """The rows and states of configuration ``name`` (:data:`CONFIGURATIONS`) as arrays."""
+    """The rows and states of configuration ``name`` (:data:`CONFIGURATIONS`) as NumPy arrays (host
+    constants: nothing to compile until the filter's program takes them)."""
     c = configuration(name)
     use_odo, use_baro = c.odometer, c.barometer
-    st = jnp.concatenate(
-        [jnp.ones(S.N_INS), jnp.full(3, float(use_odo)), jnp.full(2, float(use_baro)),
-         jnp.ones(layout.n - S.N)]
+    st = np.concatenate(
+        [np.ones(S.N_INS), np.full(3, float(use_odo)), np.full(2, float(use_baro)), np.ones(layout.n - S.N)]
     )
-    t = jnp.asarray(True)
-    return Aiding(t, t, jnp.asarray(use_odo), jnp.asarray(use_odo), jnp.asarray(use_baro), st)
+    t = np.bool_(True)
+    return Aiding(t, t, np.bool_(use_odo), np.bool_(use_odo), np.bool_(use_baro), st)
 
 
 class Noise(NamedTuple):
@@ -113,12 +114,12 @@ class Noise(NamedTuple):
     gnss_jump_prob: jnp.ndarray = 0.0  # probability of a jump at a fix (the likelihood's mixture weight)
     gnss_vel_out: jnp.ndarray = 0.0  # m/s, sigma of a GNSS velocity outlier (at a median fix)
     gnss_vel_out_prob: jnp.ndarray = 0.0  # probability that a GNSS velocity is an outlier
-    gyro_range: jnp.ndarray = jnp.inf  # rad/s, the gyro's full scale (samples near it are saturated)
-    accel_range: jnp.ndarray = jnp.inf  # m/s^2, the accelerometer's full scale
+    gyro_range: jnp.ndarray = np.inf  # rad/s, the gyro's full scale (samples near it are saturated)
+    accel_range: jnp.ndarray = np.inf  # m/s^2, the accelerometer's full scale
     gnss_vel_v: jnp.ndarray = 0.0  # m/s, the vertical GNSS velocity sigma (0: gnss_vel)
     odo_lever: jnp.ndarray = 0.0  # m, sigma of the odometer point's lever arm (navjax.measurements.odometer_dynamics_cov)
-    odo_lever_b: jnp.ndarray = jnp.zeros(3)  # m, lever arm IMU -> odometer point, body axes (navjax.measurements.odometer)
-    gnss_lever_db: jnp.ndarray = jnp.zeros(3)  # m, correction to Start.lever_b (the drive's antenna lever arm)
+    odo_lever_b: jnp.ndarray = np.zeros(3)  # m, lever arm IMU -> odometer point, body axes (navjax.measurements.odometer)
+    gnss_lever_db: jnp.ndarray = np.zeros(3)  # m, correction to Start.lever_b (the drive's antenna lever arm)
     odo_slip: jnp.ndarray = 0.0  # s, lateral velocity sigma per m/s^2 of lateral acceleration (side slip)
     odo_speed_accel: jnp.ndarray = 0.0  # s, speed sigma per m/s^2 of longitudinal acceleration
 
@@ -166,15 +167,15 @@ class Carry(NamedTuple):
     loglik: jnp.ndarray  # ()
     n_rows: jnp.ndarray  # () measurement rows scored by the likelihood (applied or gated)
     b_h: jnp.ndarray = 0.0  # () barometer height-offset estimate
-    gate_streak: jnp.ndarray = jnp.zeros(4, dtype=jnp.int32)  # (4,) consecutive gated epochs per sensor
-    s_a: jnp.ndarray = jnp.zeros(3)  # (3,) accelerometer scale-factor estimate (Layout.imu_scale)
-    s_g: jnp.ndarray = jnp.zeros(3)  # (3,) gyro scale-factor estimate (Layout.imu_scale)
-    e_gnss: jnp.ndarray = jnp.zeros(3)  # (3,) GNSS position-error estimate, NED [m] (Layout.gnss_gm)
-    imu_hold: jnp.ndarray = jnp.zeros(6)  # (6,) last unsaturated raw rate, gyro then accel (IMU faults)
-    imu_run: jnp.ndarray = jnp.zeros(6)  # (6,) length of the current run of saturated samples [s]
+    gate_streak: jnp.ndarray = np.zeros(4, dtype=np.int32)  # (4,) consecutive gated epochs per sensor
+    s_a: jnp.ndarray = np.zeros(3)  # (3,) accelerometer scale-factor estimate (Layout.imu_scale)
+    s_g: jnp.ndarray = np.zeros(3)  # (3,) gyro scale-factor estimate (Layout.imu_scale)
+    e_gnss: jnp.ndarray = np.zeros(3)  # (3,) GNSS position-error estimate, NED [m] (Layout.gnss_gm)
+    imu_hold: jnp.ndarray = np.zeros(6)  # (6,) last unsaturated raw rate, gyro then accel (IMU faults)
+    imu_run: jnp.ndarray = np.zeros(6)  # (6,) length of the current run of saturated samples [s]
     # (2,) the last barometer reading carried by the INS's height change to the epoch's start [m],
     # and 1 once there is one: the linearization point of the K_zb column (navjax.filter, "Scale factors")
-    dh_carried: jnp.ndarray = jnp.zeros(2)
+    dh_carried: jnp.ndarray = np.zeros(2)
 
 
 class EpochOut(NamedTuple):

@@ -220,7 +220,7 @@ def run_chunk(vehicle, p, noise, aids, gate, keys, i0s, lengths, *, win: Window,
 
 def stack_aiding(names, layout=flt.S.BASE):
     """Aiding flags of several configurations with a leading axis (for vmap)."""
-    return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[inputs.aiding(n, layout) for n in names])
+    return jax.tree_util.tree_map(lambda *x: np.stack(x), *[inputs.aiding(n, layout) for n in names])
 
 
 def shard_batch(x, mesh: Mesh):

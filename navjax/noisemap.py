@@ -4,16 +4,33 @@ they call for and the :class:`navjax.inputs.Noise` of the filter's noise and pri
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 from navjax import error_model
 from navjax import states as S
+from navjax.arrays import array_module
 from navjax.inputs import Noise
+
 
 def layout_for(p) -> S.Layout:
     """The state layout the parameters call for (concrete values: decide it before tracing)."""
     from navjax.params import BLOCK_SWITCHES
 
     return S.Layout(**{block: any(float(p[k]) > 0 for k in keys) for block, keys in BLOCK_SWITCHES.items()})
+
+
+def _diagonal(n: int, entries):
+    """The (n,) vector with ``entries`` [(index, value or list of values)] and zeros elsewhere;
+    NumPy for plain numbers (nothing to compile: navjax.arrays), jax.numpy for traced ones (the fit)."""
+    if array_module(*[x for _, v in entries for x in (v if isinstance(v, list) else [v])]) is np:
+        d = np.zeros(n)
+        for idx, v in entries:
+            d[idx] = v
+        return d
+    d = jnp.zeros(n)
+    for idx, v in entries:
+        d = d.at[idx].set(jnp.stack(v) if isinstance(v, list) else v)
+    return d
 
 
 def noise_from_params(p, layout: S.Layout | None = None) -> Noise:
@@ -34,19 +51,16 @@ def noise_from_params(p, layout: S.Layout | None = None) -> Noise:
         bh_rw=g["barometer__bias_rw_m_per_sqrt_h"],
     )
     rp, yaw = g["priors__roll_pitch_sigma_deg"], g["priors__yaw_sigma_deg"]
-    P0 = (jnp.zeros(layout.n)
-          .at[S.POS].set(g["priors__pos_sigma_m"] ** 2).at[S.VEL].set(g["priors__vel_sigma_m_per_s"] ** 2)
-          .at[S.ATT].set(jnp.stack([rp**2, rp**2, yaw**2]))
-          .at[S.BA].set(g["imu__accel_bias_mg"] ** 2).at[S.BG].set(g["imu__gyro_bias_deg_per_h"] ** 2)
-          .at[S.K_XO].set(g["odometer__scale_factor_error"] ** 2)
-          .at[S.DPSI].set(g["odometer__yaw_misalignment_deg"] ** 2)
-          .at[S.DTHETA].set(g["odometer__pitch_misalignment_deg"] ** 2)
-          .at[S.K_ZB].set(g["barometer__scale_factor_error"] ** 2).at[S.B_H].set(g["barometer__bias_sigma_m"] ** 2))
+    var = [(S.POS, g["priors__pos_sigma_m"] ** 2), (S.VEL, g["priors__vel_sigma_m_per_s"] ** 2),
+           (S.ATT, [rp**2, rp**2, yaw**2]), (S.BA, g["imu__accel_bias_mg"] ** 2),
+           (S.BG, g["imu__gyro_bias_deg_per_h"] ** 2), (S.K_XO, g["odometer__scale_factor_error"] ** 2),
+           (S.DPSI, g["odometer__yaw_misalignment_deg"] ** 2), (S.DTHETA, g["odometer__pitch_misalignment_deg"] ** 2),
+           (S.K_ZB, g["barometer__scale_factor_error"] ** 2), (S.B_H, g["barometer__bias_sigma_m"] ** 2)]
     if layout.imu_scale:
-        P0 = P0.at[layout.SA].set(g["imu__accel_scale_factor_ppm"] ** 2).at[layout.SG].set(
-            g["imu__gyro_scale_factor_ppm"] ** 2)
+        var += [(layout.SA, g["imu__accel_scale_factor_ppm"] ** 2), (layout.SG, g["imu__gyro_scale_factor_ppm"] ** 2)]
     if layout.gnss_gm:
-        P0 = P0.at[layout.GM].set(g["gnss__pos_corr_sigma_m"] ** 2)
+        var.append((layout.GM, g["gnss__pos_corr_sigma_m"] ** 2))
+    P0 = _diagonal(layout.n, var)
     return Noise(
         process=proc,
         gnss_pos_h=g["gnss__pos_sigma_h_m"],

@@ -19,9 +19,10 @@ import tomllib
 from pathlib import Path
 from typing import NamedTuple
 
-import jax.numpy as jnp
+import numpy as np
 
 from navjax import units
+from navjax.arrays import array_module
 from navjax.earth import G0
 from navjax.errors import NavjaxError
 
@@ -177,7 +178,7 @@ FIELDS = tuple(f"{s.section}__{s.key}" for s in TABLE)
 class Params(NamedTuple):
     """All parameters in SI, one scalar leaf each (a PyTree: differentiate or vmap over it)."""
 
-    values: dict  # field name "section__key" -> scalar (SI)
+    values: dict  # field name "section__key" -> scalar (SI; NumPy float64 as read, traced in a fit)
 
     def __getitem__(self, name):
         return self.values[name]
@@ -215,7 +216,7 @@ def from_datasheet(sections: dict, *, source="parameters") -> Params:
     values = {}
     for s in TABLE:
         v = sections.get(s.section, {}).get(s.key, s.default)
-        values[f"{s.section}__{s.key}"] = jnp.asarray(s.to_si(float(v)), dtype=jnp.float64)
+        values[f"{s.section}__{s.key}"] = np.float64(s.to_si(float(v)))
     return Params(values)
 
 
@@ -270,7 +271,7 @@ def with_states(p: Params, names) -> Params:
         for field, start in OPTIONAL_STATES[name].items():
             if float(p[field]) == 0.0:
                 spec = _BY_KEY[tuple(field.split("__", 1))]
-                out = out.replace(**{field: jnp.asarray(spec.to_si(start), dtype=jnp.float64)})
+                out = out.replace(**{field: np.float64(spec.to_si(start))})
     return out
 
 
@@ -393,14 +394,16 @@ BOUNDS = {
 def odometer_lever(p: Params):
     """(3,) the lever arm IMU -> odometer point, body FRD [m]: ``odometer.lever_{x,y,z}_m`` (the
     filter's rows and the simulator's IMU position read the same three keys)."""
-    return jnp.stack([p["odometer__lever_x_m"], p["odometer__lever_y_m"], p["odometer__lever_z_m"]])
+    xyz = [p["odometer__lever_x_m"], p["odometer__lever_y_m"], p["odometer__lever_z_m"]]
+    return array_module(*xyz).stack(xyz)
 
 
 def gnss_lever_correction(p: Params):
     """(3,) the correction to the drive's GNSS antenna lever arm, body FRD [m]:
     ``gnss.lever_corr_{x,y,z}_m`` (the filter's rows and the simulator's antenna add it to the
     drive's ``lever_arm_m``)."""
-    return jnp.stack([p["gnss__lever_corr_x_m"], p["gnss__lever_corr_y_m"], p["gnss__lever_corr_z_m"]])
+    xyz = [p["gnss__lever_corr_x_m"], p["gnss__lever_corr_y_m"], p["gnss__lever_corr_z_m"]]
+    return array_module(*xyz).stack(xyz)
 
 
 def datasheet_value(field: str, value_si) -> float:

@@ -91,3 +91,22 @@ def test_verbose_bad_input_stays_one_line(tmp_path, capsys):
     assert main(["run", str(tmp_path / "no_such_drive"), "--verbose"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("navjax: error:") and err.count("\n") == 1, err
+
+
+def test_a_runs_inputs_are_host_arrays():
+    """What runner.run builds before its program (the parameters' noise and priors, the
+    configuration's flags, the outage windows, the gate) is NumPy, so a warm command compiles no
+    small program for it (each one is about 10 ms of XLA, README "Where the time goes")."""
+    from navjax import inputs, noisemap
+    from navjax import params as prm
+
+    def host(tree):
+        return all(isinstance(x, (np.ndarray, np.generic, float, int)) for x in jax.tree_util.tree_leaves(tree))
+
+    p = prm.paper()
+    for q in (p, prm.with_states(p, ["imu_scale", "gnss_gm"])):
+        assert host(noisemap.noise_from_params(q))
+    assert all(host(inputs.aiding(c)) for c in inputs.CONFIGS)
+    # traced parameters still give a traced noise (the fit differentiates through it)
+    g = jax.grad(lambda s: noisemap.noise_from_params(p.replace(priors__pos_sigma_m=s)).P0_diag[0])(2.0)
+    assert g == pytest.approx(4.0)
