@@ -10,9 +10,15 @@ Each tree's navjax runs as ``python -m navjax.cli ARGS --report R`` with ``PYTHO
 its own sources, whatever the virtual environment has installed) and
 ``NAVJAX_COMPILATION_CACHE=CACHE`` (one folder for all trees: the entries of different sources do
 not collide).  One run per tree first fills the cache (``--no-warmup``: timed too); then
-``--rounds`` rounds, each tree once per round in turn.  Prints one JSON line per run: the tree,
-the round, the wall time seen from here and the report's ``timings_s``; ``--out FILE`` writes
-them all as one JSON report.
+``--rounds`` rounds, each tree once per round in turn.  ``--envs`` gives each tree, in order,
+environment variables of its own (``NAME=VALUE[,NAME=VALUE]``, ``-`` for none), so one tree
+named twice is an A/B of a setting (here the export cache, navjax/exportcache.py):
+
+    python benchmarks/ab_command.py --trees . . --envs - NAVJAX_EXPORT_CACHE=off \
+        --rounds 4 --cache /tmp/ab_cache -- run DRIVE --config full
+
+Prints one JSON line per run: the tree, its environment, the round, the wall time seen from here
+and the report's ``timings_s``; ``--out FILE`` writes them all as one JSON report.
 """
 
 from __future__ import annotations
@@ -27,16 +33,27 @@ import time
 from pathlib import Path
 
 
-def run_once(tree: Path, argv: list, cache: Path, workdir: Path, tag: str) -> dict:
+def run_once(tree: Path, argv: list, cache: Path, workdir: Path, tag: str, extra: dict | None = None) -> dict:
     report = workdir / f"{tag}.json"
-    env = {**os.environ, "PYTHONPATH": str(tree), "NAVJAX_COMPILATION_CACHE": str(cache)}
+    env = {**os.environ, "PYTHONPATH": str(tree), "NAVJAX_COMPILATION_CACHE": str(cache), **(extra or {})}
     t = time.perf_counter()
     proc = subprocess.run([sys.executable, "-m", "navjax.cli", *argv, "--report", str(report)], env=env,
                           cwd=workdir, capture_output=True, text=True)
     wall = time.perf_counter() - t
     if proc.returncode != 0:
         raise SystemExit(f"{tree}: navjax {' '.join(argv)} exited {proc.returncode}: {proc.stderr.strip()[-500:]}")
-    return {"tree": str(tree), "wall_s": wall, "timings_s": json.loads(report.read_text()).get("timings_s")}
+    return {"tree": str(tree), "env": extra or {}, "wall_s": wall,
+            "timings_s": json.loads(report.read_text()).get("timings_s")}
+
+
+def parse_env(text: str) -> dict:
+    """``NAME=VALUE[,NAME=VALUE]`` or ``-`` (none)."""
+    if text == "-":
+        return {}
+    pairs = [kv.split("=", 1) for kv in text.split(",")]
+    if any(len(kv) != 2 or not kv[0] for kv in pairs):
+        raise SystemExit(f"--envs: {text!r} is not NAME=VALUE[,NAME=VALUE] or -")
+    return dict(pairs)
 
 
 def main(argv=None) -> int:
@@ -46,6 +63,7 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", type=Path, required=True, help="the compilation cache folder of every run")
     ap.add_argument("--no-warmup", action="store_true", help="no untimed first run per tree")
     ap.add_argument("--out", type=Path, help="all runs as one JSON report")
+    ap.add_argument("--envs", nargs="+", help="per tree, in order: NAME=VALUE[,NAME=VALUE] or - (none)")
     ap.add_argument("command", nargs=argparse.REMAINDER, help="-- then the navjax command and its options")
     a = ap.parse_args(argv)
     command = a.command[1:] if a.command[:1] == ["--"] else a.command
@@ -55,21 +73,25 @@ def main(argv=None) -> int:
     for t in trees:
         if not (t / "navjax" / "__init__.py").is_file():
             ap.error(f"{t}: no navjax/ in it")
+    envs = [parse_env(e) for e in (a.envs or ["-"] * len(trees))]
+    if len(envs) != len(trees):
+        ap.error(f"--envs: {len(envs)} entries for {len(trees)} trees")
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         if not a.no_warmup:
             for i, t in enumerate(trees):
-                run_once(t, command, a.cache, work, f"warm{i}")
+                run_once(t, command, a.cache, work, f"warm{i}", envs[i])
         for r in range(a.rounds):
             for i, t in enumerate(trees):
-                row = {"round": r + 1, **run_once(t, command, a.cache, work, f"r{r}_{i}")}
+                row = {"round": r + 1, **run_once(t, command, a.cache, work, f"r{r}_{i}", envs[i])}
                 print(json.dumps(row), flush=True)
                 runs.append(row)
     if a.out:
         from navjax.report import write_report
 
-        write_report(a.out, {"command": ["navjax", *command], "trees": [str(t) for t in trees], "runs": runs})
+        write_report(a.out, {"command": ["navjax", *command], "trees": [str(t) for t in trees], "envs": envs,
+                             "runs": runs})
     return 0
 
 

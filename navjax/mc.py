@@ -282,7 +282,7 @@ def run_study(vehicle, p_true, p_filter, keys, outage_starts_s, lengths, configs
         b = min(R, a + chunk)
         pad = chunk - (b - a)
         sel = np.concatenate([np.arange(a, b), np.full(pad, b - 1)])
-        args = [shard_batch(jnp.asarray(x[sel]), mesh) for x in (np.asarray(keys), i0, lens)]
+        args = [shard_batch(np.asarray(x)[sel], mesh) for x in (keys, i0, lens)]
         # the traced program from disk when the command line keeps them (navjax.exportcache)
         m = exportcache.call("mc_run_chunk", run_chunk, (vehicle, p_true, noise, aids, gate, *args), dict(win=win),
                              namedtuples=(RunMetrics,))

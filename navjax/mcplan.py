@@ -16,10 +16,12 @@ Bad arguments raise a NavjaxError naming the argument (``navjax montecarlo`` nam
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from typing import NamedTuple
 
+import jax
 import numpy as np
 
 from navjax.errors import NavjaxError
@@ -148,8 +150,6 @@ class Setup:
     def vehicle(self):
         """The true trajectory over ``duration``: the profile's ideal one
         (navjax.sim.trajectory.ideal_imu) or the drive's (navjax.vehicle.from_drive)."""
-        import jax
-
         from navjax import exportcache
         from navjax.sim import trajectory
 
@@ -199,21 +199,26 @@ class Draw(NamedTuple):
     vehicle_s: float  # seconds the trajectory took
 
 
+@functools.partial(jax.jit, static_argnums=1)
+def _keys(seed, runs: int):
+    """The runs' keys and the random placement's key (:func:`draw`), as one program: eagerly,
+    each of the key functions is a program of its own to compile or load."""
+    base = jax.random.PRNGKey(seed)
+    return jax.random.split(jax.random.fold_in(base, 0), runs), jax.random.fold_in(base, 1)
+
+
 def draw(setup: Setup, runs: int, placement: str = "curve", seed: int = 0) -> Draw:
     """The vehicle, the placements and one key per run (``jax.random.PRNGKey(seed)``: keys from
     ``fold_in(key, 0)``, the random placement from ``fold_in(key, 1)``); run i uses placement
     i mod P, and every run is repeated once per outage length."""
-    import jax
-
     runs = int(runs)
     if runs <= 0:
         raise NavjaxError(f"must be positive, got {runs}", field="runs")
-    base = jax.random.PRNGKey(seed)
-    run_keys = np.asarray(jax.random.split(jax.random.fold_in(base, 0), runs))
+    run_keys, placement_key = (np.asarray(k) for k in _keys(seed, runs))
     t = time.perf_counter()
     vehicle = setup.vehicle()
     vehicle_s = time.perf_counter() - t
-    starts = placements(setup, placement, runs, vehicle, jax.random.fold_in(base, 1))
+    starts = placements(setup, placement, runs, vehicle, placement_key)
     run_starts = starts[np.arange(runs) % len(starts)]
     n = len(setup.lengths)
     return Draw(vehicle, starts, np.tile(run_keys, (n, 1)), np.tile(run_starts, n),

@@ -57,23 +57,37 @@ def chi2_quantile(p: float, dof: float) -> float:
     For 1, 2 or 3 degrees of freedom (the gate's) the CDF is the closed form of
     :func:`_chi2_cdf_small` in plain Python: an eager ``jax.scipy.special.gammainc`` compiles
     XLA programs (0.4 s of every process's start).  The two agree to rounding (tests/test_startup_numpy.py).
-    Other (also fractional) degrees of freedom use ``gammainc``, evaluated eagerly, also when
-    called while tracing."""
+    Other (also fractional) degrees of freedom use ``gammainc`` in one jitted bisection, evaluated
+    eagerly, also when called while tracing."""
     lo, hi = 0.0, 10.0 * dof + 100.0
-    if dof in (1, 2, 3):
-        cdf = functools.partial(_chi2_cdf_small, dof=int(dof))
-    else:
-        from jax.scipy.special import gammainc
-
-        def cdf(x):
-            with jax.ensure_compile_time_eval():
-                return float(gammainc(dof / 2.0, x / 2.0))
-    for _ in range(100):
+    if dof not in (1, 2, 3):
+        with jax.ensure_compile_time_eval():
+            return float(_chi2_bisection(p, float(dof), lo, hi))
+    cdf = functools.partial(_chi2_cdf_small, dof=int(dof))
+    for _ in range(BISECTIONS):
         mid = 0.5 * (lo + hi)
         if cdf(mid) < p:
             lo = mid
         else:
             hi = mid
+    return 0.5 * (lo + hi)
+
+
+BISECTIONS = 100
+
+
+@jax.jit
+def _chi2_bisection(p, dof, lo, hi):
+    """:func:`chi2_quantile`'s bisection on ``gammainc`` as one program (eagerly, each of its
+    operations is a program of its own to compile or load: 0.3 s of a warm `navjax montecarlo`)."""
+    from jax.scipy.special import gammainc
+
+    def halve(_, b):
+        mid = 0.5 * (b[0] + b[1])
+        below = gammainc(dof / 2.0, mid / 2.0) < p
+        return jnp.where(below, mid, b[0]), jnp.where(below, b[1], mid)
+
+    lo, hi = jax.lax.fori_loop(0, BISECTIONS, halve, (lo, hi))
     return 0.5 * (lo + hi)
 
 
