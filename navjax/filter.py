@@ -285,10 +285,28 @@ def _imu_noise(Phi, Qd, nav0: NavState, navs: NavState, seg, var, flagged):
     return jnp.where(any_j[:, None, None], Qd_x, Qd)
 
 
-def _imu_noise_if_flagged(Phi, Qd, nav0, navs, seg, var, flagged):
+def _imu_noise_if_flagged(Phi, Qd, nav0, navs, seg, var, flagged, imu_faults=None):
     """:func:`_imu_noise` where a sample of the epoch is flagged; else Qd as it is, without the
-    work (most epochs: ``lax.cond`` runs one branch; under vmap both, as a select)."""
-    return jax.lax.cond(jnp.any(flagged), lambda: _imu_noise(Phi, Qd, nav0, navs, seg, var, flagged), lambda: Qd)
+    work (:func:`_if_flagged`)."""
+    return _if_flagged(jnp.any(flagged), imu_faults, lambda: _imu_noise(Phi, Qd, nav0, navs, seg, var, flagged),
+                       lambda: Qd)
+
+
+def _if_flagged(flagged, imu_faults, yes, no):
+    """``yes()`` for an epoch with a flagged IMU sample (``flagged``), else ``no()``: most epochs
+    have none, and ``lax.cond`` runs one branch, but under vmap a per-lane predicate runs both for
+    every lane, as a select.  ``imu_faults`` (:func:`run`), the same for all lanes, False: no
+    lane has a flagged sample anywhere, so ``no()`` alone, one branch; the same answer either way
+    (to rounding, about 1e-13 relative: XLA fuses the epoch differently around the extra branch)."""
+    per_epoch = lambda: jax.lax.cond(flagged, yes, no)  # noqa: E731
+    return per_epoch() if imu_faults is None else jax.lax.cond(imu_faults, per_epoch, no)
+
+
+def any_imu_flag(epochs: Epochs, noise: Noise):
+    """Whether any sample of ``epochs`` is flagged (saturated, a clip run or a spike: the
+    module docstring, "IMU faults"): what :func:`run`'s ``imu_faults`` may be."""
+    sat, spike = jax.vmap(lambda blk: _imu_flags(blk, noise))(epochs)
+    return jnp.any(sat | spike)
 
 
 def _transitions(lin: error_model.Linearization, T, noise: Noise, active, layout: S.Layout, gnss_scale,
@@ -556,13 +574,14 @@ class EpochModel(NamedTuple):
 
 
 def epoch_model(c: Carry, blk: Epochs, navs: NavState, dth_c, dv_c, *, start, noise, aid, outages, layout,
-                imu_var=None, imu_flagged=None, vectorized: bool = False) -> EpochModel:
+                imu_var=None, imu_flagged=None, imu_faults=None, vectorized: bool = False) -> EpochModel:
     """Phi and Qd of the epoch's two segments (cut at the odometer sample) and the stacked
     measurement (z, H, R) with the rows available, from the navigation state at every sample of
     the epoch (``navs``, after the sample; ``c.mech.nav`` before the first) and the compensated
     increments.  Pure: the filter calls it on its mechanized states; navjax.budget on the true
     trajectory.  ``imu_var`` (K, 6), ``imu_flagged`` (K,): the flagged IMU samples' variances
-    (module docstring, "IMU faults"); None: no flagged samples.  ``vectorized``: :func:`run`."""
+    (module docstring, "IMU faults"); None: no flagged samples.  ``imu_faults``, ``vectorized``:
+    :func:`run`."""
     K = blk.dt.shape[0]
     latches = _latches(navs, dth_c, blk.dt, blk)
     split = jnp.where(blk.odo_idx >= 0, blk.odo_idx, K - 1)
@@ -570,7 +589,7 @@ def epoch_model(c: Carry, blk: Epochs, navs: NavState, dth_c, dv_c, *, start, no
     Phi, Qd = _transitions(lin, T, noise, aid.states, layout, blk.gnss_scale, vectorized)
     if imu_var is not None:
         seg = jnp.stack([jnp.arange(K) <= split, jnp.arange(K) > split]).astype(blk.dt.dtype)
-        Qd = _imu_noise_if_flagged(Phi, Qd, c.mech.nav, navs, seg, imu_var, imu_flagged)
+        Qd = _imu_noise_if_flagged(Phi, Qd, c.mech.nav, navs, seg, imu_var, imu_flagged, imu_faults)
     # the GNSS error estimate decays to the epoch end, where the fix is (navjax.epochs)
     e_gnss = c.e_gnss * jnp.exp(-jnp.sum(T) / noise.gnss_gm_tau) if layout.gnss_gm else c.e_gnss
     a_odo = _odometer_acceleration(c.mech.nav.v_n, latches[1], T[0])
@@ -600,14 +619,15 @@ def _carry_baro_reading(c: Carry, blk: Epochs, h_baro, h_end):
 
 
 def _epoch(c: Carry, blk: Epochs, *, start, noise, aid, outages, gate_chi2, layout, tape=False,
-           likelihood_terms=True, vectorized=False, jacobians=True):
+           likelihood_terms=True, vectorized=False, jacobians=True, imu_faults=None):
     sat, spike = _imu_flags(blk, noise)
-    blk, imu_var, imu_hold, imu_run = jax.lax.cond(
-        jnp.any(sat | spike), lambda: _imu_errors(blk, sat, spike, c.imu_hold, c.imu_run),
+    blk, imu_var, imu_hold, imu_run = _if_flagged(
+        jnp.any(sat | spike), imu_faults, lambda: _imu_errors(blk, sat, spike, c.imu_hold, c.imu_run),
         lambda: _imu_clean(blk, c.imu_hold, c.imu_run))
     m, navs, dth_c, dv_c = _mechanize_epoch(c, blk, layout, vectorized, jacobians)
     mdl = epoch_model(c, blk, navs, dth_c, dv_c, start=start, noise=noise, aid=aid, outages=outages, layout=layout,
-                      imu_var=imu_var, imu_flagged=jnp.any(sat | spike, axis=1), vectorized=vectorized)
+                      imu_var=imu_var, imu_flagged=jnp.any(sat | spike, axis=1), imu_faults=imu_faults,
+                      vectorized=vectorized)
     Phi, Qd, z, H, R, rows, e_gnss = mdl.Phi, mdl.Qd, mdl.z, mdl.H, mdl.R, mdl.rows, mdl.e_gnss
     h_baro = mdl.latches[2].lla[2]  # the INS height at the barometer sample
     # stage A: to the odometer sample, odometer + NHC update (the error state there, prior zero)
@@ -731,7 +751,7 @@ def _loop_real(body, c0, epochs: Epochs, n_valid, empty):
 
 def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_chi2, *, checkpoint=True,
         layout: S.Layout | None = None, tape: bool = False, n_valid=None, likelihood_terms: bool = True,
-        differentiable: bool = True, vectorized: bool = False) -> Result:
+        differentiable: bool = True, vectorized: bool = False, imu_faults=None) -> Result:
     """Run the filter over all epochs (pure; jit it, vmap it, differentiate it).
 
     Args:
@@ -776,6 +796,10 @@ def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_c
         in every fusion that reads them) but more operations in all: faster across many lanes
         (+28 % Monte Carlo runs per minute), no faster on one lane, where the cost of each
         operation dominates; static.
+      imu_faults: a bool scalar shared by every lane of a vmapped run (navjax.mc: any lane's
+        :func:`any_imu_flag`), or None.  False: no sample is flagged, and the epochs skip the IMU
+        faults' handling instead of computing it for every lane as a select (:func:`_if_flagged`);
+        the same answer to rounding (benchmarks/ab_imu_faults.py: +9-16 % Monte Carlo runs a minute).
     """
     n = aid.states.shape[-1]
     if noise.P0_diag.shape[-1] != n:
@@ -786,7 +810,7 @@ def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_c
         raise ValueError(f"layout {layout} has {layout.n} states, the aiding flags {n}")
     body = lambda c, blk: _epoch(c, blk, start=start, noise=noise, aid=aid, outages=outages, gate_chi2=gate_chi2,  # noqa: E731
                                  layout=layout, tape=tape, likelihood_terms=likelihood_terms, vectorized=vectorized,
-                                 jacobians=checkpoint)
+                                 jacobians=checkpoint, imu_faults=imu_faults)
     if checkpoint:  # the epoch's strapdown samples are kept: its derivative needs them, not a second scan
         body = jax.checkpoint(body, policy=jax.checkpoint_policies.save_only_these_names(TRAJECTORY))
     c0 = initial_carry(start, noise, aid)

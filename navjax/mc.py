@@ -194,8 +194,12 @@ def nees(x, P):
     return w @ w
 
 
+RUNS = "runs"  # the vmap axis of a chunk's runs
+
+
 def one_run(vehicle, p, noise, aids, gate, key, i0, length, win: Window, lever_arm):
-    """All configurations on one simulated window; metrics stacked over configurations."""
+    """All configurations on one simulated window; metrics stacked over configurations (under
+    :func:`run_chunk`'s vmap over the runs, axis RUNS)."""
     k_sim, k_start = jax.random.split(key)
     traj, imu, g, o, b = simulate_window(vehicle, p, k_sim, i0, win, lever_arm)
     ep, h0, h0_sigma = window_epochs(traj, imu, g, o, b, win, h0_epochs=win.pre - 1)
@@ -203,9 +207,13 @@ def one_run(vehicle, p, noise, aids, gate, key, i0, length, win: Window, lever_a
     start = inputs.Start(nav0, h0, jnp.asarray(lever_arm, dtype=jnp.float64), h0_sigma)
     t_out = traj.t[0] - 1.0 / win.imu_rate_hz + win.pre
     outages = jnp.full((4, 2), jnp.inf).at[0].set(jnp.stack([t_out, t_out + length]))
+    # one value for the whole chunk (a sum over the runs' vmap axis): the filter skips the IMU
+    # faults' handling in every lane when no lane has a flagged sample (navjax.filter.run)
+    imu_faults = jax.lax.psum(flt.any_imu_flag(ep, noise).astype(jnp.int32), RUNS) > 0
 
     def per_config(aid):
-        res = flt.run(ep, start, noise, aid, outages, gate, checkpoint=False, likelihood_terms=False, vectorized=True)
+        res = flt.run(ep, start, noise, aid, outages, gate, checkpoint=False, likelihood_terms=False, vectorized=True,
+                      imu_faults=imu_faults)
         return _metrics(res.epochs, traj, win, t_out, length)
 
     return jax.vmap(per_config)(aids)
@@ -215,7 +223,7 @@ def one_run(vehicle, p, noise, aids, gate, key, i0, length, win: Window, lever_a
 def run_chunk(vehicle, p, noise, aids, gate, keys, i0s, lengths, *, win: Window, lever_arm=(0.0, 0.0, 0.0)):
     """A chunk of runs (leading axis B of keys, i0s, lengths) -> RunMetrics (B, C, ...)."""
     f = lambda k, i, L: one_run(vehicle, p, noise, aids, gate, k, i, L, win, lever_arm)  # noqa: E731
-    return jax.vmap(f)(keys, i0s, lengths)
+    return jax.vmap(f, axis_name=RUNS)(keys, i0s, lengths)
 
 
 def stack_aiding(names, layout=flt.S.BASE):

@@ -511,3 +511,31 @@ def test_a_long_gnss_velocity_rejection_inflates_the_attitude_too():
     h = np.asarray(s.metrics.horizontal_error_m)[:, 0]
     assert (h > 10.0).sum() <= 1 and h.max() < 50.0, np.sort(h)[-5:]
     assert np.median(h) < 2.0
+
+
+def test_a_shared_imu_faults_flag_gives_every_lane_its_own_answer(case, rough):
+    """navjax.mc's ``imu_faults`` (navjax.filter.run; one value for the chunk's lanes): lanes of a
+    clean drive with it False skip the IMU-fault terms, and a chunk with a lane of the rough road
+    (clipped samples) takes the per-epoch branch for both lanes; each lane gets what its own run
+    gives (to rounding: XLA fuses the epoch differently around the extra branch)."""
+    from navjax import noisemap
+
+    p = prm.paper()
+    layout = noisemap.layout_for(p)
+    noise, aid = noisemap.noise_from_params(p, layout), inputs.aiding("full", layout)
+    clean, bumpy = case[1], rough[1]
+    assert not bool(flt.any_imu_flag(clean.epochs, noise)) and bool(flt.any_imu_flag(bumpy.epochs, noise))
+    n = min(clean.epochs.dt.shape[0], bumpy.epochs.dt.shape[0])
+    cut = lambda prep: (jax.tree_util.tree_map(lambda x: x[:n], prep.epochs), prep.start)  # noqa: E731
+    rest = (noise, aid, runner.outage_array(()), runner.gate_thresholds())
+    kw = dict(checkpoint=False, likelihood_terms=False, vectorized=True)
+    own = jax.jit(lambda e, s: flt.run(e, s, *rest, **kw).epochs)
+    lanes = jax.jit(jax.vmap(lambda e, s, f: flt.run(e, s, *rest, **kw, imu_faults=f).epochs, in_axes=(0, 0, None)))
+    for pair in ((clean, clean), (clean, bumpy)):
+        e, s = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[cut(q) for q in pair])
+        got = lanes(e, s, jnp.any(jax.vmap(flt.any_imu_flag, in_axes=(0, None))(e, noise)))
+        for i, q in enumerate(pair):
+            want = own(*cut(q))
+            for name in ("lla", "v_n", "sigma", "nis", "imu_flagged"):
+                a, b = np.asarray(getattr(got, name))[i], np.asarray(getattr(want, name))
+                np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12, err_msg=f"{name}, lane {i}")
