@@ -48,6 +48,9 @@ LABELLED = {
                            "odometer_measurements", "barometer_measurements", "slip", "mount", "_normal"],
 }
 PREFIX = "NJ_"
+# the Python thread waiting for a result (no operation of the program): a third of a chunk's
+# events by time, charged to "?" before session 24
+HOST_WAITS = ("np.asarray(jax.Array)",)
 
 
 def _label(mods):
@@ -70,7 +73,8 @@ def _self_times(trace_dir):
     """{operation name: its time without the events nested in it [us]} over the trace."""
     f = glob.glob(os.path.join(trace_dir, "plugins", "profile", "*", "*.trace.json.gz"))[0]
     events = [e for e in json.load(gzip.open(f))["traceEvents"]
-              if e.get("ph") == "X" and not e["name"].startswith("$") and "ThunkExecutor" not in e["name"]]
+              if e.get("ph") == "X" and not e["name"].startswith("$") and "ThunkExecutor" not in e["name"]
+              and e["name"] not in HOST_WAITS]
     by_thread = collections.defaultdict(list)
     for e in events:
         by_thread[(e["pid"], e["tid"])].append(e)
