@@ -60,11 +60,13 @@ def _noise(u, base, spec: FitSpec, layout):
     return noisemap.noise_from_params(from_unconstrained(u, base, spec), layout)
 
 
-def drive_loglik(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE):
-    """(log-likelihood, rows used) of one drive."""
+def drive_loglik(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE, seed=True):
+    """(log-likelihood, rows used) of one drive.  ``seed``: the program is differentiated in u
+    (navjax.filter.seeded: a shorter trace); False for the value alone."""
     epochs, start, outages, n_valid = drive
     r = flt.run(epochs, start, _noise(u, base, spec, layout), inputs.aiding(config, layout), outages,
-                runner.gate_thresholds(gating), layout=layout, n_valid=n_valid, likelihood_terms=False)
+                runner.gate_thresholds(gating), layout=layout, n_valid=n_valid, likelihood_terms=False,
+                tangent_seed=0.0 * jnp.sum(u) if seed else None)
     return r.loglik, r.n_rows
 
 
@@ -87,7 +89,7 @@ def _scored(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE):
     epochs, start, outages, n_valid = drive
     noise = _noise(u, base, spec, layout)
     r = flt.run(epochs, start, noise, inputs.aiding(config, layout), outages, runner.gate_thresholds(gating),
-                checkpoint=False, layout=layout, n_valid=n_valid)
+                checkpoint=False, layout=layout, n_valid=n_valid, tangent_seed=0.0 * jnp.sum(u))
     e = r.epochs
     p = flt.second_probs(noise, layout)[:2]
     log_p = jnp.log(jnp.where(p > 0, p, 1.0))
@@ -197,7 +199,7 @@ def _log_p(u, c, s, *, keys):
     return log_prior(u, FitSpec(keys, c, s))
 
 
-_ll_j = jax.jit(_per_drive(drive_loglik), static_argnames=_STATIC)
+_ll_j = jax.jit(_per_drive(functools.partial(drive_loglik, seed=False)), static_argnames=_STATIC)
 _vg_j = jax.jit(jax.value_and_grad(_nll), static_argnames=_STATIC)
 _h_j = jax.jit(jax.jacfwd(jax.grad(_nll)), static_argnames=_STATIC)
 _sf_j = jax.jit(_per_drive(drive_score_and_fisher), static_argnames=_STATIC)
