@@ -720,21 +720,24 @@ def initial_carry(start: Start, noise: Noise, aid: Aiding) -> Carry:
 
 
 def seeded(c: Carry, zero, layout: S.Layout) -> Carry:
-    """The carry with ``zero`` (a traced 0 that depends on what is differentiated) added to what
-    the updates correct or the estimates compensate (the navigation state and the previous
-    compensated IMU increments, the sensor-error estimates of ``layout``, P, the log-likelihood,
-    the carried barometer reading): the same values, and from the first epoch these carries
-    have the tangent (under vmap: are batched) that the epochs give them anyway.
+    """The carry with ``zero`` (a traced 0 that depends on what is differentiated, or vmapped
+    over) added to what the updates correct or the estimates compensate (the navigation state
+    and the previous compensated IMU increments, the sensor-error estimates of ``layout``, P,
+    the log-likelihood, the carried barometer reading): the same values, and from the first
+    epoch these carries have the tangent (are batched) that the epochs give them anyway.
 
-    JAX finds a scan's carries with nonzero tangents by a fixpoint, one trace of the epoch's
-    derivative a round.  Starting from the prior's derivative alone (P0), the fit's Fisher pass
-    took three rounds (11, 20, 23 of the epoch's 130 inputs), and under jacfwd's vmap three more
-    to find the batched ones; the gradient three.  Seeded, each search ends after its first
-    round with the same epoch program (tests/test_tangent_seed.py); a 10-min drive: the trace of
-    the Fisher pass 10.7-12.7 -> 5.1-5.7 s, of the gradient 7.1 -> 4.9 s, the compiled pass as
-    fast, its numbers the same to 3e-16 relative.  The other carries (the IMU's fault state,
-    the row count, the estimates the layout does not have) are the data's alone: seeding them
-    would add tangents that stay zero."""
+    JAX finds a scan's carries with nonzero tangents, and under vmap its batched carries, by a
+    fixpoint: one trace of the epoch's derivative (its batched form) a round.  Starting from the
+    prior's derivative alone (P0), the fit's Fisher pass took three rounds (11, 20, 23 of the
+    epoch's 130 inputs), and under jacfwd's vmap three more to find the batched ones; the
+    gradient three; the Monte Carlo's vmaps three and two.  Seeded, the fit's searches end after
+    their first round with the same epoch program (tests/test_carry_seed.py), the Monte
+    Carlo's after two (the IMU's fault state and the row count are batched over its runs too).
+    A 10-min drive: the trace of the Fisher pass 10.7-12.7 -> 5.1-5.7 s, of the gradient 7.1
+    -> 4.9 s, and of a 64-run Monte Carlo chunk 6.5 -> 3.8 s; the compiled programs as fast,
+    their numbers the same to 3e-16 relative.  The other carries (the IMU's fault state, the
+    row count, the estimates the layout does not have) are the data's alone: seeding them would
+    give a derivative tangents that stay zero."""
     extra = {k: getattr(c, k) + zero for k, on in (("s_a", layout.imu_scale), ("s_g", layout.imu_scale),
                                                    ("e_gnss", layout.gnss_gm)) if on}
     mech = Mech(NavState(*(x + zero for x in c.mech.nav)), c.mech.dtheta_prev + zero, c.mech.dvel_prev + zero)
@@ -775,7 +778,7 @@ def _loop_real(body, c0, epochs: Epochs, n_valid, empty):
 
 def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_chi2, *, checkpoint=True,
         layout: S.Layout | None = None, tape: bool = False, n_valid=None, likelihood_terms: bool = True,
-        differentiable: bool = True, vectorized: bool = False, imu_faults=None, tangent_seed=None) -> Result:
+        differentiable: bool = True, vectorized: bool = False, imu_faults=None, carry_seed=None) -> Result:
     """Run the filter over all epochs (pure; jit it, vmap it, differentiate it).
 
     Args:
@@ -824,9 +827,9 @@ def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_c
         :func:`any_imu_flag`), or None.  False: no sample is flagged, and the epochs skip the IMU
         faults' handling instead of computing it for every lane as a select (:func:`_if_flagged`);
         the same answer to rounding (benchmarks/ab_imu_faults.py: +9-16 % Monte Carlo runs a minute).
-      tangent_seed: for a derivative (tuning.loss): a zero scalar that depends on what is
-        differentiated (``0 * sum(u)``), added to the initial carry's differentiated leaves
-        (:func:`seeded`): the same numbers, and a trace half as long.
+      carry_seed: a zero scalar that depends on what the run is differentiated in (tuning.loss:
+        ``0 * sum(u)``) or vmapped over (navjax.mc), added to the initial carry's differentiated
+        leaves (:func:`seeded`): the same numbers, and a shorter trace.
     """
     n = aid.states.shape[-1]
     if noise.P0_diag.shape[-1] != n:
@@ -840,7 +843,7 @@ def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_c
                                  jacobians=checkpoint, imu_faults=imu_faults)
     if checkpoint:  # the epoch's strapdown samples are kept: its derivative needs them, not a second scan
         body = jax.checkpoint(body, policy=jax.checkpoint_policies.save_only_these_names(TRAJECTORY))
-    c0 = initial_carry(start, noise, aid) if tangent_seed is None else seeded(initial_carry(start, noise, aid), tangent_seed, layout)
+    c0 = initial_carry(start, noise, aid) if carry_seed is None else seeded(initial_carry(start, noise, aid), carry_seed, layout)
     if n_valid is None or tape:
         final, outs = jax.lax.scan(body, c0, epochs)
     else:  # the padding after the real epochs is not run

@@ -211,9 +211,9 @@ def one_run(vehicle, p, noise, aids, gate, key, i0, length, win: Window, lever_a
     # faults' handling in every lane when no lane has a flagged sample (navjax.filter.run)
     imu_faults = jax.lax.psum(flt.any_imu_flag(ep, noise).astype(jnp.int32), RUNS) > 0
 
-    def per_config(aid):
+    def per_config(aid):  # the seed: batched over the runs and the configurations (navjax.filter.seeded)
         res = flt.run(ep, start, noise, aid, outages, gate, checkpoint=False, likelihood_terms=False, vectorized=True,
-                      imu_faults=imu_faults)
+                      imu_faults=imu_faults, carry_seed=0.0 * (jnp.sum(nav0.lla) + jnp.sum(aid.states)))
         return _metrics(res.epochs, traj, win, t_out, length)
 
     return jax.vmap(per_config)(aids)

@@ -66,7 +66,7 @@ def drive_loglik(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE
     epochs, start, outages, n_valid = drive
     r = flt.run(epochs, start, _noise(u, base, spec, layout), inputs.aiding(config, layout), outages,
                 runner.gate_thresholds(gating), layout=layout, n_valid=n_valid, likelihood_terms=False,
-                tangent_seed=0.0 * jnp.sum(u) if seed else None)
+                carry_seed=0.0 * jnp.sum(u) if seed else None)
     return r.loglik, r.n_rows
 
 
@@ -89,7 +89,7 @@ def _scored(u, drive, base, spec: FitSpec, *, config, gating, layout=S.BASE):
     epochs, start, outages, n_valid = drive
     noise = _noise(u, base, spec, layout)
     r = flt.run(epochs, start, noise, inputs.aiding(config, layout), outages, runner.gate_thresholds(gating),
-                checkpoint=False, layout=layout, n_valid=n_valid, tangent_seed=0.0 * jnp.sum(u))
+                checkpoint=False, layout=layout, n_valid=n_valid, carry_seed=0.0 * jnp.sum(u))
     e = r.epochs
     p = flt.second_probs(noise, layout)[:2]
     log_p = jnp.log(jnp.where(p > 0, p, 1.0))

@@ -1,4 +1,4 @@
-"""The tangent seed of a differentiated filter run (navjax.filter.seeded, ``run(tangent_seed=)``):
+"""The carry seed of a differentiated filter run (navjax.filter.seeded, ``run(carry_seed=)``):
 it changes no number, and it seeds exactly the carries that the epochs give a derivative, so
 JAX's fixpoint over the scan's nonzero tangents ends after one round without carrying tangents
 that stay zero."""
@@ -29,7 +29,7 @@ def case(simulated_folder):
     def final(u, seed):
         r = flt.run(epochs, prep.start, _noise(u, p, spec, layout), inputs.aiding("full", layout), runner.outage_array(()),
                     runner.gate_thresholds(runner.GATE_PROB), layout=layout, checkpoint=False,
-                    tangent_seed=0.0 * jnp.sum(u) if seed else None)
+                    carry_seed=0.0 * jnp.sum(u) if seed else None)
         return r.final
 
     u = np.asarray(tp.to_unconstrained(p, spec))
