@@ -733,9 +733,10 @@ def seeded(c: Carry, zero, layout: S.Layout) -> Carry:
     gradient three; the Monte Carlo's vmaps three and two.  Seeded, the fit's searches end after
     their first round with the same epoch program (tests/test_carry_seed.py), the Monte
     Carlo's after two (the IMU's fault state and the row count are batched over its runs too).
-    A 10-min drive: the trace of the Fisher pass 10.7-12.7 -> 5.1-5.7 s, of the gradient 7.1
-    -> 4.9 s, and of a 64-run Monte Carlo chunk 6.5 -> 3.8 s; the compiled programs as fast,
-    their numbers the same to 3e-16 relative.  The other carries (the IMU's fault state, the
+    A 10-min drive (benchmarks/ab_trace.py, session 25): the trace of the Fisher pass 10.7-14.3
+    -> 5.1-6.6 s, of the gradient 7.1-7.7 -> 4.6-5.2 s, and of a 64-run Monte Carlo chunk
+    4.2-4.6 -> 3.5-3.6 s; the compiled programs as fast, their numbers the same to 3e-16
+    relative.  The other carries (the IMU's fault state, the
     row count, the estimates the layout does not have) are the data's alone: seeding them would
     give a derivative tangents that stay zero."""
     extra = {k: getattr(c, k) + zero for k, on in (("s_a", layout.imu_scale), ("s_g", layout.imu_scale),
