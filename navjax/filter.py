@@ -736,9 +736,9 @@ def seeded(c: Carry, zero, layout: S.Layout) -> Carry:
     A 10-min drive (benchmarks/ab_trace.py, session 25): the trace of the Fisher pass 10.7-14.3
     -> 5.1-6.6 s, of the gradient 7.1-7.7 -> 4.6-5.2 s, and of a 64-run Monte Carlo chunk
     4.2-4.6 -> 3.5-3.6 s; the compiled programs as fast, their numbers the same to 3e-16
-    relative.  The other carries (the IMU's fault state, the
-    row count, the estimates the layout does not have) are the data's alone: seeding them would
-    give a derivative tangents that stay zero."""
+    relative.  The other carries (the IMU's fault state, the row count, the estimates the layout
+    does not have) are the data's alone: seeding them would give a derivative tangents that
+    stay zero."""
     extra = {k: getattr(c, k) + zero for k, on in (("s_a", layout.imu_scale), ("s_g", layout.imu_scale),
                                                    ("e_gnss", layout.gnss_gm)) if on}
     mech = Mech(NavState(*(x + zero for x in c.mech.nav)), c.mech.dtheta_prev + zero, c.mech.dvel_prev + zero)
@@ -844,7 +844,9 @@ def run(epochs: Epochs, start: Start, noise: Noise, aid: Aiding, outages, gate_c
                                  jacobians=checkpoint, imu_faults=imu_faults)
     if checkpoint:  # the epoch's strapdown samples are kept: its derivative needs them, not a second scan
         body = jax.checkpoint(body, policy=jax.checkpoint_policies.save_only_these_names(TRAJECTORY))
-    c0 = initial_carry(start, noise, aid) if carry_seed is None else seeded(initial_carry(start, noise, aid), carry_seed, layout)
+    c0 = initial_carry(start, noise, aid)
+    if carry_seed is not None:
+        c0 = seeded(c0, carry_seed, layout)
     if n_valid is None or tape:
         final, outs = jax.lax.scan(body, c0, epochs)
     else:  # the padding after the real epochs is not run
