@@ -15,6 +15,8 @@ import argparse
 import sys
 import time
 
+from ab_common import alternate, print_runs_per_minute
+
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -61,15 +63,8 @@ def main(argv=None):
             print(f"{name}: compiled in {time.perf_counter() - t:.1f} s", flush=True)
     finally:
         flt.run = run
-    times, out = {k: [] for k in compiled}, {}
-    for _ in range(args.rounds):
-        for name, c in compiled.items():
-            t = time.perf_counter()
-            out[name] = jax.block_until_ready(c(*call))
-            times[name].append(time.perf_counter() - t)
-    for name, ts in times.items():
-        print(f"{name:10s} runs/min best {chunk / min(ts) * 60:6.0f}  median {chunk / np.median(ts) * 60:6.0f}"
-              f"  ({', '.join(f'{x:.2f}' for x in ts)} s)")
+    times, out = alternate(compiled, call, args.rounds)
+    print_runs_per_minute(times, chunk)
     same = True
     for field, a, b in zip(out["per epoch"]._fields, out["per epoch"], out["chunk"]):
         a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)

@@ -19,7 +19,6 @@ repeat: the machine's load moves absolute times by tens of percent.
 """
 
 import argparse
-import hashlib
 import json
 import sys
 import time
@@ -40,6 +39,7 @@ from jax._src.interpreters import ad, batching  # noqa: E402
 from jax._src.lax.control_flow import loops  # noqa: E402
 
 import navjax  # noqa: E402
+from ab_common import montecarlo_setup, ten_minute_drive  # noqa: E402
 
 assert navjax.__file__.startswith(tree), f"navjax imported from {navjax.__file__}, not from {tree}"
 
@@ -65,19 +65,13 @@ batching.batch_jaxpr = loops.batching.batch_jaxpr = _counted("batch", batching.b
 
 def fit_programs():
     """{name: (jitted function, args, static kwargs)} of tuning.loss on the 10-min drive."""
-    from navjax import noisemap, runner, sim
+    from navjax import noisemap, runner
     from navjax import params as prm
-    from navjax.io import read_drive, write_drive
+    from navjax.io import read_drive
     from tuning import loss as L
     from tuning import parameters as tp
 
-    drive = Path("/tmp/navjax_ab_10min") / hashlib.sha1(tree.encode()).hexdigest()[:12]  # as ab_trees.py
-    if not drive.exists():
-        d = sim.simulate(sim.profiles.get("campus"), prm.paper(), jax.random.PRNGKey(3), duration_s=600.0)
-        a = sim.to_folder_arrays(d)
-        cfg = a.pop("config")
-        write_drive(drive, config=cfg, **a)
-    prep = runner.prepare(read_drive(drive))
+    prep = runner.prepare(read_drive(ten_minute_drive(tree)))
     p = prm.paper()
     spec = tp.make_spec("full", p)
     u0 = tp.to_unconstrained(p, spec)
@@ -90,8 +84,7 @@ def fit_programs():
 def montecarlo_program():
     from navjax import mc, mcplan, noisemap, runner
 
-    setup = mcplan.Setup(profile="campus", params="paper", sensors=None, configs=mcplan.DEFAULT_CONFIGS,
-                         outage_length=20, lengths=None, pre=60, duration=1200, min_yaw_rate=5.0)
+    setup = montecarlo_setup()
     d = mcplan.draw(setup, 64, "curve", 0)
     layout = noisemap.layout_for(setup.p_filter)
     noise = noisemap.noise_from_params(setup.p_filter, layout)

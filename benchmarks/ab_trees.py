@@ -38,15 +38,14 @@ import numpy as np  # noqa: E402
 
 import navjax  # noqa: E402
 from navjax import params as prm  # noqa: E402
-from navjax import runner, sim  # noqa: E402
-from navjax.io import read_drive, write_drive  # noqa: E402
+from navjax import runner  # noqa: E402
+from navjax.io import read_drive  # noqa: E402
 from tuning import parameters as tp  # noqa: E402
 from tuning.loss import Problem, make_loss  # noqa: E402
 
+from ab_common import montecarlo_setup, ten_minute_drive  # noqa: E402
+
 assert navjax.__file__.startswith(tree), f"navjax imported from {navjax.__file__}, not from {tree}"
-# one drive folder per tree: the same simulated drive, written in each tree's own file format
-# (the 13-column gnss.txt changed order at 43c3698, and each reader refuses the other's)
-DRIVE = Path("/tmp/navjax_ab_10min") / __import__("hashlib").sha1(tree.encode()).hexdigest()[:12]
 
 
 def best(f, n=3):
@@ -66,8 +65,7 @@ def montecarlo():
     """Runs per minute of navjax.mc.run_study in this tree (the set-up of navjax bench's section)."""
     from navjax import mc, mcplan
 
-    setup = mcplan.Setup(profile="campus", params="paper", sensors=None, configs=mcplan.DEFAULT_CONFIGS,
-                         outage_length=20, lengths=None, pre=60, duration=1200, min_yaw_rate=5.0)
+    setup = montecarlo_setup()
     d = mcplan.draw(setup, 640, "curve", 0)
     gate = runner.gate_thresholds(runner.GATE_PROB)
 
@@ -90,12 +88,7 @@ def main():
     if ARGS.montecarlo:
         montecarlo()
         return
-    if not DRIVE.exists():
-        d = sim.simulate(sim.profiles.get("campus"), prm.paper(), jax.random.PRNGKey(3), duration_s=600.0)
-        a = sim.to_folder_arrays(d)
-        cfg = a.pop("config")
-        write_drive(DRIVE, config=cfg, **a)
-    prep = runner.prepare(read_drive(DRIVE))
+    prep = runner.prepare(read_drive(ten_minute_drive(tree)))
     p = prm.paper()
     hours = float(np.sum(np.asarray(prep.epochs.dt))) / 3600.0
     fwd = best(lambda: runner.run(prep, p, "full").loglik.block_until_ready(), ARGS.repeats)[1]

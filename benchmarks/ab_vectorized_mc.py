@@ -14,9 +14,10 @@ difference of the outage-end horizontal error between ``before`` and ``vectorize
 import argparse
 import subprocess
 import sys
-import time
 import types
 from pathlib import Path
+
+from ab_common import alternate, print_runs_per_minute
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -80,16 +81,8 @@ def main(argv=None):
             compiled[name] = jax.jit(lambda *a: mc.run_chunk.__wrapped__(*a, win=win)).lower(*call).compile()
     finally:
         ins.mech_step, error_model.discretize = new_mech, new_disc
-    times = {k: [] for k in compiled}
-    out = {}
-    for _ in range(args.rounds):
-        for name, c in compiled.items():
-            t = time.perf_counter()
-            out[name] = jax.block_until_ready(c(*call))
-            times[name].append(time.perf_counter() - t)
-    for name, ts in times.items():
-        print(f"{name:22s} runs/min best {args.chunk / min(ts) * 60:6.0f}  median {args.chunk / np.median(ts) * 60:6.0f}"
-              f"  ({', '.join(f'{x:.2f}' for x in ts)} s)")
+    times, out = alternate(compiled, call, args.rounds)
+    print_runs_per_minute(times, args.chunk, width=22)
     d = jnp.max(jnp.abs(out["before"].horizontal_error_m - out["vectorized"].horizontal_error_m))
     print(f"largest difference of the outage-end horizontal error, before vs vectorized: {float(d):.2e} m")
 
